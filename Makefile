@@ -1,0 +1,49 @@
+# The two commands: `make run` (the main job on the default test sequence) and `make test`.
+# Both bootstrap .venv from the pinned requirements and build ros2_ws when needed.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+PACKAGES := multicam_sim multicam_policy multicam_metrics multicam_bringup
+VENV_STAMP := $(VENV)/.multicam-installed
+WS_STAMP := ros2_ws/install/.multicam-built
+PACKAGE_FILES := $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
+
+# DDS stays on this host, on a domain of its own.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+export PYTHONUNBUFFERED := 1
+
+.PHONY: run test setup build lint bench clean
+run: build
+	$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --out runs/default
+
+test: build
+	$(BIN)/python -m pytest test
+
+setup: $(VENV_STAMP)
+build: $(WS_STAMP)
+
+$(VENV_STAMP): requirements.txt requirements-core.txt requirements-ros.txt $(PACKAGE_FILES)
+	@start=$$(date +%s); \
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV); \
+	$(BIN)/python -m pip install --quiet --upgrade pip 'setuptools<80' wheel && \
+	$(BIN)/python -m pip install --quiet -r requirements.txt && \
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e src/$(p)) && \
+	touch $@ && echo "set-up of $(VENV) took $$(( $$(date +%s) - start )) s"
+
+# colcon builds every package into ros2_ws/install/<pkg> so that `ros2 run` finds
+# install/<pkg>/lib/<pkg>/<executable>; --symlink-install keeps the sources live.
+$(WS_STAMP): $(VENV_STAMP) $(PACKAGE_FILES) $(wildcard src/multicam_bringup/launch/*.py src/multicam_bringup/config/*.yaml)
+	cd ros2_ws && ../$(BIN)/colcon --log-level error build --base-paths ../src --symlink-install \
+		--event-handlers console_direct- > /dev/null
+	touch $@
+
+lint:
+	$(BIN)/ruff check src test benchmarks
+
+bench: build
+	$(BIN)/python benchmarks/bench_env.py
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

@@ -1,0 +1,1 @@
+"""multicam_bringup."""

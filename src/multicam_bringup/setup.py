@@ -1,0 +1,30 @@
+"""ament_python package multicam_bringup (built by colcon in ros2_ws, installed editable in .venv)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "multicam_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="multicam developers",
+    maintainer_email="multicam@example.org",
+    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "multicam = multicam_bringup.cli:main",
+        ],
+    },
+)

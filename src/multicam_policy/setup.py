@@ -1,0 +1,27 @@
+"""ament_python package multicam_policy (built by colcon in ros2_ws, installed editable in .venv)."""
+
+from setuptools import find_packages, setup
+
+package_name = "multicam_policy"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    package_data={package_name: ["checkpoints/*.pt", "checkpoints/*.json"]},
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="multicam developers",
+    maintainer_email="multicam@example.org",
+    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "policy_node = multicam_policy.nodes.policy_node:main",
+        ],
+    },
+)

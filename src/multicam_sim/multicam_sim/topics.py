@@ -1,0 +1,55 @@
+"""Names of the ROS graph (docs/ros_graph.md): one place, no rclpy import.
+
+Every topic lives under the namespace ``/multicam``; cameras are numbered 1, 2, 3.
+"""
+
+from __future__ import annotations
+
+NAMESPACE = "/multicam"
+CAMERA_IDS = (1, 2, 3)
+
+# Frames (REP 103: metres, x right, y forward, z up).
+WORLD_FRAME = "abdomen"
+WALL_FRAME = "abdominal_wall"
+
+TISSUE_POINTS = f"{NAMESPACE}/tissue/points"  # sensor_msgs/PointCloud2
+CAMERA_POSES = f"{NAMESPACE}/cameras/poses"  # geometry_msgs/PoseArray
+TOOL_POSE = f"{NAMESPACE}/tool/pose"  # geometry_msgs/PoseStamped (tip; x axis along shaft)
+STATE_IMAGE = f"{NAMESPACE}/state/image"  # sensor_msgs/Image rgb8 120x160
+REWARD = f"{NAMESPACE}/reward"  # sensor_msgs/JointState: names + values (plottable)
+METRICS = f"{NAMESPACE}/metrics"  # sensor_msgs/JointState: names + values (plottable)
+ESTOP = f"{NAMESPACE}/estop"  # std_msgs/Bool, transient-local (latched)
+DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
+CLOCK = "/clock"  # rosgraph_msgs/Clock (sim time)
+EPISODE_DONE = f"{NAMESPACE}/episode/done"  # std_msgs/Bool, transient-local
+
+
+def camera_topic(camera_id: int, leaf: str) -> str:
+    """``/multicam/camera_<id>/<leaf>`` for a camera id in 1..3."""
+    if camera_id not in CAMERA_IDS:
+        raise ValueError(f"camera_id must be one of {CAMERA_IDS}, got {camera_id!r}")
+    return f"{NAMESPACE}/camera_{camera_id}/{leaf}"
+
+
+def camera_cmd(camera_id: int) -> str:
+    """geometry_msgs/Vector3Stamped: the step (dx, dy) in metres for the next frame."""
+    return camera_topic(camera_id, "cmd")
+
+
+def magnet_position(camera_id: int) -> str:
+    """geometry_msgs/PointStamped in frame abdominal_wall: the magnet's wall position."""
+    return camera_topic(camera_id, "magnet/position")
+
+
+def magnet_setpoint(camera_id: int) -> str:
+    """geometry_msgs/PointStamped: bridge backend -> external actuation stack."""
+    return camera_topic(camera_id, "magnet/setpoint")
+
+
+def magnet_feedback(camera_id: int) -> str:
+    """geometry_msgs/PointStamped: external actuation stack -> bridge backend."""
+    return camera_topic(camera_id, "magnet/feedback")
+
+
+# Fields of the tissue cloud, in order (float32 each): SPEC 6.
+TISSUE_FIELDS = ("x", "y", "z", "n_views", "tool_weight", "staleness")
