@@ -1,0 +1,44 @@
+"""The ``multicam`` command: one sub-command per module in :mod:`multicam_bringup.commands`.
+
+Each command module defines ``register(subparsers)`` which adds its parser and sets
+``func`` (a callable taking the parsed arguments and returning an exit code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = ("episode", "run", "evaluate", "train", "compare")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="multicam",
+        description="Curiosity-driven, smoothness-constrained multicamera positioning.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"multicam_bringup.commands.{name}")
+        except ModuleNotFoundError as error:
+            if error.name == f"multicam_bringup.commands.{name}":
+                continue  # not built yet
+            raise
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
