@@ -1,0 +1,180 @@
+"""Quality of service of every graph topic, in one place (docs/ros_graph.md).
+
+Every node (sim, magnet drivers, policy, metrics, recorder) takes its profiles from
+:func:`topic_qos`, so publishers and subscribers always match and the recorder can store
+the offered profile of each topic in the bag's metadata.
+
+=========================  ==================  ================================  ==================
+topic (under /multicam)    class               lockstep                          realtime
+=========================  ==================  ================================  ==================
+tissue/points              observation         reliable, keep-all, volatile      sensor data (*)
+state/image                observation         reliable, keep-all, volatile      sensor data (*)
+cameras/poses              observation         reliable, keep-all, volatile      sensor data (*)
+tool/pose                  observation         reliable, keep-all, volatile      sensor data (*)
+reward                     observation         reliable, keep-all, volatile      sensor data (*)
+/clock                     observation         reliable, keep-all, volatile      sensor data (*)
+camera_i/cmd               control             reliable, keep-all, volatile      reliable, keep-last 1
+camera_i/magnet/position   control             reliable, keep-all, volatile      reliable, keep-last 1
+camera_i/magnet/setpoint   control             reliable, keep-all, volatile      reliable, keep-last 1
+camera_i/magnet/feedback   control             reliable, keep-all, volatile      reliable, keep-last 1
+metrics                    status              reliable, keep-all, volatile      reliable, keep-last 10
+/diagnostics               status              reliable, keep-last 10, volatile  (same)
+estop                      latched             reliable, keep-last 1, transient  (same)
+episode/done               latched             reliable, keep-last 1, transient  (same)
+=========================  ==================  ================================  ==================
+
+(*) sensor data = best effort, keep-last 5, volatile (``qos_profile_sensor_data``).
+
+Why:
+
+- **Lockstep never drops a message.** The sim advances only when every driver has
+  answered, the policy must see every frame, and the metrics node and recorder must see
+  every frame for the run to equal the in-process episode. So every per-frame topic is
+  reliable with keep-all history: a slow reader (the recorder) applies back-pressure
+  instead of losing samples.
+- **Realtime never blocks.** Observations are sensor data (best effort, newest wins): a
+  late frame is worth nothing once the next one exists. Commands and positions stay
+  reliable but keep only the newest sample; the sim counts what is late or missing.
+- **Latched topics** (e-stop, episode/done) are transient-local with depth 1, so a node
+  that starts or restarts after the event still receives it at once.
+- A best-effort subscriber matches a reliable publisher, never the reverse; giving
+  publisher and subscriber the same profile from here keeps every pair compatible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+from multicam_sim import topics
+
+MODES = ("lockstep", "realtime")
+
+OBSERVATION = "observation"
+CONTROL = "control"
+STATUS = "status"
+LATCHED = "latched"
+
+
+class QosError(ValueError):
+    """An unknown topic or mode was asked for."""
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One graph topic: its name, its ROS message type and its QoS class."""
+
+    name: str
+    type_name: str  # e.g. "sensor_msgs/msg/PointCloud2"
+    qos_class: str
+
+
+def _graph_topics() -> tuple[TopicSpec, ...]:
+    specs = [
+        TopicSpec(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", OBSERVATION),
+        TopicSpec(topics.STATE_IMAGE, "sensor_msgs/msg/Image", OBSERVATION),
+        TopicSpec(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", OBSERVATION),
+        TopicSpec(topics.TOOL_POSE, "geometry_msgs/msg/PoseStamped", OBSERVATION),
+        TopicSpec(topics.REWARD, "sensor_msgs/msg/JointState", OBSERVATION),
+        TopicSpec(topics.CLOCK, "rosgraph_msgs/msg/Clock", OBSERVATION),
+        TopicSpec(topics.METRICS, "sensor_msgs/msg/JointState", STATUS),
+        TopicSpec(topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", STATUS),
+        TopicSpec(topics.ESTOP, "std_msgs/msg/Bool", LATCHED),
+        TopicSpec(topics.EPISODE_DONE, "std_msgs/msg/Bool", LATCHED),
+    ]
+    for camera_id in topics.CAMERA_IDS:
+        specs += [
+            TopicSpec(topics.camera_cmd(camera_id), "geometry_msgs/msg/Vector3Stamped", CONTROL),
+            TopicSpec(topics.magnet_position(camera_id), "geometry_msgs/msg/PointStamped", CONTROL),
+        ]
+    return tuple(specs)
+
+
+GRAPH_TOPICS: tuple[TopicSpec, ...] = _graph_topics()
+"""Every topic of the graph that the recorder records (bridge topics excluded)."""
+
+BRIDGE_TOPICS: tuple[TopicSpec, ...] = tuple(
+    TopicSpec(name(camera_id), "geometry_msgs/msg/PointStamped", CONTROL)
+    for camera_id in topics.CAMERA_IDS
+    for name in (topics.magnet_setpoint, topics.magnet_feedback)
+)
+"""The bridge backend's setpoint / feedback topics (only present with --driver-backend bridge)."""
+
+_BY_NAME = {spec.name: spec for spec in GRAPH_TOPICS + BRIDGE_TOPICS}
+
+_RELIABLE_ALL = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    depth=1,  # ignored with KEEP_ALL
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+_RELIABLE_NEWEST = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+_STATUS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+_LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+_PROFILES: dict[tuple[str, str], QoSProfile] = {
+    (OBSERVATION, "lockstep"): _RELIABLE_ALL,
+    (OBSERVATION, "realtime"): qos_profile_sensor_data,
+    (CONTROL, "lockstep"): _RELIABLE_ALL,
+    (CONTROL, "realtime"): _RELIABLE_NEWEST,
+    (STATUS, "lockstep"): _RELIABLE_ALL,
+    (STATUS, "realtime"): _STATUS,
+    (LATCHED, "lockstep"): _LATCHED,
+    (LATCHED, "realtime"): _LATCHED,
+}
+
+
+def check_mode(mode: str) -> str:
+    """Return ``mode`` if it is ``lockstep`` or ``realtime``, else raise :class:`QosError`."""
+    if mode not in MODES:
+        raise QosError(f"mode must be one of {MODES}, got {mode!r}")
+    return mode
+
+
+def topic_spec(topic: str) -> TopicSpec:
+    """The :class:`TopicSpec` of a graph topic (full name, e.g. ``/multicam/estop``).
+
+    Raises:
+        QosError: the topic is not part of the graph.
+    """
+    try:
+        return _BY_NAME[topic]
+    except KeyError:
+        raise QosError(f"{topic!r} is not a multicam graph topic") from None
+
+
+def topic_qos(topic: str, mode: str = "lockstep") -> QoSProfile:
+    """The QoS profile publishers and subscribers of ``topic`` use in ``mode``.
+
+    ``/diagnostics`` keeps its ROS-wide conventional profile (reliable, keep-last 10) in
+    both modes, since other tools publish on it too.
+
+    Raises:
+        QosError: unknown topic or mode.
+    """
+    check_mode(mode)
+    if topic == topics.DIAGNOSTICS:
+        return _STATUS
+    return _PROFILES[(topic_spec(topic).qos_class, mode)]
