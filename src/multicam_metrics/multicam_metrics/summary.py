@@ -1,0 +1,186 @@
+"""A run's per-frame metric series and the summary JSON built from them.
+
+A *record* is any object with the per-frame arrays of a run (an
+``episode.EpisodeRecord``, a ``bagio.RunRecord``, or a test's namespace):
+
+================  ===================  ==========================================
+attribute         shape / dtype        meaning
+================  ===================  ==========================================
+``n_views``       (T, H, W) integer    cameras seeing each tissue point
+``tool_weight``   (T, H, W) uint8      the state's B channel (weight = B / 255)
+``camera_wall_mm``  (T, 3, 2) float    camera wall coordinates in mm
+``dt_s``          float (optional)     frame period; default 1 / 30 s
+================  ===================  ==========================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from multicam_metrics.comfort import comfort
+from multicam_metrics.config import CAMERAS, JERK_WINDOW_SAMPLES, MetricsConfig
+from multicam_metrics.errors import MetricsError
+from multicam_metrics.motion import camera_means, motion_series, sparc_window_samples
+from multicam_metrics.online import METRIC_NAMES
+from multicam_metrics.visual import VISUAL_NAMES, visual_series
+
+MOTION_NAMES = ("M_J", "M_S")
+ComfortThreshold = float | Mapping[str, float] | None
+
+
+@dataclass(frozen=True)
+class RunSeries:
+    """Per-frame metrics of one run.
+
+    Attributes:
+        visual: ``M_V, M_R, M_TR, M_AR`` -> (T,) arrays.
+        jerk: (T, 3) per-camera M_J.
+        arc: (T, 3) per-camera M_S.
+        first_full_frame: ``{"M_J": 3, "M_S": 60}``, the first frame with a full window.
+    """
+
+    visual: dict[str, np.ndarray]
+    jerk: np.ndarray
+    arc: np.ndarray
+    first_full_frame: dict[str, int]
+
+    @property
+    def frames(self) -> int:
+        """Number of frames T."""
+        return int(self.jerk.shape[0])
+
+    def motion(self, name: str) -> np.ndarray:
+        """(T, 3) scores of motion metric ``"M_J"`` or ``"M_S"``."""
+        if name not in MOTION_NAMES:
+            raise MetricsError(f"unknown motion metric {name!r}; expected one of {MOTION_NAMES}")
+        return self.jerk if name == "M_J" else self.arc
+
+    def per_frame(self) -> dict[str, np.ndarray]:
+        """Every metric by its online name (:data:`~multicam_metrics.online.METRIC_NAMES`)."""
+        values = {name: self.visual[name] for name in VISUAL_NAMES}
+        for prefix in MOTION_NAMES:
+            scores = self.motion(prefix)
+            for index in range(scores.shape[1]):
+                values[f"{prefix}_camera{index + 1}"] = scores[:, index]
+            values[f"{prefix}_all"] = scores.mean(axis=1)
+        return {name: values[name] for name in METRIC_NAMES}
+
+
+def _attribute(record: object, name: str) -> np.ndarray:
+    if not hasattr(record, name):
+        raise MetricsError(f"record {type(record).__name__} has no attribute {name!r}")
+    return np.asarray(getattr(record, name))
+
+
+def record_dt_s(record: object, config: MetricsConfig) -> float:
+    """The record's frame period (``dt_s`` attribute), else the config's."""
+    dt_s = getattr(record, "dt_s", None)
+    return config.dt_s if dt_s is None else float(dt_s)
+
+
+def run_series(record: object, config: MetricsConfig | None = None) -> RunSeries:
+    """Compute every per-frame metric of a record (see the module docstring).
+
+    Raises:
+        MetricsError: on a missing attribute, mismatched lengths, a bad shape or dtype.
+    """
+    config = config or MetricsConfig()
+    n_views = _attribute(record, "n_views")
+    tool_weight = _attribute(record, "tool_weight")
+    camera_wall_mm = _attribute(record, "camera_wall_mm").astype(np.float64)
+    frames = camera_wall_mm.shape[0] if camera_wall_mm.ndim == 3 else -1
+    if camera_wall_mm.shape[1:] != (CAMERAS, 2) or frames < 1:
+        raise MetricsError(
+            f"camera_wall_mm must be (T, {CAMERAS}, 2) with T >= 1, got {camera_wall_mm.shape}"
+        )
+    if n_views.shape[:1] != (frames,) or tool_weight.shape[:1] != (frames,):
+        raise MetricsError(
+            f"frame counts differ: n_views {n_views.shape}, tool_weight {tool_weight.shape}, "
+            f"camera_wall_mm {camera_wall_mm.shape}"
+        )
+    dt_s = record_dt_s(record, config)
+    jerk, arc = motion_series(
+        camera_wall_mm / 1000.0,
+        dt_s,
+        config.sparc_window_s,
+        max_cutoff_rad_s=config.sparc_max_cutoff_rad_s,
+        amplitude_threshold=config.sparc_amplitude_threshold,
+        padding_level=config.sparc_padding_level,
+    )
+    return RunSeries(
+        visual=visual_series(
+            n_views, tool_weight, config.accumulation_frames, config.reconstructable_views
+        ),
+        jerk=jerk,
+        arc=arc,
+        first_full_frame={
+            "M_J": min(JERK_WINDOW_SAMPLES - 1, frames - 1),
+            "M_S": min(sparc_window_samples(config.sparc_window_s, dt_s), frames - 1),
+        },
+    )
+
+
+def motion_means(series: RunSeries) -> dict[str, dict[str, float]]:
+    """``{"M_J": {"camera1", "camera2", "camera3", "all"}, "M_S": {...}}`` over all frames."""
+    return {name: camera_means(series.motion(name)) for name in MOTION_NAMES}
+
+
+def resolve_thresholds(
+    threshold: ComfortThreshold, series: RunSeries
+) -> dict[str, tuple[float, str]]:
+    """The comfort threshold of each motion metric and where it came from.
+
+    Args:
+        threshold: ``None`` (use this run's own all-camera mean), one number for both
+            metrics, or a mapping with ``"M_J"`` and/or ``"M_S"`` (the others: own mean).
+
+    Returns:
+        ``{"M_J": (value, source), "M_S": (value, source)}``.
+    """
+    own = motion_means(series)
+    resolved = {}
+    for name in MOTION_NAMES:
+        if isinstance(threshold, Mapping):
+            value = threshold.get(name)
+        else:
+            value = threshold
+        if value is None:
+            resolved[name] = (own[name]["all"], "run mean")
+        else:
+            resolved[name] = (float(value), "given")
+    return resolved
+
+
+def summarise_series(series: RunSeries, comfort_threshold: ComfortThreshold = None) -> dict:
+    """The ``visual`` / ``motion`` / ``comfort`` summary of precomputed series."""
+    comfort_part = {}
+    for name, (value, source) in resolve_thresholds(comfort_threshold, series).items():
+        comfort_part[name] = comfort(series.motion(name), value, series.first_full_frame[name])
+        comfort_part[name]["threshold_source"] = source
+    return {
+        "frames": series.frames,
+        "visual": {name: float(np.mean(series.visual[name])) for name in VISUAL_NAMES},
+        "motion": motion_means(series),
+        "comfort": comfort_part,
+    }
+
+
+def summarise(
+    record: object,
+    comfort_threshold: ComfortThreshold = None,
+    config: MetricsConfig | None = None,
+) -> dict:
+    """Mean metrics and comfort of a run, as written into the run's summary JSON.
+
+    Returns:
+        ``{"frames", "visual": {"M_V", "M_R", "M_TR", "M_AR"},
+        "motion": {"M_J": {"camera1", "camera2", "camera3", "all"}, "M_S": {...}},
+        "comfort": {"M_J": {...}, "M_S": {...}}}`` (see :func:`comfort.comfort`).
+
+    Raises:
+        MetricsError: on a malformed record or threshold.
+    """
+    return summarise_series(run_series(record, config), comfort_threshold)
