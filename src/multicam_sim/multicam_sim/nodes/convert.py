@@ -50,6 +50,7 @@ from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from multicam_sim import topics
+from multicam_sim.cameras import quantise_mm
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 
@@ -328,3 +329,34 @@ def named_values_from_message(message: JointState) -> dict[str, float]:
             f"{len(message.name)} names but {len(message.position)} values in named-values message"
         )
     return dict(zip(message.name, (float(v) for v in message.position), strict=True))
+
+
+# --- the tissue cloud of a simulated frame ------------------------------------------------
+
+
+def tissue_cloud(points_mm: np.ndarray, n_views: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """The tissue cloud of a frame: points in metres, n_views, B / 255 and G / 255.
+
+    :func:`cloud_channels` recovers ``n_views`` and the uint8 B and G channels exactly
+    (a float32 holds k / 255 to far better than half a step of 1 / 255).
+    """
+    state = np.asarray(state)
+    return make_cloud(
+        (np.asarray(points_mm) / 1000.0).astype(np.float32),
+        n_views,
+        state[..., 2].astype(np.float32) / np.float32(255.0),
+        state[..., 1].astype(np.float32) / np.float32(255.0),
+    )
+
+
+def cloud_channels(cloud: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(n_views, tool_weight_u8, staleness_u8)`` uint8 (H, W) arrays of a tissue cloud."""
+    n_views = np.rint(cloud["n_views"]).astype(np.uint8)
+    tool_weight = np.rint(cloud["tool_weight"] * np.float32(255.0)).astype(np.uint8)
+    staleness = np.rint(cloud["staleness"] * np.float32(255.0)).astype(np.uint8)
+    return n_views, tool_weight, staleness
+
+
+def wall_mm_from_poses(positions_m: np.ndarray) -> np.ndarray:
+    """(N, 2) wall coordinates in mm from camera positions (N, 3) in metres (x, y exact)."""
+    return quantise_mm(np.asarray(positions_m, dtype=np.float64)[:, :2] * 1000.0)

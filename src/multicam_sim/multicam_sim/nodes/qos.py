@@ -21,6 +21,7 @@ metrics                    status              reliable, keep-all, volatile     
 /diagnostics               status              reliable, keep-last 10, volatile  (same)
 estop                      latched             reliable, keep-last 1, transient  (same)
 episode/done               latched             reliable, keep-last 1, transient  (same)
+episode/info               latched             reliable, keep-last 1, transient  (same)
 =========================  ==================  ================================  ==================
 
 (*) sensor data = best effort, keep-last 5, volatile (``qos_profile_sensor_data``).
@@ -88,6 +89,7 @@ def _graph_topics() -> tuple[TopicSpec, ...]:
         TopicSpec(topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", STATUS),
         TopicSpec(topics.ESTOP, "std_msgs/msg/Bool", LATCHED),
         TopicSpec(topics.EPISODE_DONE, "std_msgs/msg/Bool", LATCHED),
+        TopicSpec(topics.EPISODE_INFO, "std_msgs/msg/String", LATCHED),
     ]
     for camera_id in topics.CAMERA_IDS:
         specs += [
@@ -109,30 +111,18 @@ BRIDGE_TOPICS: tuple[TopicSpec, ...] = tuple(
 
 _BY_NAME = {spec.name: spec for spec in GRAPH_TOPICS + BRIDGE_TOPICS}
 
-_RELIABLE_ALL = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL,
-    depth=1,  # ignored with KEEP_ALL
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-_RELIABLE_NEWEST = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-_STATUS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-_LATCHED = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+
+
+def _profile(history: HistoryPolicy, depth: int, durability: DurabilityPolicy) -> QoSProfile:
+    return QoSProfile(
+        history=history, depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=durability
+    )
+
+
+_RELIABLE_ALL = _profile(HistoryPolicy.KEEP_ALL, 1, DurabilityPolicy.VOLATILE)  # depth unused
+_RELIABLE_NEWEST = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.VOLATILE)
+_STATUS = _profile(HistoryPolicy.KEEP_LAST, 10, DurabilityPolicy.VOLATILE)
+_LATCHED = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.TRANSIENT_LOCAL)
 
 _PROFILES: dict[tuple[str, str], QoSProfile] = {
     (OBSERVATION, "lockstep"): _RELIABLE_ALL,

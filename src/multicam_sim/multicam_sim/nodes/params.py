@@ -1,0 +1,92 @@
+"""Declared, described, range-checked ROS parameters for the multicam nodes.
+
+Every node parameter goes through :func:`declare`, which attaches a
+``ParameterDescriptor`` (description, integer / floating-point range, read-only flag) so
+``ros2 param describe`` documents it and rclpy itself refuses an out-of-range value with a
+reason. String parameters with a fixed set of values (``mode``, ``algorithm``, ...) are
+checked by :func:`install_choice_check`, which rejects a bad value set at run time with
+a reason naming the allowed values. A bad value given at start-up (``-p frames:=0``)
+raises :class:`ParameterError`, and the node exits with that message.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class ParameterError(ValueError):
+    """A node parameter has a value outside its declared range or choices."""
+
+
+def declare(
+    node: Node,
+    name: str,
+    default: Any,
+    description: str,
+    *,
+    integer_range: tuple[int, int] | None = None,
+    float_range: tuple[float, float] | None = None,
+    choices: Sequence[str] | None = None,
+    read_only: bool = False,
+) -> Any:
+    """Declare ``name`` with a descriptor and return its (start-up) value.
+
+    Args:
+        node: the node that owns the parameter.
+        name: the parameter's name.
+        default: its default value (its type is the parameter's type).
+        description: one line for ``ros2 param describe``.
+        integer_range: inclusive (low, high) for an integer parameter.
+        float_range: inclusive (low, high) for a double parameter.
+        choices: the allowed values of a string parameter.
+        read_only: the value is fixed once the node has started.
+
+    Raises:
+        ParameterError: the start-up value is outside the range or choices.
+    """
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    constraints = []
+    if integer_range is not None:
+        descriptor.integer_range = [IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)]
+        constraints.append(f"integer in [{integer_range[0]}, {integer_range[1]}]")
+    if float_range is not None:
+        low, high = (float(value) for value in float_range)
+        descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+        constraints.append(f"number in [{low}, {high}]")
+    if choices is not None:
+        constraints.append("one of " + ", ".join(choices))
+    descriptor.additional_constraints = "; ".join(constraints)
+    try:
+        value = node.declare_parameter(name, default, descriptor).value
+    except InvalidParameterValueException as error:
+        raise ParameterError(f"parameter {name}: {descriptor.additional_constraints} ({error})") from None
+    if choices is not None and value not in choices:
+        raise ParameterError(f"parameter {name}={value!r} must be one of {', '.join(choices)}")
+    return value
+
+
+def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
+    """Reject, with a reason, a run-time set of a string parameter to a value not in its choices."""
+
+    def check(parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            allowed = choices.get(parameter.name)
+            if allowed is not None and parameter.value not in allowed:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{parameter.name}={parameter.value!r} must be one of {', '.join(allowed)}",
+                )
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(check)
