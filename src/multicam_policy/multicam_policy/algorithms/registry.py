@@ -1,0 +1,38 @@
+"""``make_policy``: one entry point for all seven algorithms.
+
+Algorithm ids: static, random (no learning) and q3d, c1, c2, c3, jerk (A3C + ICM, loaded
+from a checkpoint: the shipped one by default).
+"""
+
+from __future__ import annotations
+
+from multicam_policy.algorithms.baselines import RandomPolicy, StaticPolicy
+from multicam_sim.config import SceneConfig
+
+BASELINES = {"static": StaticPolicy, "random": RandomPolicy}
+LEARNED = ("q3d", "c1", "c2", "c3", "jerk")
+ALGORITHMS = tuple(BASELINES) + LEARNED
+
+
+class UnknownAlgorithmError(ValueError):
+    """The algorithm id is not one of :data:`ALGORITHMS`."""
+
+
+def make_policy(
+    algorithm: str,
+    seed: int,
+    checkpoint: str | None = None,
+    config: SceneConfig | None = None,
+):
+    """A policy for ``algorithm``; evaluation sampling is seeded with ``seed``."""
+    if algorithm in BASELINES:
+        if checkpoint:
+            raise ValueError(f"algorithm {algorithm!r} does not take a checkpoint")
+        return BASELINES[algorithm](seed)
+    if algorithm in LEARNED:
+        from multicam_policy.algorithms.learned import load_policy
+
+        return load_policy(algorithm, seed, checkpoint=checkpoint, config=config)
+    raise UnknownAlgorithmError(
+        f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
+    )

@@ -1,0 +1,99 @@
+"""One in-process episode (no ROS): a policy drives the simulation for a sequence.
+
+The lockstep ROS graph produces the same :class:`EpisodeRecord` from its bag, frame by
+frame, because both drive :class:`multicam_sim.simulation.Simulation`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from multicam_sim.config import SceneConfig
+from multicam_sim.reward import REWARD_TERMS
+from multicam_sim.simulation import Simulation
+
+
+class Policy(Protocol):
+    """What drives the cameras: one action per frame from that frame's observation."""
+
+    algorithm: str
+    observation_kind: str
+
+    def reset(self) -> None:
+        """Start of an episode (re-seeds any sampling)."""
+
+    def act(self, observation: Any) -> np.ndarray:
+        """(6,) integers in {-1, 0, +1}: mm steps (dx1, dy1, dx2, dy2, dx3, dy3)."""
+
+
+@dataclass
+class EpisodeRecord:
+    """Per-frame arrays of one episode (T frames). Units: mm, frames; dt_s in seconds."""
+
+    algorithm: str
+    seed: int
+    dt_s: float
+    camera_wall_mm: np.ndarray  # (T, 3, 2)
+    n_views: np.ndarray  # (T, rows, cols) uint8
+    tool_weight: np.ndarray  # (T, rows, cols) uint8, the B channel (weight = B / 255)
+    actions: np.ndarray  # (T, 6) int8: action taken from frame t (0 on the last frame)
+    reward: np.ndarray  # (T, 5): coverage, staleness, tool, jerk_penalty, total
+    tool_tip_mm: np.ndarray  # (T, 3)
+    clamped: np.ndarray  # (T, 3) bool
+    reward_terms: tuple[str, ...] = REWARD_TERMS
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def frames(self) -> int:
+        return int(self.n_views.shape[0])
+
+
+def run_episode(
+    policy: Policy,
+    seed: int,
+    frames: int | None = None,
+    config: SceneConfig | None = None,
+    progress: bool = False,
+) -> EpisodeRecord:
+    """Run ``policy`` on sequence ``seed`` for ``frames`` frames (default: the sequence)."""
+    config = config or SceneConfig()
+    frames = config.frames if frames is None else int(frames)
+    if not 1 <= frames <= config.frames:
+        raise ValueError(f"frames must be in [1, {config.frames}], got {frames}")
+    simulation = Simulation(config, seed, motion_penalty=policy.algorithm == "jerk")
+    shape = (frames, config.grid_rows, config.grid_cols)
+    record = EpisodeRecord(
+        algorithm=policy.algorithm,
+        seed=int(seed),
+        dt_s=config.dt_s,
+        camera_wall_mm=np.zeros((frames, 3, 2)),
+        n_views=np.zeros(shape, dtype=np.uint8),
+        tool_weight=np.zeros(shape, dtype=np.uint8),
+        actions=np.zeros((frames, 6), dtype=np.int8),
+        reward=np.zeros((frames, len(REWARD_TERMS))),
+        tool_tip_mm=np.zeros((frames, 3)),
+        clamped=np.zeros((frames, 3), dtype=bool),
+    )
+    policy.reset()
+    frame = simulation.reset()
+    steps = range(frames)
+    if progress:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=f"{policy.algorithm} seed {seed}", unit="frame")
+    for t in steps:
+        record.camera_wall_mm[t] = frame.camera_wall_mm
+        record.n_views[t] = frame.n_views
+        record.tool_weight[t] = frame.state[..., 2]
+        record.reward[t] = frame.reward.as_array()
+        record.tool_tip_mm[t] = frame.tool_tip_mm
+        record.clamped[t] = frame.clamped
+        if t == frames - 1:
+            break
+        action = np.asarray(policy.act(simulation.observation(policy.observation_kind, frame)))
+        record.actions[t] = action
+        frame = simulation.step(action)
+    return record

@@ -1,0 +1,182 @@
+"""The simulated surgical scene: breathing tissue, heartbeat, a palpating tool (SPEC 1).
+
+A sequence is fully determined by its integer seed: :class:`Scene` draws every random
+choice (organ bumps, breathing weight, heartbeat region, tool path and palpation times)
+once from ``numpy.random.default_rng(seed)`` and then evaluates frames as pure functions
+of the frame index.
+
+World frame ``abdomen``: x right, y forward, z up, origin at the tissue patch centre.
+Grid cell (r, c) — row along y, column along x — is tissue point and state pixel (r, c).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from multicam_sim.config import SceneConfig
+from multicam_sim.cameras import wall_height_mm
+
+
+@dataclass(frozen=True)
+class TissueFrame:
+    """The scene at one frame (mm)."""
+
+    index: int
+    time_s: float
+    points_mm: np.ndarray  # (rows, cols, 3)
+    normals: np.ndarray  # (rows, cols, 3) unit, upward
+    tool_tip_mm: np.ndarray  # (3,)
+    tool_pivot_mm: np.ndarray  # (3,)
+    indentation_mm: float  # tool penetration into the tissue (0 when hovering)
+
+
+def _gaussian(x: np.ndarray, y: np.ndarray, cx: float, cy: float, sigma: float) -> np.ndarray:
+    return np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2.0 * sigma**2))
+
+
+@njit(cache=True)
+def _surface_kernel(surface, indentation, dimple_x, dimple_y, pitch, points, normals):  # pragma: no cover
+    """Heights (surface minus the tool's Gaussian dimple) into points[..., 2], and unit
+    upward normals from central differences (one-sided at the edges, as numpy.gradient)."""
+    rows, cols = surface.shape
+    for r in range(rows):
+        for c in range(cols):
+            points[r, c, 2] = surface[r, c] - indentation * dimple_y[r] * dimple_x[c]
+    for r in range(rows):
+        r0, r1 = max(r - 1, 0), min(r + 1, rows - 1)
+        for c in range(cols):
+            c0, c1 = max(c - 1, 0), min(c + 1, cols - 1)
+            grad_x = (points[r, c1, 2] - points[r, c0, 2]) / ((c1 - c0) * pitch)
+            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / ((r1 - r0) * pitch)
+            inverse_norm = 1.0 / np.sqrt(grad_x * grad_x + grad_y * grad_y + 1.0)
+            normals[r, c, 0] = -grad_x * inverse_norm
+            normals[r, c, 1] = -grad_y * inverse_norm
+            normals[r, c, 2] = inverse_norm
+
+
+def _gaussian_1d(values: np.ndarray, centre: float, sigma: float) -> np.ndarray:
+    return np.exp(-((values - centre) ** 2) / (2.0 * sigma**2))
+
+
+def _smooth_pulse(phase: np.ndarray) -> np.ndarray:
+    """Raised cosine on phase in [-1, 1] (0 outside): a palpation press profile."""
+    inside = np.abs(phase) < 1.0
+    return np.where(inside, 0.5 * (1.0 + np.cos(np.pi * np.clip(phase, -1.0, 1.0))), 0.0)
+
+
+class Scene:
+    """Seeded scene generator; ``frame(t)`` gives tissue, normals and tool at frame t."""
+
+    def __init__(self, config: SceneConfig, seed: int) -> None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.config = config
+        self.seed = int(seed)
+        rng = np.random.default_rng(self.seed)
+        c = config
+        cols = (np.arange(c.grid_cols) - (c.grid_cols - 1) / 2.0) * c.pitch_mm
+        rows = (np.arange(c.grid_rows) - (c.grid_rows - 1) / 2.0) * c.pitch_mm
+        self.x_mm, self.y_mm = np.meshgrid(cols, rows)  # (rows, cols)
+        self._points_template = np.stack([self.x_mm, self.y_mm, np.zeros_like(self.x_mm)], axis=-1)
+        half_x, half_y = cols[-1], rows[-1]
+
+        # Organ shape: 2-3 smooth bumps.
+        n_bumps = int(rng.integers(c.organ_bumps[0], c.organ_bumps[1] + 1))
+        organ = np.zeros_like(self.x_mm)
+        for _ in range(n_bumps):
+            cx = rng.uniform(-0.7 * half_x, 0.7 * half_x)
+            cy = rng.uniform(-0.7 * half_y, 0.7 * half_y)
+            sigma = rng.uniform(*c.organ_bump_sigma_mm)
+            height = rng.uniform(*c.organ_bump_height_mm)
+            organ += height * _gaussian(self.x_mm, self.y_mm, cx, cy, sigma)
+        self.organ_mm = organ
+        # Breathing weight: a smooth field in [0.5, 1] peaking somewhere on the patch.
+        bx, by = rng.uniform(-half_x, half_x), rng.uniform(-half_y, half_y)
+        self.breathing_weight = 0.5 + 0.5 * _gaussian(self.x_mm, self.y_mm, bx, by, 40.0)
+        # Heartbeat region.
+        hx, hy = rng.uniform(-0.6 * half_x, 0.6 * half_x), rng.uniform(-0.6 * half_y, 0.6 * half_y)
+        self.heartbeat_weight = _gaussian(self.x_mm, self.y_mm, hx, hy, c.heartbeat_sigma_mm)
+        self.heartbeat_phase = rng.uniform(0.0, 2.0 * np.pi)
+
+        # Tool tip path: ascending trend along x, smooth wander in y, hover and palpation.
+        frames = c.frames
+        t = np.arange(frames) / c.fps
+        progress = np.arange(frames) / max(frames - 1, 1)
+        x0, x1 = c.tool_x_travel_mm
+        wander = rng.uniform(0.05, 0.12, size=2), rng.uniform(0, 2 * np.pi, size=2)
+        y_freqs, y_phases = rng.uniform(0.03, 0.09, size=2), rng.uniform(0, 2 * np.pi, size=2)
+        self.tip_x_mm = (
+            x0 + (x1 - x0) * progress + 4.0 * np.sin(2 * np.pi * wander[0][0] * t + wander[1][0])
+        )
+        self.tip_y_mm = c.tool_y_wander_mm * (
+            0.6 * np.sin(2 * np.pi * y_freqs[0] * t + y_phases[0])
+            + 0.4 * np.sin(2 * np.pi * y_freqs[1] * t + y_phases[1])
+        )
+        hover_low, hover_high = c.tool_hover_mm
+        hover_mid, hover_amp = (hover_low + hover_high) / 2, (hover_high - hover_low) / 2
+        self.hover_mm = hover_mid + hover_amp * np.sin(2 * np.pi * wander[0][1] * t + wander[1][1])
+        # Palpations: every few seconds, a smooth press that goes past the surface.
+        press = np.zeros(frames)
+        start = rng.uniform(0.5, c.tool_palpation_period_s[1])
+        centre = start
+        half_width = c.tool_palpation_duration_s / 2
+        while centre < t[-1] + half_width:
+            depth = rng.uniform(*c.tool_indent_depth_mm)
+            centre_frame = min(int(round(centre * c.fps)), frames - 1)
+            press += (self.hover_mm[centre_frame] + depth) * _smooth_pulse((t - centre) / half_width)
+            centre += rng.uniform(*c.tool_palpation_period_s)
+        self.press_mm = press
+        self.tip_x_mm = np.clip(self.tip_x_mm, -half_x, half_x)
+        self.tip_y_mm = np.clip(self.tip_y_mm, -half_y, half_y)
+        px, py = c.tool_pivot_mm
+        self._pivot_xy = (px, py)
+
+    # ------------------------------------------------------------------------------------
+    def _surface_mm(self, time_s: float) -> np.ndarray:
+        """Tissue height without the tool's dimple."""
+        c = self.config
+        breathing = c.breathing_amplitude_mm * np.sin(2 * np.pi * c.breathing_hz * time_s)
+        heartbeat = c.heartbeat_amplitude_mm * np.sin(
+            2 * np.pi * c.heartbeat_hz * time_s + self.heartbeat_phase
+        )
+        return self.organ_mm + breathing * self.breathing_weight + heartbeat * self.heartbeat_weight
+
+    def _frame_index(self, index: int) -> int:
+        if not 0 <= index < self.config.frames:
+            raise IndexError(f"frame {index} outside the sequence of {self.config.frames} frames")
+        return index
+
+    def frame(self, index: int) -> TissueFrame:
+        """The tissue surface, its normals and the tool at frame ``index``."""
+        c = self.config
+        index = self._frame_index(index)
+        time_s = index / c.fps
+        surface = self._surface_mm(time_s)
+        tip_x, tip_y = self.tip_x_mm[index], self.tip_y_mm[index]
+        # Surface height under the tip (bilinear in the grid).
+        under_tip = self._interpolate(surface, tip_x, tip_y)
+        clearance = self.hover_mm[index] - self.press_mm[index]
+        indentation = max(0.0, -clearance)
+        dimple_x = _gaussian_1d(self.x_mm[0], tip_x, c.tool_indent_sigma_mm)
+        dimple_y = _gaussian_1d(self.y_mm[:, 0], tip_y, c.tool_indent_sigma_mm)
+        tip = np.array([tip_x, tip_y, under_tip + clearance])
+        points = self._points_template.copy()
+        normals = np.empty_like(points)
+        _surface_kernel(surface, indentation, dimple_x, dimple_y, c.pitch_mm, points, normals)
+        px, py = self._pivot_xy
+        pivot = np.array([px, py, float(wall_height_mm(np.array(px), np.array(py), time_s, c))])
+        return TissueFrame(index, time_s, points, normals, tip, pivot, indentation)
+
+    def _interpolate(self, field: np.ndarray, x_mm: float, y_mm: float) -> float:
+        c = self.config
+        col = (x_mm - self.x_mm[0, 0]) / c.pitch_mm
+        row = (y_mm - self.y_mm[0, 0]) / c.pitch_mm
+        c0 = int(np.clip(np.floor(col), 0, c.grid_cols - 2))
+        r0 = int(np.clip(np.floor(row), 0, c.grid_rows - 2))
+        fc, fr = col - c0, row - r0
+        top = field[r0, c0] * (1 - fc) + field[r0, c0 + 1] * fc
+        bottom = field[r0 + 1, c0] * (1 - fc) + field[r0 + 1, c0 + 1] * fc
+        return float(top * (1 - fr) + bottom * fr)
