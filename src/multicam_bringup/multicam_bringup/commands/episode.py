@@ -1,0 +1,40 @@
+"""``multicam episode``: one in-process episode, no ROS; prints a table, writes JSON."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from multicam_bringup.commands.common import add_episode_arguments, summary_table, write_json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "episode", help="run one in-process episode (no ROS) and report its metrics",
+        description="Run one algorithm on one surgical sequence in-process and report the "
+        "per-frame means of the visual and motion metrics.",
+    )
+    add_episode_arguments(parser)
+    parser.add_argument("--json", default=None, metavar="FILE", help="write the summary JSON here")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from multicam_metrics.summary import summarise
+    from multicam_policy.algorithms import make_policy
+    from multicam_sim.config import ConfigError
+    from multicam_sim.episode import run_episode
+
+    try:
+        policy = make_policy(args.algorithm, args.seed, checkpoint=args.checkpoint)
+        record = run_episode(policy, args.seed, args.frames, progress=not args.quiet)
+    except (ConfigError, ValueError, OSError) as error:
+        print(f"multicam episode: {error}", file=sys.stderr)
+        return 2
+    summary = {"algorithm": args.algorithm, "seed": args.seed, "frames": record.frames}
+    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
+    print(summary_table(summary))
+    if args.json:
+        print(f"wrote {write_json(args.json, summary)}")
+    return 0
