@@ -1,0 +1,174 @@
+"""Policy checkpoints: save, load and check them against what the caller expects.
+
+A checkpoint is a ``torch.save`` dict (loaded with ``weights_only=True``) holding the
+algorithm, the observation layout, the scene config and training config it was trained
+with, the number of frames trained, the agent's weights (actor-critic and ICM), the shared
+Adam's state (for ``--resume``) and how the run was started. Loading checks the algorithm,
+the layout and the configs and raises :class:`CheckpointError` naming what differs.
+The shipped checkpoints are package data: ``multicam_policy/checkpoints/<algorithm>.pt``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from multicam_policy.config import TrainingConfig, TrainingConfigError, config_from_dict
+from multicam_policy.icm import CuriosityAgent
+from multicam_policy.models import observation_layout
+
+FORMAT = "multicam-policy-checkpoint"
+VERSION = 1
+MAX_BYTES = 20 * 1024 * 1024
+SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
+# Scene parameters that do not change what a policy sees or is rewarded for.
+_SCENE_KEYS_IGNORED = ("frames",)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, unreadable, too large or does not match what was asked for."""
+
+
+@dataclass
+class Checkpoint:
+    """The contents of a checkpoint file."""
+
+    algorithm: str
+    training_config: TrainingConfig
+    scene_config: dict[str, Any] | None
+    frames: int
+    model_state: dict[str, torch.Tensor]
+    optimizer_state: dict[str, Any] | None = None
+    run: dict[str, Any] = field(default_factory=dict)
+    observation_layout: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.observation_layout:
+            self.observation_layout = observation_layout(self.algorithm).to_dict()
+
+
+def shipped_checkpoint_path(algorithm: str) -> Path:
+    """Where the shipped checkpoint of ``algorithm`` lives (it may not exist)."""
+    return SHIPPED_DIR / f"{algorithm}.pt"
+
+
+def save_checkpoint(path: str | os.PathLike, checkpoint: Checkpoint) -> Path:
+    """Write ``checkpoint`` atomically (temporary file + rename) and return its path.
+
+    Raises:
+        CheckpointError: the file would exceed 20 MB.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": FORMAT,
+        "version": VERSION,
+        "algorithm": checkpoint.algorithm,
+        "observation_layout": checkpoint.observation_layout,
+        "scene_config": checkpoint.scene_config,
+        "training_config": checkpoint.training_config.to_dict(),
+        "frames": int(checkpoint.frames),
+        "model": checkpoint.model_state,
+        "optimizer": checkpoint.optimizer_state,
+        "run": checkpoint.run,
+        "torch_version": str(torch.__version__),
+    }
+    temporary = path.with_name(path.name + ".tmp")
+    torch.save(payload, temporary)
+    size = temporary.stat().st_size
+    if size > MAX_BYTES:
+        temporary.unlink()
+        raise CheckpointError(f"checkpoint {path} would be {size / 2**20:.1f} MB (> 20 MB)")
+    os.replace(temporary, path)
+    return path
+
+
+def _differences(expected: dict[str, Any], found: dict[str, Any], ignored: tuple[str, ...] = ()) -> list[str]:
+    keys = sorted((set(expected) | set(found)) - set(ignored))
+    return [f"{key}: expected {expected.get(key)!r}, checkpoint has {found.get(key)!r}"
+            for key in keys if expected.get(key) != found.get(key)]
+
+
+def load_checkpoint(
+    path: str | os.PathLike,
+    algorithm: str | None = None,
+    scene_config: Any = None,
+    training_config: TrainingConfig | None = None,
+) -> Checkpoint:
+    """Read a checkpoint and check it against what the caller expects.
+
+    Args:
+        path: the ``.pt`` file.
+        algorithm: if given, the checkpoint must be of this algorithm (and its layout).
+        scene_config: if given (a ``SceneConfig`` or dict), the checkpoint's scene config
+            must equal it (the episode length ``frames`` excepted).
+        training_config: if given, the checkpoint's training config must equal it.
+
+    Raises:
+        CheckpointError: the file is missing or not a multicam checkpoint, or it differs
+            from what was asked for (the message names every difference).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:
+        raise CheckpointError(f"{path} is not a readable checkpoint: {error}") from error
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a multicam policy checkpoint")
+    if payload.get("version") != VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {payload.get('version')}, expected {VERSION}")
+    found = payload["algorithm"]
+    if algorithm is not None and found != algorithm:
+        raise CheckpointError(
+            f"{path} is a checkpoint of algorithm {found!r}, not {algorithm!r}; "
+            f"pass the {algorithm} checkpoint or --algorithm {found}"
+        )
+    try:
+        config = config_from_dict(found, payload["training_config"])
+    except TrainingConfigError as error:
+        raise CheckpointError(f"{path} has an invalid training config: {error}") from error
+    layout = observation_layout(found).to_dict()
+    problems = _differences(layout, payload["observation_layout"])
+    if problems:
+        raise CheckpointError(f"{path} observation layout differs: " + "; ".join(problems))
+    if training_config is not None:
+        problems = _differences(training_config.to_dict(), config.to_dict())
+        if problems:
+            raise CheckpointError(f"{path} training config differs: " + "; ".join(problems))
+    if scene_config is not None and payload["scene_config"] is not None:
+        expected = scene_config if isinstance(scene_config, dict) else scene_config.to_dict()
+        problems = _differences(expected, payload["scene_config"], _SCENE_KEYS_IGNORED)
+        if problems:
+            raise CheckpointError(f"{path} was trained on another scene config: " + "; ".join(problems))
+    return Checkpoint(
+        algorithm=found,
+        training_config=config,
+        scene_config=payload["scene_config"],
+        frames=int(payload["frames"]),
+        model_state=payload["model"],
+        optimizer_state=payload.get("optimizer"),
+        run=payload.get("run") or {},
+        observation_layout=payload["observation_layout"],
+    )
+
+
+def agent_from_checkpoint(checkpoint: Checkpoint) -> CuriosityAgent:
+    """Build the agent a checkpoint describes and load its weights.
+
+    Raises:
+        CheckpointError: the weights do not fit the network the config describes.
+    """
+    agent = CuriosityAgent(observation_layout(checkpoint.algorithm), checkpoint.training_config)
+    try:
+        agent.load_state_dict(checkpoint.model_state)
+    except RuntimeError as error:
+        raise CheckpointError(
+            f"weights of the {checkpoint.algorithm} checkpoint do not fit its network: {error}"
+        ) from error
+    return agent

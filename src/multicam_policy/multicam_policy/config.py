@@ -1,0 +1,197 @@
+"""Hyperparameters of the learned algorithms: one dataclass per algorithm (SPEC 4).
+
+Every number that shapes training or the network lives here, with a help string, and the
+whole config is written into every checkpoint (see :mod:`multicam_policy.checkpoint`).
+Paper / SPEC symbols map to names once, here:
+
+====================  =======================  ==========================================
+symbol                field                    meaning
+====================  =======================  ==========================================
+alpha (lr)            ``learning_rate``        shared Adam step size
+gamma                 ``discount``             return discount (not the motion penalty!)
+lambda (GAE)          ``gae_lambda``           generalised advantage estimation lambda
+beta (entropy)        ``entropy_coef``         entropy bonus weight
+value coef            ``value_coef``           critic loss weight
+n                     ``n_steps``              rollout length per update
+clip                  ``grad_clip``            global gradient-norm clip
+beta (ICM)            ``icm_forward_weight``   forward vs inverse loss, (1-b) L_I + b L_F
+lambda (ICM)          ``icm_policy_weight``    policy vs ICM loss, lambda L_policy + L_ICM
+eta                   ``icm_eta``              r_i = eta / 2 ||phi_hat - phi||^2
+====================  =======================  ==========================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+LEARNED_ALGORITHMS = ("q3d", "c1", "c2", "c3", "jerk")
+
+# The test sequence (SPEC preamble): training must never see it.
+TEST_SEED = 1000
+
+
+class TrainingConfigError(ValueError):
+    """A training hyperparameter is unknown, of the wrong type or out of range."""
+
+    def __init__(self, name: str, value: Any, reason: str) -> None:
+        super().__init__(f"invalid training parameter {name}={value!r}: {reason}")
+        self.name = name
+        self.value = value
+        self.reason = reason
+
+
+def _help(text: str, default: Any) -> Any:
+    """A dataclass field whose help string is kept in its metadata."""
+    return field(default=default, metadata={"help": text})
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """A3C + ICM hyperparameters shared by all learned algorithms (SPEC 4 defaults)."""
+
+    # --- A3C --------------------------------------------------------------------------------
+    learning_rate: float = _help("shared Adam learning rate", 1e-4)
+    discount: float = _help("return discount gamma", 0.99)
+    gae_lambda: float = _help("GAE lambda (1.0 = plain n-step returns)", 1.0)
+    entropy_coef: float = _help("entropy bonus weight", 0.01)
+    value_coef: float = _help("critic (value) loss weight", 0.5)
+    n_steps: int = _help("frames per rollout before each update", 20)
+    grad_clip: float = _help("global gradient-norm clip", 40.0)
+    # --- ICM (Pathak et al. 2017) -------------------------------------------------------------
+    icm_forward_weight: float = _help("ICM beta: (1-beta) inverse + beta forward loss", 0.2)
+    icm_policy_weight: float = _help("ICM lambda: lambda * policy loss + ICM loss", 0.1)
+    icm_eta: float = _help("ICM eta: r_i = eta/2 * ||phi_hat - phi||^2", 0.01)
+    intrinsic_reward_clip: float = _help("upper bound on r_i per frame (0 = no bound)", 1.0)
+    extrinsic_reward_scale: float = _help("factor on r_e before it enters the return", 1.0)
+    # --- network ------------------------------------------------------------------------------
+    hidden_units: int = _help("width of the policy's feature layer", 256)
+    conv_channels: int = _help("filters in each of the 4 conv layers (images)", 32)
+    image_downsample: int = _help("average-pool factor applied to the 120x160 input", 2)
+    icm_feature_units: int = _help("ICM feature size phi(s) (keypoint MLP only)", 128)
+    use_lstm: bool = _help("LSTM(hidden_units) after the encoder", False)
+    keypoint_scale_per_m: float = _help("keypoint metres are multiplied by this", 20.0)
+    # --- episodes -----------------------------------------------------------------------------
+    episode_frames: int = _help("frames per training episode (a sequence is 1000)", 1000)
+    # --- bookkeeping --------------------------------------------------------------------------
+    default_frames: int = _help("training frames when --frames is not given", 600_000)
+    log_every_frames: int = _help("frames between CSV rows / progress updates", 5_000)
+    checkpoint_every_frames: int = _help("frames between periodic checkpoints", 50_000)
+
+    def __post_init__(self) -> None:
+        self._coerce_and_validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of every hyperparameter (for checkpoints and CSV headers)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TrainingConfig:
+        """Build from a dict; an unknown key is an error (a typo must not pass silently)."""
+        known = {f.name for f in fields(cls)}
+        for key, value in values.items():
+            if key not in known:
+                raise TrainingConfigError(key, value, f"unknown for {cls.__name__}")
+        return cls(**values)
+
+    def replace(self, **changes: Any) -> TrainingConfig:
+        """A validated copy with some hyperparameters changed."""
+        return type(self).from_dict({**self.to_dict(), **changes})
+
+    @classmethod
+    def help_strings(cls) -> dict[str, str]:
+        """Field name -> help string."""
+        return {f.name: f.metadata.get("help", "") for f in fields(cls)}
+
+    def _coerce_and_validate(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(f.default, bool):
+                if not isinstance(value, bool):
+                    raise TrainingConfigError(f.name, value, "must be true or false")
+            elif isinstance(f.default, int):
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                    isinstance(value, float) and not value.is_integer()
+                ):
+                    raise TrainingConfigError(f.name, value, "must be a whole number")
+                object.__setattr__(self, f.name, int(value))
+            elif isinstance(f.default, float):
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise TrainingConfigError(f.name, value, "must be a number")
+                if not math.isfinite(value):
+                    raise TrainingConfigError(f.name, value, "must be finite")
+                object.__setattr__(self, f.name, float(value))
+        for name in ("learning_rate", "grad_clip", "keypoint_scale_per_m",
+                     "extrinsic_reward_scale"):
+            if getattr(self, name) <= 0:
+                raise TrainingConfigError(name, getattr(self, name), "must be > 0")
+        for name in ("discount", "gae_lambda", "icm_forward_weight"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise TrainingConfigError(name, getattr(self, name), "must be in [0, 1]")
+        for name in ("entropy_coef", "value_coef", "icm_policy_weight", "icm_eta",
+                     "intrinsic_reward_clip"):
+            if getattr(self, name) < 0:
+                raise TrainingConfigError(name, getattr(self, name), "must be >= 0")
+        for name in ("n_steps", "hidden_units", "conv_channels", "image_downsample",
+                     "icm_feature_units", "episode_frames", "default_frames",
+                     "log_every_frames", "checkpoint_every_frames"):
+            if getattr(self, name) < 1:
+                raise TrainingConfigError(name, getattr(self, name), "must be >= 1")
+        if 120 % self.image_downsample or 160 % self.image_downsample:
+            raise TrainingConfigError(
+                "image_downsample", self.image_downsample, "must divide 120 and 160"
+            )
+
+
+@dataclass(frozen=True)
+class Q3DConfig(TrainingConfig):
+    """A_Q: A3C + ICM on 90 keypoint coordinates, MLP encoder."""
+
+
+@dataclass(frozen=True)
+class C1Config(TrainingConfig):
+    """A_C1: A3C + ICM on the R channel (views per point), conv encoder."""
+
+
+@dataclass(frozen=True)
+class C2Config(TrainingConfig):
+    """A_C2: A3C + ICM on R + G (views, staleness), conv encoder."""
+
+
+@dataclass(frozen=True)
+class C3Config(TrainingConfig):
+    """A_C3: A3C + ICM on R + G + B (views, staleness, tool weight), conv encoder."""
+
+
+@dataclass(frozen=True)
+class JerkConfig(TrainingConfig):
+    """A_J: A_C3 plus the motion penalty in r_e; the last 6 applied moves are an input."""
+
+
+CONFIG_CLASSES: dict[str, type[TrainingConfig]] = {
+    "q3d": Q3DConfig,
+    "c1": C1Config,
+    "c2": C2Config,
+    "c3": C3Config,
+    "jerk": JerkConfig,
+}
+
+
+def check_algorithm(algorithm: str) -> str:
+    """Return ``algorithm`` if it is a learned one, else raise :class:`TrainingConfigError`."""
+    if algorithm not in CONFIG_CLASSES:
+        raise TrainingConfigError(
+            "algorithm", algorithm, f"learned algorithms are {', '.join(LEARNED_ALGORITHMS)}"
+        )
+    return algorithm
+
+
+def default_config(algorithm: str) -> TrainingConfig:
+    """The default hyperparameters of a learned algorithm."""
+    return CONFIG_CLASSES[check_algorithm(algorithm)]()
+
+
+def config_from_dict(algorithm: str, values: dict[str, Any]) -> TrainingConfig:
+    """The config class of ``algorithm`` built from a (checkpoint) dict."""
+    return CONFIG_CLASSES[check_algorithm(algorithm)].from_dict(values)

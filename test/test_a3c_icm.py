@@ -1,0 +1,187 @@
+"""A3C + ICM learning machinery on tiny problems (real torch training, real worker processes)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import torch
+from multicam_policy.a3c import (
+    SharedAdam,
+    advantages_and_returns,
+    push_gradients,
+    training_seed,
+)
+from multicam_policy.algorithms.learned import LearnedPolicy
+from multicam_policy.checkpoint import load_checkpoint
+from multicam_policy.config import TEST_SEED, TrainingConfigError, default_config
+from multicam_policy.icm import CuriosityAgent, CuriosityModule
+from multicam_policy.models import (
+    AXES,
+    CHOICES,
+    ObservationError,
+    observation_layout,
+    observation_to_tensors,
+)
+from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
+from multicam_policy.train import train
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+# Small, fast networks; the toy task is a per-frame bandit, so no discounting is needed.
+TINY = {"hidden_units": 64, "icm_feature_units": 64, "learning_rate": 3e-3, "discount": 0.0,
+            "log_every_frames": 1000, "checkpoint_every_frames": 100_000, "episode_frames": 200}
+
+
+def _evaluate(policy: LearnedPolicy, frames: int = 300) -> float:
+    env = MatchTargetEnv(policy.algorithm, seed=5, frames=frames)
+    observation, _ = env.reset(seed=5)
+    policy.reset()
+    rewards = []
+    for _ in range(frames):
+        observation, reward, _, _, _ = env.step(policy.act(observation).astype(np.int64) + 1)
+        rewards.append(reward)
+    return float(np.mean(rewards))
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    """Two workers train q3d's MLP on the match-the-target task for 14k frames."""
+    config = default_config("q3d").replace(**TINY)
+    out = tmp_path_factory.mktemp("toy")
+    return train("q3d", workers=2, frames=14_000, seed=3, out_dir=out, config=config,
+                 env_factory=make_match_target_env, progress=False)
+
+
+def test_a3c_finds_the_trivial_policy_on_a_tiny_problem(toy_run):
+    # A random policy matches 1/3 of the axes; copying the displayed target matches all.
+    policy = LearnedPolicy("q3d", seed=0, checkpoint=toy_run.checkpoint)
+    assert _evaluate(policy) > 0.7
+    assert toy_run.rows[-1]["r_e"] > toy_run.rows[0]["r_e"] + 0.25
+
+
+def test_icm_inverse_loss_falls_while_training(toy_run):
+    first, last = toy_run.rows[0]["inverse_loss"], toy_run.rows[-1]["inverse_loss"]
+    assert last < 0.3 * first
+
+
+def test_every_worker_pushes_gradients_to_the_shared_model(toy_run):
+    assert len(toy_run.updates_per_worker) == 2
+    assert all(count > 10 for count in toy_run.updates_per_worker)
+    assert all(norm > 0 for norm in toy_run.gradient_norm_per_worker)
+    # The shared Adam's step counter lives in shared memory: it counts every worker's update.
+    optimizer_state = load_checkpoint(toy_run.checkpoint).optimizer_state
+    assert int(optimizer_state["state"][0]["step"]) == sum(toy_run.updates_per_worker)
+
+
+def test_push_gradients_moves_the_shared_parameters_against_the_local_gradient():
+    config = default_config("q3d").replace(hidden_units=16, icm_feature_units=16, learning_rate=0.01)
+    layout = observation_layout("q3d")
+    shared = CuriosityAgent(layout, config)
+    shared.share_memory()
+    optimizer = SharedAdam(shared.parameters(), lr=config.learning_rate)
+    local = CuriosityAgent(layout, config)
+    local.load_state_dict(shared.state_dict())
+    before = shared.policy.value_head.bias.detach().clone()
+    local.policy.value_head.bias.sum().backward()  # gradient +1 on the value bias
+    push_gradients(local, shared, optimizer, grad_clip=40.0)
+    after = shared.policy.value_head.bias.detach()
+    assert torch.allclose(after, before - 0.01, atol=1e-6)  # Adam's first step is lr * sign
+    assert local.policy.value_head.bias.detach().equal(before)  # the local copy is untouched
+
+
+def _transition(generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    state = torch.rand(1, 90, generator=generator) * 0.1
+    next_state = torch.rand(1, 90, generator=generator) * 0.1
+    action = torch.randint(0, CHOICES, (1, AXES), generator=generator)
+    return state, next_state, action
+
+
+def test_intrinsic_reward_is_larger_for_surprising_transitions():
+    torch.manual_seed(0)
+    config = default_config("q3d").replace(icm_feature_units=32)
+    icm = CuriosityModule(observation_layout("q3d"), config)
+    optimizer = torch.optim.Adam(icm.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(1)
+    state, next_state, action = _transition(generator)
+    for _ in range(200):  # the same transition, over and over: it stops being surprising
+        terms = icm(state, next_state, action)
+        optimizer.zero_grad()
+        ((1 - config.icm_forward_weight) * terms.inverse_loss
+         + config.icm_forward_weight * terms.forward_loss).backward()
+        optimizer.step()
+    with torch.no_grad():
+        repeated = float(icm(state, next_state, action).intrinsic_reward)
+        surprising = [float(icm(*_transition(generator)).intrinsic_reward) for _ in range(20)]
+    assert repeated < 0.2 * np.median(surprising)
+
+
+def test_intrinsic_reward_is_eta_half_the_squared_feature_error():
+    config = default_config("c3").replace(icm_eta=0.5)
+    icm = CuriosityModule(observation_layout("c3"), config)
+    images = torch.randint(0, 256, (2, 3, 120, 160), dtype=torch.uint8)
+    action = torch.zeros(1, AXES, dtype=torch.long)
+    terms = icm(images[:1], images[1:], action)
+    with torch.no_grad():
+        phi = icm.encoder(images[:1])
+        one_hot = torch.nn.functional.one_hot(action, CHOICES).float().view(1, -1)
+        predicted = icm.forward_model(torch.cat([phi, one_hot], dim=1))
+        expected = 0.5 / 2 * (predicted - icm.encoder(images[1:])).pow(2).sum()
+    assert float(terms.intrinsic_reward) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_gae_with_lambda_one_is_the_bootstrapped_discounted_return():
+    rewards = torch.tensor([1.0, 0.0, 2.0, 1.0])
+    values = torch.tensor([0.5, 0.2, 0.1, 0.3])
+    ended = torch.tensor([False, True, False, False])
+    next_values = torch.tensor([0.0, 0.0, 0.0, 4.0])  # episode ended at 1 (terminal), bootstrap 4
+    advantages, returns = advantages_and_returns(rewards, values, next_values, ended, 0.9, 1.0)
+    expected = torch.tensor([1.0 + 0.9 * 0.0, 0.0, 2.0 + 0.9 * (1.0 + 0.9 * 4.0), 1.0 + 0.9 * 4.0])
+    assert torch.allclose(returns, expected)
+    assert torch.allclose(advantages, expected - values)
+
+
+def test_training_seeds_are_distinct_and_never_the_test_sequence():
+    seeds = {training_seed(run, worker, episode)
+             for run in range(3) for worker in range(4) for episode in range(500)}
+    assert len(seeds) == 3 * 4 * 500
+    assert TEST_SEED not in seeds
+
+
+@pytest.mark.parametrize("algorithm", ["q3d", "c1", "c2", "c3", "jerk"])
+def test_every_learned_algorithm_gets_6_by_3_logits_from_its_observation(algorithm):
+    env = MatchTargetEnv(algorithm, seed=0)
+    observation, _ = env.reset(seed=0)
+    layout = observation_layout(algorithm)
+    agent = CuriosityAgent(layout, default_config(algorithm))
+    main, motion = observation_to_tensors(observation, layout)
+    logits, value, _ = agent.policy(main, motion)
+    assert logits.shape == (1, AXES, CHOICES) and value.shape == (1,)
+    assert main.shape[1] == {"q3d": 90, "c1": 1, "c2": 2, "c3": 3, "jerk": 3}[algorithm]
+    assert (motion is not None) == (algorithm == "jerk")
+
+
+def test_a_wrong_observation_is_a_named_error():
+    with pytest.raises(ObservationError, match="c3 expects an image of shape"):
+        observation_to_tensors(np.zeros((60, 80, 3), np.uint8), observation_layout("c3"))
+    with pytest.raises(ObservationError, match="dict with image and motion"):
+        observation_to_tensors(np.zeros((120, 160, 3), np.uint8), observation_layout("jerk"))
+
+
+def test_a_bad_hyperparameter_is_a_named_error():
+    with pytest.raises(TrainingConfigError, match="discount"):
+        default_config("c3").replace(discount=1.5)
+    with pytest.raises(TrainingConfigError, match="unknown"):
+        default_config("c3").replace(learnig_rate=1e-3)
+    with pytest.raises(TrainingConfigError, match="algorithm"):
+        default_config("static")
+
+
+def test_lstm_variant_trains_on_the_tiny_problem(tmp_path):
+    config = default_config("q3d").replace(**TINY, use_lstm=True)
+    result = train("q3d", workers=1, frames=2000, out_dir=tmp_path, config=config,
+                   env_factory=make_match_target_env, progress=False)
+    policy = LearnedPolicy("q3d", seed=0, checkpoint=result.checkpoint)
+    assert policy.model.lstm is not None
+    assert result.frames >= 2000 and np.isfinite(result.rows[-1]["value_loss"])

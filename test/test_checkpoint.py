@@ -1,0 +1,203 @@
+"""Checkpoints: round trip, mismatch errors, resume, Ctrl-C, reproducible evaluation."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+from multicam_policy.algorithms.learned import LearnedPolicy
+from multicam_policy.checkpoint import (
+    MAX_BYTES,
+    Checkpoint,
+    CheckpointError,
+    agent_from_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from multicam_policy.config import default_config
+from multicam_policy.icm import CuriosityAgent
+from multicam_policy.models import observation_layout
+from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
+from multicam_policy.train import TrainingError, read_log, train
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+SMALL = {"hidden_units": 32, "icm_feature_units": 32, "conv_channels": 8, "log_every_frames": 200,
+             "checkpoint_every_frames": 400, "episode_frames": 100}
+SCENE = {"view_intensity": 50, "staleness_tau_frames": 30.0, "frames": 1000}
+
+
+def _checkpoint(algorithm: str, config=None, scene=SCENE, frames: int = 123) -> Checkpoint:
+    config = config or default_config(algorithm).replace(**SMALL)
+    agent = CuriosityAgent(observation_layout(algorithm), config)
+    return Checkpoint(algorithm=algorithm, training_config=config, scene_config=dict(scene),
+                      frames=frames, model_state=agent.state_dict())
+
+
+def test_checkpoint_round_trips(tmp_path):
+    original = _checkpoint("jerk")
+    path = save_checkpoint(tmp_path / "jerk.pt", original)
+    loaded = load_checkpoint(path, algorithm="jerk", scene_config=SCENE,
+                             training_config=original.training_config)
+    assert loaded.frames == 123
+    assert loaded.training_config == original.training_config
+    assert loaded.scene_config == SCENE
+    assert loaded.observation_layout == observation_layout("jerk").to_dict()
+    agent = agent_from_checkpoint(loaded)
+    for name, tensor in agent.state_dict().items():
+        assert torch.equal(tensor, original.model_state[name]), name
+
+
+def test_a_full_size_checkpoint_fits_in_20_mb(tmp_path):
+    config = default_config("jerk")
+    agent = CuriosityAgent(observation_layout("jerk"), config)
+    from multicam_policy.a3c import SharedAdam
+
+    optimizer = SharedAdam(agent.parameters(), lr=config.learning_rate)
+    checkpoint = Checkpoint("jerk", config, dict(SCENE), 0, agent.state_dict(), optimizer.state_dict())
+    path = save_checkpoint(tmp_path / "jerk.pt", checkpoint)
+    assert path.stat().st_size <= MAX_BYTES
+
+
+def test_a_checkpoint_of_one_algorithm_loaded_as_another_fails_clearly(tmp_path):
+    path = save_checkpoint(tmp_path / "c2.pt", _checkpoint("c2"))
+    with pytest.raises(CheckpointError, match="algorithm 'c2', not 'c3'"):
+        load_checkpoint(path, algorithm="c3")
+    with pytest.raises(CheckpointError, match="algorithm 'c2', not 'jerk'"):
+        LearnedPolicy("jerk", seed=0, checkpoint=path)
+
+
+def test_a_checkpoint_with_another_training_config_fails_naming_the_parameter(tmp_path):
+    path = save_checkpoint(tmp_path / "c1.pt", _checkpoint("c1"))
+    other = default_config("c1").replace(**SMALL, entropy_coef=0.05)
+    with pytest.raises(CheckpointError, match="entropy_coef"):
+        load_checkpoint(path, algorithm="c1", training_config=other)
+
+
+def test_a_checkpoint_from_another_scene_config_fails_naming_the_parameter(tmp_path):
+    path = save_checkpoint(tmp_path / "c3.pt", _checkpoint("c3"))
+    with pytest.raises(CheckpointError, match="staleness_tau_frames"):
+        LearnedPolicy("c3", seed=0, checkpoint=path, config={**SCENE, "staleness_tau_frames": 10.0})
+    # The episode length does not change what the policy sees: it is not checked.
+    LearnedPolicy("c3", seed=0, checkpoint=path, config={**SCENE, "frames": 300})
+
+
+def test_a_tampered_layout_or_foreign_file_is_a_checkpoint_error(tmp_path):
+    checkpoint = _checkpoint("c3")
+    checkpoint.observation_layout = {**checkpoint.observation_layout, "image_channels": [0]}
+    path = save_checkpoint(tmp_path / "c3.pt", checkpoint)
+    with pytest.raises(CheckpointError, match="observation layout differs: image_channels"):
+        load_checkpoint(path, algorithm="c3")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(junk)
+    torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not a multicam policy checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="no checkpoint at"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_weights_that_do_not_fit_the_config_are_a_checkpoint_error(tmp_path):
+    checkpoint = _checkpoint("q3d")
+    checkpoint.training_config = checkpoint.training_config.replace(hidden_units=48)
+    path = save_checkpoint(tmp_path / "q3d.pt", checkpoint)
+    with pytest.raises(CheckpointError, match="do not fit its network"):
+        LearnedPolicy("q3d", seed=0, checkpoint=path)
+
+
+def test_resume_continues_the_frame_count(tmp_path):
+    config = default_config("c1").replace(**SMALL)
+    first = train("c1", workers=1, frames=600, out_dir=tmp_path, config=config,
+                  env_factory=make_match_target_env, progress=False)
+    assert 600 <= first.frames < 700
+    with pytest.raises(TrainingError, match="--resume"):
+        train("c1", workers=1, frames=1200, out_dir=tmp_path, config=config,
+              env_factory=make_match_target_env, progress=False)
+    second = train("c1", workers=1, frames=1200, out_dir=tmp_path, resume=True,
+                   env_factory=make_match_target_env, progress=False)
+    assert 1200 <= second.frames < 1300
+    assert load_checkpoint(second.checkpoint).frames == second.frames
+    frames_logged = [row["frames"] for row in read_log(second.log)]
+    assert frames_logged == sorted(frames_logged) and frames_logged[-1] >= 1200
+    assert any(600 <= f < 700 for f in frames_logged)  # the first run's rows are kept
+    assert second.curve.exists()
+
+
+def test_resume_of_another_algorithm_fails_clearly(tmp_path):
+    config = default_config("c2").replace(**SMALL)
+    train("c2", workers=1, frames=200, out_dir=tmp_path, config=config,
+          env_factory=make_match_target_env, progress=False)
+    (tmp_path / "c2.pt").rename(tmp_path / "c3.pt")
+    with pytest.raises(CheckpointError, match="algorithm 'c2', not 'c3'"):
+        train("c3", workers=1, frames=400, out_dir=tmp_path, resume=True,
+              env_factory=make_match_target_env, progress=False)
+
+
+_INTERRUPTIBLE = """
+import sys
+from multicam_policy.config import default_config
+from multicam_policy.toy_env import make_match_target_env
+from multicam_policy.train import train
+config = default_config("c3").replace(hidden_units=32, conv_channels=8, log_every_frames=100,
+                                      checkpoint_every_frames=10_000_000)
+result = train("c3", workers=2, frames=10_000_000, out_dir=sys.argv[1], config=config,
+               env_factory=make_match_target_env, progress=False)
+print("interrupted" if result.interrupted else "finished", result.frames)
+"""
+
+
+def test_ctrl_c_stops_training_and_leaves_a_usable_checkpoint(tmp_path):
+    environment = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    process = subprocess.Popen([sys.executable, "-c", _INTERRUPTIBLE, str(tmp_path)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env=environment)
+    log = tmp_path / "c3_log.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not log.exists() or len(log.read_text().splitlines()) < 3):
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 0, stderr
+    assert stdout.startswith("interrupted")
+    frames = int(stdout.split()[1])
+    policy = LearnedPolicy("c3", seed=0, checkpoint=tmp_path / "c3.pt")
+    assert policy.checkpoint.frames == frames > 0
+    observation, _ = MatchTargetEnv("c3", seed=0).reset(seed=0)
+    assert policy.act(observation).shape == (6,)
+
+
+def test_evaluation_with_the_same_seed_reproduces_the_same_actions(tmp_path):
+    path = save_checkpoint(tmp_path / "jerk.pt", _checkpoint("jerk"))
+    env = MatchTargetEnv("jerk", seed=11, frames=50)
+
+    def run(seed: int) -> np.ndarray:
+        policy = LearnedPolicy("jerk", seed=seed, checkpoint=path)
+        observation, _ = env.reset(seed=11)
+        actions = []
+        for _ in range(50):
+            action = policy.act(observation)
+            actions.append(action)
+            observation, *_ = env.step(action.astype(np.int64) + 1)
+        return np.array(actions)
+
+    first, again, other = run(7), run(7), run(8)
+    assert first.dtype == np.int8 and set(np.unique(first)) <= {-1, 0, 1}
+    assert np.array_equal(first, again)
+    assert not np.array_equal(first, other)
+
+
+def test_reset_restarts_the_seeded_sampler(tmp_path):
+    path = save_checkpoint(tmp_path / "q3d.pt", _checkpoint("q3d"))
+    policy = LearnedPolicy("q3d", seed=3, checkpoint=path)
+    observation, _ = MatchTargetEnv("q3d", seed=0).reset(seed=0)
+    first = [policy.act(observation) for _ in range(20)]
+    policy.reset()
+    assert np.array_equal(first, [policy.act(observation) for _ in range(20)])
