@@ -1,0 +1,84 @@
+"""``multicam evaluate BAG [BAG ...] --out DIR``: Table I and the paper's figures from bags.
+
+Reads each bag with :func:`multicam_metrics.bagio.read_run`, recomputes every metric from
+the recorded clouds and positions, and writes ``DIR/table.md``, ``table.csv``,
+``table.json`` and ``DIR/figures/*.png``. A bad bag, threshold or output directory is
+reported in one line on stderr with exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+EXIT_ERROR = 2
+
+
+def parse_threshold(text: str) -> float | dict[str, float]:
+    """``"X"`` (both metrics) or ``"M_J=X,M_S=Y"`` (either or both) -> a comfort threshold."""
+    try:
+        if "=" not in text:
+            return float(text)
+        thresholds = {}
+        for part in text.split(","):
+            name, value = part.split("=", 1)
+            name = name.strip()
+            if name not in ("M_J", "M_S"):
+                raise ValueError(f"unknown metric {name!r}")
+            thresholds[name] = float(value)
+        return thresholds
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or M_J=X,M_S=Y, got {text!r} ({error})"
+        ) from None
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``evaluate`` sub-command."""
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="recompute the paper's metrics from bags: Table I and figures",
+        description=__doc__.split("\n\n")[0],
+    )
+    parser.add_argument("bags", nargs="+", type=Path, metavar="BAG", help="rosbag2 directories")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    parser.add_argument(
+        "--comfort-threshold",
+        type=parse_threshold,
+        default=None,
+        metavar="X",
+        help="comfort threshold for M_J and M_S (one number, or M_J=X,M_S=Y); "
+        "default: the q3d run's mean when one is given, else each run's own mean",
+    )
+    parser.add_argument("--no-figures", action="store_true", help="write the tables only")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate the bags; returns the exit code."""
+    from multicam_metrics.errors import MetricsError
+
+    from multicam_metrics import bagio, figures, report
+
+    records = []
+    try:
+        for bag in tqdm(args.bags, desc="reading bags", unit="bag", file=sys.stderr):
+            record = bagio.read_run(bag)
+            if getattr(record, "partial", False):
+                tqdm.write(f"multicam evaluate: warning: {bag} is partial", file=sys.stderr)
+            records.append(record)
+        evaluation = report.evaluate_records(
+            records, comfort_threshold=args.comfort_threshold, labels=[str(b) for b in args.bags]
+        )
+        written = report.write_tables(evaluation, args.out)
+        if not args.no_figures:
+            written += figures.write_figures(evaluation, args.out / "figures")
+    except (bagio.BagError, MetricsError, OSError) as error:
+        print(f"multicam evaluate: error: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    print(report.markdown_table(evaluation), end="")
+    print(f"wrote {len(written)} files under {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,355 @@
+"""Offline evaluation of several runs: the paper's Table I as Markdown, CSV and JSON.
+
+One row per algorithm (the mean over its runs when there are several seeds): M_V, M_R,
+M_T-R, M_A-R, then M_J and M_S per camera and over all cameras, and under it the
+percentage difference of each against the ``jerk`` algorithm (``100 (x - x_jerk) /
+|x_jerk|``, as in the paper's grey rows) when a jerk run is among the inputs.
+
+The comfort threshold (docs/metrics.md) is, in this order: the number(s) given, the
+mean "all cameras" score of the ``q3d`` runs, or each run's own mean (flagged as such).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from multicam_metrics.config import MetricsConfig
+from multicam_metrics.errors import MetricsError
+from multicam_metrics.online import METRIC_NAMES
+from multicam_metrics.summary import (
+    MOTION_NAMES,
+    ComfortThreshold,
+    RunSeries,
+    motion_means,
+    run_series,
+    summarise_series,
+)
+
+REFERENCE_ALGORITHM = "jerk"
+THRESHOLD_ALGORITHM = "q3d"
+# The algorithm ids in Table I's order, with the paper's symbols.
+PAPER_SYMBOLS = {
+    "static": "A_S",
+    "random": "A_R",
+    "q3d": "A_Q",
+    "c1": "A_C1",
+    "c2": "A_C2",
+    "c3": "A_C3",
+    "jerk": "A_J",
+}
+ALGORITHM_ORDER = tuple(PAPER_SYMBOLS)
+COLUMN_TITLES = {
+    "M_V": "M_V",
+    "M_R": "M_R",
+    "M_TR": "M_T-R",
+    "M_AR": "M_A-R",
+    **{f"M_{m}_{key}": f"M_{m} {key}" for m in "JS" for key in ("camera1", "camera2", "camera3", "all")},
+}
+HIGHER_IS_BETTER = {"M_V", "M_R", "M_TR", "M_AR"}
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One evaluated run: its record, per-frame series and summary."""
+
+    label: str
+    algorithm: str
+    seed: int | None
+    record: object
+    series: RunSeries
+    summary: dict
+    partial: bool = False
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Every run of an evaluation and the comfort thresholds used for them."""
+
+    runs: list[RunResult]
+    thresholds: dict[str, tuple[float, str] | None] = field(default_factory=dict)
+
+    @property
+    def algorithms(self) -> list[str]:
+        """Algorithms present, in table order (unknown ids last, alphabetically)."""
+        present = {run.algorithm for run in self.runs}
+        known = [name for name in ALGORITHM_ORDER if name in present]
+        return known + sorted(present - set(ALGORITHM_ORDER))
+
+    @property
+    def reference(self) -> str | None:
+        """The algorithm differences are taken against (``jerk``), if present."""
+        return REFERENCE_ALGORITHM if REFERENCE_ALGORITHM in self.algorithms else None
+
+    def runs_of(self, algorithm: str) -> list[RunResult]:
+        """The runs of one algorithm, in input order."""
+        return [run for run in self.runs if run.algorithm == algorithm]
+
+    def threshold_of(self, run: RunResult, metric: str) -> float:
+        """The comfort threshold actually applied to ``run`` for ``metric``."""
+        return float(run.summary["comfort"][metric]["threshold"])
+
+
+def _flat_values(summary: Mapping) -> dict[str, float]:
+    values = {name: summary["visual"][name] for name in ("M_V", "M_R", "M_TR", "M_AR")}
+    for metric in MOTION_NAMES:
+        for key, value in summary["motion"][metric].items():
+            values[f"{metric}_{key}"] = value
+    return {name: float(values[name]) for name in METRIC_NAMES}
+
+
+def percent_difference(value: float, reference: float) -> float | None:
+    """``100 (value - reference) / |reference|``; ``None`` when the reference is 0."""
+    if reference == 0.0 or not math.isfinite(reference):
+        return None
+    return 100.0 * (value - reference) / abs(reference)
+
+
+def _given_thresholds(threshold: ComfortThreshold) -> dict[str, float | None]:
+    if threshold is None:
+        return dict.fromkeys(MOTION_NAMES)
+    if isinstance(threshold, Mapping):
+        unknown = set(threshold) - set(MOTION_NAMES)
+        if unknown:
+            raise MetricsError(f"comfort threshold for unknown metric(s) {sorted(unknown)}")
+        return {name: threshold.get(name) for name in MOTION_NAMES}
+    return dict.fromkeys(MOTION_NAMES, float(threshold))
+
+
+def evaluate_records(
+    records: Iterable[object],
+    comfort_threshold: ComfortThreshold = None,
+    config: MetricsConfig | None = None,
+    labels: Iterable[str] | None = None,
+) -> Evaluation:
+    """Compute series and summaries of every record and pick the comfort thresholds.
+
+    Args:
+        records: record-like objects (see :mod:`multicam_metrics.summary`) with, in
+            addition, ``algorithm`` and ``seed`` (and for the figures ``actions``,
+            ``reward``, ``tool_tip_mm``); a truthy ``partial`` flags a partial run.
+        comfort_threshold: number(s) overriding the q3d-derived thresholds.
+        labels: a name per record (e.g. its bag path); default ``algorithm/seed``.
+
+    Raises:
+        MetricsError: on a malformed record or threshold, or no records at all.
+    """
+    records = list(records)
+    if not records:
+        raise MetricsError("nothing to evaluate: no runs given")
+    labels = list(labels) if labels is not None else [None] * len(records)
+    if len(labels) != len(records):
+        raise MetricsError(f"{len(labels)} labels for {len(records)} runs")
+    config = config or MetricsConfig()
+    all_series = [run_series(record, config) for record in records]
+    algorithms = [str(getattr(record, "algorithm", "unknown")) for record in records]
+
+    thresholds: dict[str, tuple[float, str] | None] = {}
+    q3d_means = [motion_means(s) for s, a in zip(all_series, algorithms) if a == THRESHOLD_ALGORITHM]
+    for name, given in _given_thresholds(comfort_threshold).items():
+        if given is not None:
+            thresholds[name] = (float(given), "given")
+        elif q3d_means:
+            thresholds[name] = (float(np.mean([m[name]["all"] for m in q3d_means])), "q3d mean")
+        else:
+            thresholds[name] = None  # each run's own mean
+    applied = {name: value[0] for name, value in thresholds.items() if value is not None}
+
+    runs = []
+    for record, series, algorithm, label in zip(records, all_series, algorithms, labels):
+        summary = summarise_series(series, applied)
+        for name, value in thresholds.items():
+            if value is not None:
+                summary["comfort"][name]["threshold_source"] = value[1]
+        seed = getattr(record, "seed", None)
+        seed = None if seed is None else int(seed)
+        runs.append(
+            RunResult(
+                label=label or f"{algorithm}/{seed}",
+                algorithm=algorithm,
+                seed=seed,
+                record=record,
+                series=series,
+                summary=summary,
+                partial=bool(getattr(record, "partial", False)),
+            )
+        )
+    return Evaluation(runs=runs, thresholds=thresholds)
+
+
+def table_rows(evaluation: Evaluation) -> list[dict]:
+    """One row per algorithm: mean values over its runs, difference against jerk, comfort."""
+    means = {}
+    for algorithm in evaluation.algorithms:
+        flat = [_flat_values(run.summary) for run in evaluation.runs_of(algorithm)]
+        means[algorithm] = {name: float(np.mean([v[name] for v in flat])) for name in METRIC_NAMES}
+    reference = evaluation.reference
+    rows = []
+    for algorithm in evaluation.algorithms:
+        runs = evaluation.runs_of(algorithm)
+        difference = None
+        if reference is not None:
+            difference = {
+                name: percent_difference(means[algorithm][name], means[reference][name])
+                for name in METRIC_NAMES
+            }
+        comfort_row = {}
+        for metric in MOTION_NAMES:
+            parts = [run.summary["comfort"][metric] for run in runs]
+            comfort_row[metric] = {
+                "threshold": float(np.mean([p["threshold"] for p in parts])),
+                "threshold_source": parts[0]["threshold_source"],
+                "fraction_under_threshold": float(
+                    np.mean([p["fraction_under_threshold"] for p in parts])
+                ),
+                "preferred_view_switches": float(
+                    np.mean([p["preferred_view_switches"] for p in parts])
+                ),
+            }
+        rows.append(
+            {
+                "algorithm": algorithm,
+                "symbol": PAPER_SYMBOLS.get(algorithm, algorithm),
+                "runs": len(runs),
+                "seeds": [run.seed for run in runs],
+                "partial": any(run.partial for run in runs),
+                "values": means[algorithm],
+                "difference_vs_reference_percent": difference,
+                "comfort": comfort_row,
+            }
+        )
+    return rows
+
+
+def _format_difference(name: str, difference: float | None) -> str:
+    if difference is None:
+        return "n/a"
+    if difference == 0.0:
+        return "0%"
+    arrow = "↑" if difference > 0 else "↓"
+    better = (difference > 0) == (name in HIGHER_IS_BETTER)
+    return f"{abs(difference):.2f}% {arrow}{' (better)' if better else ''}"
+
+
+def markdown_table(evaluation: Evaluation) -> str:
+    """Table I (plus a comfort table) as Markdown."""
+    rows = table_rows(evaluation)
+    reference = evaluation.reference
+    header = ["algorithm", "runs", *(COLUMN_TITLES[name] for name in METRIC_NAMES)]
+    lines = [
+        "# Mean metric scores" + (f" and difference against {reference}" if reference else ""),
+        "",
+        "M_V, M_R, M_T-R, M_A-R: higher is better; M_J, M_S: lower is better. "
+        + (
+            f"The row under each algorithm is its percentage difference against {reference} "
+            "(the paper's grey rows); '(better)' marks where the algorithm beats it."
+            if reference
+            else "No jerk run among the inputs: no difference rows."
+        ),
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    for row in rows:
+        name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
+        values = [f"{row['values'][n]:.3f}" for n in METRIC_NAMES]
+        lines.append("| " + " | ".join([name, str(row["runs"]), *values]) + " |")
+        if row["difference_vs_reference_percent"] is not None:
+            cells = [
+                _format_difference(n, row["difference_vs_reference_percent"][n]) for n in METRIC_NAMES
+            ]
+            lines.append("| " + " | ".join([f"vs {reference}", "", *cells]) + " |")
+    lines += [
+        "",
+        "# Comfort (Fig. 5, quantified)",
+        "",
+        "Threshold: " + _threshold_text(evaluation) + ". Fraction = frames with at least one "
+        "camera under the threshold; switches = changes of the preferred (smoothest) view.",
+        "",
+        "| algorithm | M_J threshold | M_J fraction under | M_J switches | M_S threshold"
+        + " | M_S fraction under | M_S switches |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        cells = [row["algorithm"]]
+        for metric in MOTION_NAMES:
+            part = row["comfort"][metric]
+            cells += [
+                f"{part['threshold']:.3f}",
+                f"{part['fraction_under_threshold']:.3f}",
+                f"{part['preferred_view_switches']:.1f}",
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _threshold_text(evaluation: Evaluation) -> str:
+    parts = []
+    for metric in MOTION_NAMES:
+        chosen = evaluation.thresholds.get(metric)
+        parts.append(
+            f"{metric} = each run's own mean (no q3d run, none given)"
+            if chosen is None
+            else f"{metric} = {chosen[0]:.3f} ({chosen[1]})"
+        )
+    return "; ".join(parts)
+
+
+def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
+    """Write ``table.md``, ``table.csv`` and ``table.json`` into ``out_dir``.
+
+    Returns:
+        The paths written.
+
+    Raises:
+        OSError: when ``out_dir`` cannot be created or written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = table_rows(evaluation)
+    markdown_path = out_dir / "table.md"
+    markdown_path.write_text(markdown_table(evaluation), encoding="utf-8")
+
+    csv_path = out_dir / "table.csv"
+    with csv_path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["algorithm", "row", "runs", *METRIC_NAMES])
+        for row in rows:
+            writer.writerow(
+                [row["algorithm"], "mean", row["runs"], *(repr(row["values"][n]) for n in METRIC_NAMES)]
+            )
+            difference = row["difference_vs_reference_percent"]
+            if difference is not None:
+                cells = ["" if difference[n] is None else repr(difference[n]) for n in METRIC_NAMES]
+                writer.writerow(
+                    [row["algorithm"], f"difference_vs_{evaluation.reference}_percent", "", *cells]
+                )
+
+    json_path = out_dir / "table.json"
+    document = {
+        "reference": evaluation.reference,
+        "columns": list(METRIC_NAMES),
+        "comfort_threshold": {
+            metric: None if chosen is None else {"value": chosen[0], "source": chosen[1]}
+            for metric, chosen in evaluation.thresholds.items()
+        },
+        "rows": rows,
+        "runs": [
+            {
+                "label": run.label,
+                "algorithm": run.algorithm,
+                "seed": run.seed,
+                "partial": run.partial,
+                "summary": run.summary,
+            }
+            for run in evaluation.runs
+        ],
+    }
+    json_path.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    return [markdown_path, csv_path, json_path]
