@@ -97,7 +97,7 @@ class SceneConfig:
     max_step_mm: float = 1.0
 
     # --- visibility: self-occlusion depth buffer ------------------------------------------
-    occlusion_bin_rad: float = 0.006
+    occlusion_bin_rad: float = 0.008
     occlusion_tolerance_mm: float = 1.5
 
     # --- state (SPEC 2) --------------------------------------------------------------------
@@ -234,8 +234,8 @@ class SceneConfig:
             raise ConfigError("wall_height_mm", self.wall_height_mm, "wall must stay above tissue")
         if 2 * self.start_radius_mm * math.sin(math.pi / 3) < self.min_separation_mm:
             raise ConfigError(
-                "start_radius_mm", self.start_radius_mm,
-                "the start triangle would break min_separation_mm",
+                "min_separation_mm", self.min_separation_mm,
+                "larger than the sides of the start triangle (start_radius_mm * sqrt(3))",
             )
         if self.start_radius_mm > min(self.workspace_x_mm, self.workspace_y_mm):
             raise ConfigError("start_radius_mm", self.start_radius_mm, "start outside workspace")

@@ -1,0 +1,43 @@
+"""The one typed, validated configuration: bad values raise named errors."""
+
+from __future__ import annotations
+
+import pytest
+
+from multicam_sim.config import ConfigError, SceneConfig
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "reason"),
+    [
+        ("fps", 0, "> 0"),
+        ("fps", float("nan"), "> 0"),
+        ("frames", 2.5, "whole number"),
+        ("reward_weights", [0.5, 0.5, 0.1], "sum to 1"),
+        ("reward_weights", [1.0, 0.0, 0.0], "(0, 1)"),
+        ("fov_half_angle_deg", 95.0, "(0, 90)"),
+        ("depth_min_mm", 300.0, "below depth_max_mm"),
+        ("view_intensity", 100, "uint8"),
+        ("min_separation_mm", 30.0, "start triangle"),
+        ("tool_hover_mm", [10.0, 2.0], "range"),
+        ("pitch_mm", "half", "number"),
+        ("motion_penalty_scale", -0.2, "> 0"),
+    ],
+)
+def test_invalid_value_names_the_parameter_and_the_reason(name, value, reason):
+    with pytest.raises(ConfigError) as caught:
+        SceneConfig().replace(**{name: value})
+    assert caught.value.name == name
+    assert reason in str(caught.value)
+    assert name in str(caught.value)
+
+
+def test_unknown_parameter_is_refused():
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        SceneConfig.from_dict({"kappa_r": 50})
+
+
+def test_round_trip_through_a_dict_keeps_every_value():
+    config = SceneConfig(fps=25, reward_weights=(0.6, 0.2, 0.2))
+    assert SceneConfig.from_dict(config.to_dict()) == config
+    assert config.dt_s == pytest.approx(0.04)
