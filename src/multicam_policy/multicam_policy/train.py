@@ -273,7 +273,7 @@ def _supervise(run: _Run, workers: int, target: int, seed: int, env_factory: Env
     next_checkpoint = run.start_frames + run.config.checkpoint_every_frames
     interrupted = False
     bar = tqdm(total=target, initial=run.start_frames, unit="frame", disable=not progress,
-               desc=f"train {run.algorithm}", dynamic_ncols=True)
+               desc=f"train {run.algorithm}", dynamic_ncols=True, mininterval=1.0)
     with open(log_path, mode, newline="") as handle, bar:
         writer = csv.DictWriter(handle, LOG_COLUMNS)
         if mode == "w":
