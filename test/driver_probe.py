@@ -20,15 +20,15 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, Vector3Stamped
-from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.qos import topic_qos
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Bool
 
 from multicam_sim import topics
+from multicam_sim.config import SceneConfig
+from multicam_sim.nodes import convert
+from multicam_sim.nodes.qos import topic_qos
 
 FPS = SceneConfig().fps
 
@@ -52,7 +52,9 @@ def node_process(
     for key, value in parameters.items():
         arguments += ["-p", f"{key}:={value}"]
     with (log_dir / f"{name}.log").open("w") as log:
-        process = subprocess.Popen(arguments, env=node_env(domain_id), stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(
+            arguments, env=node_env(domain_id), stdout=log, stderr=subprocess.STDOUT
+        )
         try:
             yield process
         finally:
@@ -68,7 +70,9 @@ def node_process(
 class Probe:
     """Publishes commands / peer positions / e-stop; records positions and diagnostics."""
 
-    def __init__(self, domain_id: int, mode: str = "lockstep", drivers: Sequence[int] = (1,)) -> None:
+    def __init__(
+        self, domain_id: int, mode: str = "lockstep", drivers: Sequence[int] = (1,)
+    ) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node("probe", namespace=topics.NAMESPACE, context=self.context)
@@ -77,16 +81,23 @@ class Probe:
         self.mode = mode
         self.positions: dict[int, dict[int, np.ndarray]] = {i: {} for i in topics.CAMERA_IDS}
         self.diagnostics: list[dict[str, str]] = []
-        self.cmd = {i: self._publisher(Vector3Stamped, topics.camera_cmd(i)) for i in topics.CAMERA_IDS}
-        self.drivers = tuple(drivers)  # the cameras whose real drivers run; the probe plays the rest
+        self.cmd = {
+            i: self._publisher(Vector3Stamped, topics.camera_cmd(i)) for i in topics.CAMERA_IDS
+        }
+        self.drivers = tuple(
+            drivers
+        )  # the cameras whose real drivers run; the probe plays the rest
         self.peer = {
             i: self._publisher(PointStamped, topics.magnet_position(i))
-            for i in topics.CAMERA_IDS if i not in self.drivers
+            for i in topics.CAMERA_IDS
+            if i not in self.drivers
         }
         self.estop = self.node.create_publisher(Bool, topics.ESTOP, topic_qos(topics.ESTOP))
         for i in topics.CAMERA_IDS:
             self.node.create_subscription(
-                PointStamped, topics.magnet_position(i), lambda m, i=i: self._on_position(i, m),
+                PointStamped,
+                topics.magnet_position(i),
+                lambda m, i=i: self._on_position(i, m),
                 topic_qos(topics.magnet_position(i), mode),
             )
         self.node.create_subscription(
@@ -103,8 +114,14 @@ class Probe:
     def _on_diagnostics(self, message: DiagnosticArray) -> None:
         for status in message.status:
             values = {kv.key: kv.value for kv in status.values}
-            self.diagnostics.append({"name": status.name, "level": str(status.level[0]),
-                                     "message": status.message, **values})
+            self.diagnostics.append(
+                {
+                    "name": status.name,
+                    "level": str(status.level[0]),
+                    "message": status.message,
+                    **values,
+                }
+            )
 
     # --- driving --------------------------------------------------------------------------
     def spin_until(self, condition: Callable[[], bool], timeout_s: float = 15.0) -> bool:
@@ -120,10 +137,14 @@ class Probe:
         """Until every real driver subscribes to the cmds, the peers and the e-stop."""
         count = len(self.drivers)
         return self.spin_until(
-            lambda: all(p.get_subscription_count() >= count for p in self.cmd.values())
-            and all(p.get_subscription_count() >= count for p in self.peer.values())
-            and self.estop.get_subscription_count() >= count
-            and all(self.node.count_publishers(topics.magnet_position(i)) > 0 for i in self.drivers)
+            lambda: (
+                all(p.get_subscription_count() >= count for p in self.cmd.values())
+                and all(p.get_subscription_count() >= count for p in self.peer.values())
+                and self.estop.get_subscription_count() >= count
+                and all(
+                    self.node.count_publishers(topics.magnet_position(i)) > 0 for i in self.drivers
+                )
+            )
         )
 
     def command(self, frame: int, steps_m: Sequence[Sequence[float]]) -> None:
@@ -135,7 +156,9 @@ class Probe:
     def publish_peer(self, camera_id: int, frame: int, position_mm: np.ndarray) -> None:
         """Publish camera ``camera_id``'s position for ``frame``, as its driver would."""
         header = convert.header(frame, FPS, topics.WALL_FRAME)
-        self.peer[camera_id].publish(convert.point_to_message(np.asarray(position_mm) / 1000.0, header))
+        self.peer[camera_id].publish(
+            convert.point_to_message(np.asarray(position_mm) / 1000.0, header)
+        )
 
     def wait_position(self, camera_id: int, frame: int, timeout_s: float = 10.0) -> np.ndarray:
         """The position of ``camera_id`` for ``frame`` (AssertionError on timeout)."""

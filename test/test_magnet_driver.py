@@ -13,11 +13,12 @@ import sys
 import numpy as np
 import pytest
 from driver_probe import Probe, node_env, node_process
-from multicam_sim.cameras import start_positions
-from multicam_sim.config import SceneConfig
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Bool
+
+from multicam_sim.cameras import start_positions
+from multicam_sim.config import SceneConfig
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 START_MM = start_positions(SceneConfig())
@@ -85,13 +86,16 @@ def test_estop_holds_position_until_released(probe: Probe, ros_domain_id: int, t
 def test_watchdog_holds_position_when_commands_stop_and_clears_on_the_next(
     probe: Probe, ros_domain_id: int, tmp_path
 ) -> None:
-    with node_process(DRIVER, {"camera_id": 1, "watchdog_s": 0.3}, ros_domain_id, tmp_path,
-                      "magnet_driver_1"):
+    with node_process(
+        DRIVER, {"camera_id": 1, "watchdog_s": 0.3}, ros_domain_id, tmp_path, "magnet_driver_1"
+    ):
         assert probe.wait_for_drivers()
         moved = step_camera_1(probe, 0, (-1e-3, 0.0))
         status = diagnostics_when(probe, lambda d: d.get("state") == "watchdog")
         assert status["level"] == "1" and status["watchdog_trips"] == "1"
-        assert (float(status["x_mm"]), float(status["y_mm"])) == pytest.approx(tuple(moved), abs=1e-6)
+        assert (float(status["x_mm"]), float(status["y_mm"])) == pytest.approx(
+            tuple(moved), abs=1e-6
+        )
         np.testing.assert_array_equal(step_camera_1(probe, 1, STILL), moved)
         assert diagnostics_when(probe, lambda d: d.get("state") == "running")["watchdog"] == "false"
 
@@ -99,7 +103,11 @@ def test_watchdog_holds_position_when_commands_stop_and_clears_on_the_next(
 def test_bad_parameter_at_start_up_exits_with_the_reason(ros_domain_id: int) -> None:
     result = subprocess.run(
         [sys.executable, "-m", DRIVER, "--ros-args", "-p", "camera_id:=7"],
-        check=False, env=node_env(ros_domain_id), capture_output=True, text=True, timeout=60,
+        check=False,
+        env=node_env(ros_domain_id),
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2
     assert "camera_id" in result.stderr and "[1, 3]" in result.stderr

@@ -160,7 +160,9 @@ class BagWriter:
     ) -> None:
         self.path = Path(path)
         if compression not in COMPRESSIONS:
-            raise BagError(self.path, f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+            raise BagError(
+                self.path, f"compression must be one of {COMPRESSIONS}, got {compression!r}"
+            )
         if chunk_bytes < 1 or not math.isfinite(flush_interval_s) or flush_interval_s <= 0:
             raise BagError(self.path, "chunk_bytes must be >= 1 and flush_interval_s > 0")
         if self.path.exists():
@@ -186,15 +188,25 @@ class BagWriter:
         storage = self._writer.storage
         if not all(hasattr(storage, name) for name in ("chunk", "close_chunk", "bio")):
             self._writer.abort()
-            raise BagError(self.path, "the rosbags MCAP writer has no chunk interface (rosbags version?)")
+            raise BagError(
+                self.path, "the rosbags MCAP writer has no chunk interface (rosbags version?)"
+            )
         self._open = True
         return self
 
     def __enter__(self) -> Self:
         return self.open()
 
+    @property
+    def is_open(self) -> bool:
+        """True between :meth:`open` and :meth:`close`."""
+        return self._open
+
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
     ) -> None:
         self.close()
 
@@ -226,7 +238,10 @@ class BagWriter:
         if self._chunk_opened_s is None:
             self._chunk_opened_s = now
         storage = self._writer.storage
-        if storage.chunk.bio.tell() >= self.chunk_bytes or now - self._chunk_opened_s >= self.flush_interval_s:
+        if (
+            storage.chunk.bio.tell() >= self.chunk_bytes
+            or now - self._chunk_opened_s >= self.flush_interval_s
+        ):
             self.flush()
 
     def flush(self) -> None:
@@ -308,7 +323,10 @@ class BagReader:
         return self
 
     def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
     ) -> None:
         if self._reader is not None:
             self._reader.close()
@@ -318,7 +336,9 @@ class BagReader:
         """Every message (of ``topic_names`` if given), deserialised, in file order."""
         wanted = None if topic_names is None else set(topic_names)
         if self._reader is not None:
-            connections = [c for c in self._reader.connections if wanted is None or c.topic in wanted]
+            connections = [
+                c for c in self._reader.connections if wanted is None or c.topic in wanted
+            ]
             try:
                 for connection, timestamp, raw in self._reader.messages(connections=connections):
                     yield self._decode(connection.topic, connection.msgtype, timestamp, raw)
@@ -340,7 +360,9 @@ class BagReader:
             info = self.topics.get(connection.topic)
             count = connection.msgcount + (info.message_count if info else 0)
             qos = tuple(getattr(connection.ext, "offered_qos_profiles", ()) or ())
-            self.topics[connection.topic] = TopicInfo(connection.topic, connection.msgtype, count, qos)
+            self.topics[connection.topic] = TopicInfo(
+                connection.topic, connection.msgtype, count, qos
+            )
 
     def _open_partial_bag(self) -> None:
         files = sorted(self.path.glob("*.mcap"))
@@ -357,11 +379,15 @@ class BagReader:
             f"{self._partial.trailing_bytes} trailing bytes ignored"
         )
 
-    def _decode(self, topic: str, type_name: str, timestamp: int, raw: bytes | memoryview) -> BagMessage:
+    def _decode(
+        self, topic: str, type_name: str, timestamp: int, raw: bytes | memoryview
+    ) -> BagMessage:
         try:
             message = _TYPESTORE.deserialize_cdr(raw, type_name)
         except Exception as error:  # rosbags raises several kinds on bad CDR
-            raise BagCorruptError(self.path, f"topic {topic}: cannot deserialise {type_name}: {error}") from error
+            raise BagCorruptError(
+                self.path, f"topic {topic}: cannot deserialise {type_name}: {error}"
+            ) from error
         return BagMessage(topic, type_name, int(timestamp), message)
 
 
@@ -421,21 +447,30 @@ class _PartialMcap:
                     channel = self._channels[record.channel_id]
                     if wanted is None or channel.topic in wanted:
                         schema = self._schemas.get(channel.schema_id)
-                        yield channel.topic, schema.name if schema else "", record.log_time, record.data
+                        yield (
+                            channel.topic,
+                            schema.name if schema else "",
+                            record.log_time,
+                            record.data,
+                        )
 
     def _chunk_records(self, body: bytes, offset: int) -> list[Any]:
         try:
             chunk = Chunk.read(ReadDataStream(_Bytes(body)))
             records = breakup_chunk(chunk, validate_crc=True)
         except (McapError, ValueError, EOFError, IndexError) as error:
-            raise BagCorruptError(self.path, f"chunk at byte {offset} is unreadable: {error}") from error
+            raise BagCorruptError(
+                self.path, f"chunk at byte {offset} is unreadable: {error}"
+            ) from error
         for record in records:
             if isinstance(record, Schema):
                 self._schemas[record.id] = record
             elif isinstance(record, Channel):
                 self._channels[record.id] = record
             elif isinstance(record, Message) and record.channel_id not in self._channels:
-                raise BagCorruptError(self.path, f"chunk at byte {offset}: message of unknown channel")
+                raise BagCorruptError(
+                    self.path, f"chunk at byte {offset}: message of unknown channel"
+                )
         return records
 
 
@@ -523,7 +558,9 @@ def read_run(bag_dir: Path | str) -> RunRecord:
     with BagReader(bag_dir) as bag:
         missing = [name for name in REQUIRED_TOPICS if bag.topics.get(name, None) is None]
         if missing:
-            raise BagMissingTopicError(bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})")
+            raise BagMissingTopicError(
+                bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})"
+            )
         info, warnings = _episode_info(bag)
         fps = float(info.get("fps") or info.get("config", {}).get("fps") or 30.0)
         frames = _FrameTables(fps)
@@ -552,7 +589,9 @@ def _episode_info(bag: BagReader) -> tuple[dict[str, Any], list[str]]:
         try:
             info = json.loads(item.message.data)
         except json.JSONDecodeError as error:
-            raise BagCorruptError(bag.path, f"{topics.EPISODE_INFO} is not JSON: {error}") from error
+            raise BagCorruptError(
+                bag.path, f"{topics.EPISODE_INFO} is not JSON: {error}"
+            ) from error
         if not isinstance(info, dict):
             raise BagCorruptError(bag.path, f"{topics.EPISODE_INFO} is not a JSON object")
         return info, []
@@ -573,7 +612,9 @@ def _cloud_fields(message: Any) -> np.ndarray:
     layout = {"names": names, "formats": ["<f4"] * len(names), "offsets": offsets}
     dtype = np.dtype({**layout, "itemsize": int(message.point_step)})
     data = np.asarray(message.data, dtype=np.uint8)
-    return np.frombuffer(data.tobytes(), dtype=dtype).reshape(int(message.height), int(message.width))
+    return np.frombuffer(data.tobytes(), dtype=dtype).reshape(
+        int(message.height), int(message.width)
+    )
 
 
 class _FrameTables:
@@ -595,7 +636,9 @@ class _FrameTables:
         if topic == topics.TISSUE_POINTS:
             cloud = _cloud_fields(message)
             self.n_views[frame] = np.rint(cloud["n_views"]).astype(np.uint8)
-            self.tool_weight[frame] = np.rint(255.0 * np.clip(cloud["tool_weight"], 0.0, 1.0)).astype(np.uint8)
+            self.tool_weight[frame] = np.rint(
+                255.0 * np.clip(cloud["tool_weight"], 0.0, 1.0)
+            ).astype(np.uint8)
         elif topic == topics.CAMERA_POSES:
             wall = [[p.position.x, p.position.y] for p in message.poses]
             self.wall_mm[frame] = np.round(np.asarray(wall, dtype=np.float64) * MM_PER_M, 6) + 0.0
@@ -609,7 +652,9 @@ class _FrameTables:
                 self.problems.append(f"reward of frame {frame} lacks {missing}")
             self.reward[frame] = np.array([values.get(name, np.nan) for name in REWARD_NAMES])
         elif topic == topics.METRICS:
-            self.metrics[frame] = {str(n): float(v) for n, v in zip(message.name, message.position, strict=False)}
+            self.metrics[frame] = {
+                str(n): float(v) for n, v in zip(message.name, message.position, strict=False)
+            }
         elif topic in _CMD_TOPICS:
             row = self.actions.setdefault(frame, np.zeros(6))
             camera = _CMD_TOPICS[topic]
@@ -625,7 +670,10 @@ class _FrameTables:
         for name, table in (("tissue cloud", self.n_views), ("camera poses", self.wall_mm)):
             extra = sorted(t for t in table if t >= count)
             if extra:
-                warnings.append(f"{name}: frames {extra[0]}..{extra[-1]} beyond the {count} complete ones dropped")
+                warnings.append(
+                    f"{name}: frames {extra[0]}..{extra[-1]} dropped (after the {count} "
+                    "complete ones)"
+                )
         requested = int(info.get("frames") or 0)
         if requested and count != requested:
             warnings.append(f"the bag holds {count} of the episode's {requested} frames")

@@ -323,14 +323,18 @@ def load_backend(name: str, context: BackendContext) -> MagnetBackend:
     try:
         factory = entry_point.load()
     except Exception as error:  # an import error in a third-party package
-        raise BackendLoadError(f"magnet backend {name!r} ({entry_point.value}) failed to import: {error}") from error
+        raise BackendLoadError(
+            f"magnet backend {name!r} ({entry_point.value}) failed to import: {error}"
+        ) from error
     make = getattr(factory, "from_context", factory)
     try:
         backend = make(context)
     except MagnetError:
         raise
     except Exception as error:
-        raise BackendLoadError(f"magnet backend {name!r} ({entry_point.value}) failed to start: {error}") from error
+        raise BackendLoadError(
+            f"magnet backend {name!r} ({entry_point.value}) failed to start: {error}"
+        ) from error
     if not isinstance(backend, MagnetBackend):
         raise BackendLoadError(
             f"magnet backend {name!r} ({entry_point.value}) returned {type(backend).__name__}, "
@@ -359,7 +363,11 @@ def validate_step(delta_m: np.ndarray, max_step_mm: float) -> tuple[np.ndarray, 
 
 
 def check_driver_parameters(
-    camera_id: int, mode: str, watchdog_s: float, lag_time_constant_s: float, feedback_timeout_s: float
+    camera_id: int,
+    mode: str,
+    watchdog_s: float,
+    lag_time_constant_s: float,
+    feedback_timeout_s: float,
 ) -> None:
     """Raise :class:`DriverParameterError` for the first out-of-range driver parameter."""
     if camera_id not in range(1, N_CAMERAS + 1):
@@ -475,7 +483,9 @@ class MagnetDriver:
         self._awaiting = (0, now_s)
         return self._collect(now_s)
 
-    def on_command(self, camera_id: int, frame: int, delta_m: np.ndarray, now_s: float) -> list[PositionReport]:
+    def on_command(
+        self, camera_id: int, frame: int, delta_m: np.ndarray, now_s: float
+    ) -> list[PositionReport]:
         """A ``camera_<camera_id>/cmd`` step (metres) for ``frame`` arrived."""
         step_mm, reason = validate_step(delta_m, self.config.max_step_mm)
         reason = reason or self._sequence_problem(camera_id, frame)
@@ -594,7 +604,11 @@ class MagnetDriver:
         if complete:
             return max(complete)
         if deadline_check:
-            due = [t for t, p in self._pending.items() if now_s - p.first_seen_s > self.realtime_deadline_s]
+            due = [
+                t
+                for t, p in self._pending.items()
+                if now_s - p.first_seen_s > self.realtime_deadline_s
+            ]
             return max(due) if due else None
         return None
 

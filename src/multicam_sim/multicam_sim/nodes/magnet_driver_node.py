@@ -13,6 +13,7 @@ Run one per camera, each with its own node name:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -42,6 +43,21 @@ from multicam_sim.nodes.qos import MODES, topic_qos
 from multicam_sim.nodes.runtime import run_node
 
 DIAGNOSTICS_PERIOD_S = 1.0
+# name, default, description, declare() options ("backend" choices are added at run time)
+PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
+    ("camera_id", 1, "camera whose magnet this node drives",
+     {"integer_range": (1, len(topics.CAMERA_IDS)), "read_only": True}),
+    ("backend", "sim", "magnet backend (entry point group multicam.magnet_backends)",
+     {"read_only": True}),
+    ("mode", "lockstep", "lockstep or realtime", {"choices": MODES, "read_only": True}),
+    ("watchdog_s", 1.0, "hold position after this long without a command",
+     {"float_range": (0.01, 3600.0)}),
+    ("lag_time_constant_s", 0.0, "sim backend: first-order lag (0 = ideal)",
+     {"float_range": (0.0, 10.0), "read_only": True}),
+    ("feedback_timeout_s", 1.0, "stop waiting for the backend's measurement after this long",
+     {"float_range": (0.01, 3600.0)}),
+    ("config_file", "", "YAML of SceneConfig overrides", {"read_only": True}),
+)  # fmt: skip
 
 
 class MagnetDriverNode(Node):
@@ -50,57 +66,63 @@ class MagnetDriverNode(Node):
     def __init__(self) -> None:
         super().__init__("magnet_driver", namespace=topics.NAMESPACE)
         backends = available_backends()
-        self.camera_id = declare(self, "camera_id", 1, "camera whose magnet this node drives",
-                                 integer_range=(1, len(topics.CAMERA_IDS)), read_only=True)
-        backend_name = declare(self, "backend", "sim", "magnet backend (entry point group "
-                               "multicam.magnet_backends)", choices=backends, read_only=True)
-        self.mode = declare(self, "mode", "lockstep", "lockstep or realtime", choices=MODES, read_only=True)
-        watchdog_s = declare(self, "watchdog_s", 1.0, "hold position after this long without a command",
-                             float_range=(0.01, 3600.0))
-        lag_s = declare(self, "lag_time_constant_s", 0.0, "sim backend: first-order lag (0 = ideal)",
-                        float_range=(0.0, 10.0), read_only=True)
-        feedback_timeout_s = declare(self, "feedback_timeout_s", 1.0, "stop waiting for the backend's "
-                                     "measurement after this long", float_range=(0.01, 3600.0))
-        config_file = declare(self, "config_file", "", "YAML of SceneConfig overrides", read_only=True)
-        install_choice_check(self, {"backend": backends, "mode": MODES})
+        choices = {"backend": backends, "mode": MODES}
+        value = {
+            name: declare(self, name, default, text, **{"choices": choices.get(name), **options})
+            for name, default, text, options in PARAMETERS
+        }
+        install_choice_check(self, choices)
         self.add_post_set_parameters_callback(self.on_parameters_set)
-        self.config = scene_config(config_file)
+        self.camera_id, self.mode = value["camera_id"], value["mode"]
+        self.config = scene_config(value["config_file"])
         self.fps = self.config.fps
         self.transport = RosSetpointTransport(self, self.camera_id, self.mode)
         context = BackendContext(
-            camera_id=self.camera_id, config=self.config, synchronous=self.mode == "lockstep",
-            lag_time_constant_s=lag_s, transport=self.transport,
+            camera_id=self.camera_id,
+            config=self.config,
+            synchronous=self.mode == "lockstep",
+            lag_time_constant_s=value["lag_time_constant_s"],
+            transport=self.transport,
             notify=self.on_measurement,
         )
         try:
-            backend = load_backend(backend_name, context)
+            backend = load_backend(value["backend"], context)
         except MagnetError as error:
-            raise ParameterError(f"parameter backend={backend_name!r}: {error}") from None
-        self.driver = MagnetDriver(self.camera_id, backend, self.config, mode=self.mode,
-                                   watchdog_s=watchdog_s, feedback_timeout_s=feedback_timeout_s,
-                                   backend_name=backend_name)
+            raise ParameterError(f"parameter backend={value['backend']!r}: {error}") from None
+        self.driver = MagnetDriver(
+            self.camera_id,
+            backend,
+            self.config,
+            mode=self.mode,
+            watchdog_s=value["watchdog_s"],
+            feedback_timeout_s=value["feedback_timeout_s"],
+            backend_name=value["backend"],
+        )
         own = topics.magnet_position(self.camera_id)
-        self.position_publisher = self.create_publisher(PointStamped, own, topic_qos(own, self.mode))
+        self.position_publisher = self.create_publisher(
+            PointStamped, own, topic_qos(own, self.mode)
+        )
         self.diagnostics_publisher = self.create_publisher(
-            DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS))
-        self.subscriptions_ = [
-            self.create_subscription(Vector3Stamped, topics.camera_cmd(i),
-                                     lambda message, i=i: self.on_command(i, message),
-                                     topic_qos(topics.camera_cmd(i), self.mode))
-            for i in topics.CAMERA_IDS
-        ] + [
-            self.create_subscription(PointStamped, topics.magnet_position(i),
-                                     lambda message, i=i: self.on_peer_position(i, message),
-                                     topic_qos(topics.magnet_position(i), self.mode))
-            for i in topics.CAMERA_IDS if i != self.camera_id
-        ] + [
-            self.create_subscription(Bool, topics.ESTOP, self.on_estop, topic_qos(topics.ESTOP)),
-        ]
+            DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)
+        )
+        for i in topics.CAMERA_IDS:
+            self.subscribe(
+                Vector3Stamped, topics.camera_cmd(i), lambda m, i=i: self.on_command(i, m)
+            )
+            if i != self.camera_id:
+                self.subscribe(
+                    PointStamped, topics.magnet_position(i), lambda m, i=i: self.on_peer(i, m)
+                )
+        self.subscribe(Bool, topics.ESTOP, self.on_estop)
         tick_s = 0.05 if self.mode == "lockstep" else min(0.05, 0.25 / self.fps)
         self.tick_timer = self.create_timer(tick_s, self.on_tick)
         self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
         self.last_state = ""
         self.publish(self.driver.start(time.monotonic()))
+
+    def subscribe(self, kind: type, topic: str, callback: Callable[[object], None]) -> None:
+        """A subscription with the topic's QoS for this mode (kept by the node)."""
+        self.create_subscription(kind, topic, callback, topic_qos(topic, self.mode))
 
     # --- inputs ---------------------------------------------------------------------------
     def on_command(self, camera_id: int, message: Vector3Stamped) -> None:
@@ -108,7 +130,7 @@ class MagnetDriverNode(Node):
         delta_m = convert.vector_from_message(message)
         self.publish(self.driver.on_command(camera_id, frame, delta_m, time.monotonic()))
 
-    def on_peer_position(self, camera_id: int, message: PointStamped) -> None:
+    def on_peer(self, camera_id: int, message: PointStamped) -> None:
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
         position_mm = convert.point_from_message(message)[:2] * MM_PER_M
         self.publish(self.driver.on_peer_position(camera_id, frame, position_mm, time.monotonic()))
@@ -133,7 +155,9 @@ class MagnetDriverNode(Node):
     def publish(self, reports: list[PositionReport]) -> None:
         for report in reports:
             header = convert.header(report.frame, self.fps, topics.WALL_FRAME)
-            self.position_publisher.publish(convert.point_to_message(report.position_mm / MM_PER_M, header))
+            self.position_publisher.publish(
+                convert.point_to_message(report.position_mm / MM_PER_M, header)
+            )
         if self.driver.status().values["state"] != self.last_state:
             self.publish_diagnostics()
 
@@ -141,8 +165,10 @@ class MagnetDriverNode(Node):
         status = self.driver.status()
         self.last_state = status.values["state"]
         entry = DiagnosticStatus(
-            level=bytes([status.level]), name=f"multicam/magnet_driver_{self.camera_id}",
-            message=status.message, hardware_id=f"camera_{self.camera_id}_magnet",
+            level=bytes([status.level]),
+            name=f"multicam/magnet_driver_{self.camera_id}",
+            message=status.message,
+            hardware_id=f"camera_{self.camera_id}_magnet",
             values=[KeyValue(key=key, value=value) for key, value in status.values.items()],
         )
         array = DiagnosticArray(status=[entry])

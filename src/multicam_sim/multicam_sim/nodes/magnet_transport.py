@@ -38,8 +38,12 @@ class RosSetpointTransport:
         """Send ``target_mm`` stamped ``time_s`` (kept until a subscriber matches)."""
         if self._publisher is None:
             topic = topics.magnet_setpoint(self._camera_id)
-            self._publisher = self._node.create_publisher(PointStamped, topic, topic_qos(topic, self._mode))
-        sec, nanosec = divmod(round(time_s * convert.NANOSECONDS_PER_SECOND), convert.NANOSECONDS_PER_SECOND)
+            self._publisher = self._node.create_publisher(
+                PointStamped, topic, topic_qos(topic, self._mode)
+            )
+        sec, nanosec = divmod(
+            round(time_s * convert.NANOSECONDS_PER_SECOND), convert.NANOSECONDS_PER_SECOND
+        )
         header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=topics.WALL_FRAME)
         message = convert.point_to_message(np.asarray(target_mm) / MM_PER_M, header)
         self._unsent = message
@@ -56,7 +60,9 @@ class RosSetpointTransport:
         topic = topics.magnet_feedback(self._camera_id)
 
         def on_feedback(message: PointStamped) -> None:
-            stamp_s = convert.stamp_nanoseconds(message.header.stamp) / convert.NANOSECONDS_PER_SECOND
+            stamp_s = (
+                convert.stamp_nanoseconds(message.header.stamp) / convert.NANOSECONDS_PER_SECOND
+            )
             handler(convert.point_from_message(message)[:2] * MM_PER_M, stamp_s)
 
         self._subscription = self._node.create_subscription(

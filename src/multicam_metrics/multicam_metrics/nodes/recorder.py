@@ -1,0 +1,156 @@
+"""recorder: every graph topic into a rosbag2 MCAP bag (docs/recording.md).
+
+Subscribes to every topic of ``multicam_sim.nodes.qos.GRAPH_TOPICS`` (and, with
+``record_bridge``, the bridge setpoint / feedback topics) with the same QoS as their
+publishers, takes the messages serialised (``raw=True``: the CDR bytes as they came off
+the wire, never decoded) and writes them through :class:`multicam_metrics.bagio.BagWriter`
+stamped with their receive time. SIGINT and SIGTERM close the bag (MCAP summary +
+metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
+``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`.
+
+``ros2 run multicam_metrics recorder --ros-args -p output:=runs/x/bag``
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.task import Future
+
+from multicam_metrics.bagio import COMPRESSIONS, BagError, BagWriter, make_qos
+from multicam_sim import topics
+from multicam_sim.nodes.params import ParameterError, declare, install_choice_check
+from multicam_sim.nodes.qos import BRIDGE_TOPICS, GRAPH_TOPICS, MODES, topic_qos
+from multicam_sim.nodes.runtime import run_node
+
+
+def message_class(type_name: str) -> type:
+    """``"sensor_msgs/msg/Image"`` -> the rclpy message class."""
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def bag_qos(profile: QoSProfile):
+    """The rosbags description of an rclpy QoS profile (what the bag's metadata stores)."""
+    return make_qos(
+        reliability=profile.reliability.name,
+        durability=profile.durability.name,
+        history=profile.history.name,
+        depth=profile.depth,
+        deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds,
+        liveliness=profile.liveliness.name,
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+    )
+
+
+class Recorder(Node):
+    """Subscriptions to every graph topic, written to one bag."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder", namespace=topics.NAMESPACE)
+        output = declare(
+            self, "output", "", "bag directory to create (must not exist)", read_only=True
+        )
+        mode = declare(
+            self,
+            "mode",
+            "lockstep",
+            "the graph's mode (chooses the QoS)",
+            choices=MODES,
+            read_only=True,
+        )
+        record_bridge = declare(
+            self, "record_bridge", False, "also record magnet setpoints / feedback", read_only=True
+        )
+        compression = declare(
+            self,
+            "compression",
+            "none",
+            "MCAP chunk compression",
+            choices=COMPRESSIONS,
+            read_only=True,
+        )
+        flush_interval_s = declare(
+            self,
+            "flush_interval_s",
+            0.5,
+            "flush a chunk at least this often",
+            float_range=(0.01, 60.0),
+            read_only=True,
+        )
+        self.linger_s = declare(
+            self,
+            "linger_s",
+            0.0,
+            "after episode/done, close the bag once no "
+            "message came for this long (0: record until SIGINT / SIGTERM)",
+            float_range=(0.0, 60.0),
+            read_only=True,
+        )
+        install_choice_check(self, {"mode": MODES, "compression": COMPRESSIONS})
+        if not output:
+            raise ParameterError("parameter output: the bag directory is required")
+        try:
+            self.bag = BagWriter(
+                output, compression=compression, flush_interval_s=flush_interval_s
+            ).open()
+        except BagError as error:
+            raise ParameterError(f"parameter output={output!r}: {error}") from None
+        self.finished = Future()
+        self.done_at: float | None = None
+        self.last_message_at = time.monotonic()
+        specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
+        self.recording = []
+        for spec in specs:
+            profile = topic_qos(spec.name, mode)
+            self.bag.add_topic(spec.name, spec.type_name, [bag_qos(profile)])
+            self.recording.append(
+                self.create_subscription(
+                    message_class(spec.type_name),
+                    spec.name,
+                    lambda data, topic=spec.name: self.on_message(topic, data),
+                    profile,
+                    raw=True,
+                )
+            )
+        self.flush_timer = self.create_timer(flush_interval_s, self.on_flush_timer)
+        self.get_logger().info(f"recording {len(specs)} topics to {output}")
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        if not self.bag.is_open:
+            return  # linger_s closed the bag; the node is about to exit
+        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+        self.last_message_at = time.monotonic()
+        if topic == topics.EPISODE_DONE and self.done_at is None:
+            self.done_at = self.last_message_at
+
+    def on_flush_timer(self) -> None:
+        if not self.bag.is_open:
+            return
+        self.bag.flush()
+        idle_s = time.monotonic() - self.last_message_at
+        if self.linger_s > 0 and self.done_at is not None and idle_s >= self.linger_s:
+            self.close_bag()
+            if not self.finished.done():
+                self.finished.set_result(dict(self.bag.counts))
+
+    def close_bag(self) -> None:
+        """Write the summary and metadata.yaml (idempotent)."""
+        self.bag.close()
+
+    def destroy_node(self) -> None:
+        self.close_bag()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run multicam_metrics recorder``."""
+    return run_node(Recorder, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
