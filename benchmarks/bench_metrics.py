@@ -11,6 +11,7 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
+
 from multicam_metrics.online import OnlineMetrics
 from multicam_metrics.summary import run_series, summarise
 

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
 from multicam_metrics.comfort import comfort, comfortable, preferred_view
 from multicam_metrics.errors import MetricsError
 

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.motion import (
     MotionTracker,
@@ -162,9 +163,7 @@ def test_camera_means_average_each_camera_and_all_cameras():
 
 
 trajectory_strategy = st.integers(1, 80).flatmap(
-    lambda frames: arrays(
-        np.float64, (frames, 2), elements=st.floats(-1e3, 1e3, allow_nan=False)
-    )
+    lambda frames: arrays(np.float64, (frames, 2), elements=st.floats(-1e3, 1e3, allow_nan=False))
 )
 
 

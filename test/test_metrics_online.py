@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from metrics_records import make_record
+
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.online import METRIC_NAMES, OnlineMetrics
@@ -46,7 +47,11 @@ def test_a_rejected_frame_leaves_the_stream_unchanged():
     record = random_record(2, frames=8)
     clean, disturbed = OnlineMetrics(), OnlineMetrics()
     for frame in range(8):
-        args = (record.n_views[frame], record.tool_weight[frame], record.camera_wall_mm[frame] / 1e3)
+        args = (
+            record.n_views[frame],
+            record.tool_weight[frame],
+            record.camera_wall_mm[frame] / 1e3,
+        )
         if frame == 4:
             with pytest.raises(MetricsError):
                 disturbed.update(args[0], args[1].astype(np.float32), args[2])

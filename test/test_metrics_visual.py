@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.visual import VisualTracker, frame_visual, visual_series
 
@@ -152,5 +153,7 @@ def test_tool_weighted_reconstructability_matches_the_float_formula(data):
     w = weight / 255.0
     mask = n_views >= 2
     totals = w.sum(axis=(1, 2))
-    expected = np.where(totals > 0, (w * mask).sum(axis=(1, 2)) / np.where(totals > 0, totals, 1), 0)
+    expected = np.where(
+        totals > 0, (w * mask).sum(axis=(1, 2)) / np.where(totals > 0, totals, 1), 0
+    )
     np.testing.assert_allclose(series["M_TR"], expected, rtol=1e-12, atol=0)

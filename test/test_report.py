@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 from metrics_records import make_record
+
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.figures import FIGURES, write_figures
 from multicam_metrics.online import METRIC_NAMES
@@ -112,7 +113,10 @@ def test_tables_are_written_in_the_table_i_layout(evaluation, tmp_path):
     with (tmp_path / "table.csv").open() as handle:
         rows = list(csv.reader(handle))
     assert rows[0] == ["algorithm", "row", "runs", *METRIC_NAMES]
-    assert [r[:2] for r in rows[1:3]] == [["static", "mean"], ["static", "difference_vs_jerk_percent"]]
+    assert [r[:2] for r in rows[1:3]] == [
+        ["static", "mean"],
+        ["static", "difference_vs_jerk_percent"],
+    ]
     assert len(rows) == 1 + 2 * 4
     document = json.loads((tmp_path / "table.json").read_text())
     assert document["reference"] == "jerk" and document["columns"] == list(METRIC_NAMES)

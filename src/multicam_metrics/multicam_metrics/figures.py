@@ -102,12 +102,12 @@ def histograms(evaluation: Evaluation, path: Path) -> Path:
     figure = _new_figure(3, 2, width=4.0, height=3.0)
     grid = figure.subplots(2, 3, squeeze=False)
     per_frame = [run.series.per_frame() for run in evaluation.runs]
-    for axes, (name, title) in zip(grid.flat, HISTOGRAM_METRICS):
+    for axes, (name, title) in zip(grid.flat, HISTOGRAM_METRICS, strict=True):
         values = [series[name] for series in per_frame]
         low = min(float(v.min()) for v in values)
         high = max(float(v.max()) for v in values)
         bins = np.linspace(low, high if high > low else low + 1.0, 31)
-        for run, value in zip(evaluation.runs, values):
+        for run, value in zip(evaluation.runs, values, strict=True):
             axes.hist(value, bins=bins, histtype="step", label=f"{run.label}: {value.mean():.3f}")
         axes.set_title(title)
         axes.legend(fontsize=6, title="mean", title_fontsize=6)
@@ -130,7 +130,9 @@ def smoothness(evaluation: Evaluation, path: Path) -> Path:
             band = 0.06 * top
             for camera in range(scores.shape[1]):
                 colour = CAMERA_COLOURS[camera]
-                axes.plot(time_s, scores[:, camera], color=colour, lw=0.7, label=f"camera {camera + 1}")
+                axes.plot(
+                    time_s, scores[:, camera], color=colour, lw=0.7, label=f"camera {camera + 1}"
+                )
             axes.plot(time_s, scores.mean(axis=1), ":", color="black", lw=0.9, label="mean")
             axes.axhline(threshold, ls=":", color="tab:blue", label="comfort threshold")
             under = comfortable(scores, threshold)

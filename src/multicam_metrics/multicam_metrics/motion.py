@@ -45,7 +45,9 @@ def _positive(name: str, value: float) -> float:
 def _check_trajectory(positions_m: np.ndarray) -> np.ndarray:
     positions_m = np.asarray(positions_m, dtype=np.float64)
     if positions_m.ndim != 2 or positions_m.shape[1] != 2:
-        raise MetricsError(f"positions_m must be a (T, 2) trajectory, got shape {positions_m.shape}")
+        raise MetricsError(
+            f"positions_m must be a (T, 2) trajectory, got shape {positions_m.shape}"
+        )
     if not np.all(np.isfinite(positions_m)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(positions_m), axis=1))[0])
         raise MetricsError(f"positions_m has a non-finite value at frame {bad}")
@@ -96,7 +98,10 @@ def jerk_series(positions_m: np.ndarray, dt_s: float) -> np.ndarray:
     scores = np.zeros(frames)
     if frames >= JERK_WINDOW_SAMPLES:
         windows = np.stack(
-            [positions_m[k : frames - JERK_WINDOW_SAMPLES + 1 + k] for k in range(JERK_WINDOW_SAMPLES)],
+            [
+                positions_m[k : frames - JERK_WINDOW_SAMPLES + 1 + k]
+                for k in range(JERK_WINDOW_SAMPLES)
+            ],
             axis=-2,
         )
         scores[JERK_WINDOW_SAMPLES - 1 :] = window_jerk(windows)
@@ -221,7 +226,11 @@ def motion_series(
         )
     jerk = np.stack([jerk_series(camera_wall_m[:, i], dt_s) for i in range(CAMERAS)], axis=1)
     arc = np.stack(
-        [sparc_series(camera_wall_m[:, i], dt_s, window_s, **sparc_options) for i in range(CAMERAS)], axis=1
+        [
+            sparc_series(camera_wall_m[:, i], dt_s, window_s, **sparc_options)
+            for i in range(CAMERAS)
+        ],
+        axis=1,
     )
     return jerk, arc
 
@@ -285,6 +294,11 @@ class MotionTracker:
         if self.frame >= JERK_WINDOW_SAMPLES - 1:
             jerk = window_jerk(self._positions)
         if self.frame >= self.window:
-            arc = np.array([sparc(self._speeds[i], 1.0 / self.dt_s, **self.sparc_options) for i in range(self.cameras)])
+            arc = np.array(
+                [
+                    sparc(self._speeds[i], 1.0 / self.dt_s, **self.sparc_options)
+                    for i in range(self.cameras)
+                ]
+            )
         self.frame += 1
         return jerk, arc

@@ -50,22 +50,32 @@ COLUMN_TITLES = {
     "M_R": "M_R",
     "M_TR": "M_T-R",
     "M_AR": "M_A-R",
-    **{f"M_{m}_{key}": f"M_{m} {key}" for m in "JS" for key in ("camera1", "camera2", "camera3", "all")},
+    **{
+        f"M_{m}_{key}": f"M_{m} {key}"
+        for m in "JS"
+        for key in ("camera1", "camera2", "camera3", "all")
+    },
 }
 HIGHER_IS_BETTER = {"M_V", "M_R", "M_TR", "M_AR"}
 
 
 @dataclass(frozen=True)
 class RunResult:
-    """One evaluated run: its record, per-frame series and summary."""
+    """One evaluated run: its record, per-frame series and summary.
+
+    ``label`` (``algorithm/seed``, unique within an evaluation) names the run in figures;
+    ``source`` is where it came from (a bag path), if known.
+    """
 
     label: str
+    source: str
     algorithm: str
     seed: int | None
     record: object
     series: RunSeries
     summary: dict
     partial: bool = False
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -126,16 +136,18 @@ def evaluate_records(
     records: Iterable[object],
     comfort_threshold: ComfortThreshold = None,
     config: MetricsConfig | None = None,
-    labels: Iterable[str] | None = None,
+    sources: Iterable[str] | None = None,
 ) -> Evaluation:
     """Compute series and summaries of every record and pick the comfort thresholds.
 
     Args:
         records: record-like objects (see :mod:`multicam_metrics.summary`) with, in
             addition, ``algorithm`` and ``seed`` (and for the figures ``actions``,
-            ``reward``, ``tool_tip_mm``); a truthy ``partial`` flags a partial run.
+            ``reward``, ``tool_tip_mm``). A run is flagged partial when its ``partial``
+            is true or its ``complete`` is false (a bag that was not closed); its
+            ``warnings`` are carried into the JSON.
         comfort_threshold: number(s) overriding the q3d-derived thresholds.
-        labels: a name per record (e.g. its bag path); default ``algorithm/seed``.
+        sources: where each record came from (e.g. its bag path), for the JSON.
 
     Raises:
         MetricsError: on a malformed record or threshold, or no records at all.
@@ -143,15 +155,19 @@ def evaluate_records(
     records = list(records)
     if not records:
         raise MetricsError("nothing to evaluate: no runs given")
-    labels = list(labels) if labels is not None else [None] * len(records)
-    if len(labels) != len(records):
-        raise MetricsError(f"{len(labels)} labels for {len(records)} runs")
+    sources = [str(s) for s in sources] if sources is not None else [""] * len(records)
+    if len(sources) != len(records):
+        raise MetricsError(f"{len(sources)} sources for {len(records)} runs")
     config = config or MetricsConfig()
     all_series = [run_series(record, config) for record in records]
     algorithms = [str(getattr(record, "algorithm", "unknown")) for record in records]
 
     thresholds: dict[str, tuple[float, str] | None] = {}
-    q3d_means = [motion_means(s) for s, a in zip(all_series, algorithms) if a == THRESHOLD_ALGORITHM]
+    q3d_means = [
+        motion_means(s)
+        for s, a in zip(all_series, algorithms, strict=True)
+        if a == THRESHOLD_ALGORITHM
+    ]
     for name, given in _given_thresholds(comfort_threshold).items():
         if given is not None:
             thresholds[name] = (float(given), "given")
@@ -162,25 +178,39 @@ def evaluate_records(
     applied = {name: value[0] for name, value in thresholds.items() if value is not None}
 
     runs = []
-    for record, series, algorithm, label in zip(records, all_series, algorithms, labels):
+    labels: set[str] = set()
+    for record, series, algorithm, source in zip(
+        records, all_series, algorithms, sources, strict=True
+    ):
         summary = summarise_series(series, applied)
         for name, value in thresholds.items():
             if value is not None:
                 summary["comfort"][name]["threshold_source"] = value[1]
         seed = getattr(record, "seed", None)
         seed = None if seed is None else int(seed)
+        label = f"{algorithm}/{seed}"
+        while label in labels:
+            label += "'"
+        labels.add(label)
         runs.append(
             RunResult(
-                label=label or f"{algorithm}/{seed}",
+                label=label,
+                source=source,
                 algorithm=algorithm,
                 seed=seed,
                 record=record,
                 series=series,
                 summary=summary,
-                partial=bool(getattr(record, "partial", False)),
+                partial=is_partial(record),
+                warnings=tuple(str(w) for w in getattr(record, "warnings", ()) or ()),
             )
         )
     return Evaluation(runs=runs, thresholds=thresholds)
+
+
+def is_partial(record: object) -> bool:
+    """A record flagged ``partial``, or one whose bag was not complete."""
+    return bool(getattr(record, "partial", False)) or not getattr(record, "complete", True)
 
 
 def table_rows(evaluation: Evaluation) -> list[dict]:
@@ -262,7 +292,8 @@ def markdown_table(evaluation: Evaluation) -> str:
         lines.append("| " + " | ".join([name, str(row["runs"]), *values]) + " |")
         if row["difference_vs_reference_percent"] is not None:
             cells = [
-                _format_difference(n, row["difference_vs_reference_percent"][n]) for n in METRIC_NAMES
+                _format_difference(n, row["difference_vs_reference_percent"][n])
+                for n in METRIC_NAMES
             ]
             lines.append("| " + " | ".join([f"vs {reference}", "", *cells]) + " |")
     lines += [
@@ -322,7 +353,12 @@ def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
         writer.writerow(["algorithm", "row", "runs", *METRIC_NAMES])
         for row in rows:
             writer.writerow(
-                [row["algorithm"], "mean", row["runs"], *(repr(row["values"][n]) for n in METRIC_NAMES)]
+                [
+                    row["algorithm"],
+                    "mean",
+                    row["runs"],
+                    *(repr(row["values"][n]) for n in METRIC_NAMES),
+                ]
             )
             difference = row["difference_vs_reference_percent"]
             if difference is not None:
@@ -343,9 +379,11 @@ def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
         "runs": [
             {
                 "label": run.label,
+                "source": run.source,
                 "algorithm": run.algorithm,
                 "seed": run.seed,
                 "partial": run.partial,
+                "warnings": list(run.warnings),
                 "summary": run.summary,
             }
             for run in evaluation.runs

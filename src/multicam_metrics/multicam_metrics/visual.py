@@ -37,7 +37,8 @@ def _check_frame(n_views: np.ndarray, tool_weight_u8: np.ndarray) -> None:
         )
     if tool_weight_u8.dtype != np.uint8:
         raise MetricsError(
-            f"tool_weight must be the uint8 B channel (weight = B/255), got dtype {tool_weight_u8.dtype}"
+            "tool_weight must be the uint8 B channel (weight = B/255), "
+            f"got dtype {tool_weight_u8.dtype}"
         )
 
 

@@ -59,24 +59,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate the bags; returns the exit code."""
-    from multicam_metrics.errors import MetricsError
-
-    from multicam_metrics import bagio, figures, report
+    from multicam_metrics import bagio, errors, figures, report
 
     records = []
     try:
         for bag in tqdm(args.bags, desc="reading bags", unit="bag", file=sys.stderr):
             record = bagio.read_run(bag)
-            if getattr(record, "partial", False):
-                tqdm.write(f"multicam evaluate: warning: {bag} is partial", file=sys.stderr)
+            for warning in record.warnings:
+                tqdm.write(f"multicam evaluate: warning: {bag}: {warning}", file=sys.stderr)
+            if report.is_partial(record):
+                tqdm.write(
+                    f"multicam evaluate: {bag} is PARTIAL (flagged in the table)", file=sys.stderr
+                )
             records.append(record)
         evaluation = report.evaluate_records(
-            records, comfort_threshold=args.comfort_threshold, labels=[str(b) for b in args.bags]
+            records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]
         )
         written = report.write_tables(evaluation, args.out)
         if not args.no_figures:
             written += figures.write_figures(evaluation, args.out / "figures")
-    except (bagio.BagError, MetricsError, OSError) as error:
+    except (bagio.BagError, errors.MetricsError, OSError) as error:
         print(f"multicam evaluate: error: {error}", file=sys.stderr)
         return EXIT_ERROR
     print(report.markdown_table(evaluation), end="")
