@@ -66,12 +66,20 @@ def steady_rate(rows: list[dict[str, float]]) -> float:
 
 def bench_training(algorithm: str, workers: int, frames: int) -> tuple[float, float, float]:
     """(steady frames/s, wall s, peak GB) of one short training run."""
-    config = default_config(algorithm).replace(log_every_frames=max(frames // 8, 100),
-                                               checkpoint_every_frames=10 * frames)
+    config = default_config(algorithm).replace(
+        log_every_frames=max(frames // 8, 100), checkpoint_every_frames=10 * frames
+    )
     with tempfile.TemporaryDirectory() as out, PeakMemory() as memory:
         start = time.perf_counter()
-        result = train(algorithm, workers=workers, frames=frames, seed=0, out_dir=out,
-                       config=config, progress=False)
+        result = train(
+            algorithm,
+            workers=workers,
+            frames=frames,
+            seed=0,
+            out_dir=out,
+            config=config,
+            progress=False,
+        )
         wall = time.perf_counter() - start
     return steady_rate(result.rows), wall, memory.peak_bytes / 1e9
 
@@ -108,8 +116,10 @@ def main() -> None:
     for workers in (1, 2):
         rate, wall, peak = bench_training(args.algorithm, workers, args.frames)
         rates[workers] = rate
-        print(f"train {args.algorithm}, {workers} worker(s): {rate:.0f} frames/s steady, "
-              f"{args.frames} frames in {wall:.1f} s, peak RSS {peak:.2f} GB")
+        print(
+            f"train {args.algorithm}, {workers} worker(s): {rate:.0f} frames/s steady, "
+            f"{args.frames} frames in {wall:.1f} s, peak RSS {peak:.2f} GB"
+        )
     print(f"speed-up 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (goal >= 1.7x)")
     print(f"40 min at 2 workers: {rates[2] * 2400 / 1e6:.2f} M frames")
 

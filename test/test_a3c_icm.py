@@ -7,9 +7,12 @@ import os
 import numpy as np
 import pytest
 import torch
+
 from multicam_policy.a3c import (
+    EnvStream,
     SharedAdam,
     advantages_and_returns,
+    collect_rollout,
     push_gradients,
     training_seed,
 )
@@ -30,8 +33,16 @@ from multicam_policy.train import train
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 # Small, fast networks; the toy task is a per-frame bandit, so no discounting is needed.
-TINY = {"hidden_units": 64, "icm_feature_units": 64, "learning_rate": 3e-3, "discount": 0.0,
-            "log_every_frames": 1000, "checkpoint_every_frames": 100_000, "episode_frames": 200}
+TINY = {
+    "hidden_units": 64,
+    "icm_feature_units": 64,
+    "learning_rate": 3e-3,
+    "discount": 0.0,
+    "log_every_frames": 1000,
+    "checkpoint_every_frames": 100_000,
+    "episode_frames": 200,
+    "action_repeat": 1,
+}
 
 
 def _evaluate(policy: LearnedPolicy, frames: int = 300) -> float:
@@ -50,8 +61,16 @@ def toy_run(tmp_path_factory):
     """Two workers train q3d's MLP on the match-the-target task for 14k frames."""
     config = default_config("q3d").replace(**TINY)
     out = tmp_path_factory.mktemp("toy")
-    return train("q3d", workers=2, frames=14_000, seed=3, out_dir=out, config=config,
-                 env_factory=make_match_target_env, progress=False)
+    return train(
+        "q3d",
+        workers=2,
+        frames=14_000,
+        seed=3,
+        out_dir=out,
+        config=config,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
 
 
 def test_a3c_finds_the_trivial_policy_on_a_tiny_problem(toy_run):
@@ -76,7 +95,9 @@ def test_every_worker_pushes_gradients_to_the_shared_model(toy_run):
 
 
 def test_push_gradients_moves_the_shared_parameters_against_the_local_gradient():
-    config = default_config("q3d").replace(hidden_units=16, icm_feature_units=16, learning_rate=0.01)
+    config = default_config("q3d").replace(
+        hidden_units=16, icm_feature_units=16, learning_rate=0.01
+    )
     layout = observation_layout("q3d")
     shared = CuriosityAgent(layout, config)
     shared.share_memory()
@@ -108,8 +129,10 @@ def test_intrinsic_reward_is_larger_for_surprising_transitions():
     for _ in range(200):  # the same transition, over and over: it stops being surprising
         terms = icm(state, next_state, action)
         optimizer.zero_grad()
-        ((1 - config.icm_forward_weight) * terms.inverse_loss
-         + config.icm_forward_weight * terms.forward_loss).backward()
+        (
+            (1 - config.icm_forward_weight) * terms.inverse_loss
+            + config.icm_forward_weight * terms.forward_loss
+        ).backward()
         optimizer.step()
     with torch.no_grad():
         repeated = float(icm(state, next_state, action).intrinsic_reward)
@@ -143,8 +166,12 @@ def test_gae_with_lambda_one_is_the_bootstrapped_discounted_return():
 
 
 def test_training_seeds_are_distinct_and_never_the_test_sequence():
-    seeds = {training_seed(run, worker, episode)
-             for run in range(3) for worker in range(4) for episode in range(500)}
+    seeds = {
+        training_seed(run, worker, episode)
+        for run in range(3)
+        for worker in range(4)
+        for episode in range(500)
+    }
     assert len(seeds) == 3 * 4 * 500
     assert TEST_SEED not in seeds
 
@@ -180,8 +207,31 @@ def test_a_bad_hyperparameter_is_a_named_error():
 
 def test_lstm_variant_trains_on_the_tiny_problem(tmp_path):
     config = default_config("q3d").replace(**TINY, use_lstm=True)
-    result = train("q3d", workers=1, frames=2000, out_dir=tmp_path, config=config,
-                   env_factory=make_match_target_env, progress=False)
+    result = train(
+        "q3d",
+        workers=1,
+        frames=2000,
+        out_dir=tmp_path,
+        config=config,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
     policy = LearnedPolicy("q3d", seed=0, checkpoint=result.checkpoint)
     assert policy.model.lstm is not None
     assert result.frames >= 2000 and np.isfinite(result.rows[-1]["value_loss"])
+
+
+def test_action_repeat_holds_each_decision_for_k_environment_frames():
+    layout = observation_layout("q3d")
+    agent = CuriosityAgent(
+        layout, default_config("q3d").replace(hidden_units=16, icm_feature_units=16)
+    )
+    stream = EnvStream("q3d", make_match_target_env, None, 50, 0, 0)
+    generator = torch.Generator().manual_seed(0)
+    rollout, _ = collect_rollout(agent, stream, layout, 5, None, generator, action_repeat=4)
+    assert rollout.actions.shape == (5, AXES) and rollout.frames == 20
+    assert stream.env._frame == 20
+    assert 0.0 <= float(rollout.extrinsic.max()) <= 4.0  # r_e summed over the 4 frames
+    # An episode end cuts the last hold short: 50 frames = 12 holds of 4 + one of 2.
+    rollout, _ = collect_rollout(agent, stream, layout, 8, None, generator, action_repeat=4)
+    assert rollout.frames == 30 and bool(rollout.ended[-1])

@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 import torch
+
 from multicam_policy.algorithms.learned import LearnedPolicy
 from multicam_policy.checkpoint import (
     MAX_BYTES,
@@ -28,23 +29,36 @@ from multicam_policy.train import TrainingError, read_log, train
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-SMALL = {"hidden_units": 32, "icm_feature_units": 32, "conv_channels": 8, "log_every_frames": 200,
-             "checkpoint_every_frames": 400, "episode_frames": 100}
+SMALL = {
+    "hidden_units": 32,
+    "icm_feature_units": 32,
+    "conv_channels": 8,
+    "log_every_frames": 200,
+    "checkpoint_every_frames": 400,
+    "episode_frames": 100,
+    "action_repeat": 1,
+}
 SCENE = {"view_intensity": 50, "staleness_tau_frames": 30.0, "frames": 1000}
 
 
 def _checkpoint(algorithm: str, config=None, scene=SCENE, frames: int = 123) -> Checkpoint:
     config = config or default_config(algorithm).replace(**SMALL)
     agent = CuriosityAgent(observation_layout(algorithm), config)
-    return Checkpoint(algorithm=algorithm, training_config=config, scene_config=dict(scene),
-                      frames=frames, model_state=agent.state_dict())
+    return Checkpoint(
+        algorithm=algorithm,
+        training_config=config,
+        scene_config=dict(scene),
+        frames=frames,
+        model_state=agent.state_dict(),
+    )
 
 
 def test_checkpoint_round_trips(tmp_path):
     original = _checkpoint("jerk")
     path = save_checkpoint(tmp_path / "jerk.pt", original)
-    loaded = load_checkpoint(path, algorithm="jerk", scene_config=SCENE,
-                             training_config=original.training_config)
+    loaded = load_checkpoint(
+        path, algorithm="jerk", scene_config=SCENE, training_config=original.training_config
+    )
     assert loaded.frames == 123
     assert loaded.training_config == original.training_config
     assert loaded.scene_config == SCENE
@@ -60,7 +74,9 @@ def test_a_full_size_checkpoint_fits_in_20_mb(tmp_path):
     from multicam_policy.a3c import SharedAdam
 
     optimizer = SharedAdam(agent.parameters(), lr=config.learning_rate)
-    checkpoint = Checkpoint("jerk", config, dict(SCENE), 0, agent.state_dict(), optimizer.state_dict())
+    checkpoint = Checkpoint(
+        "jerk", config, dict(SCENE), 0, agent.state_dict(), optimizer.state_dict()
+    )
     path = save_checkpoint(tmp_path / "jerk.pt", checkpoint)
     assert path.stat().st_size <= MAX_BYTES
 
@@ -115,14 +131,35 @@ def test_weights_that_do_not_fit_the_config_are_a_checkpoint_error(tmp_path):
 
 def test_resume_continues_the_frame_count(tmp_path):
     config = default_config("c1").replace(**SMALL)
-    first = train("c1", workers=1, frames=600, out_dir=tmp_path, config=config,
-                  env_factory=make_match_target_env, progress=False)
+    first = train(
+        "c1",
+        workers=1,
+        frames=600,
+        out_dir=tmp_path,
+        config=config,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
     assert 600 <= first.frames < 700
     with pytest.raises(TrainingError, match="--resume"):
-        train("c1", workers=1, frames=1200, out_dir=tmp_path, config=config,
-              env_factory=make_match_target_env, progress=False)
-    second = train("c1", workers=1, frames=1200, out_dir=tmp_path, resume=True,
-                   env_factory=make_match_target_env, progress=False)
+        train(
+            "c1",
+            workers=1,
+            frames=1200,
+            out_dir=tmp_path,
+            config=config,
+            env_factory=make_match_target_env,
+            progress=False,
+        )
+    second = train(
+        "c1",
+        workers=1,
+        frames=1200,
+        out_dir=tmp_path,
+        resume=True,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
     assert 1200 <= second.frames < 1300
     assert load_checkpoint(second.checkpoint).frames == second.frames
     frames_logged = [row["frames"] for row in read_log(second.log)]
@@ -133,12 +170,26 @@ def test_resume_continues_the_frame_count(tmp_path):
 
 def test_resume_of_another_algorithm_fails_clearly(tmp_path):
     config = default_config("c2").replace(**SMALL)
-    train("c2", workers=1, frames=200, out_dir=tmp_path, config=config,
-          env_factory=make_match_target_env, progress=False)
+    train(
+        "c2",
+        workers=1,
+        frames=200,
+        out_dir=tmp_path,
+        config=config,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
     (tmp_path / "c2.pt").rename(tmp_path / "c3.pt")
     with pytest.raises(CheckpointError, match="algorithm 'c2', not 'c3'"):
-        train("c3", workers=1, frames=400, out_dir=tmp_path, resume=True,
-              env_factory=make_match_target_env, progress=False)
+        train(
+            "c3",
+            workers=1,
+            frames=400,
+            out_dir=tmp_path,
+            resume=True,
+            env_factory=make_match_target_env,
+            progress=False,
+        )
 
 
 _INTERRUPTIBLE = """
@@ -156,12 +207,18 @@ print("interrupted" if result.interrupted else "finished", result.frames)
 
 def test_ctrl_c_stops_training_and_leaves_a_usable_checkpoint(tmp_path):
     environment = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    process = subprocess.Popen([sys.executable, "-c", _INTERRUPTIBLE, str(tmp_path)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               env=environment)
+    process = subprocess.Popen(
+        [sys.executable, "-c", _INTERRUPTIBLE, str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=environment,
+    )
     log = tmp_path / "c3_log.csv"
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not log.exists() or len(log.read_text().splitlines()) < 3):
+    while time.monotonic() < deadline and (
+        not log.exists() or len(log.read_text().splitlines()) < 3
+    ):
         time.sleep(0.2)
     process.send_signal(signal.SIGINT)
     stdout, stderr = process.communicate(timeout=60)
@@ -201,3 +258,18 @@ def test_reset_restarts_the_seeded_sampler(tmp_path):
     first = [policy.act(observation) for _ in range(20)]
     policy.reset()
     assert np.array_equal(first, [policy.act(observation) for _ in range(20)])
+
+
+def test_a_learned_policy_holds_each_action_for_its_action_repeat(tmp_path):
+    config = default_config("c3").replace(**{**SMALL, "action_repeat": 3})
+    path = save_checkpoint(tmp_path / "c3.pt", _checkpoint("c3", config=config))
+    policy = LearnedPolicy("c3", seed=1, checkpoint=path)
+    env = MatchTargetEnv("c3", seed=0)
+    observation, _ = env.reset(seed=0)
+    actions = []
+    for _ in range(12):
+        actions.append(policy.act(observation))
+        observation, *_ = env.step(actions[-1].astype(np.int64) + 1)
+    blocks = np.array(actions).reshape(4, 3, 6)
+    assert (blocks == blocks[:, :1]).all()
+    assert len({block[0].tobytes() for block in blocks}) > 1

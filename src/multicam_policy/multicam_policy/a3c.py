@@ -2,7 +2,9 @@
 
 Each worker process owns an environment stream and a local copy of the
 :class:`~multicam_policy.icm.CuriosityAgent`. Per update it copies the shared weights,
-collects ``n_steps`` frames, computes the loss
+takes ``n_steps`` decisions, each held for ``action_repeat`` frames (frame skip; the
+transition is ``(s_t, a_t, s_{t+k})`` and its r_e the sum over the k frames), computes the
+loss
 
     lambda * (L_policy + value_coef * L_value - entropy_coef * H) + (1-beta) L_inv + beta L_fwd
 
@@ -83,6 +85,7 @@ class Rollout:
     starts: torch.Tensor  # (T,) bool, s_t is an episode's first observation
     next_values: torch.Tensor  # (T,) V(s_{t+1}) where needed (ends, last step), else 0
     initial_state: tuple[torch.Tensor, torch.Tensor] | None
+    frames: int  # environment frames covered (decisions x action_repeat, fewer at ends)
 
 
 @dataclass
@@ -121,13 +124,22 @@ class EnvStream:
             self.starting, self.extrinsic, self.length = True, 0.0, 0
         return self.observation
 
-    def step(self, moves_index: np.ndarray) -> tuple[Any, float, bool, bool]:
-        """Apply an action: ``(next observation, r_e, ended, terminated)``."""
-        observation, reward, terminated, truncated, _ = self.env.step(moves_index)
-        self.extrinsic += float(reward)
-        self.length += 1
+    def step(self, moves_index: np.ndarray, repeat: int = 1) -> tuple[Any, float, bool, bool, int]:
+        """Hold an action for ``repeat`` frames (fewer at an episode end).
+
+        Returns ``(next observation, r_e summed over the frames, ended, terminated, frames)``.
+        """
+        total, frames = 0.0, 0
+        for _ in range(repeat):
+            observation, reward, terminated, truncated, _ = self.env.step(moves_index)
+            total += float(reward)
+            frames += 1
+            ended = bool(terminated or truncated)
+            if ended:
+                break
+        self.extrinsic += total
+        self.length += frames
         self.starting = False
-        ended = bool(terminated or truncated)
         if ended:
             seed = training_seed(self.run_seed, self.worker, self.episode)
             self.finished.append(EpisodeStats(seed, self.length, self.extrinsic))
@@ -136,7 +148,7 @@ class EnvStream:
             self.episode += 1
         else:
             self.observation = observation
-        return observation, float(reward), ended, bool(terminated)
+        return observation, total, ended, bool(terminated), frames
 
 
 def _value(agent: CuriosityAgent, layout: ObservationLayout, observation: Any, state: Any) -> float:
@@ -152,10 +164,15 @@ def collect_rollout(
     n_steps: int,
     state: Any,
     generator: torch.Generator,
+    action_repeat: int = 1,
 ) -> tuple[Rollout, Any]:
-    """Act for up to ``n_steps`` frames with ``agent``; returns the rollout and LSTM state."""
+    """Take ``n_steps`` decisions with ``agent``, each held ``action_repeat`` frames.
+
+    Returns the rollout (one transition per decision) and the LSTM state.
+    """
     mains, motions, next_mains, actions, rewards, ends, starts, next_values = ([] for _ in range(8))
     initial_state = state
+    frame_count = 0
     for step in range(n_steps):
         observation = stream.current()
         if stream.starting:
@@ -167,7 +184,10 @@ def collect_rollout(
             logits, _, state = agent.policy(main, motion, state)
         action = sample_actions(logits, generator)[0]
         starts.append(stream.starting)
-        next_observation, reward, ended, terminated = stream.step(action.numpy())
+        next_observation, reward, ended, terminated, frames = stream.step(
+            action.numpy(), action_repeat
+        )
+        frame_count += frames
         next_main, _ = observation_to_tensors(next_observation, layout)
         mains.append(main)
         motions.append(motion)
@@ -176,7 +196,9 @@ def collect_rollout(
         rewards.append(reward)
         ends.append(ended)
         bootstrap = 0.0
-        if ended and not terminated or not ended and step == n_steps - 1:  # a time limit: the future still has value
+        if (
+            ended and not terminated or not ended and step == n_steps - 1
+        ):  # a time limit: the future still has value
             bootstrap = _value(agent, layout, next_observation, state)
         next_values.append(bootstrap)
     rollout = Rollout(
@@ -189,6 +211,7 @@ def collect_rollout(
         starts=torch.tensor(starts),
         next_values=torch.tensor(next_values, dtype=torch.float32),
         initial_state=initial_state,
+        frames=frame_count,
     )
     if state is not None:
         state = (state[0].detach(), state[1].detach())
@@ -226,7 +249,7 @@ class UpdateStats:
 
     frames: int
     extrinsic: float  # mean r_e per frame
-    intrinsic: float  # mean r_i per frame
+    intrinsic: float  # mean r_i per decision (one per action_repeat frames)
     policy_loss: float
     value_loss: float
     entropy: float  # mean per frame, summed over the 6 axes
@@ -248,20 +271,25 @@ def rollout_loss(
         intrinsic = intrinsic.clamp(max=config.intrinsic_reward_clip)
     rewards = rollout.extrinsic * config.extrinsic_reward_scale + intrinsic
     advantages, returns = advantages_and_returns(
-        rewards, values.detach(), rollout.next_values, rollout.ended,
-        config.discount, config.gae_lambda,
+        rewards,
+        values.detach(),
+        rollout.next_values,
+        rollout.ended,
+        config.discount,
+        config.gae_lambda,
     )
     log_probs = torch.log_softmax(logits, dim=-1)
     chosen = log_probs.gather(2, rollout.actions.unsqueeze(2)).squeeze(2).sum(dim=1)
     entropy = -(log_probs.exp() * log_probs).sum(dim=(1, 2))
     policy_loss = -(chosen * advantages).sum() - config.entropy_coef * entropy.sum()
     value_loss = 0.5 * (returns - values).pow(2).sum()
-    icm_loss = ((1 - config.icm_forward_weight) * curiosity.inverse_loss
-                + config.icm_forward_weight * curiosity.forward_loss)
+    icm_loss = (
+        1 - config.icm_forward_weight
+    ) * curiosity.inverse_loss + config.icm_forward_weight * curiosity.forward_loss
     loss = config.icm_policy_weight * (policy_loss + config.value_coef * value_loss) + icm_loss
     stats = UpdateStats(
-        frames=int(rollout.actions.shape[0]),
-        extrinsic=float(rollout.extrinsic.mean()),
+        frames=rollout.frames,
+        extrinsic=float(rollout.extrinsic.sum()) / max(rollout.frames, 1),
         intrinsic=float(intrinsic.mean()),
         policy_loss=policy_loss.item(),
         value_loss=value_loss.item(),
@@ -273,15 +301,20 @@ def rollout_loss(
     return loss, stats
 
 
-def push_gradients(local: nn.Module, shared: nn.Module, optimizer: torch.optim.Optimizer,
-                   grad_clip: float) -> float:
+def push_gradients(
+    local: nn.Module, shared: nn.Module, optimizer: torch.optim.Optimizer, grad_clip: float
+) -> float:
     """Clip ``local``'s gradients, hand them to ``shared``'s parameters and step ``optimizer``.
 
     Returns the gradient norm before clipping.
     """
     norm = float(nn.utils.clip_grad_norm_(local.parameters(), grad_clip))
-    for local_parameter, shared_parameter in zip(local.parameters(), shared.parameters(), strict=True):
-        shared_parameter.grad = None if local_parameter.grad is None else local_parameter.grad.clone()
+    for local_parameter, shared_parameter in zip(
+        local.parameters(), shared.parameters(), strict=True
+    ):
+        shared_parameter.grad = (
+            None if local_parameter.grad is None else local_parameter.grad.clone()
+        )
     optimizer.step()
     return norm
 
@@ -329,17 +362,27 @@ def _worker_loop(spec: WorkerSpec, shared: SharedRun) -> None:
     torch.manual_seed(spec.run_seed * 1000 + spec.worker)
     generator = torch.Generator().manual_seed(spec.run_seed * 1000 + spec.worker)
     local = CuriosityAgent(layout, config)
-    stream = EnvStream(spec.algorithm, spec.env_factory, spec.scene_config,
-                       config.episode_frames, spec.run_seed, spec.worker)
+    stream = EnvStream(
+        spec.algorithm,
+        spec.env_factory,
+        spec.scene_config,
+        config.episode_frames,
+        spec.run_seed,
+        spec.worker,
+    )
     state = None
     while not shared.stop.is_set() and shared.frames.value < spec.target_frames:
         local.load_state_dict(shared.agent.state_dict())
-        rollout, state = collect_rollout(local, stream, layout, config.n_steps, state, generator)
+        rollout, state = collect_rollout(
+            local, stream, layout, config.n_steps, state, generator, config.action_repeat
+        )
         loss, stats = rollout_loss(local, rollout, config)
         local.zero_grad(set_to_none=True)
         loss.backward()
         with shared.lock:
-            stats.grad_norm = push_gradients(local, shared.agent, shared.optimizer, config.grad_clip)
+            stats.grad_norm = push_gradients(
+                local, shared.agent, shared.optimizer, config.grad_clip
+            )
         shared.contributions[spec.worker] += stats.grad_norm
         with shared.frames.get_lock():
             shared.frames.value += stats.frames

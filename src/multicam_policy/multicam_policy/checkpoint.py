@@ -87,10 +87,15 @@ def save_checkpoint(path: str | os.PathLike, checkpoint: Checkpoint) -> Path:
     return path
 
 
-def _differences(expected: dict[str, Any], found: dict[str, Any], ignored: tuple[str, ...] = ()) -> list[str]:
+def _differences(
+    expected: dict[str, Any], found: dict[str, Any], ignored: tuple[str, ...] = ()
+) -> list[str]:
     keys = sorted((set(expected) | set(found)) - set(ignored))
-    return [f"{key}: expected {expected.get(key)!r}, checkpoint has {found.get(key)!r}"
-            for key in keys if expected.get(key) != found.get(key)]
+    return [
+        f"{key}: expected {expected.get(key)!r}, checkpoint has {found.get(key)!r}"
+        for key in keys
+        if expected.get(key) != found.get(key)
+    ]
 
 
 def load_checkpoint(
@@ -122,7 +127,9 @@ def load_checkpoint(
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a multicam policy checkpoint")
     if payload.get("version") != VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {payload.get('version')}, expected {VERSION}")
+        raise CheckpointError(
+            f"{path} has checkpoint version {payload.get('version')}, expected {VERSION}"
+        )
     found = payload["algorithm"]
     if algorithm is not None and found != algorithm:
         raise CheckpointError(
@@ -145,7 +152,9 @@ def load_checkpoint(
         expected = scene_config if isinstance(scene_config, dict) else scene_config.to_dict()
         problems = _differences(expected, payload["scene_config"], _SCENE_KEYS_IGNORED)
         if problems:
-            raise CheckpointError(f"{path} was trained on another scene config: " + "; ".join(problems))
+            raise CheckpointError(
+                f"{path} was trained on another scene config: " + "; ".join(problems)
+            )
     return Checkpoint(
         algorithm=found,
         training_config=config,

@@ -74,6 +74,9 @@ class TrainingConfig:
     keypoint_scale_per_m: float = _help("keypoint metres are multiplied by this", 20.0)
     # --- episodes -----------------------------------------------------------------------------
     episode_frames: int = _help("frames per training episode (a sequence is 1000)", 1000)
+    action_repeat: int = _help(
+        "frames each chosen action is held (frame skip); evaluation holds it as long", 4
+    )
     # --- bookkeeping --------------------------------------------------------------------------
     default_frames: int = _help("training frames when --frames is not given", 600_000)
     log_every_frames: int = _help("frames between CSV rows / progress updates", 5_000)
@@ -111,8 +114,10 @@ class TrainingConfig:
                 if not isinstance(value, bool):
                     raise TrainingConfigError(f.name, value, "must be true or false")
             elif isinstance(f.default, int):
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or (
-                    isinstance(value, float) and not value.is_integer()
+                if (
+                    isinstance(value, bool)
+                    or not isinstance(value, (int, float))
+                    or (isinstance(value, float) and not value.is_integer())
                 ):
                     raise TrainingConfigError(f.name, value, "must be a whole number")
                 object.__setattr__(self, f.name, int(value))
@@ -122,20 +127,38 @@ class TrainingConfig:
                 if not math.isfinite(value):
                     raise TrainingConfigError(f.name, value, "must be finite")
                 object.__setattr__(self, f.name, float(value))
-        for name in ("learning_rate", "grad_clip", "keypoint_scale_per_m",
-                     "extrinsic_reward_scale"):
+        for name in (
+            "learning_rate",
+            "grad_clip",
+            "keypoint_scale_per_m",
+            "extrinsic_reward_scale",
+        ):
             if getattr(self, name) <= 0:
                 raise TrainingConfigError(name, getattr(self, name), "must be > 0")
         for name in ("discount", "gae_lambda", "icm_forward_weight"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise TrainingConfigError(name, getattr(self, name), "must be in [0, 1]")
-        for name in ("entropy_coef", "value_coef", "icm_policy_weight", "icm_eta",
-                     "intrinsic_reward_clip"):
+        for name in (
+            "entropy_coef",
+            "value_coef",
+            "icm_policy_weight",
+            "icm_eta",
+            "intrinsic_reward_clip",
+        ):
             if getattr(self, name) < 0:
                 raise TrainingConfigError(name, getattr(self, name), "must be >= 0")
-        for name in ("n_steps", "hidden_units", "conv_channels", "image_downsample",
-                     "icm_feature_units", "episode_frames", "default_frames",
-                     "log_every_frames", "checkpoint_every_frames"):
+        for name in (
+            "n_steps",
+            "hidden_units",
+            "conv_channels",
+            "image_downsample",
+            "action_repeat",
+            "icm_feature_units",
+            "episode_frames",
+            "default_frames",
+            "log_every_frames",
+            "checkpoint_every_frames",
+        ):
             if getattr(self, name) < 1:
                 raise TrainingConfigError(name, getattr(self, name), "must be >= 1")
         if 120 % self.image_downsample or 160 % self.image_downsample:

@@ -48,7 +48,8 @@ class CuriosityModule(nn.Module):
             nn.Linear(2 * features, _MODEL_UNITS), nn.ELU(), nn.Linear(_MODEL_UNITS, AXES * CHOICES)
         )
         self.forward_model = nn.Sequential(
-            nn.Linear(features + AXES * CHOICES, _MODEL_UNITS), nn.ELU(),
+            nn.Linear(features + AXES * CHOICES, _MODEL_UNITS),
+            nn.ELU(),
             nn.Linear(_MODEL_UNITS, features),
         )
 
@@ -59,9 +60,12 @@ class CuriosityModule(nn.Module):
         phi = self.encoder(main)
         next_phi = self.encoder(next_main)
         inverse_logits = self.inverse_model(torch.cat([phi, next_phi], dim=1))
-        inverse_loss = functional.cross_entropy(
-            inverse_logits.view(-1, CHOICES), actions.reshape(-1), reduction="sum"
-        ) / actions.shape[0]
+        inverse_loss = (
+            functional.cross_entropy(
+                inverse_logits.view(-1, CHOICES), actions.reshape(-1), reduction="sum"
+            )
+            / actions.shape[0]
+        )
         one_hot = functional.one_hot(actions, CHOICES).float().view(actions.shape[0], -1)
         predicted = self.forward_model(torch.cat([phi, one_hot], dim=1))
         # The target is detached: the forward loss trains the forward model, while phi is

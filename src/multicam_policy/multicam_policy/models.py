@@ -81,7 +81,9 @@ def observation_layout(algorithm: str) -> ObservationLayout:
     return ObservationLayout(algorithm, kind, IMAGE_SHAPE, _CHANNELS[image_kind], motion, None)
 
 
-def _expect(array: np.ndarray, shape: tuple[int, ...], what: str, layout: ObservationLayout) -> None:
+def _expect(
+    array: np.ndarray, shape: tuple[int, ...], what: str, layout: ObservationLayout
+) -> None:
     if tuple(array.shape) != tuple(shape):
         raise ObservationError(
             f"{layout.algorithm} expects {what} of shape {tuple(shape)}, got {tuple(array.shape)}"
@@ -147,7 +149,9 @@ class MlpEncoder(nn.Module):
     def __init__(self, inputs: int, units: int, scale_per_m: float) -> None:
         super().__init__()
         self.scale = scale_per_m
-        self.net = nn.Sequential(nn.Linear(inputs, units), nn.ELU(), nn.Linear(units, units), nn.ELU())
+        self.net = nn.Sequential(
+            nn.Linear(inputs, units), nn.ELU(), nn.Linear(units, units), nn.ELU()
+        )
         self.output_units = units
 
     def forward(self, keypoints_m: torch.Tensor) -> torch.Tensor:
@@ -158,7 +162,9 @@ class MlpEncoder(nn.Module):
 def make_encoder(layout: ObservationLayout, config: TrainingConfig, units: int) -> nn.Module:
     """The conv encoder for image layouts, the MLP encoder (``units`` wide) for keypoints."""
     if layout.is_image:
-        return ConvEncoder(len(layout.image_channels), config.conv_channels, config.image_downsample)
+        return ConvEncoder(
+            len(layout.image_channels), config.conv_channels, config.image_downsample
+        )
     return MlpEncoder(layout.keypoints, units, config.keypoint_scale_per_m)
 
 
@@ -173,7 +179,9 @@ class ActorCritic(nn.Module):
         self.body = nn.Sequential(
             nn.Linear(self.encoder.output_units + extra, config.hidden_units), nn.ELU()
         )
-        self.lstm = nn.LSTMCell(config.hidden_units, config.hidden_units) if config.use_lstm else None
+        self.lstm = (
+            nn.LSTMCell(config.hidden_units, config.hidden_units) if config.use_lstm else None
+        )
         self.policy_head = nn.Linear(config.hidden_units, AXES * CHOICES)
         self.value_head = nn.Linear(config.hidden_units, 1)
         # Small initial logits: the untrained policy is close to uniform on every axis.

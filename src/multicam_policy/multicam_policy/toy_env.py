@@ -34,7 +34,9 @@ from multicam_policy.models import (
 class MatchTargetEnv(gym.Env):
     """Copy the displayed target move on each of 6 axes; reward = fraction matched."""
 
-    def __init__(self, algorithm: str, seed: int, config: Any = None, frames: int | None = None) -> None:
+    def __init__(
+        self, algorithm: str, seed: int, config: Any = None, frames: int | None = None
+    ) -> None:
         self.layout = observation_layout(algorithm)
         self.frames = frames or 100
         self.seed_value = seed
@@ -89,6 +91,8 @@ class MatchTargetEnv(gym.Env):
         return self._observation(), reward, False, self._frame >= self.frames, {}
 
 
-def make_match_target_env(algorithm: str, seed: int, scene_config: Any, frames: int) -> MatchTargetEnv:
+def make_match_target_env(
+    algorithm: str, seed: int, scene_config: Any, frames: int
+) -> MatchTargetEnv:
     """Env factory for the trainer (module level, so spawned workers can unpickle it)."""
     return MatchTargetEnv(algorithm, seed, frames=frames)

@@ -47,11 +47,30 @@ from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
 
 LOG_COLUMNS = (
-    "frames", "elapsed_s", "frames_per_s", "episodes", "episode_mean_r_e", "r_e", "r_i",
-    "policy_loss", "value_loss", "entropy", "inverse_loss", "forward_loss", "grad_norm",
+    "frames",
+    "elapsed_s",
+    "frames_per_s",
+    "episodes",
+    "episode_mean_r_e",
+    "r_e",
+    "r_i",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "inverse_loss",
+    "forward_loss",
+    "grad_norm",
 )
-_STAT_COLUMNS = ("r_e", "r_i", "policy_loss", "value_loss", "entropy", "inverse_loss",
-                 "forward_loss", "grad_norm")
+_STAT_COLUMNS = (
+    "r_e",
+    "r_i",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "inverse_loss",
+    "forward_loss",
+    "grad_norm",
+)
 
 
 class TrainingError(RuntimeError):
@@ -103,7 +122,8 @@ class _Interval:
             return sum(values) / len(values) if values else math.nan
 
         stats = {
-            "r_e": [u.extrinsic for u in self.updates], "r_i": [u.intrinsic for u in self.updates],
+            "r_e": [u.extrinsic for u in self.updates],
+            "r_i": [u.intrinsic for u in self.updates],
             "policy_loss": [u.policy_loss for u in self.updates],
             "value_loss": [u.value_loss for u in self.updates],
             "entropy": [u.entropy for u in self.updates],
@@ -111,23 +131,35 @@ class _Interval:
             "forward_loss": [u.forward_loss for u in self.updates],
             "grad_norm": [u.grad_norm for u in self.updates],
         }
-        row = {"frames": frames, "elapsed_s": round(elapsed_s, 2),
-               "frames_per_s": round(frames_per_s, 1), "episodes": len(self.episode_rewards),
-               "episode_mean_r_e": mean(self.episode_rewards)}
+        row = {
+            "frames": frames,
+            "elapsed_s": round(elapsed_s, 2),
+            "frames_per_s": round(frames_per_s, 1),
+            "episodes": len(self.episode_rewards),
+            "episode_mean_r_e": mean(self.episode_rewards),
+        }
         row.update({name: mean(values) for name, values in stats.items()})
         return row
 
 
 def _paths(out_dir: Path, algorithm: str) -> tuple[Path, Path, Path]:
-    return (out_dir / f"{algorithm}.pt", out_dir / f"{algorithm}_log.csv",
-            out_dir / f"{algorithm}_curve.png")
+    return (
+        out_dir / f"{algorithm}.pt",
+        out_dir / f"{algorithm}_log.csv",
+        out_dir / f"{algorithm}_curve.png",
+    )
 
 
 def read_log(path: Path) -> list[dict[str, float]]:
     """The rows of a training CSV log as floats."""
     with open(path, newline="") as handle:
-        return [{key: float(value) if value not in ("", "nan") else math.nan
-                 for key, value in row.items()} for row in csv.DictReader(handle)]
+        return [
+            {
+                key: float(value) if value not in ("", "nan") else math.nan
+                for key, value in row.items()
+            }
+            for row in csv.DictReader(handle)
+        ]
 
 
 def plot_learning_curve(log_path: Path, png_path: Path, title: str) -> Path:
@@ -163,14 +195,23 @@ def plot_learning_curve(log_path: Path, png_path: Path, title: str) -> Path:
 class _Run:
     """The trainer-process side of one run: shared objects, bookkeeping and files."""
 
-    def __init__(self, algorithm: str, config: TrainingConfig, scene_config: dict | None,
-                 checkpoint: Checkpoint | None, run_info: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        algorithm: str,
+        config: TrainingConfig,
+        scene_config: dict | None,
+        checkpoint: Checkpoint | None,
+        run_info: dict[str, Any],
+    ) -> None:
         self.algorithm = algorithm
         self.config = config
         self.scene_config = scene_config
         self.run_info = run_info
-        self.agent = (agent_from_checkpoint(checkpoint) if checkpoint
-                      else CuriosityAgent(observation_layout(algorithm), config))
+        self.agent = (
+            agent_from_checkpoint(checkpoint)
+            if checkpoint
+            else CuriosityAgent(observation_layout(algorithm), config)
+        )
         self.agent.share_memory()
         self.optimizer = SharedAdam(self.agent.parameters(), lr=config.learning_rate)
         if checkpoint and checkpoint.optimizer_state:
@@ -179,9 +220,13 @@ class _Run:
 
     def checkpoint(self, frames: int) -> Checkpoint:
         return Checkpoint(
-            algorithm=self.algorithm, training_config=self.config, scene_config=self.scene_config,
-            frames=frames, model_state={k: v.clone() for k, v in self.agent.state_dict().items()},
-            optimizer_state=self.optimizer.state_dict(), run=self.run_info,
+            algorithm=self.algorithm,
+            training_config=self.config,
+            scene_config=self.scene_config,
+            frames=frames,
+            model_state={k: v.clone() for k, v in self.agent.state_dict().items()},
+            optimizer_state=self.optimizer.state_dict(),
+            run=self.run_info,
         )
 
 
@@ -240,29 +285,65 @@ def train(
         raise TrainingError(f"frames must be >= 1, got {target}")
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
-    run_info = {"workers": workers, "seed": seed, "frames": target,
-                "command": f"multicam train {algorithm} --workers {workers} --frames {target} "
-                           f"--seed {seed}"}
+    run_info = {
+        "workers": workers,
+        "seed": seed,
+        "frames": target,
+        "command": f"multicam train {algorithm} --workers {workers} --frames {target} "
+        f"--seed {seed}",
+    }
     run = _Run(algorithm, config, scene_config, loaded, run_info)
-    return _supervise(run, workers, target, seed, env_factory, progress,
-                      checkpoint_path, log_path, curve_path, resume)
+    return _supervise(
+        run,
+        workers,
+        target,
+        seed,
+        env_factory,
+        progress,
+        checkpoint_path,
+        log_path,
+        curve_path,
+        resume,
+    )
 
 
-def _supervise(run: _Run, workers: int, target: int, seed: int, env_factory: EnvFactory,
-               progress: bool, checkpoint_path: Path, log_path: Path, curve_path: Path,
-               resume: bool) -> TrainResult:
+def _supervise(
+    run: _Run,
+    workers: int,
+    target: int,
+    seed: int,
+    env_factory: EnvFactory,
+    progress: bool,
+    checkpoint_path: Path,
+    log_path: Path,
+    curve_path: Path,
+    resume: bool,
+) -> TrainResult:
     context = mp.get_context("spawn")
     frames = context.Value("q", run.start_frames)
-    shared = SharedRun(run.agent, run.optimizer, frames, context.Event(), context.Queue(),
-                       context.Array("d", workers), context.Lock())
+    shared = SharedRun(
+        run.agent,
+        run.optimizer,
+        frames,
+        context.Event(),
+        context.Queue(),
+        context.Array("d", workers),
+        context.Lock(),
+    )
     previous_rows = read_log(log_path) if resume and log_path.exists() else []
     elapsed_before = previous_rows[-1]["elapsed_s"] if previous_rows else 0.0
     mode = "a" if previous_rows else "w"
     processes = [
         context.Process(
-            target=run_worker, daemon=True, name=f"a3c-worker-{index}",
-            args=(WorkerSpec(run.algorithm, run.config, run.scene_config, env_factory, seed,
-                             index, target), shared),
+            target=run_worker,
+            daemon=True,
+            name=f"a3c-worker-{index}",
+            args=(
+                WorkerSpec(
+                    run.algorithm, run.config, run.scene_config, env_factory, seed, index, target
+                ),
+                shared,
+            ),
         )
         for index in range(workers)
     ]
@@ -272,8 +353,15 @@ def _supervise(run: _Run, workers: int, target: int, seed: int, env_factory: Env
     next_log = run.start_frames + run.config.log_every_frames
     next_checkpoint = run.start_frames + run.config.checkpoint_every_frames
     interrupted = False
-    bar = tqdm(total=target, initial=run.start_frames, unit="frame", disable=not progress,
-               desc=f"train {run.algorithm}", dynamic_ncols=True, mininterval=1.0)
+    bar = tqdm(
+        total=target,
+        initial=run.start_frames,
+        unit="frame",
+        disable=not progress,
+        desc=f"train {run.algorithm}",
+        dynamic_ncols=True,
+        mininterval=1.0,
+    )
     with open(log_path, mode, newline="") as handle, bar:
         writer = csv.DictWriter(handle, LOG_COLUMNS)
         if mode == "w":
@@ -296,9 +384,14 @@ def _supervise(run: _Run, workers: int, target: int, seed: int, env_factory: Env
                     writer.writerow(row)
                     handle.flush()
                     rows.append(row)
-                    bar.set_postfix(fps=f"{speed:.0f}", ep_r_e=f"{row['episode_mean_r_e']:.3f}",
-                                    r_e=f"{row['r_e']:.3f}", r_i=f"{row['r_i']:.4f}",
-                                    inv=f"{row['inverse_loss']:.2f}", fwd=f"{row['forward_loss']:.3f}")
+                    bar.set_postfix(
+                        fps=f"{speed:.0f}",
+                        ep_r_e=f"{row['episode_mean_r_e']:.3f}",
+                        r_e=f"{row['r_e']:.3f}",
+                        r_i=f"{row['r_i']:.4f}",
+                        inv=f"{row['inverse_loss']:.2f}",
+                        fwd=f"{row['forward_loss']:.3f}",
+                    )
                     interval = _Interval()
                     next_log = done + run.config.log_every_frames
                 if done >= next_checkpoint:
@@ -317,8 +410,16 @@ def _supervise(run: _Run, workers: int, target: int, seed: int, env_factory: Env
     plot_learning_curve(log_path, curve_path, f"{run.algorithm}: {final_frames} frames")
     for worker in interval.workers:  # updates after the last log row
         updates_per_worker[worker] += 1
-    return TrainResult(checkpoint_path, log_path, curve_path, final_frames, interrupted,
-                       previous_rows + rows, updates_per_worker, list(shared.contributions))
+    return TrainResult(
+        checkpoint_path,
+        log_path,
+        curve_path,
+        final_frames,
+        interrupted,
+        previous_rows + rows,
+        updates_per_worker,
+        list(shared.contributions),
+    )
 
 
 def _drain(messages: Any, interval: _Interval, errors: list[str], timeout: float) -> None:

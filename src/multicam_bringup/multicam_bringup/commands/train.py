@@ -10,25 +10,44 @@ LEARNED = ("q3d", "c1", "c2", "c3", "jerk")
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "train", help="train q3d, c1, c2, c3 or jerk with A3C + ICM",
+        "train",
+        help="train q3d, c1, c2, c3 or jerk with A3C + ICM",
         description="Train a learned camera-positioning policy with asynchronous advantage "
         "actor-critic workers and an intrinsic curiosity module, on training sequences only "
         "(never the test seed 1000). Writes OUT/ALGO.pt, OUT/ALGO_log.csv and "
         "OUT/ALGO_curve.png; Ctrl-C stops cleanly and leaves a usable checkpoint.",
     )
-    parser.add_argument("algorithm", choices=LEARNED, metavar="ALGO",
-                        help="one of " + ", ".join(LEARNED))
-    parser.add_argument("--workers", type=int, default=2, metavar="N",
-                        help="worker processes, one core each (default 2)")
-    parser.add_argument("--frames", type=int, default=None, metavar="F",
-                        help="total training frames to reach (default: the algorithm's "
-                        "default_frames); with --resume, training continues up to F")
-    parser.add_argument("--seed", type=int, default=0, metavar="S",
-                        help="run seed: picks the training sequences and random streams")
-    parser.add_argument("--out", default="runs/train", metavar="DIR",
-                        help="output directory (default runs/train)")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue from DIR/ALGO.pt and its frame count")
+    parser.add_argument(
+        "algorithm", choices=LEARNED, metavar="ALGO", help="one of " + ", ".join(LEARNED)
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="worker processes, one core each (default 2)",
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        metavar="F",
+        help="total training frames to reach (default: the algorithm's "
+        "default_frames); with --resume, training continues up to F",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="S",
+        help="run seed: picks the training sequences and random streams",
+    )
+    parser.add_argument(
+        "--out", default="runs/train", metavar="DIR", help="output directory (default runs/train)"
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from DIR/ALGO.pt and its frame count"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -39,8 +58,15 @@ def run(args: argparse.Namespace) -> int:
     from multicam_policy.train import TrainingError, train
 
     try:
-        result = train(args.algorithm, workers=args.workers, frames=args.frames, seed=args.seed,
-                       out_dir=args.out, resume=args.resume, progress=not args.quiet)
+        result = train(
+            args.algorithm,
+            workers=args.workers,
+            frames=args.frames,
+            seed=args.seed,
+            out_dir=args.out,
+            resume=args.resume,
+            progress=not args.quiet,
+        )
     except (TrainingError, CheckpointError, TrainingConfigError) as error:
         print(f"multicam train: {error}", file=sys.stderr)
         return 2

@@ -4,6 +4,7 @@ A :class:`LearnedPolicy` loads a checkpoint (by default the shipped one,
 ``multicam_policy/checkpoints/<algorithm>.pt``), checks it against the algorithm and the
 scene config, and samples its factorised 6 x 3 action distribution with a
 ``torch.Generator`` seeded at :meth:`LearnedPolicy.reset`, so a run reproduces exactly.
+Like in training, each chosen action is held for the checkpoint's ``action_repeat`` frames.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class LearnedPolicy:
         self.layout = observation_layout(algorithm)
         self.observation_kind = self.layout.kind
         self.model = agent_from_checkpoint(self.checkpoint).policy.eval()
+        self.action_repeat = self.checkpoint.training_config.action_repeat
         self.seed = int(seed)
         self._generator = torch.Generator()
         self.reset()
@@ -72,13 +74,22 @@ class LearnedPolicy:
         """Start an episode: re-seed the sampler and clear the recurrent state."""
         self._generator.manual_seed(self.seed)
         self._state = self.model.initial_state()
+        self._held = np.zeros(6, dtype=np.int8)
+        self._frames_held = 0
 
     def act(self, observation: Any) -> np.ndarray:
-        """The move for this frame: (6,) int8 in {-1, 0, 1} mm (dx_1, dy_1, ..., dy_3)."""
-        main, motion = observation_to_tensors(observation, self.layout)
-        with torch.no_grad():
-            logits, _, self._state = self.model(main, motion, self._state)
-        return actions_to_moves(sample_actions(logits, self._generator)[0].numpy())
+        """The move for this frame: (6,) int8 in {-1, 0, 1} mm (dx_1, dy_1, ..., dy_3).
+
+        As in training, a new action is chosen every ``action_repeat`` frames and held
+        in between (the observations in between are not looked at).
+        """
+        if self._frames_held % self.action_repeat == 0:
+            main, motion = observation_to_tensors(observation, self.layout)
+            with torch.no_grad():
+                logits, _, self._state = self.model(main, motion, self._state)
+            self._held = actions_to_moves(sample_actions(logits, self._generator)[0].numpy())
+        self._frames_held += 1
+        return self._held.copy()
 
 
 def load_policy(
