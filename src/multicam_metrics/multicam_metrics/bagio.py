@@ -191,6 +191,7 @@ class BagWriter:
             raise BagError(
                 self.path, "the rosbags MCAP writer has no chunk interface (rosbags version?)"
             )
+        storage.bio.flush()  # the MCAP magic and header reach the disk at once
         self._open = True
         return self
 
@@ -407,7 +408,8 @@ class _PartialMcap:
         """Find the complete chunks, channels and message counts."""
         counts: dict[int, int] = {}
         with self.path.open("rb") as stream:
-            if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            magic = stream.read(len(MCAP_MAGIC))
+            if magic != MCAP_MAGIC[: len(magic)]:  # a shorter file is just torn early
                 raise BagCorruptError(self.path, "not an MCAP file (bad magic)")
             size = self.path.stat().st_size
             offset = len(MCAP_MAGIC)
