@@ -57,13 +57,13 @@ class TrainingConfig:
     gae_lambda: float = _help("GAE lambda (1.0 = plain n-step returns)", 1.0)
     entropy_coef: float = _help("entropy bonus weight", 0.01)
     value_coef: float = _help("critic (value) loss weight", 0.5)
-    n_steps: int = _help("frames per rollout before each update", 20)
+    n_steps: int = _help("decisions per rollout before each update", 20)
     grad_clip: float = _help("global gradient-norm clip", 40.0)
     # --- ICM (Pathak et al. 2017) -------------------------------------------------------------
     icm_forward_weight: float = _help("ICM beta: (1-beta) inverse + beta forward loss", 0.2)
     icm_policy_weight: float = _help("ICM lambda: lambda * policy loss + ICM loss", 0.1)
     icm_eta: float = _help("ICM eta: r_i = eta/2 * ||phi_hat - phi||^2", 0.01)
-    intrinsic_reward_clip: float = _help("upper bound on r_i per frame (0 = no bound)", 1.0)
+    intrinsic_reward_clip: float = _help("upper bound on r_i per decision (0 = no bound)", 1.0)
     extrinsic_reward_scale: float = _help("factor on r_e before it enters the return", 1.0)
     # --- network ------------------------------------------------------------------------------
     hidden_units: int = _help("width of the policy's feature layer", 256)
