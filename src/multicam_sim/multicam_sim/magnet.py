@@ -356,9 +356,9 @@ def validate_step(delta_m: np.ndarray, max_step_mm: float) -> tuple[np.ndarray, 
     values = np.asarray(delta_m, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(values)):
         return np.zeros(2), NOT_FINITE
-    step_mm = quantise_mm(values[:2] * MM_PER_M)
-    if np.any(np.abs(step_mm) > max_step_mm + STEP_TOLERANCE_MM):
+    if np.any(np.abs(values[:2]) > (max_step_mm + STEP_TOLERANCE_MM) / MM_PER_M):
         return np.zeros(2), OVERSIZED
+    step_mm = quantise_mm(values[:2] * MM_PER_M)
     return step_mm, None
 
 

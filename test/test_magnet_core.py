@@ -1,0 +1,295 @@
+"""multicam_sim.magnet without ROS: validation, backends, discovery, the lockstep driver."""
+
+from __future__ import annotations
+
+import math
+import sys
+import textwrap
+from importlib import invalidate_caches
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from multicam_sim import magnet
+from multicam_sim.cameras import clamp_moves, start_positions
+from multicam_sim.config import SceneConfig
+
+CONFIG = SceneConfig()
+START = start_positions(CONFIG)
+
+
+class Graph:
+    """Three in-process drivers whose position reports reach each other immediately."""
+
+    def __init__(self, backends: list[magnet.MagnetBackend] | None = None, **options) -> None:
+        backends = backends or [magnet.SimBackend() for _ in range(3)]
+        self.drivers = [
+            magnet.MagnetDriver(i + 1, backend, CONFIG, **options)
+            for i, backend in enumerate(backends)
+        ]
+        self.reports: dict[int, dict[int, np.ndarray]] = {1: {}, 2: {}, 3: {}}
+        for driver in self.drivers:
+            self.deliver(driver.camera_id, driver.start(0.0))
+
+    def deliver(self, camera_id: int, reports: list[magnet.PositionReport]) -> None:
+        for report in reports:
+            self.reports[camera_id][report.frame] = report.position_mm
+            for peer in self.drivers:
+                if peer.camera_id != camera_id:
+                    self.deliver(peer.camera_id, peer.on_peer_position(
+                        camera_id, report.frame, report.position_mm, 0.0))  # fmt: skip
+
+    def command(self, frame: int, steps_mm: np.ndarray, now_s: float = 0.0) -> np.ndarray:
+        """Every driver gets all three commands of ``frame``; the (3, 2) positions of frame + 1."""
+        for camera_id in (1, 2, 3):
+            for driver in self.drivers:
+                step_m = np.asarray(steps_mm[camera_id - 1], dtype=np.float64) / 1000.0
+                self.deliver(driver.camera_id, driver.on_command(camera_id, frame, step_m, now_s))
+        return np.array([self.reports[i].get(frame + 1, [np.nan, np.nan]) for i in (1, 2, 3)])
+
+
+@given(
+    dx=st.floats(allow_nan=True, allow_infinity=True, width=64),
+    dy=st.floats(min_value=-1e-3, max_value=1e-3),
+)
+def test_validate_step_accepts_exactly_the_finite_steps_within_the_speed_limit(dx, dy) -> None:
+    step_mm, reason = magnet.validate_step(np.array([dx, dy, 0.0]), CONFIG.max_step_mm)
+    if not math.isfinite(dx):
+        assert reason == magnet.NOT_FINITE
+    elif abs(dx) * 1000.0 > CONFIG.max_step_mm + 1e-9:
+        assert reason == magnet.OVERSIZED
+    else:
+        assert reason is None
+        np.testing.assert_allclose(step_mm, [dx * 1000.0, dy * 1000.0], atol=1e-6)
+    if reason is not None:
+        np.testing.assert_array_equal(step_mm, [0.0, 0.0])
+
+
+def test_three_drivers_in_lockstep_agree_with_the_joint_clamp_frame_by_frame() -> None:
+    graph = Graph()
+    rng = np.random.default_rng(3)
+    expected = START.copy()
+    clamped = 0
+    for frame in range(300):
+        steps = rng.integers(-1, 2, size=(3, 2)).astype(np.float64)
+        result = clamp_moves(expected, steps, CONFIG)
+        expected, clamped = result.positions_mm, clamped + int(result.clamped[0])
+        np.testing.assert_array_equal(graph.command(frame, steps), expected)
+    assert graph.drivers[0].counters.clamped == clamped
+
+
+def test_a_command_that_arrives_before_the_peers_positions_waits_for_them() -> None:
+    driver = magnet.MagnetDriver(1, magnet.SimBackend(), CONFIG)
+    driver.start(0.0)
+    answers = [driver.on_command(i, 0, np.array([1e-3, 0.0]), 0.0) for i in (1, 2, 3)]
+    assert answers[0] == answers[1] == [] and answers[2][0].frame == 1  # frame 0: start triangle
+    for camera_id in (1, 2, 3):
+        assert driver.on_command(camera_id, 1, np.array([1e-3, 0.0]), 0.0) == []
+    driver.on_peer_position(2, 1, START[1] + [1.0, 0.0], 0.0)
+    (report,) = driver.on_peer_position(3, 1, START[2] + [1.0, 0.0], 0.0)
+    assert report.frame == 2
+    np.testing.assert_array_equal(report.position_mm, START[0] + [2.0, 0.0])
+
+
+def test_stale_duplicate_and_far_future_commands_are_counted_and_ignored() -> None:
+    graph = Graph()
+    graph.command(0, np.zeros((3, 2)))
+    driver = graph.drivers[0]
+    assert driver.on_command(1, 0, np.zeros(2), 0.0) == []  # frame 0 was answered
+    driver.on_command(1, 1, np.zeros(2), 0.0)
+    driver.on_command(1, 1, np.array([1e-3, 0.0]), 0.0)
+    driver.on_command(1, 1 + magnet.MAX_PENDING_FRAMES, np.zeros(2), 0.0)
+    rejected = driver.counters.rejected
+    assert (rejected[magnet.STALE], rejected[magnet.DUPLICATE], rejected[magnet.OUT_OF_SEQUENCE]) == (
+        1, 1, 1)  # fmt: skip
+
+
+def test_rejected_commands_hold_in_every_driver_so_the_three_still_agree() -> None:
+    graph = Graph()
+    steps = np.array([[math.nan, 0.0], [1.0, 0.0], [0.0, 5.0]])
+    positions = graph.command(0, steps)
+    np.testing.assert_array_equal(positions, START + [[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]])
+    assert graph.drivers[0].counters.rejected[magnet.NOT_FINITE] == 1
+    assert graph.drivers[2].counters.rejected[magnet.OVERSIZED] == 1
+    assert graph.drivers[1].counters.rejected.total() == 0
+
+
+def test_estop_holds_every_camera_and_counts_the_frames() -> None:
+    graph = Graph()
+    for driver in graph.drivers:
+        driver.set_estop(True, 0.0)
+    for frame in range(3):
+        np.testing.assert_array_equal(graph.command(frame, np.ones((3, 2))), START)
+    assert graph.drivers[0].status().values["estop_frames"] == "3"
+    assert graph.drivers[0].status().level == 1
+    for driver in graph.drivers:
+        driver.set_estop(False, 0.0)
+    np.testing.assert_array_equal(graph.command(3, np.ones((3, 2))), START + 1.0)
+
+
+class RecordingBackend(magnet.SimBackend):
+    def __init__(self, lag_s: float = 0.0) -> None:
+        super().__init__(lag_s)
+        self.holds: list[float] = []
+
+    def hold(self, time_s: float) -> None:
+        self.holds.append(time_s)
+        super().hold(time_s)
+
+
+def test_watchdog_trips_after_watchdog_s_without_a_command_and_clears_on_the_next() -> None:
+    backend = RecordingBackend()
+    graph = Graph([backend, magnet.SimBackend(), magnet.SimBackend()], watchdog_s=0.5)
+    driver = graph.drivers[0]
+    assert driver.tick(100.0) == [] and not driver.watchdog_holding  # not armed before a command
+    graph.command(0, np.ones((3, 2)), now_s=100.0)
+    driver.tick(100.4)
+    assert not driver.watchdog_holding
+    driver.tick(100.6)
+    assert driver.watchdog_holding and backend.holds == [1 / CONFIG.fps]
+    assert driver.status().values["state"] == "watchdog"
+    driver.tick(200.0)
+    assert driver.counters.watchdog_trips == 1  # one trip per silence
+    graph.command(1, np.zeros((3, 2)), now_s=200.1)
+    assert not driver.watchdog_holding
+
+
+def test_sim_backend_lag_follows_the_first_order_step_response_and_hold_freezes_it() -> None:
+    backend = magnet.SimBackend(lag_time_constant_s=0.1)
+    backend.start(np.array([0.0, 0.0]), 0.0)
+    backend.command(np.array([1.0, -2.0]), 0.0)
+    for t in (0.0, 0.05, 0.1, 0.3):
+        expected = np.array([1.0, -2.0]) * (1.0 - math.exp(-t / 0.1))
+        np.testing.assert_allclose(backend.position_mm(t), expected, atol=1e-6)
+    backend.hold(0.1)
+    np.testing.assert_allclose(backend.position_mm(5.0), backend.position_mm(0.1))
+    ideal = magnet.SimBackend()
+    ideal.start(np.array([3.0, 4.0]), 0.0)
+    ideal.command(np.array([4.0, 4.0]), 0.0)
+    np.testing.assert_array_equal(ideal.position_mm(0.0), [4.0, 4.0])
+
+
+def test_sim_backend_refuses_a_negative_lag() -> None:
+    with pytest.raises(magnet.DriverParameterError, match="lag_time_constant_s"):
+        magnet.SimBackend(lag_time_constant_s=-1.0)
+
+
+class EchoTransport:
+    """An actuation stack that answers each setpoint with itself, when told to."""
+
+    def __init__(self) -> None:
+        self.setpoints: list[tuple[np.ndarray, float]] = []
+        self.handler = None
+
+    def publish_setpoint(self, target_mm: np.ndarray, time_s: float) -> None:
+        self.setpoints.append((np.array(target_mm), time_s))
+
+    def subscribe_feedback(self, handler) -> None:
+        self.handler = handler
+
+    def answer(self) -> None:
+        target, stamp = self.setpoints[-1]
+        self.handler(target, stamp)
+
+
+def test_bridge_backend_waits_in_lockstep_for_the_feedback_answering_its_setpoint() -> None:
+    transport = EchoTransport()
+    context = magnet.BackendContext(camera_id=1, config=CONFIG, transport=transport)
+    backend = magnet.load_backend("bridge", context)
+    backend.start(START[0], 0.0)
+    assert backend.position_mm(0.0) is None
+    transport.answer()
+    np.testing.assert_array_equal(backend.position_mm(0.0), START[0])
+    backend.command(START[0] + [1.0, 0.0], 0.0)
+    assert backend.position_mm(1 / 30) is None  # the old feedback does not answer this one
+    transport.handler(START[0], -1.0)  # a stale measurement from before the setpoint
+    assert backend.position_mm(1 / 30) is None
+    transport.answer()
+    np.testing.assert_array_equal(backend.position_mm(1 / 30), START[0] + [1.0, 0.0])
+    transport.handler(np.array([math.nan, 0.0]), 5.0)
+    assert backend.rejected_feedback == 1
+
+
+def test_driver_reports_the_last_position_when_the_bridge_feedback_times_out() -> None:
+    transport = EchoTransport()
+    context = magnet.BackendContext(camera_id=1, config=CONFIG, transport=transport)
+    driver = magnet.MagnetDriver(1, magnet.load_backend("bridge", context), CONFIG,
+                                 feedback_timeout_s=0.5)  # fmt: skip
+    assert driver.start(10.0) == []
+    transport.answer()
+    (start,) = driver.on_measurement(10.1)
+    assert start.frame == 0
+    for camera_id in (1, 2, 3):
+        driver.on_command(camera_id, 0, np.array([1e-3, 0.0]), 10.2)
+    assert driver.tick(10.3) == []
+    (late,) = driver.tick(10.8)  # no feedback: answer anyway, so lockstep goes on
+    assert late.frame == 1
+    np.testing.assert_array_equal(late.position_mm, START[0])
+    assert driver.status().level == 2 and driver.counters.feedback_timeouts == 1
+
+
+def test_realtime_answers_an_incomplete_frame_after_its_deadline() -> None:
+    driver = magnet.MagnetDriver(1, magnet.SimBackend(), CONFIG, mode="realtime")
+    driver.start(0.0)
+    assert driver.on_command(1, 0, np.array([0.0, 1e-3]), 0.0) == []
+    (report,) = driver.tick(1.0)
+    assert report.frame == 1
+    np.testing.assert_array_equal(report.position_mm, START[0] + [0.0, 1.0])
+    assert driver.counters.late_frames == 1
+
+
+def test_an_unknown_backend_names_the_registered_ones() -> None:
+    context = magnet.BackendContext(camera_id=1, config=CONFIG)
+    with pytest.raises(magnet.BackendNotFoundError, match="bridge, sim"):
+        magnet.load_backend("warp_drive", context)
+    with pytest.raises(magnet.BackendLoadError, match="transport"):
+        magnet.load_backend("bridge", context)
+
+
+def test_a_third_party_backend_is_found_by_its_entry_point(tmp_path: Path, monkeypatch) -> None:
+    (tmp_path / "acme_magnets.py").write_text(
+        textwrap.dedent("""
+        import numpy as np
+        from multicam_sim.magnet import SimBackend
+
+        class Stuck(SimBackend):
+            '''Never moves.'''
+            def command(self, target_mm, time_s):
+                pass
+
+        def make(context):
+            return Stuck()
+
+        def make_nothing(context):
+            return object()
+    """)
+    )
+    dist_info = tmp_path / "acme_magnets-1.0.dist-info"
+    dist_info.mkdir()
+    (dist_info / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-magnets\nVersion: 1.0\n")
+    (dist_info / "entry_points.txt").write_text(
+        "[multicam.magnet_backends]\nstuck = acme_magnets:make\nbroken = acme_magnets:make_nothing\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    invalidate_caches()
+    assert {"stuck", "broken", "sim", "bridge"} <= set(magnet.available_backends())
+    context = magnet.BackendContext(camera_id=1, config=CONFIG)
+    backend = magnet.load_backend("stuck", context)
+    backend.start(START[0], 0.0)
+    backend.command(START[0] + 1.0, 0.0)
+    np.testing.assert_array_equal(backend.position_mm(1.0), START[0])
+    with pytest.raises(magnet.BackendLoadError, match="lacks start/command"):
+        magnet.load_backend("broken", context)
+    sys.modules.pop("acme_magnets", None)
+
+
+def test_driver_parameters_out_of_range_name_the_parameter() -> None:
+    with pytest.raises(magnet.DriverParameterError, match="camera_id"):
+        magnet.check_driver_parameters(4, "lockstep", 1.0, 0.0, 1.0)
+    with pytest.raises(magnet.DriverParameterError, match="mode"):
+        magnet.check_driver_parameters(1, "turbo", 1.0, 0.0, 1.0)
+    with pytest.raises(magnet.DriverParameterError, match="watchdog_s"):
+        magnet.check_driver_parameters(1, "lockstep", 0.0, 0.0, 1.0)
