@@ -103,8 +103,8 @@ def test_stale_duplicate_and_far_future_commands_are_counted_and_ignored() -> No
     driver.on_command(1, 1, np.array([1e-3, 0.0]), 0.0)
     driver.on_command(1, 1 + magnet.MAX_PENDING_FRAMES, np.zeros(2), 0.0)
     rejected = driver.counters.rejected
-    assert (rejected[magnet.STALE], rejected[magnet.DUPLICATE], rejected[magnet.OUT_OF_SEQUENCE]) == (
-        1, 1, 1)  # fmt: skip
+    reasons = (magnet.STALE, magnet.DUPLICATE, magnet.OUT_OF_SEQUENCE)
+    assert [rejected[reason] for reason in reasons] == [1, 1, 1]
 
 
 def test_rejected_commands_hold_in_every_driver_so_the_three_still_agree() -> None:
@@ -271,7 +271,9 @@ def test_a_third_party_backend_is_found_by_its_entry_point(tmp_path: Path, monke
     dist_info.mkdir()
     (dist_info / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-magnets\nVersion: 1.0\n")
     (dist_info / "entry_points.txt").write_text(
-        "[multicam.magnet_backends]\nstuck = acme_magnets:make\nbroken = acme_magnets:make_nothing\n"
+        "[multicam.magnet_backends]\n"
+        "stuck = acme_magnets:make\n"
+        "broken = acme_magnets:make_nothing\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     invalidate_caches()
