@@ -86,8 +86,8 @@ class Recorder(Node):
             self,
             "linger_s",
             0.0,
-            "after episode/done, close the bag once no "
-            "message came for this long (0: record until SIGINT / SIGTERM)",
+            "after episode/done, close the bag once no message but /diagnostics came for "
+            "this long (0: record until SIGINT / SIGTERM)",
             float_range=(0.0, 60.0),
             read_only=True,
         )
@@ -124,7 +124,8 @@ class Recorder(Node):
         if not self.bag.is_open:
             return  # linger_s closed the bag; the node is about to exit
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
-        self.last_message_at = time.monotonic()
+        if topic != topics.DIAGNOSTICS:  # periodic status does not count as activity
+            self.last_message_at = time.monotonic()
         if topic == topics.EPISODE_DONE and self.done_at is None:
             self.done_at = self.last_message_at
 
