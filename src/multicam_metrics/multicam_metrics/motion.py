@@ -66,7 +66,7 @@ def window_jerk(windows_m: np.ndarray) -> np.ndarray:
     With ``j = d3 / dt^3`` (``d3`` the third difference), ``v_M = max ||d1|| / dt`` and
     ``D = 4 dt``, equation (2) is ``||d3||^2 / dt^6 * dt * 64 dt^3 * dt^2 / max ||d1||^2
     = 64 (||d3|| / max ||d1||)^2``: dt cancels and the score is scale-free, in [0, 1024]
-    (``||d3|| <= 4 max ||d1||``). The ratio form keeps it finite for any finite input.
+    (``||d3|| <= 4 max ||d1||``). The ratio form has no dt^-6 to overflow or underflow.
     The shared kernel of :func:`jerk_series` and :class:`MotionTracker`.
     """
     third = np.diff(windows_m, n=3, axis=-2)[..., 0, :]
