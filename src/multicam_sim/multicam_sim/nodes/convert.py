@@ -4,25 +4,19 @@ Units follow REP 103: every message is SI (metres, seconds); the core is in mill
 and frames. Times are sim time derived from the frame index, ``stamp = frame / fps``, and
 :func:`frame_from_stamp` inverts :func:`stamp_from_frame` exactly.
 
-=========================  ==========================================  ==============================
-message                    numpy side                                  helpers
-=========================  ==========================================  ==============================
-sensor_msgs/PointCloud2    structured (H, W) array, fields x, y, z      :func:`cloud_to_message`,
-                           (m), n_views, tool_weight (0..1),           :func:`cloud_from_message`,
-                           staleness (0..1), all float32               :data:`CLOUD_DTYPE`
-sensor_msgs/Image rgb8     (H, W, 3) uint8                             :func:`image_to_message`,
-                                                                       :func:`image_from_message`
-geometry_msgs/PoseArray    positions (N, 3) m + optical axes (N, 3)    :func:`poses_to_message`,
-                                                                       :func:`poses_from_message`
-geometry_msgs/PoseStamped  position (3,) m + x axis (3,)               :func:`pose_to_message`,
-                                                                       :func:`pose_from_message`
-geometry_msgs/PointStamped (x, y[, z]) m                               :func:`point_to_message`,
-                                                                       :func:`point_from_message`
-geometry_msgs/Vector3Stamped (dx, dy[, dz]) m                          :func:`vector_to_message`,
-                                                                       :func:`vector_from_message`
-sensor_msgs/JointState     dict name -> float (``position`` field)     :func:`named_values_to_message`,
-                                                                       :func:`named_values_from_message`
-=========================  ==========================================  ==============================
+============================  ========================================  =====================
+message                       numpy side                                helpers (to / from)
+============================  ========================================  =====================
+sensor_msgs/PointCloud2       (H, W) :data:`CLOUD_DTYPE` array: x, y,   ``cloud_*``,
+                              z (m), n_views, tool_weight, staleness    ``tissue_cloud``,
+                              (0..1), all float32                       ``cloud_channels``
+sensor_msgs/Image rgb8        (H, W, 3) uint8                           ``image_*``
+geometry_msgs/PoseArray       positions (N, 3) m, optical axes (N, 3)   ``poses_*``
+geometry_msgs/PoseStamped     position (3,) m, x axis (3,)              ``pose_*``
+geometry_msgs/PointStamped    (x, y[, z]) m                             ``point_*``
+geometry_msgs/Vector3Stamped  (dx, dy[, dz]) m                          ``vector_*``
+sensor_msgs/JointState        dict name -> value (``position``)         ``named_values_*``
+============================  ========================================  =====================
 
 A pose's orientation is the shortest rotation taking the frame's +z axis (cameras: the
 optical axis, as in a REP 105 ``*_optical`` frame) or +x axis (the tool: along the shaft,
@@ -127,7 +121,9 @@ def cloud_to_message(cloud: np.ndarray, header_: Header) -> PointCloud2:
         )
     height, width = cloud.shape
     fields = [
-        PointField(name=name, offset=CLOUD_DTYPE.fields[name][1], datatype=PointField.FLOAT32, count=1)
+        PointField(
+            name=name, offset=CLOUD_DTYPE.fields[name][1], datatype=PointField.FLOAT32, count=1
+        )
         for name in CLOUD_DTYPE.names
     ]
     message = PointCloud2(
@@ -154,8 +150,13 @@ def cloud_from_message(message: PointCloud2) -> np.ndarray:
     if names != CLOUD_DTYPE.names:
         raise ConversionError(f"cloud fields must be {CLOUD_DTYPE.names}, got {names}")
     for field in message.fields:
-        if field.datatype != PointField.FLOAT32 or field.offset != CLOUD_DTYPE.fields[field.name][1]:
-            raise ConversionError(f"cloud field {field.name!r} must be float32 at its packed offset")
+        if (
+            field.datatype != PointField.FLOAT32
+            or field.offset != CLOUD_DTYPE.fields[field.name][1]
+        ):
+            raise ConversionError(
+                f"cloud field {field.name!r} must be float32 at its packed offset"
+            )
     if message.is_bigendian or message.point_step != CLOUD_DTYPE.itemsize:
         raise ConversionError("cloud must be little-endian with 24-byte points")
     expected = message.height * message.width * CLOUD_DTYPE.itemsize
@@ -239,9 +240,13 @@ Z_AXIS = (0.0, 0.0, 1.0)
 X_AXIS = (1.0, 0.0, 0.0)
 
 
-def _pose(position_m: Sequence[float], direction: Sequence[float], reference: Sequence[float]) -> Pose:
+def _pose(
+    position_m: Sequence[float], direction: Sequence[float], reference: Sequence[float]
+) -> Pose:
     x, y, z = (float(value) for value in position_m)
-    return Pose(position=Point(x=x, y=y, z=z), orientation=quaternion_from_axes(reference, direction))
+    return Pose(
+        position=Point(x=x, y=y, z=z), orientation=quaternion_from_axes(reference, direction)
+    )
 
 
 def poses_to_message(positions_m: np.ndarray, axes: np.ndarray, header_: Header) -> PoseArray:
@@ -262,7 +267,9 @@ def poses_from_message(message: PoseArray) -> tuple[np.ndarray, np.ndarray]:
     return positions.reshape(-1, 3), axes.reshape(-1, 3)
 
 
-def pose_to_message(position_m: Sequence[float], x_axis: Sequence[float], header_: Header) -> PoseStamped:
+def pose_to_message(
+    position_m: Sequence[float], x_axis: Sequence[float], header_: Header
+) -> PoseStamped:
     """A PoseStamped at ``position_m`` whose +x axis points along ``x_axis``."""
     return PoseStamped(header=header_, pose=_pose(position_m, x_axis, X_AXIS))
 

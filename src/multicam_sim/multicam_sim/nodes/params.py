@@ -12,8 +12,10 @@ raises :class:`ParameterError`, and the node exits with that message.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
+import yaml
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -23,6 +25,9 @@ from rcl_interfaces.msg import (
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from multicam_sim.config import SceneConfig
+from multicam_sim.nodes.qos import MODES
 
 
 class ParameterError(ValueError):
@@ -58,11 +63,15 @@ def declare(
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     constraints = []
     if integer_range is not None:
-        descriptor.integer_range = [IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)]
+        descriptor.integer_range = [
+            IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)
+        ]
         constraints.append(f"integer in [{integer_range[0]}, {integer_range[1]}]")
     if float_range is not None:
         low, high = (float(value) for value in float_range)
-        descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=low, to_value=high, step=0.0)
+        ]
         constraints.append(f"number in [{low}, {high}]")
     if choices is not None:
         constraints.append("one of " + ", ".join(choices))
@@ -70,7 +79,9 @@ def declare(
     try:
         value = node.declare_parameter(name, default, descriptor).value
     except InvalidParameterValueException as error:
-        raise ParameterError(f"parameter {name}: {descriptor.additional_constraints} ({error})") from None
+        raise ParameterError(
+            f"parameter {name}: {descriptor.additional_constraints} ({error})"
+        ) from None
     if choices is not None and value not in choices:
         raise ParameterError(f"parameter {name}={value!r} must be one of {', '.join(choices)}")
     return value
@@ -85,8 +96,60 @@ def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
             if allowed is not None and parameter.value not in allowed:
                 return SetParametersResult(
                     successful=False,
-                    reason=f"{parameter.name}={parameter.value!r} must be one of {', '.join(allowed)}",
+                    reason=f"{parameter.name}={parameter.value!r} must be one of "
+                    + ", ".join(allowed),
                 )
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(check)
+
+
+def scene_config(path: str) -> SceneConfig:
+    """The scene config from a YAML file of overrides ('' = defaults).
+
+    Raises:
+        ParameterError: the file is missing or is not a mapping.
+        multicam_sim.config.ConfigError: a value in it is invalid.
+    """
+    overrides: dict[str, Any] = {}
+    if path:
+        try:
+            loaded = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError) as error:
+            raise ParameterError(
+                f"parameter config_file={path!r}: cannot read it ({error})"
+            ) from None
+        if not isinstance(loaded, dict | None):
+            raise ParameterError(
+                f"parameter config_file={path!r}: must hold a mapping of overrides"
+            )
+        overrides = loaded or {}
+    return SceneConfig.from_dict(overrides)
+
+
+# The parameters several nodes share, declared the same way everywhere.
+_SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
+    "mode": ("lockstep", "lockstep or realtime (docs/ros_graph.md)", {"choices": MODES}),
+    "frames": (1000, "frames in the episode", {"integer_range": (1, 10_000_000)}),
+    "seed": (
+        1000,
+        "surgical sequence / policy seed (1000 = the test sequence)",
+        {"integer_range": (0, 2**31 - 1)},
+    ),
+    "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
+}
+
+
+def declare_shared(node: Node, *names: str) -> tuple[Any, ...]:
+    """Declare read-only shared parameters (``mode``, ``frames``, ``seed``, ``config_file``).
+
+    Returns:
+        Their start-up values, in the order asked for.
+    """
+    values = []
+    for name in names:
+        default, description, constraints = _SHARED[name]
+        values.append(declare(node, name, default, description, read_only=True, **constraints))
+    if "mode" in names:
+        install_choice_check(node, {"mode": MODES})
+    return tuple(values)

@@ -4,26 +4,27 @@ Every node (sim, magnet drivers, policy, metrics, recorder) takes its profiles f
 :func:`topic_qos`, so publishers and subscribers always match and the recorder can store
 the offered profile of each topic in the bag's metadata.
 
-=========================  ==================  ================================  ==================
-topic (under /multicam)    class               lockstep                          realtime
-=========================  ==================  ================================  ==================
-tissue/points              observation         reliable, keep-all, volatile      sensor data (*)
-state/image                observation         reliable, keep-all, volatile      sensor data (*)
-cameras/poses              observation         reliable, keep-all, volatile      sensor data (*)
-tool/pose                  observation         reliable, keep-all, volatile      sensor data (*)
-reward                     observation         reliable, keep-all, volatile      sensor data (*)
-/clock                     observation         reliable, keep-all, volatile      sensor data (*)
-camera_i/cmd               control             reliable, keep-all, volatile      reliable, keep-last 1
-camera_i/magnet/position   control             reliable, keep-all, volatile      reliable, keep-last 1
-camera_i/magnet/setpoint   control             reliable, keep-all, volatile      reliable, keep-last 1
-camera_i/magnet/feedback   control             reliable, keep-all, volatile      reliable, keep-last 1
-metrics                    status              reliable, keep-all, volatile      reliable, keep-last 10
-/diagnostics               status              reliable, keep-last 10, volatile  (same)
-estop                      latched             reliable, keep-last 1, transient  (same)
-episode/done               latched             reliable, keep-last 1, transient  (same)
-episode/info               latched             reliable, keep-last 1, transient  (same)
-=========================  ==================  ================================  ==================
+========================  ===========  ============================  =====================
+topic (under /multicam)   class        lockstep                      realtime
+========================  ===========  ============================  =====================
+tissue/points             observation  reliable, keep-all             sensor data (*)
+state/image               observation  reliable, keep-all             sensor data (*)
+cameras/poses             observation  reliable, keep-all             sensor data (*)
+tool/pose                 observation  reliable, keep-all             sensor data (*)
+reward                    observation  reliable, keep-all             sensor data (*)
+/clock                    observation  reliable, keep-all             sensor data (*)
+camera_i/cmd              control      reliable, keep-all             reliable, keep-last 1
+camera_i/magnet/position  control      reliable, keep-all             reliable, keep-last 1
+camera_i/magnet/setpoint  control      reliable, keep-all             reliable, keep-last 1
+camera_i/magnet/feedback  control      reliable, keep-all             reliable, keep-last 1
+metrics                   status       reliable, keep-all             reliable, keep-last 10
+/diagnostics              status       reliable, keep-last 10         (same)
+estop                     latched      reliable, keep-last 1, TL      (same)
+episode/done              latched      reliable, keep-last 1, TL      (same)
+episode/info              latched      reliable, keep-last 1, TL      (same)
+========================  ===========  ============================  =====================
 
+Durability is volatile except TL = transient-local.
 (*) sensor data = best effort, keep-last 5, volatile (``qos_profile_sensor_data``).
 
 Why:
@@ -44,6 +45,7 @@ Why:
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 
 from rclpy.qos import (
@@ -112,7 +114,6 @@ BRIDGE_TOPICS: tuple[TopicSpec, ...] = tuple(
 _BY_NAME = {spec.name: spec for spec in GRAPH_TOPICS + BRIDGE_TOPICS}
 
 
-
 def _profile(history: HistoryPolicy, depth: int, durability: DurabilityPolicy) -> QoSProfile:
     return QoSProfile(
         history=history, depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=durability
@@ -168,3 +169,9 @@ def topic_qos(topic: str, mode: str = "lockstep") -> QoSProfile:
     if topic == topics.DIAGNOSTICS:
         return _STATUS
     return _PROFILES[(topic_spec(topic).qos_class, mode)]
+
+
+def message_type(topic: str) -> type:
+    """The message class of a graph topic (e.g. ``sensor_msgs.msg.PointCloud2``)."""
+    package, _, name = topic_spec(topic).type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)

@@ -1,0 +1,184 @@
+"""``multicam run``: the episode through the ROS 2 graph, every node its own process.
+
+Leaves in ``--out DIR``: ``bag/`` (the recorder's rosbag2 / MCAP bag), ``summary.json``
+(the schema of ``multicam episode --json``, computed from the bag), ``metrics.json``
+(the metrics node's own summary), ``sim_stats.json`` (late / missing positions,
+overruns), ``run.json`` (domain id, wall time, exit codes) and ``logs/<node>.log``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from multicam_bringup.commands.common import (
+    add_episode_arguments,
+    summary_table,
+    write_json,
+)
+
+SUMMARY_KEYS = ("visual", "motion", "comfort")
+
+
+class RunError(RuntimeError):
+    """The graph run could not produce its results (the message says why)."""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "run",
+        help="run one episode through the ROS 2 node graph and record it",
+        description="Start the sim, three magnet drivers, the policy, the metrics node and the "
+        "recorder as separate processes on a localhost-only ROS domain, run one episode, shut "
+        "everything down, and write DIR/bag/ and DIR/summary.json.",
+    )
+    add_episode_arguments(parser)
+    parser.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="lockstep: deterministic, equals `multicam episode`; realtime: 30 Hz "
+        "(default: %(default)s)",
+    )
+    parser.add_argument(
+        "--driver-backend",
+        choices=("sim", "bridge"),
+        default="sim",
+        help="magnet driver backend; bridge needs an actuation stack answering "
+        "camera_i/magnet/setpoint (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="ROS_DOMAIN_ID of the graph (default: a free one, printed)",
+    )
+    parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="give up after this many seconds (default: 60 s + 0.1 s a frame)",
+    )
+    parser.add_argument(
+        "--out", required=True, metavar="DIR", help="output folder (its bag/ must not exist)"
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from multicam_bringup.graph import GraphOptionsError, RunOptions
+
+    try:
+        options = RunOptions(
+            out_dir=Path(args.out),
+            algorithm=args.algorithm,
+            seed=args.seed,
+            frames=args.frames or 1000,
+            mode=args.mode,
+            driver_backend=args.driver_backend,
+            checkpoint=args.checkpoint or "",
+            config_file=str(Path(args.config).resolve()) if args.config else "",
+        )
+        summary = run_graph(options, args.domain_id, args.timeout)
+    except (GraphOptionsError, RunError) as error:
+        print(f"multicam run: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("multicam run: interrupted; every node was shut down", file=sys.stderr)
+        return 130
+    print(summary_table(summary))
+    print(f"wrote {options.out_dir / 'summary.json'} and {options.bag_dir}")
+    return 0
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM to the launcher unwinds like Ctrl-C, so the nodes are shut down."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def run_graph(options, domain_id: int | None = None, timeout_s: float | None = None) -> dict:
+    """Run one episode through the graph and write the run's files (module docstring).
+
+    Returns:
+        The summary (``multicam episode --json`` schema).
+
+    Raises:
+        RunError: the bag folder exists, a node failed, or the episode timed out.
+        KeyboardInterrupt: Ctrl-C / SIGTERM (after every node has been shut down).
+    """
+    from multicam_bringup.graph import graph_nodes
+    from multicam_bringup.launcher import Launcher, LaunchError, lease_domain_id
+
+    if options.record and options.bag_dir.exists():
+        raise RunError(
+            f"{options.bag_dir} exists; a bag is never overwritten (choose another --out)"
+        )
+    options.out_dir.mkdir(parents=True, exist_ok=True)
+    timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
+    started = time.monotonic()
+    with _sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
+        print(f"multicam run: ROS_DOMAIN_ID={domain}, logs in {options.log_dir}", file=sys.stderr)
+        launcher = Launcher(graph_nodes(options), domain, options.log_dir)
+        try:
+            with launcher:
+                episode_s = launcher.wait_for_episode(timeout_s)
+        except LaunchError as error:
+            raise RunError(str(error)) from None
+    run_info = {
+        "domain_id": domain,
+        "mode": options.mode,
+        "episode_s": episode_s,
+        "total_s": time.monotonic() - started,
+        "returncodes": launcher.returncodes(),
+        "escalations": launcher.escalations,
+    }
+    summary = _summary(options, run_info)
+    write_json(options.out_dir / "run.json", run_info)
+    write_json(options.out_dir / "summary.json", summary)
+    return summary
+
+
+def _summary(options, run_info: dict) -> dict:
+    """The run summary from the bag, or from the metrics node if there is no usable bag."""
+    head = {"algorithm": options.algorithm, "seed": options.seed, "frames": options.frames}
+    own = json.loads(options.metrics_path.read_text())
+    run_info["metrics_node"] = {k: own[k] for k in ("frames_received", "frames_missing")}
+    if options.record:
+        from multicam_metrics.bagio import read_run
+        from multicam_metrics.summary import summarise
+
+        record = read_run(options.bag_dir)
+        run_info["bag"] = {
+            "frames": record.n_frames,
+            "complete": record.complete,
+            "warnings": record.warnings,
+        }
+        if record.n_frames == options.frames:
+            from_bag = summarise(record)
+            run_info["metrics_node_agrees"] = all(from_bag[k] == own.get(k) for k in SUMMARY_KEYS)
+            return {**head, **{k: from_bag[k] for k in SUMMARY_KEYS}}
+        print(
+            f"multicam run: the bag holds {record.n_frames} of {options.frames} frames; "
+            "summary from the metrics node",
+            file=sys.stderr,
+        )
+    if "visual" not in own:
+        raise RunError(f"no frame reached the metrics node (see {options.log_dir})")
+    return {**head, "frames": own["frames_received"], **{k: own[k] for k in SUMMARY_KEYS}}

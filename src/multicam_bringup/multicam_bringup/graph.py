@@ -1,0 +1,125 @@
+"""The multicam node graph (docs/ros_graph.md) as data: which nodes, with which parameters.
+
+Both starters use it, so they start the same graph: our launcher (``multicam run``) and
+``launch/multicam.launch.py`` under a full ROS install.
+
+The sim waits before frame 0 until every observation topic has as many matched
+subscribers as this graph has readers of it (the recorder reads them all, the metrics
+node the cloud and the poses, the policy what its algorithm observes), so no reader
+misses frame 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from multicam_bringup.launcher import NodeSpec
+from multicam_policy.algorithms import ALGORITHMS
+from multicam_policy.nodes.observation_builder import NEEDED_TOPICS
+from multicam_sim import topics
+from multicam_sim.env import OBSERVATION_KIND
+from multicam_sim.nodes.qos import MODES
+from multicam_sim.nodes.sim_messages import OBSERVATION_TOPICS
+
+DRIVER_BACKENDS = ("sim", "bridge")
+RECORDER_LINGER_S = 1.0
+
+
+class GraphOptionsError(ValueError):
+    """A run option is out of range (the message names it)."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Everything that defines one graph run (the ``multicam run`` flags)."""
+
+    out_dir: Path
+    algorithm: str = "static"
+    seed: int = 1000
+    frames: int = 1000
+    mode: str = "lockstep"
+    driver_backend: str = "sim"
+    checkpoint: str = ""
+    config_file: str = ""
+    record: bool = True
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("algorithm", self.algorithm in ALGORITHMS, f"one of {', '.join(ALGORITHMS)}"),
+            ("mode", self.mode in MODES, f"one of {', '.join(MODES)}"),
+            (
+                "driver_backend",
+                self.driver_backend in DRIVER_BACKENDS,
+                f"one of {', '.join(DRIVER_BACKENDS)}",
+            ),
+            ("seed", 0 <= self.seed < 2**31, "an integer in [0, 2^31)"),
+            ("frames", 2 <= self.frames <= 10_000_000, "an integer in [2, 10^7]"),
+        )
+        for name, ok, expected in checks:
+            if not ok:
+                raise GraphOptionsError(f"{name}={getattr(self, name)!r} must be {expected}")
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+
+    @property
+    def bag_dir(self) -> Path:
+        return self.out_dir / "bag"
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.out_dir / "metrics.json"
+
+    @property
+    def sim_stats_path(self) -> Path:
+        return self.out_dir / "sim_stats.json"
+
+    @property
+    def log_dir(self) -> Path:
+        return self.out_dir / "logs"
+
+    def replace(self, **changes: object) -> RunOptions:
+        return replace(self, **changes)
+
+
+def subscriber_counts(options: RunOptions) -> dict[str, int]:
+    """Matched subscribers each observation topic of the sim gets in this graph."""
+    counts = dict.fromkeys(OBSERVATION_TOPICS, 1 if options.record else 0)
+    for topic in (topics.TISSUE_POINTS, topics.CAMERA_POSES):  # the metrics node
+        counts[topic] += 1
+    for topic in NEEDED_TOPICS[OBSERVATION_KIND[options.algorithm]]:  # the policy
+        counts[topic] += 1
+    return {topic: count for topic, count in counts.items() if count}
+
+
+def _node(name: str, package: str, executable: str, parameters: dict, **flags: object) -> NodeSpec:
+    return NodeSpec(name, package, executable, f"{package}.nodes.{executable}", parameters, **flags)
+
+
+def graph_nodes(options: RunOptions) -> list[NodeSpec]:
+    """The node processes of a run, in start order (readers first, the sim last)."""
+    scene = {"mode": options.mode, "config_file": options.config_file}
+    nodes = []
+    if options.record:
+        # Stopped last: it closes its bag once episode/done is in and the graph went quiet.
+        recorder = {"mode": options.mode, "output": str(options.bag_dir),
+                    "linger_s": RECORDER_LINGER_S}  # fmt: skip
+        nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, stop_last=True,
+                           exit_grace_s=RECORDER_LINGER_S + 20.0))  # fmt: skip
+    metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
+               "exit_when_done": True}  # fmt: skip
+    nodes.append(
+        _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
+    )
+    for camera_id in topics.CAMERA_IDS:
+        driver = {**scene, "camera_id": camera_id, "backend": options.driver_backend}
+        nodes.append(
+            _node(f"magnet_driver_{camera_id}", "multicam_sim", "magnet_driver_node", driver)
+        )
+    policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
+              "checkpoint": options.checkpoint}  # fmt: skip
+    nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
+    sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
+           "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
+           "stats_path": str(options.sim_stats_path)}  # fmt: skip
+    nodes.append(_node("sim_node", "multicam_sim", "sim_node", sim, ends_episode=True))
+    return nodes

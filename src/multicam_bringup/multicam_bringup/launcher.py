@@ -1,0 +1,279 @@
+"""Our own process launcher for the multicam graph (``ros2 launch`` is not on PyPI).
+
+Every node is its own OS process, ``python -m <module> --ros-args -r __node:=<name>
+-p <name>:=<value> ...``, in its own session (a Ctrl-C in the terminal reaches only the
+launcher, which then shuts the graph down in order) and with a parent-death signal (if
+the launcher itself is killed, the kernel sends SIGTERM to every node). The environment
+keeps DDS on this host: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the run's own
+``ROS_DOMAIN_ID``.
+
+The episode is over when every node marked ``ends_episode`` (the sim and the metrics
+node) has exited with status 0. Shutdown then signals the remaining nodes, producers
+first and the recorder last: SIGINT, then SIGTERM, then SIGKILL, each after a timeout.
+After a finished episode a node may first exit on its own within its ``exit_grace_s``
+(the recorder closes its bag once the producers are gone and its queue is drained).
+No process outlives :meth:`Launcher.__exit__`.
+
+:func:`lease_domain_id` hands out ROS domain ids that no other multicam run or test on
+this machine holds (an advisory lock file per id).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import yaml
+
+DOMAIN_IDS = tuple(d for d in range(1, 100) if d != 42)  # safe on Linux; 42: make; 100+: tests
+PR_SET_PDEATHSIG = 1
+
+
+class LaunchError(RuntimeError):
+    """A node failed to start, exited with an error, or the episode did not finish in time."""
+
+
+class DomainsExhaustedError(LaunchError):
+    """Every ROS domain id in :data:`DOMAIN_IDS` is held by another run."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node process.
+
+    Attributes:
+        name: node name (``__node:=``) and log file stem.
+        package, executable: the ``ros2 run`` names (used by launch/multicam.launch.py).
+        module: the module run with ``python -m``.
+        parameters: ROS parameters, passed as ``-p name:=value`` (YAML-encoded).
+        ends_episode: the episode is over once this process has exited with status 0.
+        stop_last: stopped after the others at shutdown (the recorder).
+        exit_grace_s: after a finished episode, first wait this long for the node to exit
+            on its own (the recorder closes its bag once the graph is quiet).
+    """
+
+    name: str
+    package: str
+    executable: str
+    module: str
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+    ends_episode: bool = False
+    stop_last: bool = False
+    exit_grace_s: float = 0.0
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        """The argv that starts this node."""
+        argv = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
+        for key, value in self.parameters.items():
+            argv += ["-p", f"{key}:={encode_parameter(value)}"]
+        return argv
+
+
+def encode_parameter(value: Any) -> str:
+    """A parameter value as ``--ros-args -p`` parses it (YAML flow style)."""
+    if isinstance(value, Path):
+        value = str(value)
+    text = yaml.safe_dump(value, default_flow_style=True, width=1 << 16).strip()
+    return text.removesuffix("\n...").strip()
+
+
+def graph_environment(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment of every node: DDS on localhost, the run's domain, unbuffered output."""
+    env = dict(os.environ if base is None else base)
+    env.update(
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_DOMAIN_ID=str(domain_id),
+        PYTHONUNBUFFERED="1",
+    )
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+class Launcher:
+    """Starts a graph of node processes and guarantees they all end.
+
+    Args:
+        nodes: the processes, started in this order.
+        domain_id: the ROS domain of the run.
+        log_dir: one ``<name>.log`` per node (stdout and stderr).
+        sigint_timeout_s, sigterm_timeout_s: how long each shutdown stage waits.
+    """
+
+    def __init__(
+        self,
+        nodes: Sequence[NodeSpec],
+        domain_id: int,
+        log_dir: Path,
+        *,
+        sigint_timeout_s: float = 10.0,
+        sigterm_timeout_s: float = 3.0,
+    ) -> None:
+        names = [node.name for node in nodes]
+        if len(set(names)) != len(names):
+            raise LaunchError(f"node names must be unique, got {names}")
+        self.nodes = list(nodes)
+        self.domain_id = domain_id
+        self.log_dir = Path(log_dir)
+        self.sigint_timeout_s = sigint_timeout_s
+        self.sigterm_timeout_s = sigterm_timeout_s
+        self.processes: dict[str, subprocess.Popen] = {}
+        self.escalations: dict[str, str] = {}
+
+    def __enter__(self) -> Launcher:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
+        self.shutdown(graceful=kind is None)
+
+    def start(self) -> None:
+        """Start every node process (output to ``log_dir/<name>.log``)."""
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        env = graph_environment(self.domain_id)
+        for node in self.nodes:
+            with open(self.log_dir / f"{node.name}.log", "wb") as log:
+                self.processes[node.name] = subprocess.Popen(
+                    node.command(),
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    start_new_session=True,
+                    preexec_fn=_die_with_parent,
+                )
+
+    def returncodes(self) -> dict[str, int | None]:
+        """Exit status of each node (None while it runs)."""
+        return {name: process.poll() for name, process in self.processes.items()}
+
+    def wait_for_episode(self, timeout_s: float, poll_s: float = 0.05) -> float:
+        """Block until every ``ends_episode`` node has exited with status 0.
+
+        Returns:
+            The seconds waited.
+
+        Raises:
+            LaunchError: a node exited with an error (or any node exited early) or the
+                timeout passed; the message names the node and the end of its log.
+        """
+        started = time.monotonic()
+        finishers = {node.name for node in self.nodes if node.ends_episode}
+        while True:
+            codes = self.returncodes()
+            failed = [
+                name
+                for name, code in codes.items()
+                if code not in (None, 0) or (code == 0 and name not in finishers)
+            ]
+            if failed:
+                raise LaunchError(
+                    "; ".join(
+                        f"{name} exited with status {codes[name]}: {self.log_tail(name)}"
+                        for name in failed
+                    )
+                )
+            if all(codes[name] == 0 for name in finishers):
+                return time.monotonic() - started
+            if time.monotonic() - started > timeout_s:
+                running = [name for name in finishers if codes[name] is None]
+                raise LaunchError(
+                    f"the episode did not finish within {timeout_s:.0f} s; still running: "
+                    + "; ".join(f"{name}: {self.log_tail(name)}" for name in running)
+                )
+            time.sleep(poll_s)
+
+    def shutdown(self, graceful: bool = False) -> None:
+        """Stop every running node: producers first, then ``stop_last`` ones.
+
+        Args:
+            graceful: the episode finished, so give each node its ``exit_grace_s`` to
+                exit by itself before it is signalled.
+        """
+        first = [n for n in self.nodes if not n.stop_last and n.name in self.processes]
+        last = [n for n in self.nodes if n.stop_last and n.name in self.processes]
+        for group in (first, last):
+            if graceful:
+                for node in group:
+                    with contextlib.suppress(subprocess.TimeoutExpired):
+                        self.processes[node.name].wait(node.exit_grace_s)
+            self._stop([node.name for node in group])
+
+    def _stop(self, names: list[str]) -> None:
+        stages = (
+            (signal.SIGINT, self.sigint_timeout_s),
+            (signal.SIGTERM, self.sigterm_timeout_s),
+            (signal.SIGKILL, 5.0),
+        )
+        for signal_number, timeout_s in stages:
+            running = [name for name in names if self.processes[name].poll() is None]
+            if not running:
+                return
+            for name in running:
+                if signal_number != signal.SIGINT:
+                    self.escalations[name] = signal_number.name
+                with contextlib.suppress(ProcessLookupError):
+                    self.processes[name].send_signal(signal_number)
+            deadline = time.monotonic() + timeout_s
+            for name in running:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    self.processes[name].wait(max(0.0, deadline - time.monotonic()))
+
+    def log_tail(self, name: str, lines: int = 5) -> str:
+        """The last lines of a node's log, on one line."""
+        path = self.log_dir / f"{name}.log"
+        text = path.read_text(errors="replace") if path.exists() else ""
+        return " | ".join(text.strip().splitlines()[-lines:]) or "(no output)"
+
+
+@contextlib.contextmanager
+def lease_domain_id(preferred: int | None = None) -> Iterator[int]:
+    """Hold a ROS domain id no other multicam run or test on this machine holds.
+
+    Args:
+        preferred: use exactly this id (still locked, so others avoid it).
+
+    Raises:
+        DomainsExhaustedError: no id in :data:`DOMAIN_IDS` is free.
+    """
+    lock_dir = Path(tempfile.gettempdir()) / "multicam-ros-domains"
+    lock_dir.mkdir(exist_ok=True)
+    start = os.getpid() % len(DOMAIN_IDS)  # spread parallel runs over the ids
+    candidates = (preferred,) if preferred is not None else DOMAIN_IDS[start:] + DOMAIN_IDS[:start]
+    for domain_id in candidates:
+        handle = open(lock_dir / f"{domain_id}.lock", "w")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            if preferred is not None:  # an explicit id is the user's choice: share it
+                yield preferred
+                return
+            continue
+        try:
+            yield domain_id
+        finally:
+            handle.close()
+        return
+    raise DomainsExhaustedError(f"all ROS domain ids {DOMAIN_IDS[0]}..{DOMAIN_IDS[-1]} are in use")

@@ -1,0 +1,172 @@
+"""metrics_node: the paper's metrics of the running episode, frame by frame.
+
+Subscribes to tissue/points (n_views, tool weight) and cameras/poses (the wall positions
+the sim used for that frame), pairs them by stamp, and publishes on ``metrics`` a
+sensor_msgs/JointState whose ``name`` / ``position`` are the metric names and values of
+:data:`multicam_metrics.online.METRIC_NAMES` (self-describing; plottable by name in
+Foxglove / PlotJuggler). ``/diagnostics`` carries the node's frame counts once a second.
+
+After ``frames`` frames, or in realtime (where frames may be lost) at the latest
+``drain_s`` after episode/done, it summarises the run with ``multicam_metrics.summary.summarise``
+— the same numbers as the in-process episode — and writes them to ``summary_path``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseArray
+from rclpy.node import Node
+from rclpy.task import Future
+from sensor_msgs.msg import JointState, PointCloud2
+from std_msgs.msg import Bool
+
+from multicam_metrics.config import MetricsConfig
+from multicam_metrics.online import OnlineMetrics
+from multicam_metrics.summary import summarise
+from multicam_sim import topics
+from multicam_sim.nodes import convert
+from multicam_sim.nodes.params import declare, declare_shared, scene_config
+from multicam_sim.nodes.qos import topic_qos
+from multicam_sim.nodes.runtime import run_node
+from multicam_sim.nodes.sync import FrameAssembler
+
+
+class MetricsNode(Node):
+    """The metrics shell: pairs cloud and poses, streams metrics, writes the summary."""
+
+    def __init__(self) -> None:
+        super().__init__("metrics_node", namespace=topics.NAMESPACE)
+        self.frames, self.mode, config_file = declare_shared(self, "frames", "mode", "config_file")
+        self.summary_path = declare(self, "summary_path", "", "write the run summary JSON here",
+                                    read_only=True)  # fmt: skip
+        self.exit_when_done = declare(self, "exit_when_done", False, "exit once the summary is "
+                                      "written", read_only=True)  # fmt: skip
+        declare(self, "drain_s", 1.0, "realtime: wait this long after episode/done for late frames",
+                float_range=(0.0, 60.0))  # fmt: skip
+        fps = scene_config(config_file).fps
+        self.config = MetricsConfig(fps=fps)
+        self.online = OnlineMetrics(self.config)
+        self.finished = Future()
+        self.pairs = FrameAssembler((topics.TISSUE_POINTS, topics.CAMERA_POSES))
+        self.n_views: list[np.ndarray] = []
+        self.tool_weight: list[np.ndarray] = []
+        self.camera_wall_mm: list[np.ndarray] = []
+        self.done_at: float | None = None
+        self.publisher = self.create_publisher(
+            JointState, topics.METRICS, topic_qos(topics.METRICS, self.mode)
+        )
+        self.diagnostics = self.create_publisher(
+            DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS, self.mode)
+        )
+        for topic, message_type in (
+            (topics.TISSUE_POINTS, PointCloud2),
+            (topics.CAMERA_POSES, PoseArray),
+        ):
+            self.create_subscription(
+                message_type,
+                topic,
+                lambda message, topic=topic: self.on_part(topic, message),
+                topic_qos(topic, self.mode),
+            )
+        self.create_subscription(
+            Bool, topics.EPISODE_DONE, self.on_done, topic_qos(topics.EPISODE_DONE)
+        )
+        self.create_timer(1.0, self.publish_diagnostics)
+
+    def on_part(self, topic: str, message: PointCloud2 | PoseArray) -> None:
+        if topic == topics.TISSUE_POINTS:
+            value = convert.cloud_channels(convert.cloud_from_message(message))[:2]
+        else:
+            value = convert.wall_mm_from_poses(convert.poses_from_message(message)[0])
+        frame = convert.frame_from_stamp(message.header.stamp, self.config.fps)
+        parts = self.pairs.add(frame, topic, value)
+        if parts is not None and frame < self.frames and not self.finished.done():
+            self.add_frame(message.header, *parts[topics.TISSUE_POINTS], parts[topics.CAMERA_POSES])
+
+    def add_frame(
+        self, header, n_views: np.ndarray, tool_weight: np.ndarray, wall_mm: np.ndarray
+    ) -> None:
+        self.n_views.append(n_views)
+        self.tool_weight.append(tool_weight)
+        self.camera_wall_mm.append(wall_mm)
+        values = self.online.update(n_views, tool_weight, wall_mm / 1000.0)
+        self.publisher.publish(convert.named_values_to_message(values, header))
+        if self.received == self.frames:
+            self.write_summary()
+
+    @property
+    def received(self) -> int:
+        """Frames added so far."""
+        return len(self.n_views)
+
+    def on_done(self, message: Bool) -> None:
+        # Lockstep loses nothing: the summary waits for the last frame, however late.
+        if message.data and self.done_at is None and self.mode == "realtime":
+            self.done_at = time.monotonic()
+            self.create_timer(0.1, self.drain)
+
+    def drain(self) -> None:
+        if (
+            not self.finished.done()
+            and time.monotonic() - self.done_at >= self.get_parameter("drain_s").value
+        ):
+            self.write_summary()
+
+    def write_summary(self) -> None:
+        if self.finished.done():
+            return
+        count = self.received
+        summary = {"frames_received": count, "frames_missing": self.frames - count}
+        if count:
+            record = SimpleNamespace(
+                n_views=np.stack(self.n_views),
+                tool_weight=np.stack(self.tool_weight),
+                camera_wall_mm=np.stack(self.camera_wall_mm),
+                dt_s=self.config.dt_s,
+            )
+            summary.update(summarise(record))
+        self.get_logger().info(
+            f"summary of {count}/{self.frames} frames ({self.pairs.dropped_frames} dropped, "
+            f"{self.pairs.stale_messages} stale): {json.dumps(summary.get('visual'))}"
+        )
+        if self.summary_path:
+            path = Path(self.summary_path)
+            temporary = path.with_suffix(".partial")
+            temporary.write_text(json.dumps(summary, indent=2) + "\n")
+            temporary.replace(path)  # readers never see a half-written file
+        self.publish_diagnostics()
+        if self.exit_when_done:
+            self.finished.set_result(summary)
+
+    def publish_diagnostics(self) -> None:
+        values = {
+            "frames_received": self.received,
+            "frames_expected": self.frames,
+            "frames_dropped": self.pairs.dropped_frames,
+            "stale_messages": self.pairs.stale_messages,
+        }
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if self.pairs.dropped_frames == 0 else DiagnosticStatus.WARN,
+            name=f"{self.get_fully_qualified_name()}: metrics",
+            hardware_id="multicam",
+            message=f"{self.received}/{self.frames} frames",
+            values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run multicam_metrics metrics_node``."""
+    return run_node(MetricsNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

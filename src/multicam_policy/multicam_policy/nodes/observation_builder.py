@@ -1,0 +1,124 @@
+"""The policy node's observations, rebuilt from the arrays its messages carry (no rclpy).
+
+The in-process env asks ``Simulation.observation(kind)``; the graph's policy node only
+has what crossed the wire, so this class rebuilds the very same observation from it with
+the same functions of :mod:`multicam_sim.observations`:
+
+================  ===================================  ==================================
+kind              needs (topic)                        exact because
+================  ===================================  ==================================
+image_*           state (state/image)                  rgb8 carries the uint8 state
+image_motion      + wall positions (cameras/poses)     wall positions sit on the 1 nm grid
+keypoints         camera positions (cameras/poses),    float64 metres travel unchanged;
+                  tool tip (tool/pose), tissue xyz     the cloud holds float32(mm / 1000)
+                  (tissue/points)                      as the env does
+================  ===================================  ==================================
+
+The tool pivot is not on the wire: it is the fixed trocar point riding the breathing
+wall, recomputed here with the scene's formula (``cameras.wall_height_mm``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multicam_sim import topics
+from multicam_sim.cameras import wall_height_mm
+from multicam_sim.config import SceneConfig
+from multicam_sim.observations import (
+    OBSERVATION_KINDS,
+    image_observation,
+    keypoint_observation,
+    motion_observation,
+    subgrid_index,
+)
+from multicam_sim.reward import history_length
+
+NEEDED_TOPICS = {
+    "image_r": (topics.STATE_IMAGE,),
+    "image_rg": (topics.STATE_IMAGE,),
+    "image_rgb": (topics.STATE_IMAGE,),
+    "image_motion": (topics.STATE_IMAGE, topics.CAMERA_POSES),
+    "keypoints": (topics.CAMERA_POSES, topics.TOOL_POSE, topics.TISSUE_POINTS),
+}
+
+
+class ObservationError(ValueError):
+    """The observation kind is unknown or a frame lacks what the kind needs."""
+
+
+class ObservationBuilder:
+    """Builds the observation of ``kind`` frame by frame.
+
+    Args:
+        kind: one of :data:`multicam_sim.observations.OBSERVATION_KINDS`.
+        config: the scene config (grid size, pivot, wall, frame rate).
+    """
+
+    def __init__(self, kind: str, config: SceneConfig) -> None:
+        if kind not in OBSERVATION_KINDS:
+            raise ObservationError(
+                f"unknown observation kind {kind!r}; expected one of {OBSERVATION_KINDS}"
+            )
+        self.kind = kind
+        self.config = config
+        self.topics = NEEDED_TOPICS[kind]
+        self._subgrid = subgrid_index(config.grid_rows, config.grid_cols)
+        self._history: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the motion history (a new episode)."""
+        self._history = None
+
+    def tool_pivot_m(self, frame: int) -> np.ndarray:
+        """The trocar pivot (3,) in metres at ``frame`` (scene: pivot (x, y) on the wall)."""
+        px, py = self.config.tool_pivot_mm
+        time_s = frame / self.config.fps
+        z = float(wall_height_mm(np.array(px), np.array(py), time_s, self.config))
+        return np.array([px, py, z]) / 1000.0
+
+    def build(
+        self,
+        frame: int,
+        state: np.ndarray | None = None,
+        wall_mm: np.ndarray | None = None,
+        cameras_m: np.ndarray | None = None,
+        tool_tip_m: np.ndarray | None = None,
+        tissue_m: np.ndarray | None = None,
+    ) -> np.ndarray | dict:
+        """The observation of ``frame`` from whichever inputs the kind needs.
+
+        Args:
+            frame: frame index (0 starts a new motion history).
+            state: (H, W, 3) uint8 state image.
+            wall_mm: (3, 2) camera wall coordinates in mm.
+            cameras_m: (3, 3) camera positions in metres.
+            tool_tip_m: (3,) tool tip in metres.
+            tissue_m: (H, W, 3) float32 tissue points in metres.
+        """
+        if self.kind == "keypoints":
+            rows, cols = self._subgrid
+            _require(cameras_m=cameras_m, tool_tip_m=tool_tip_m, tissue_m=tissue_m)
+            return keypoint_observation(
+                cameras_m, tool_tip_m, self.tool_pivot_m(frame), tissue_m[rows, cols]
+            )
+        _require(state=state)
+        if self.kind != "image_motion":
+            return image_observation(state, self.kind)
+        _require(wall_mm=wall_mm)
+        if self._history is None or frame == 0:
+            self._history = np.repeat(
+                np.asarray(wall_mm)[None], history_length(self.config), axis=0
+            )
+        else:
+            self._history = np.concatenate([self._history[1:], np.asarray(wall_mm)[None]], axis=0)
+        return {
+            "image": image_observation(state, "image_rgb"),
+            "motion": motion_observation(self._history),
+        }
+
+
+def _require(**inputs: object) -> None:
+    missing = [name for name, value in inputs.items() if value is None]
+    if missing:
+        raise ObservationError(f"this observation needs {', '.join(missing)}")

@@ -1,0 +1,149 @@
+"""policy_node: turns each frame's observation into the three camera commands.
+
+Subscribes to the observation topics its algorithm needs (state/image, cameras/poses,
+tool/pose, tissue/points; see :mod:`observation_builder`), pairs them by stamp, asks
+``make_policy(algorithm, seed, checkpoint).act(observation)`` for the (6,) action in
+{-1, 0, +1} mm, and publishes camera_i/cmd (geometry_msgs/Vector3Stamped, dx, dy in
+metres) stamped with the observed frame's stamp.
+
+The observation subscriptions are only created once every camera_i/cmd publisher has a
+matched driver, so a sim that sees this node subscribed knows commands will arrive.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
+from rclpy.node import Node
+from sensor_msgs.msg import Image, PointCloud2
+
+from multicam_policy.algorithms import ALGORITHMS, make_policy
+from multicam_policy.nodes.observation_builder import ObservationBuilder
+from multicam_sim import topics
+from multicam_sim.cameras import action_to_delta_mm
+from multicam_sim.nodes import convert
+from multicam_sim.nodes.params import (
+    ParameterError,
+    declare,
+    declare_shared,
+    install_choice_check,
+    scene_config,
+)
+from multicam_sim.nodes.qos import topic_qos
+from multicam_sim.nodes.runtime import run_node
+from multicam_sim.nodes.sync import FrameAssembler
+
+_DECODERS = {
+    topics.STATE_IMAGE: (Image, convert.image_from_message),
+    topics.CAMERA_POSES: (PoseArray, lambda message: convert.poses_from_message(message)[0]),
+    topics.TOOL_POSE: (PoseStamped, lambda message: convert.pose_from_message(message)[0]),
+    topics.TISSUE_POINTS: (PointCloud2, convert.cloud_from_message),
+}
+
+
+class PolicyNode(Node):
+    """The policy shell: parameters, observation pairing, command publishing."""
+
+    def __init__(self) -> None:
+        super().__init__("policy_node", namespace=topics.NAMESPACE)
+        seed, self.mode, config_file = declare_shared(self, "seed", "mode", "config_file")
+        algorithm = declare(self, "algorithm", "static", "which policy", choices=ALGORITHMS,
+                            read_only=True)  # fmt: skip
+        checkpoint = declare(self, "checkpoint", "", "checkpoint of a learned policy ('' = the "
+                             "shipped one)", read_only=True)  # fmt: skip
+        install_choice_check(self, {"algorithm": ALGORITHMS})
+        self.config = scene_config(config_file)
+        try:
+            self.policy = make_policy(algorithm, seed, checkpoint or None, config=self.config)
+        except (ValueError, OSError) as error:  # a bad checkpoint, or one for another algorithm
+            raise ParameterError(
+                f"parameters algorithm={algorithm!r}, checkpoint={checkpoint!r}: {error}"
+            ) from None
+        self.policy.reset()
+        self.builder = ObservationBuilder(self.policy.observation_kind, self.config)
+        self.frames = FrameAssembler(self.builder.topics)
+        self.commands = {
+            i: self.create_publisher(
+                Vector3Stamped, topics.camera_cmd(i), topic_qos(topics.camera_cmd(i), self.mode)
+            )
+            for i in topics.CAMERA_IDS
+        }
+        self.subscriptions_: list = []
+        self.acted = 0
+        self.act_seconds = 0.0
+        self.waiting_since = time.monotonic()
+        self.ready_timer = self.create_timer(0.05, self.subscribe_when_drivers_listen)
+        self.get_logger().info(f"policy {algorithm} (seed {seed}) observes {self.builder.kind}")
+
+    def subscribe_when_drivers_listen(self) -> None:
+        silent = [
+            i for i, publisher in self.commands.items() if publisher.get_subscription_count() < 1
+        ]
+        if silent:
+            if time.monotonic() - self.waiting_since > 5.0:
+                self.get_logger().warn(f"waiting for the magnet drivers of cameras {silent}")
+                self.waiting_since = time.monotonic()
+            return
+        self.ready_timer.cancel()
+        for topic in self.builder.topics:
+            message_type, decode = _DECODERS[topic]
+            self.subscriptions_.append(
+                self.create_subscription(
+                    message_type,
+                    topic,
+                    lambda message, topic=topic, decode=decode: self.on_message(
+                        topic, decode, message
+                    ),
+                    topic_qos(topic, self.mode),
+                )
+            )
+
+    def on_message(self, topic: str, decode, message) -> None:
+        stamp = message.header.stamp
+        parts = self.frames.add(
+            convert.frame_from_stamp(stamp, self.config.fps), topic, decode(message)
+        )
+        if parts is not None:
+            self.act(convert.frame_from_stamp(stamp, self.config.fps), stamp, parts)
+
+    def act(self, frame: int, stamp, parts: dict) -> None:
+        cameras_m = parts.get(topics.CAMERA_POSES)
+        cloud = parts.get(topics.TISSUE_POINTS)
+        observation = self.builder.build(
+            frame,
+            state=parts.get(topics.STATE_IMAGE),
+            wall_mm=None if cameras_m is None else convert.wall_mm_from_poses(cameras_m),
+            cameras_m=cameras_m,
+            tool_tip_m=parts.get(topics.TOOL_POSE),
+            tissue_m=None
+            if cloud is None
+            else np.stack([cloud["x"], cloud["y"], cloud["z"]], axis=-1),
+        )
+        started = time.perf_counter()
+        action = self.policy.act(observation)
+        self.act_seconds += time.perf_counter() - started
+        self.acted += 1
+        delta_m = action_to_delta_mm(action, self.config) / 1000.0
+        for index, camera_id in enumerate(topics.CAMERA_IDS):
+            header = convert.Header(stamp=stamp, frame_id=topics.WALL_FRAME)
+            self.commands[camera_id].publish(convert.vector_to_message(delta_m[index], header))
+
+    def destroy_node(self) -> None:
+        if self.acted:
+            self.get_logger().info(
+                f"acted on {self.acted} frames, "
+                f"{1000.0 * self.act_seconds / self.acted:.2f} ms per act, "
+                f"{self.frames.dropped_frames} frames dropped"
+            )
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run multicam_policy policy_node``."""
+    return run_node(PolicyNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

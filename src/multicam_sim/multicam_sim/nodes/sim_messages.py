@@ -1,0 +1,56 @@
+"""What the sim node publishes for a frame: the observation messages (no node code).
+
+The mapping from a core :class:`~multicam_sim.simulation.Frame` (mm) to the messages of
+docs/ros_graph.md (SI units, REP 103, stamped with the frame's sim time).
+"""
+
+from __future__ import annotations
+
+from rosgraph_msgs.msg import Clock
+
+from multicam_sim import topics
+from multicam_sim.nodes import convert
+from multicam_sim.nodes.params import ParameterError
+from multicam_sim.reward import REWARD_TERMS
+from multicam_sim.simulation import Frame
+
+OBSERVATION_TOPICS = (
+    topics.TISSUE_POINTS,
+    topics.STATE_IMAGE,
+    topics.CAMERA_POSES,
+    topics.TOOL_POSE,
+    topics.REWARD,
+    topics.CLOCK,
+)
+
+
+def parse_wait_for(entries: list[str]) -> dict[str, int]:
+    """``["state/image=2", "/clock=1"]`` -> ``{"/multicam/state/image": 2, "/clock": 1}``."""
+    wanted = {}
+    for entry in entries:
+        name, _, count = entry.partition("=")
+        topic = name if name.startswith("/") else f"{topics.NAMESPACE}/{name}"
+        if topic not in OBSERVATION_TOPICS or not count.isdigit():
+            raise ParameterError(
+                f"wait_for_subscribers entry {entry!r} must be '<sim topic>=<count>'"
+            )
+        wanted[topic] = int(count)
+    return wanted
+
+
+def frame_messages(frame: Frame, fps: float) -> dict[str, object]:
+    """The observation messages of one frame, by topic (SI units, REP 103)."""
+    world = convert.header(frame.index, fps, topics.WORLD_FRAME)
+    shaft = frame.tool_tip_mm - frame.tool_pivot_mm
+    reward = dict(zip(REWARD_TERMS, frame.reward.as_array(), strict=True))
+    cloud = convert.tissue_cloud(frame.tissue_points_mm, frame.n_views, frame.state)
+    return {
+        topics.TISSUE_POINTS: convert.cloud_to_message(cloud, world),
+        topics.STATE_IMAGE: convert.image_to_message(frame.state, world),
+        topics.CAMERA_POSES: convert.poses_to_message(
+            frame.camera_position_mm / 1000.0, frame.camera_axis, world
+        ),
+        topics.TOOL_POSE: convert.pose_to_message(frame.tool_tip_mm / 1000.0, shaft, world),
+        topics.REWARD: convert.named_values_to_message(reward, world),
+        topics.CLOCK: Clock(clock=world.stamp),
+    }
