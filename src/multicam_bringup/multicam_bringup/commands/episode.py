@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from multicam_bringup.commands.common import add_episode_arguments, summary_table, write_json
+from multicam_bringup.commands.common import (
+    add_episode_arguments,
+    summary_table,
+    write_json,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
