@@ -100,11 +100,11 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     scene = {"mode": options.mode, "config_file": options.config_file}
     nodes = []
     if options.record:
-        # Stopped last: it closes its bag once episode/done is in and the graph went quiet.
+        # It closes its bag and exits once episode/done is in and the graph went quiet.
         recorder = {"mode": options.mode, "output": str(options.bag_dir),
                     "linger_s": RECORDER_LINGER_S}  # fmt: skip
-        nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, stop_last=True,
-                           exit_grace_s=RECORDER_LINGER_S + 20.0))  # fmt: skip
+        nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, ends_episode=True,
+                           stop_last=True))  # fmt: skip
     metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
                "exit_when_done": True}  # fmt: skip
     nodes.append(

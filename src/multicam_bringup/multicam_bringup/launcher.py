@@ -175,18 +175,14 @@ class Launcher:
             The seconds waited.
 
         Raises:
-            LaunchError: a node exited with an error (or any node exited early) or the
-                timeout passed; the message names the node and the end of its log.
+            LaunchError: a node exited with an error or the timeout passed; the message
+                names the node and the end of its log.
         """
         started = time.monotonic()
         finishers = {node.name for node in self.nodes if node.ends_episode}
         while True:
             codes = self.returncodes()
-            failed = [
-                name
-                for name, code in codes.items()
-                if code not in (None, 0) or (code == 0 and name not in finishers)
-            ]
+            failed = [name for name, code in codes.items() if code not in (None, 0)]
             if failed:
                 raise LaunchError(
                     "; ".join(

@@ -1,0 +1,89 @@
+"""The multicam graph under a full ROS 2 install (docs/ros_graph.md).
+
+    ros2 launch multicam_bringup multicam.launch.py algorithm:=random seed:=1000 \
+        frames:=1000 mode:=lockstep driver_backend:=sim out:=runs/launch
+
+Starts the same nodes with the same parameters as ``multicam run`` (both take them from
+:func:`multicam_bringup.graph.graph_nodes`): the recorder, the metrics node, three magnet
+drivers, the policy and the sim. DDS stays on this host unless ``discovery_range`` says
+otherwise. The launch shuts down once the metrics node has written its summary (it is the
+last node to have seen every frame); SIGINT then closes the recorder's bag.
+``multicam run`` additionally writes DIR/summary.json from the bag.
+"""
+
+from __future__ import annotations
+
+from launch import LaunchDescription
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    OpaqueFunction,
+    RegisterEventHandler,
+    SetEnvironmentVariable,
+)
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+ARGUMENTS = {
+    "algorithm": ("static", "static, random, q3d, c1, c2, c3 or jerk"),
+    "seed": ("1000", "surgical sequence and policy seed (1000 = the test sequence)"),
+    "frames": ("1000", "frames in the episode"),
+    "mode": ("lockstep", "lockstep (deterministic) or realtime (30 Hz)"),
+    "driver_backend": ("sim", "magnet driver backend: sim or bridge"),
+    "checkpoint": ("", "checkpoint of a learned policy ('' = the shipped one)"),
+    "config_file": ("", "YAML file of SceneConfig overrides"),
+    "out": ("runs/launch", "output folder: bag/, metrics.json, sim_stats.json"),
+    "record": ("true", "start the recorder"),
+    "discovery_range": ("LOCALHOST", "ROS_AUTOMATIC_DISCOVERY_RANGE of every node"),
+}
+
+
+def _graph(context, *args, **kwargs):
+    from multicam_bringup.graph import RunOptions, graph_nodes
+    from multicam_sim import topics
+
+    def value(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
+
+    options = RunOptions(
+        out_dir=value("out"),
+        algorithm=value("algorithm"),
+        seed=int(value("seed")),
+        frames=int(value("frames")),
+        mode=value("mode"),
+        driver_backend=value("driver_backend"),
+        checkpoint=value("checkpoint"),
+        config_file=value("config_file"),
+        record=value("record").lower() in ("1", "true", "yes"),
+    )
+    options.out_dir.mkdir(parents=True, exist_ok=True)
+    actions = []
+    for spec in graph_nodes(options):
+        node = Node(
+            package=spec.package,
+            executable=spec.executable,
+            name=spec.name,
+            namespace=topics.NAMESPACE,
+            parameters=[dict(spec.parameters)],
+            output="screen",
+        )
+        actions.append(node)
+        if spec.name == "metrics_node":
+            done = OnProcessExit(
+                target_action=node, on_exit=[EmitEvent(event=Shutdown(reason="episode done"))]
+            )
+            actions.append(RegisterEventHandler(done))
+    return actions
+
+
+def generate_launch_description() -> LaunchDescription:
+    declared = [
+        DeclareLaunchArgument(name, default_value=default, description=description)
+        for name, (default, description) in ARGUMENTS.items()
+    ]
+    environment = SetEnvironmentVariable(
+        "ROS_AUTOMATIC_DISCOVERY_RANGE", LaunchConfiguration("discovery_range")
+    )
+    return LaunchDescription([*declared, environment, OpaqueFunction(function=_graph)])

@@ -1,0 +1,109 @@
+"""Lockstep: the ROS graph (every node its own process, real DDS) equals the in-process run.
+
+``multicam run`` and ``multicam episode --json`` are run as the user runs them; the
+summaries must be equal to the last digit, and the bag read back must hold the same
+per-frame arrays and the same per-frame metrics as the in-process episode.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from multicam_bringup import cli
+from multicam_metrics.bagio import BagReader, read_run
+from multicam_metrics.summary import run_series
+from multicam_policy.algorithms import make_policy
+from multicam_sim import topics
+from multicam_sim.episode import run_episode
+from multicam_sim.nodes.qos import GRAPH_TOPICS
+
+FRAMES = 200
+PER_FRAME_TOPICS = (
+    topics.TISSUE_POINTS,
+    topics.STATE_IMAGE,
+    topics.CAMERA_POSES,
+    topics.TOOL_POSE,
+    topics.REWARD,
+    topics.CLOCK,
+    topics.METRICS,
+)
+
+
+@pytest.fixture(scope="module", params=["static", "random"])
+def runs(request, tmp_path_factory):
+    """One graph run and one in-process episode of the same algorithm, seed and frames."""
+    algorithm = request.param
+    out = tmp_path_factory.mktemp(f"graph_{algorithm}")
+    # No --domain-id: the run leases a domain id no other run or test on this host holds.
+    graph_status = cli.main(
+        ["run", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
+         "--out", str(out)]
+    )  # fmt: skip
+    episode_status = cli.main(
+        ["episode", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
+         "--quiet", "--json", str(out / "episode.json")]
+    )  # fmt: skip
+    logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
+    assert (graph_status, episode_status) == (0, 0), logs
+    record = run_episode(make_policy(algorithm, 1000), 1000, FRAMES)
+    return algorithm, out, record
+
+
+def test_lockstep_summary_equals_in_process_episode_json(runs):
+    _, out, _ = runs
+    graph = json.loads((out / "summary.json").read_text())
+    episode = json.loads((out / "episode.json").read_text())
+    assert graph == episode
+    assert set(graph) == {"algorithm", "seed", "frames", "visual", "motion", "comfort"}
+
+
+def test_lockstep_bag_holds_the_in_process_frames_bit_for_bit(runs):
+    algorithm, out, record = runs
+    bag = read_run(out / "bag")
+    assert bag.complete and bag.warnings == []
+    assert (bag.algorithm, bag.seed, bag.n_frames) == (algorithm, 1000, FRAMES)
+    np.testing.assert_array_equal(bag.camera_wall_mm, record.camera_wall_mm)
+    np.testing.assert_array_equal(bag.n_views, record.n_views)
+    np.testing.assert_array_equal(bag.tool_weight, record.tool_weight)
+    np.testing.assert_array_equal(bag.reward, record.reward)
+    np.testing.assert_array_equal(bag.actions, record.actions.astype(np.float64))
+    if algorithm == "random":
+        assert np.abs(np.diff(record.camera_wall_mm, axis=0)).sum() > 0  # the cameras moved
+
+
+def test_lockstep_per_frame_metrics_topic_equals_offline_series(runs):
+    _, out, record = runs
+    online = read_run(out / "bag").metrics_online
+    offline = run_series(record).per_frame()
+    assert len(online) == FRAMES
+    for name, series in offline.items():
+        np.testing.assert_array_equal([frame[name] for frame in online], series, err_msg=name)
+
+
+def test_lockstep_bag_has_every_topic_with_its_type_and_one_message_per_frame(runs):
+    _, out, _ = runs
+    with BagReader(out / "bag") as bag:
+        recorded = {name: (info.type_name, info.message_count) for name, info in bag.topics.items()}
+    for spec in GRAPH_TOPICS:
+        assert recorded[spec.name][0] == spec.type_name, spec.name
+    for topic in PER_FRAME_TOPICS:
+        assert recorded[topic][1] == FRAMES, topic
+    for camera_id in topics.CAMERA_IDS:  # the policy answers every frame it sees
+        assert recorded[topics.camera_cmd(camera_id)][1] == FRAMES
+        assert recorded[topics.magnet_position(camera_id)][1] >= FRAMES - 1
+    assert recorded[topics.EPISODE_DONE][1] == 1
+    assert recorded[topics.EPISODE_INFO][1] == 1
+
+
+def test_lockstep_run_leaves_its_statistics_and_every_node_exits_cleanly(runs):
+    _, out, _ = runs
+    run_info = json.loads((out / "run.json").read_text())
+    stats = json.loads((out / "sim_stats.json").read_text())
+    assert all(code == 0 for code in run_info["returncodes"].values()), run_info
+    assert run_info["escalations"] == {}  # nobody needed SIGTERM or SIGKILL
+    assert run_info["metrics_node_agrees"] is True
+    assert stats["frames"] == FRAMES
+    assert stats["late_positions"] == {"camera_1": 0, "camera_2": 0, "camera_3": 0}
