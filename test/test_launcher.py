@@ -1,0 +1,201 @@
+"""The launcher: node processes, localhost DDS, ordered shutdown, nothing left behind."""
+
+from __future__ import annotations
+
+import ast
+import os
+import signal
+import subprocess
+import sys
+import time
+from importlib.util import find_spec
+from pathlib import Path
+
+import psutil
+import pytest
+
+from multicam_bringup.graph import RunOptions, graph_nodes, subscriber_counts
+from multicam_bringup.launcher import (
+    Launcher,
+    LaunchError,
+    NodeSpec,
+    encode_parameter,
+    graph_environment,
+    lease_domain_id,
+)
+from multicam_metrics.bagio import BagReader
+from multicam_sim import topics
+
+ROOT = Path(__file__).resolve().parents[1]
+WAITING_SIM = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
+                       {"start_timeout_s": 3600.0}, ends_episode=True)  # fmt: skip
+
+
+def alive(processes: list[psutil.Process]) -> list[psutil.Process]:
+    """The processes still running (a zombie has exited)."""
+    running = []
+    for process in processes:
+        try:
+            if process.status() != psutil.STATUS_ZOMBIE:
+                running.append(process)
+        except psutil.NoSuchProcess:
+            pass
+    return running
+
+
+def wait_until(predicate, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            pytest.fail(f"gave up waiting for {what}")
+        time.sleep(0.1)
+
+
+def test_parameters_are_encoded_as_the_yaml_that_ros_args_parses():
+    assert encode_parameter("static") == "static"
+    assert encode_parameter("1000") == "'1000'"  # stays a string
+    assert encode_parameter("") == "''"
+    assert encode_parameter(1000) == "1000"
+    assert encode_parameter(2.5) == "2.5"
+    assert encode_parameter(True) == "true"
+    assert encode_parameter(["/multicam/state/image=2", "/clock=1"]) == (
+        "[/multicam/state/image=2, /clock=1]"
+    )
+    assert encode_parameter(Path("/tmp/a b")) == "/tmp/a b"
+    spec = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
+                    {"seed": 7, "mode": "realtime"})  # fmt: skip
+    assert spec.command("python")[2:] == [
+        "multicam_sim.nodes.sim_node", "--ros-args", "-r", "__node:=sim_node",
+        "-p", "seed:=7", "-p", "mode:=realtime",
+    ]  # fmt: skip
+
+
+def test_every_node_gets_localhost_discovery_and_the_run_domain():
+    env = graph_environment(17, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "PATH": "/bin",
+                                 "ROS_STATIC_PEERS": "10.0.0.1"})  # fmt: skip
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert env["ROS_DOMAIN_ID"] == "17"
+    assert "ROS_STATIC_PEERS" not in env and env["PATH"] == "/bin"
+
+
+def test_domain_leases_held_at_the_same_time_are_distinct():
+    with lease_domain_id() as first, lease_domain_id() as second, lease_domain_id() as third:
+        assert len({first, second, third}) == 3
+    with lease_domain_id(first) as again:
+        assert again == first
+
+
+def test_subscriber_counts_follow_the_readers_of_each_topic(tmp_path):
+    static = subscriber_counts(RunOptions(tmp_path, algorithm="static"))
+    assert static[topics.STATE_IMAGE] == 2  # recorder + policy
+    assert static[topics.TISSUE_POINTS] == 2  # recorder + metrics
+    assert static[topics.TOOL_POSE] == 1 and static[topics.CLOCK] == 1
+    keypoints = subscriber_counts(RunOptions(tmp_path, algorithm="q3d"))
+    assert keypoints[topics.TISSUE_POINTS] == 3 and keypoints[topics.TOOL_POSE] == 2
+    assert keypoints[topics.STATE_IMAGE] == 1  # the q3d policy does not look at the image
+    unrecorded = subscriber_counts(RunOptions(tmp_path, algorithm="static", record=False))
+    assert topics.CLOCK not in unrecorded and unrecorded[topics.STATE_IMAGE] == 1
+
+
+def test_graph_nodes_are_installed_executables_and_importable_modules(tmp_path):
+    nodes = graph_nodes(RunOptions(tmp_path, algorithm="random", driver_backend="bridge"))
+    assert [n.name for n in nodes][-1] == "sim_node"  # the sim starts last
+    assert {n.parameters.get("backend") for n in nodes if "driver" in n.name} == {"bridge"}
+    for node in nodes:
+        setup = (ROOT / "src" / node.package / "setup.py").read_text()
+        assert f'"{node.executable} = {node.module}:main"' in setup, node.name
+        assert find_spec(node.module) is not None, node.module
+
+
+def test_launch_file_parses_and_builds_its_nodes_from_the_same_graph():
+    source = (ROOT / "src/multicam_bringup/launch/multicam.launch.py").read_text()
+    tree = ast.parse(source)
+    functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert "generate_launch_description" in functions
+    imported = {alias.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                for alias in n.names}  # fmt: skip
+    assert {"graph_nodes", "RunOptions", "Node", "LaunchDescription"} <= imported
+    assert "launch/*.launch.py" in (ROOT / "src/multicam_bringup/setup.py").read_text()  # installed
+
+
+def test_a_failing_node_is_named_and_the_rest_of_the_graph_is_shut_down(ros_domain_id, tmp_path):
+    bad_policy = NodeSpec("policy_node", "multicam_policy", "policy_node",
+                          "multicam_policy.nodes.policy_node", {"algorithm": "nope"})  # fmt: skip
+    launcher = Launcher([WAITING_SIM, bad_policy], ros_domain_id, tmp_path)
+    with pytest.raises(LaunchError, match="policy_node exited with status 2") as raised, launcher:
+        launcher.wait_for_episode(timeout_s=120)
+    assert "algorithm" in str(raised.value)
+    assert all(code is not None for code in launcher.returncodes().values())
+
+
+def test_an_episode_that_does_not_finish_in_time_names_who_is_still_running(
+    ros_domain_id, tmp_path
+):
+    launcher = Launcher([WAITING_SIM], ros_domain_id, tmp_path)
+    with pytest.raises(LaunchError, match="did not finish.*sim_node"), launcher:
+        launcher.wait_for_episode(timeout_s=2)
+    assert launcher.returncodes()["sim_node"] is not None
+
+
+def test_a_node_ignoring_sigint_and_sigterm_is_killed(ros_domain_id, tmp_path, monkeypatch):
+    (tmp_path / "stubborn.py").write_text(
+        "import signal, time\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+        "print('ready', flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    stubborn = NodeSpec("stubborn", "none", "none", "stubborn")
+    launcher = Launcher([stubborn], ros_domain_id, tmp_path / "logs", sigint_timeout_s=0.5,
+                        sigterm_timeout_s=0.5)  # fmt: skip
+    with launcher:
+        wait_until(lambda: "ready" in launcher.log_tail("stubborn"), 30, "the stub to start")
+    assert launcher.escalations == {"stubborn": "SIGKILL"}
+    assert launcher.returncodes()["stubborn"] == -signal.SIGKILL
+
+
+def start_run(out: Path, frames: int = 1000) -> subprocess.Popen:
+    """``multicam run`` in its own process, as a user starts it."""
+    command = [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
+               "--frames", str(frames), "--out", str(out)]  # fmt: skip
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def running_graph(launcher: subprocess.Popen, out: Path) -> list[psutil.Process]:
+    """Wait until all seven nodes run and the sim has started the episode."""
+    parent = psutil.Process(launcher.pid)
+    wait_until(lambda: len(parent.children()) == 7, 60, "seven node processes")
+
+    def started() -> bool:
+        bag = out / "bag"
+        return bag.exists() and any(bag.glob("*.mcap")) and (out / "logs/policy_node.log").exists()
+
+    wait_until(started, 60, "the recorder to open its bag")
+    time.sleep(2.0)  # let some frames flow
+    return parent.children()
+
+
+def test_ctrl_c_shuts_the_whole_graph_down_and_closes_the_bag(tmp_path):
+    out = tmp_path / "run"
+    launcher = start_run(out)
+    nodes = running_graph(launcher, out)
+    launcher.send_signal(signal.SIGINT)
+    output, _ = launcher.communicate(timeout=120)
+    assert launcher.returncode == 130, output
+    assert "interrupted" in output
+    assert alive(nodes) == []
+    with BagReader(out / "bag") as bag:  # SIGINT reached the recorder: the bag was closed
+        assert bag.complete
+        assert bag.topics[topics.TISSUE_POINTS].message_count > 0
+
+
+def test_a_killed_launcher_takes_its_nodes_with_it(tmp_path):
+    out = tmp_path / "run"
+    launcher = start_run(out)
+    nodes = running_graph(launcher, out)
+    launcher.kill()  # no chance to clean up: the kernel's parent-death signal does it
+    launcher.wait()
+    gone, still = psutil.wait_procs(nodes, timeout=60)
+    assert alive(still) == [], [p.cmdline()[2:3] for p in alive(still)]
+    assert os.path.exists(out / "bag")
