@@ -368,7 +368,19 @@ def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
                 )
 
     json_path = out_dir / "table.json"
-    document = {
+    document = table_document(evaluation, rows)
+    json_path.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
+    return [markdown_path, csv_path, json_path]
+
+
+def table_document(evaluation: Evaluation, rows: list[dict]) -> dict:
+    """The ``table.json`` document: the rows, comfort thresholds, every run's summary.
+
+    Args:
+        rows: :func:`table_rows` of ``evaluation``, or an extension of them (the
+            seed statistics of :mod:`multicam_metrics.comparison`).
+    """
+    return {
         "reference": evaluation.reference,
         "columns": list(METRIC_NAMES),
         "comfort_threshold": {
@@ -389,5 +401,3 @@ def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
             for run in evaluation.runs
         ],
     }
-    json_path.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
-    return [markdown_path, csv_path, json_path]
