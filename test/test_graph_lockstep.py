@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from multicam_bringup import cli
+from multicam_bringup.launcher import Launcher, NodeSpec
 from multicam_metrics.bagio import BagReader, read_run
 from multicam_metrics.summary import run_series
 from multicam_policy.algorithms import make_policy
@@ -107,3 +108,13 @@ def test_lockstep_run_leaves_its_statistics_and_every_node_exits_cleanly(runs):
     assert run_info["metrics_node_agrees"] is True
     assert stats["frames"] == FRAMES
     assert stats["late_positions"] == {"camera_1": 0, "camera_2": 0, "camera_3": 0}
+
+
+def test_lockstep_sim_without_drivers_fails_naming_what_it_waited_for(ros_domain_id, tmp_path):
+    sim = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
+                   {"mode": "lockstep", "start_timeout_s": 0.5}, ends_episode=True)  # fmt: skip
+    with Launcher([sim], ros_domain_id, tmp_path) as launcher:
+        status = launcher.processes["sim_node"].wait(timeout=120)
+    assert status == 1
+    log = (tmp_path / "sim_node.log").read_text()
+    assert "graph not ready" in log and topics.magnet_position(1) in log

@@ -3,7 +3,7 @@
 Leaves in ``--out DIR``: ``bag/`` (the recorder's rosbag2 / MCAP bag), ``summary.json``
 (the schema of ``multicam episode --json``, computed from the bag), ``metrics.json``
 (the metrics node's own summary), ``sim_stats.json`` (late / missing positions,
-overruns), ``run.json`` (domain id, wall time, exit codes) and ``logs/<node>.log``.
+missed ticks), ``run.json`` (domain id, wall time, exit codes) and ``logs/<node>.log``.
 """
 
 from __future__ import annotations

@@ -96,7 +96,7 @@ class PolicyNode(Node):
                     lambda message, topic=topic, decode=decode: self.on_message(
                         topic, decode, message
                     ),
-                    topic_qos(topic, self.mode),
+                    topic_qos(topic, self.mode, newest_only=True),
                 )
             )
 

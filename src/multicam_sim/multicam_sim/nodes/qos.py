@@ -2,17 +2,19 @@
 
 Every node (sim, magnet drivers, policy, metrics, recorder) takes its profiles from
 :func:`topic_qos`, so publishers and subscribers always match and the recorder can store
-the offered profile of each topic in the bag's metadata.
+the offered profile of each topic in the bag's metadata. A reader that only wants the
+newest frame (the policy in realtime) asks for ``newest_only=True`` and gets sensor data
+QoS, which matches the reliable publisher.
 
 ========================  ===========  ============================  =====================
 topic (under /multicam)   class        lockstep                      realtime
 ========================  ===========  ============================  =====================
-tissue/points             observation  reliable, keep-all             sensor data (*)
-state/image               observation  reliable, keep-all             sensor data (*)
-cameras/poses             observation  reliable, keep-all             sensor data (*)
-tool/pose                 observation  reliable, keep-all             sensor data (*)
-reward                    observation  reliable, keep-all             sensor data (*)
-/clock                    observation  reliable, keep-all             sensor data (*)
+tissue/points             observation  reliable, keep-all             reliable, keep-last 30 (*)
+state/image               observation  reliable, keep-all             reliable, keep-last 30 (*)
+cameras/poses             observation  reliable, keep-all             reliable, keep-last 30 (*)
+tool/pose                 observation  reliable, keep-all             reliable, keep-last 30 (*)
+reward                    observation  reliable, keep-all             reliable, keep-last 30 (*)
+/clock                    observation  reliable, keep-all             reliable, keep-last 30 (*)
 camera_i/cmd              control      reliable, keep-all             reliable, keep-last 1
 camera_i/magnet/position  control      reliable, keep-all             reliable, keep-last 1
 camera_i/magnet/setpoint  control      reliable, keep-all             reliable, keep-last 1
@@ -25,7 +27,8 @@ episode/info              latched      reliable, keep-last 1, TL      (same)
 ========================  ===========  ============================  =====================
 
 Durability is volatile except TL = transient-local.
-(*) sensor data = best effort, keep-last 5, volatile (``qos_profile_sensor_data``).
+(*) a ``newest_only`` reader: sensor data = best effort, keep-last 5
+(``qos_profile_sensor_data``).
 
 Why:
 
@@ -34,9 +37,14 @@ Why:
   every frame for the run to equal the in-process episode. So every per-frame topic is
   reliable with keep-all history: a slow reader (the recorder) applies back-pressure
   instead of losing samples.
-- **Realtime never blocks.** Observations are sensor data (best effort, newest wins): a
-  late frame is worth nothing once the next one exists. Commands and positions stay
-  reliable but keep only the newest sample; the sim counts what is late or missing.
+- **Realtime never blocks.** A keep-last writer overwrites its oldest sample instead of
+  waiting for a slow reader, so the sim's 30 Hz never waits on anyone. Observations are
+  published reliable with keep-last 30: the recorder and the metrics node get every frame
+  unless they fall a second (30 frames) behind (a 460 kB cloud travels in UDP fragments, and a
+  best-effort reader loses the whole cloud with one fragment). The policy reads them as
+  sensor data (best effort): a late frame is worth nothing once the next exists, and a
+  reliable reader would hold newer frames back until a lost one is repaired. Commands
+  and positions are reliable, keep only the newest sample; the sim counts what is late.
 - **Latched topics** (e-stop, episode/done) are transient-local with depth 1, so a node
   that starts or restarts after the event still receives it at once.
 - A best-effort subscriber matches a reliable publisher, never the reverse; giving
@@ -122,12 +130,13 @@ def _profile(history: HistoryPolicy, depth: int, durability: DurabilityPolicy) -
 
 _RELIABLE_ALL = _profile(HistoryPolicy.KEEP_ALL, 1, DurabilityPolicy.VOLATILE)  # depth unused
 _RELIABLE_NEWEST = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.VOLATILE)
+_RELIABLE_RECENT = _profile(HistoryPolicy.KEEP_LAST, 30, DurabilityPolicy.VOLATILE)  # 1 s
 _STATUS = _profile(HistoryPolicy.KEEP_LAST, 10, DurabilityPolicy.VOLATILE)
 _LATCHED = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.TRANSIENT_LOCAL)
 
 _PROFILES: dict[tuple[str, str], QoSProfile] = {
     (OBSERVATION, "lockstep"): _RELIABLE_ALL,
-    (OBSERVATION, "realtime"): qos_profile_sensor_data,
+    (OBSERVATION, "realtime"): _RELIABLE_RECENT,
     (CONTROL, "lockstep"): _RELIABLE_ALL,
     (CONTROL, "realtime"): _RELIABLE_NEWEST,
     (STATUS, "lockstep"): _RELIABLE_ALL,
@@ -156,11 +165,17 @@ def topic_spec(topic: str) -> TopicSpec:
         raise QosError(f"{topic!r} is not a multicam graph topic") from None
 
 
-def topic_qos(topic: str, mode: str = "lockstep") -> QoSProfile:
+def topic_qos(topic: str, mode: str = "lockstep", newest_only: bool = False) -> QoSProfile:
     """The QoS profile publishers and subscribers of ``topic`` use in ``mode``.
 
     ``/diagnostics`` keeps its ROS-wide conventional profile (reliable, keep-last 10) in
     both modes, since other tools publish on it too.
+
+    Args:
+        topic: full topic name.
+        mode: ``lockstep`` or ``realtime``.
+        newest_only: a realtime reader of an observation that wants only the newest
+            frame (sensor data QoS); ignored in lockstep, where nothing may be lost.
 
     Raises:
         QosError: unknown topic or mode.
@@ -168,7 +183,10 @@ def topic_qos(topic: str, mode: str = "lockstep") -> QoSProfile:
     check_mode(mode)
     if topic == topics.DIAGNOSTICS:
         return _STATUS
-    return _PROFILES[(topic_spec(topic).qos_class, mode)]
+    qos_class = topic_spec(topic).qos_class
+    if newest_only and mode == "realtime" and qos_class == OBSERVATION:
+        return qos_profile_sensor_data
+    return _PROFILES[(qos_class, mode)]
 
 
 def message_type(topic: str) -> type:

@@ -8,8 +8,9 @@ episode/done after the last frame. Subscribes to camera_i/magnet/position.
   have published their position stamped t + 1; nothing is ever dropped, so a run equals
   the in-process episode. No answer within ``step_timeout_s`` fails the run.
 - **realtime**: a timer at ``fps`` steps to the newest position of each camera; a camera
-  whose newest position is older than the frame counts as late, a frame published more
-  than one period after its wall-clock slot counts as overrun. Neither blocks.
+  whose newest position is older than the frame counts as late, and every 1 / fps tick
+  the sim could not make (the wall clock a whole period ahead of the frame) as missed.
+  Neither blocks.
 
 Before frame 0 the node waits (up to ``start_timeout_s``) until the subscribers named in
 ``wait_for_subscribers`` (``"<topic>=<count>"``) have matched and, in lockstep, every
@@ -74,7 +75,7 @@ class SimNode(Node):
         self.finished = Future()
         self.positions = FrameAssembler(topics.CAMERA_IDS)
         self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
-        self.overruns = 0
+        self.missed_ticks = 0
         self.started_at = 0.0
         self.waiting_since = time.monotonic()
         self.outputs = {
@@ -142,9 +143,10 @@ class SimNode(Node):
         for i in topics.CAMERA_IDS:
             if self.positions.latest_frame(i) < target:
                 self.late_positions[i] += 1
-        slot = self.started_at + target / self.fps
-        if time.monotonic() > slot + 1.0 / self.fps:
-            self.overruns += 1
+        # Whole periods the wall clock is ahead of this frame's slot: each is a tick the
+        # timer could not make (a callback overran), so a frame that missed its slot.
+        behind = int((time.monotonic() - self.started_at) * self.fps) - target
+        self.missed_ticks = max(self.missed_ticks, behind)
         wall_mm = current.camera_wall_mm
         newest = [self.positions.latest.get(i) for i in topics.CAMERA_IDS]
         self.step(
@@ -189,7 +191,7 @@ class SimNode(Node):
             "mode": self.mode,
             "wall_time_s": time.monotonic() - self.started_at,
             "late_positions": {f"camera_{i}": n for i, n in self.late_positions.items()},
-            "overruns": self.overruns,
+            "missed_ticks": self.missed_ticks,
             "dropped_position_frames": self.positions.dropped_frames,
         }
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
