@@ -27,7 +27,12 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, String
 
 from multicam_metrics import bagio
-from multicam_metrics.nodes.recorder import message_class
+from multicam_metrics.nodes.recorder import (
+    SIM_FRAME_TOPICS,
+    message_class,
+    recording_finished,
+    short_topics,
+)
 from multicam_sim import topics
 from multicam_sim.cameras import quantise_mm, start_positions
 from multicam_sim.config import SceneConfig
@@ -239,3 +244,16 @@ def test_bag_left_by_sigkill_is_read_up_to_its_last_chunk_and_flagged_not_closed
     assert record.complete is False
     assert any(warning.startswith(bagio.NOT_CLOSED) for warning in record.warnings)
     assert_run_matches_what_was_published(record)
+
+
+def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() -> None:
+    counts = dict.fromkeys(SIM_FRAME_TOPICS, 60)
+    assert short_topics(counts, 60) == [] and short_topics(counts, None) == []
+    counts[topics.CAMERA_POSES] = 25
+    short = short_topics(counts, 60)
+    assert short == [topics.CAMERA_POSES]
+    assert not recording_finished(False, 100.0, 1.0, 10.0, [])  # no episode/done yet
+    assert recording_finished(True, 1.5, 1.0, 10.0, [])
+    assert not recording_finished(True, 1.5, 1.0, 10.0, short)  # frames still due
+    assert recording_finished(True, 10.5, 1.0, 10.0, short)  # given up on them
+    assert not recording_finished(True, 100.0, 0.0, 10.0, [])  # linger_s 0: until a signal

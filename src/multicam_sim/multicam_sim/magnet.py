@@ -57,6 +57,7 @@ OUT_OF_SEQUENCE = "out_of_sequence"  # too far ahead of the frame being answered
 REJECT_REASONS = (NOT_FINITE, OVERSIZED, STALE, DUPLICATE, OUT_OF_SEQUENCE)
 
 MAX_PENDING_FRAMES = 64
+STAMP_TOLERANCE_S = 1e-9  # a ROS stamp is rounded to the nanosecond
 STEP_TOLERANCE_MM = 1e-9
 
 
@@ -270,7 +271,8 @@ class BridgeBackend:
             return
         self._latest_mm = quantise_mm(position)
         self.feedback_count += 1
-        if stamp_s >= self._setpoint_time_s:
+        # Stamps cross the wire as integer nanoseconds: compare them as such.
+        if stamp_s >= self._setpoint_time_s - STAMP_TOLERANCE_S:
             self._answered = True
         self._notify()
 

@@ -14,17 +14,45 @@ metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
 from __future__ import annotations
 
 import importlib
+import json
 import time
+from collections.abc import Mapping
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from std_msgs.msg import String
 
 from multicam_metrics.bagio import COMPRESSIONS, BagError, BagWriter, make_qos
 from multicam_sim import topics
 from multicam_sim.nodes.params import ParameterError, declare, install_choice_check
 from multicam_sim.nodes.qos import BRIDGE_TOPICS, GRAPH_TOPICS, MODES, topic_qos
 from multicam_sim.nodes.runtime import run_node
+
+# The sim publishes each of these once a frame: in lockstep the bag is complete only when
+# it holds `frames` of each (reliable samples can arrive well after episode/done).
+SIM_FRAME_TOPICS = (
+    topics.TISSUE_POINTS, topics.STATE_IMAGE, topics.CAMERA_POSES, topics.TOOL_POSE,
+    topics.REWARD, topics.CLOCK,
+)  # fmt: skip
+
+
+def short_topics(counts: Mapping[str, int], frames: int | None) -> list[str]:
+    """The sim's per-frame topics with fewer than ``frames`` messages ([] if frames unknown)."""
+    if frames is None:
+        return []
+    return [topic for topic in SIM_FRAME_TOPICS if counts.get(topic, 0) < frames]
+
+
+def recording_finished(
+    done: bool, idle_s: float, linger_s: float, drain_timeout_s: float, short: list[str]
+) -> bool:
+    """After episode/done: stop once quiet for ``linger_s`` with nothing missing, or for
+    ``drain_timeout_s`` if something still is (it is then lost; the reader will say so)."""
+    if not done or linger_s <= 0:
+        return False
+    return idle_s >= (drain_timeout_s if short else linger_s)
 
 
 def message_class(type_name: str) -> type:
@@ -91,6 +119,14 @@ class Recorder(Node):
             float_range=(0.0, 60.0),
             read_only=True,
         )
+        self.drain_timeout_s = declare(
+            self,
+            "drain_timeout_s",
+            10.0,
+            "lockstep, with linger_s: wait this long for per-frame messages still missing",
+            float_range=(0.0, 600.0),
+            read_only=True,
+        )
         install_choice_check(self, {"mode": MODES, "compression": COMPRESSIONS})
         if not output:
             raise ParameterError("parameter output: the bag directory is required")
@@ -101,6 +137,8 @@ class Recorder(Node):
         except BagError as error:
             raise ParameterError(f"parameter output={output!r}: {error}") from None
         self.finished = Future()
+        self.lockstep = mode == "lockstep"
+        self.frames: int | None = None  # from episode/info
         self.done_at: float | None = None
         self.last_message_at = time.monotonic()
         specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
@@ -128,20 +166,32 @@ class Recorder(Node):
             self.last_message_at = time.monotonic()
         if topic == topics.EPISODE_DONE and self.done_at is None:
             self.done_at = self.last_message_at
+        if topic == topics.EPISODE_INFO and self.lockstep:
+            try:
+                self.frames = int(json.loads(deserialize_message(data, String).data)["frames"])
+            except (ValueError, KeyError, TypeError) as error:  # JSONDecodeError is a ValueError
+                self.get_logger().warning(f"{topics.EPISODE_INFO} without a frame count: {error}")
 
     def on_flush_timer(self) -> None:
         if not self.bag.is_open:
             return
         self.bag.flush()
         idle_s = time.monotonic() - self.last_message_at
-        if self.linger_s > 0 and self.done_at is not None and idle_s >= self.linger_s:
+        short = short_topics(self.bag.counts, self.frames)
+        done = self.done_at is not None
+        if recording_finished(done, idle_s, self.linger_s, self.drain_timeout_s, short):
+            if short:
+                self.get_logger().warning(f"closing with fewer than {self.frames} of {short}")
             self.close_bag()
             if not self.finished.done():
                 self.finished.set_result(dict(self.bag.counts))
 
     def close_bag(self) -> None:
-        """Write the summary and metadata.yaml (idempotent)."""
-        self.bag.close()
+        """Write the summary and metadata.yaml (idempotent); log the message counts."""
+        if self.bag.is_open:
+            self.bag.close()
+            counts = ", ".join(f"{topic} {n}" for topic, n in self.bag.counts.items())
+            self.get_logger().info(f"closed {self.bag.path}: {counts}")
 
     def destroy_node(self) -> None:
         self.close_bag()

@@ -1,0 +1,179 @@
+"""The bridge backend against stand-in actuation stacks: real rclpy nodes over DDS.
+
+A stand-in stack subscribes to ``camera_i/magnet/setpoint`` and answers on
+``camera_i/magnet/feedback`` with the position it "measures". The ideal one echoes each
+setpoint; a sluggish one only gets half way. With the ideal one, a whole lockstep
+``multicam run --driver-backend bridge`` equals the sim-backend run.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+from driver_probe import FPS, Probe, node_env, node_process
+from geometry_msgs.msg import PointStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from multicam_metrics import bagio
+from multicam_sim import topics
+from multicam_sim.cameras import quantise_mm, start_positions
+from multicam_sim.config import SceneConfig
+from multicam_sim.nodes import convert
+from multicam_sim.nodes.qos import topic_qos
+
+DRIVER = "multicam_sim.nodes.magnet_driver_node"
+START_MM = start_positions(SceneConfig())
+
+
+class StandInStack:
+    """An actuation stack for some cameras: each setpoint answered by one feedback.
+
+    ``gain`` 1 echoes the setpoint (an ideal stack); 0.5 moves half way from the last
+    measured position (a sluggish one). Feedback keeps the setpoint's stamp.
+    """
+
+    def __init__(self, node: Node, camera_ids: tuple[int, ...], mode: str, gain: float = 1.0):
+        self.gain = gain
+        self.setpoints: dict[int, list[tuple[int, np.ndarray]]] = {i: [] for i in camera_ids}
+        self.measured: dict[int, np.ndarray] = {}
+        self.feedback = {}
+        for i in camera_ids:
+            topic = topics.magnet_feedback(i)
+            self.feedback[i] = node.create_publisher(PointStamped, topic, topic_qos(topic, mode))
+            node.create_subscription(
+                PointStamped, topics.magnet_setpoint(i), lambda m, i=i: self.on_setpoint(i, m),
+                topic_qos(topics.magnet_setpoint(i), mode),
+            )  # fmt: skip
+
+    def on_setpoint(self, camera_id: int, message: PointStamped) -> None:
+        target_mm = quantise_mm(convert.point_from_message(message)[:2] * 1000.0)
+        frame = convert.frame_from_stamp(message.header.stamp, FPS)
+        self.setpoints[camera_id].append((frame, target_mm))
+        previous = self.measured.get(camera_id, target_mm)
+        measured = quantise_mm(previous + self.gain * (target_mm - previous))
+        self.measured[camera_id] = measured
+        reply = convert.point_to_message(measured / 1000.0, message.header)
+        self.feedback[camera_id].publish(reply)
+
+
+@pytest.fixture
+def probe(ros_domain_id: int):
+    probe = Probe(ros_domain_id, drivers=(1,))
+    yield probe
+    probe.close()
+
+
+def play(probe: Probe, frame: int, step_mm: tuple[float, float]) -> np.ndarray:
+    if frame > 0:
+        for camera_id in (2, 3):
+            probe.publish_peer(camera_id, frame, START_MM[camera_id - 1])
+    probe.command(frame, [np.asarray(step_mm) / 1000.0, (0.0, 0.0), (0.0, 0.0)])
+    return probe.wait_position(1, frame + 1)
+
+
+def bridge_driver(domain_id: int, tmp_path: Path, **parameters: object):
+    """The driver process of camera 1 on the bridge backend."""
+    parameters = {"camera_id": 1, "backend": "bridge", **parameters}
+    return node_process(DRIVER, parameters, domain_id, tmp_path, "magnet_driver_1")
+
+
+def test_ideal_stack_gives_the_sim_backend_positions_and_gets_frame_stamped_setpoints(
+    probe: Probe, ros_domain_id: int, tmp_path: Path
+) -> None:
+    stack = StandInStack(probe.node, (1,), "lockstep")
+    with bridge_driver(ros_domain_id, tmp_path):
+        assert probe.wait_for_drivers()
+        expected = START_MM[0].copy()
+        for frame, step in enumerate([(1, 0), (1, 1), (0, -1), (-1, 0), (0, 0)]):
+            expected = expected + step
+            np.testing.assert_array_equal(play(probe, frame, step), expected)
+    frames = [frame for frame, _ in stack.setpoints[1]]
+    assert frames == [0, 0, 1, 2, 3, 4]  # start-up, then one per frame, stamped t / fps
+    np.testing.assert_array_equal(stack.setpoints[1][-1][1], expected)
+
+
+def test_driver_reports_what_a_sluggish_stack_measures_not_what_it_asked_for(
+    probe: Probe, ros_domain_id: int, tmp_path: Path
+) -> None:
+    StandInStack(probe.node, (1,), "lockstep", gain=0.5)
+    with bridge_driver(ros_domain_id, tmp_path):
+        assert probe.wait_for_drivers()
+        first = play(probe, 0, (1, 0))
+        np.testing.assert_array_equal(first, START_MM[0] + [0.5, 0.0])
+        # The next target starts from the measured position: half way again.
+        second = play(probe, 1, (1, 0))
+        np.testing.assert_array_equal(second, START_MM[0] + [1.0, 0.0])
+
+
+def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
+    probe: Probe, ros_domain_id: int, tmp_path: Path
+) -> None:
+    stack = StandInStack(probe.node, (1,), "lockstep", gain=0.5)
+    with bridge_driver(ros_domain_id, tmp_path, watchdog_s=0.3):
+        assert probe.wait_for_drivers()
+        measured = play(probe, 0, (1, 0))
+        sent = len(stack.setpoints[1])
+        assert probe.spin_until(lambda: len(stack.setpoints[1]) > sent, timeout_s=5.0)
+        np.testing.assert_array_equal(stack.setpoints[1][sent][1], measured)
+        assert probe.spin_until(lambda: probe.latest_diagnostics(1).get("state") == "watchdog")
+        assert probe.latest_diagnostics(1)["backend"] == "bridge"
+
+
+def multicam_run(out: Path, domain_id: int, backend: str, frames: int) -> dict:
+    result = subprocess.run(
+        [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
+         "--seed", "1000", "--frames", str(frames), "--driver-backend", backend,
+         "--domain-id", str(domain_id), "--out", str(out)],
+        check=False, env=node_env(domain_id), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_lockstep_run_on_the_bridge_with_an_ideal_stack_equals_the_sim_backend_run(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    frames = 60
+    sim_summary = multicam_run(tmp_path / "sim", ros_domain_id, "sim", frames)
+
+    probe = Probe(ros_domain_id, drivers=(1, 2, 3))
+    stack = StandInStack(probe.node, topics.CAMERA_IDS, "lockstep")
+    executor = SingleThreadedExecutor(context=probe.context)
+    executor.add_node(probe.node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        bridge_summary = multicam_run(tmp_path / "bridge", ros_domain_id, "bridge", frames)
+    finally:
+        stop.set()
+        spinner.join()
+        executor.shutdown()
+        probe.close()
+
+    assert bridge_summary == sim_summary
+    sim_run = bagio.read_run(tmp_path / "sim" / "bag")
+    bridge_run = bagio.read_run(tmp_path / "bridge" / "bag")
+    for i in topics.CAMERA_IDS:  # each frame's new position was the stack's setpoint
+        targets = {frame: target for frame, target in stack.setpoints[i]}
+        for frame in range(frames - 1):
+            np.testing.assert_array_equal(
+                targets[frame], bridge_run.camera_wall_mm[frame + 1, i - 1]
+            )
+    assert bridge_run.n_frames == sim_run.n_frames == frames
+    np.testing.assert_array_equal(bridge_run.camera_wall_mm, sim_run.camera_wall_mm)
+    np.testing.assert_array_equal(bridge_run.actions, sim_run.actions)
+    np.testing.assert_array_equal(bridge_run.n_views, sim_run.n_views)
+    assert np.any(sim_run.camera_wall_mm != sim_run.camera_wall_mm[0])  # the cameras did move
