@@ -26,11 +26,13 @@ from rclpy.node import Node
 from std_msgs.msg import Bool
 
 from multicam_sim import topics
+from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 from multicam_sim.nodes import convert
 from multicam_sim.nodes.qos import topic_qos
 
 FPS = SceneConfig().fps
+START_MM = start_positions(SceneConfig())
 
 
 def node_env(domain_id: int) -> dict[str, str]:
@@ -159,6 +161,15 @@ class Probe:
         self.peer[camera_id].publish(
             convert.point_to_message(np.asarray(position_mm) / 1000.0, header)
         )
+
+    def step_camera_1(self, frame: int, step_m: Sequence[float]) -> np.ndarray:
+        """Play ``frame`` for a lone camera-1 driver: the peers hold at the start triangle
+        (their positions first), camera 1 steps ``step_m``; camera 1's next position."""
+        if frame > 0:
+            for camera_id in (2, 3):
+                self.publish_peer(camera_id, frame, START_MM[camera_id - 1])
+        self.command(frame, [step_m, (0.0, 0.0), (0.0, 0.0)])
+        return self.wait_position(1, frame + 1)
 
     def wait_position(self, camera_id: int, frame: int, timeout_s: float = 10.0) -> np.ndarray:
         """The position of ``camera_id`` for ``frame`` (AssertionError on timeout)."""

@@ -70,14 +70,6 @@ def probe(ros_domain_id: int):
     probe.close()
 
 
-def play(probe: Probe, frame: int, step_mm: tuple[float, float]) -> np.ndarray:
-    if frame > 0:
-        for camera_id in (2, 3):
-            probe.publish_peer(camera_id, frame, START_MM[camera_id - 1])
-    probe.command(frame, [np.asarray(step_mm) / 1000.0, (0.0, 0.0), (0.0, 0.0)])
-    return probe.wait_position(1, frame + 1)
-
-
 def bridge_driver(domain_id: int, tmp_path: Path, **parameters: object):
     """The driver process of camera 1 on the bridge backend."""
     parameters = {"camera_id": 1, "backend": "bridge", **parameters}
@@ -93,7 +85,9 @@ def test_ideal_stack_gives_the_sim_backend_positions_and_gets_frame_stamped_setp
         expected = START_MM[0].copy()
         for frame, step in enumerate([(1, 0), (1, 1), (0, -1), (-1, 0), (0, 0)]):
             expected = expected + step
-            np.testing.assert_array_equal(play(probe, frame, step), expected)
+            np.testing.assert_array_equal(
+                probe.step_camera_1(frame, np.asarray(step) / 1000.0), expected
+            )
     frames = [frame for frame, _ in stack.setpoints[1]]
     assert frames == [0, 0, 1, 2, 3, 4]  # start-up, then one per frame, stamped t / fps
     np.testing.assert_array_equal(stack.setpoints[1][-1][1], expected)
@@ -105,10 +99,10 @@ def test_driver_reports_what_a_sluggish_stack_measures_not_what_it_asked_for(
     StandInStack(probe.node, (1,), "lockstep", gain=0.5)
     with bridge_driver(ros_domain_id, tmp_path):
         assert probe.wait_for_drivers()
-        first = play(probe, 0, (1, 0))
+        first = probe.step_camera_1(0, np.array([1, 0]) / 1000.0)
         np.testing.assert_array_equal(first, START_MM[0] + [0.5, 0.0])
         # The next target starts from the measured position: half way again.
-        second = play(probe, 1, (1, 0))
+        second = probe.step_camera_1(1, np.array([1, 0]) / 1000.0)
         np.testing.assert_array_equal(second, START_MM[0] + [1.0, 0.0])
 
 
@@ -118,7 +112,7 @@ def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
     stack = StandInStack(probe.node, (1,), "lockstep", gain=0.5)
     with bridge_driver(ros_domain_id, tmp_path, watchdog_s=0.3):
         assert probe.wait_for_drivers()
-        measured = play(probe, 0, (1, 0))
+        measured = probe.step_camera_1(0, np.array([1, 0]) / 1000.0)
         sent = len(stack.setpoints[1])
         assert probe.spin_until(lambda: len(stack.setpoints[1]) > sent, timeout_s=5.0)
         np.testing.assert_array_equal(stack.setpoints[1][sent][1], measured)

@@ -32,15 +32,6 @@ def probe(ros_domain_id: int):
     probe.close()
 
 
-def step_camera_1(probe: Probe, frame: int, step_m: tuple[float, float]) -> np.ndarray:
-    """Play frame ``frame``: the peers' positions (they never move), then the commands."""
-    if frame > 0:
-        for camera_id in (2, 3):
-            probe.publish_peer(camera_id, frame, START_MM[camera_id - 1])
-    probe.command(frame, [step_m, STILL, STILL])
-    return probe.wait_position(1, frame + 1)
-
-
 def diagnostics_when(probe: Probe, condition) -> dict[str, str]:
     assert probe.spin_until(lambda: condition(probe.latest_diagnostics(1)), timeout_s=5.0), (
         f"diagnostics never matched; last: {probe.latest_diagnostics(1)}"
@@ -53,13 +44,13 @@ def test_driver_rejects_nan_inf_and_oversized_commands_and_keeps_its_last_valid_
 ) -> None:
     with node_process(DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"):
         assert probe.wait_for_drivers()
-        moved = step_camera_1(probe, 0, (1e-3, 0.0))
+        moved = probe.step_camera_1(0, (1e-3, 0.0))
         np.testing.assert_array_equal(moved, START_MM[0] + [1.0, 0.0])
         bad_steps = [(math.nan, 0.0), (0.0, math.inf), (-math.inf, 0.0), (2e-3, 0.0), (0.0, -1e3)]
         for frame, step in enumerate(bad_steps, start=1):
             # Every rejected command is still answered (lockstep must not stall), held.
-            np.testing.assert_array_equal(step_camera_1(probe, frame, step), moved)
-        after = step_camera_1(probe, len(bad_steps) + 1, (0.0, -1e-3))
+            np.testing.assert_array_equal(probe.step_camera_1(frame, step), moved)
+        after = probe.step_camera_1(len(bad_steps) + 1, (0.0, -1e-3))
         np.testing.assert_array_equal(after, moved + [0.0, -1.0])
 
         status = diagnostics_when(probe, lambda d: d.get("rejected_total") == "5")
@@ -71,16 +62,16 @@ def test_driver_rejects_nan_inf_and_oversized_commands_and_keeps_its_last_valid_
 def test_estop_holds_position_until_released(probe: Probe, ros_domain_id: int, tmp_path) -> None:
     with node_process(DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"):
         assert probe.wait_for_drivers()
-        moved = step_camera_1(probe, 0, (0.0, 1e-3))
+        moved = probe.step_camera_1(0, (0.0, 1e-3))
         probe.estop.publish(Bool(data=True))
         status = diagnostics_when(probe, lambda d: d.get("estop") == "true")
         assert status["level"] == "1" and status["state"] == "estop"
         for frame in (1, 2, 3):
-            np.testing.assert_array_equal(step_camera_1(probe, frame, (1e-3, 1e-3)), moved)
+            np.testing.assert_array_equal(probe.step_camera_1(frame, (1e-3, 1e-3)), moved)
         probe.estop.publish(Bool(data=False))
         status = diagnostics_when(probe, lambda d: d.get("estop") == "false")
         assert status["estop_frames"] == "3"
-        np.testing.assert_array_equal(step_camera_1(probe, 4, (1e-3, 0.0)), moved + [1.0, 0.0])
+        np.testing.assert_array_equal(probe.step_camera_1(4, (1e-3, 0.0)), moved + [1.0, 0.0])
 
 
 def test_watchdog_holds_position_when_commands_stop_and_clears_on_the_next(
@@ -90,13 +81,13 @@ def test_watchdog_holds_position_when_commands_stop_and_clears_on_the_next(
         DRIVER, {"camera_id": 1, "watchdog_s": 0.3}, ros_domain_id, tmp_path, "magnet_driver_1"
     ):
         assert probe.wait_for_drivers()
-        moved = step_camera_1(probe, 0, (-1e-3, 0.0))
+        moved = probe.step_camera_1(0, (-1e-3, 0.0))
         status = diagnostics_when(probe, lambda d: d.get("state") == "watchdog")
         assert status["level"] == "1" and status["watchdog_trips"] == "1"
         assert (float(status["x_mm"]), float(status["y_mm"])) == pytest.approx(
             tuple(moved), abs=1e-6
         )
-        np.testing.assert_array_equal(step_camera_1(probe, 1, STILL), moved)
+        np.testing.assert_array_equal(probe.step_camera_1(1, STILL), moved)
         assert diagnostics_when(probe, lambda d: d.get("state") == "running")["watchdog"] == "false"
 
 
@@ -133,6 +124,6 @@ def test_bad_parameter_set_at_run_time_is_rejected_with_a_reason(
         accepted = set_one("watchdog_s", 0.2)
         assert accepted.successful
         # The accepted value is in force: the watchdog now trips after 0.2 s.
-        step_camera_1(probe, 0, STILL)
+        probe.step_camera_1(0, STILL)
         status = diagnostics_when(probe, lambda d: d.get("state") == "watchdog")
         assert "0.2 s" in status["message"]
