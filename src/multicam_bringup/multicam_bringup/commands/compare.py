@@ -1,0 +1,404 @@
+"""``multicam compare``: every algorithm on every seed through the ROS graph, then Table I.
+
+Each (algorithm, seed) is one ``multicam run`` (:func:`~multicam_bringup.commands.run.
+run_graph`: every node its own process, DDS on localhost) into
+``DIR/runs/<algorithm>-seed<seed>/`` (``bag/``, ``summary.json``, ``run.json``,
+``logs/``). Then every bag is read back and evaluated together
+(:func:`multicam_metrics.report.evaluate_records`) into Table I with the mean over seeds
+and its 95% confidence interval (:mod:`multicam_metrics.comparison`:
+``DIR/table.md``, ``table.csv``, ``table.json``) and the paper's figures, one set per
+seed with every algorithm (``DIR/figures/seed<seed>/``).
+
+Resuming: a run counts as finished when its ``summary.json`` is there (for the same
+algorithm, seed and frames) and its bag reads back closed with every frame; a finished
+run is skipped, anything else in its folder (an interrupted or failed run) is deleted
+and run again. ``DIR/compare.json`` records what the runs were made with (frames, mode,
+checkpoint and config file hashes); a later compare into the same DIR must match it
+(adding algorithms or seeds is fine). Ctrl-C / SIGTERM shuts the running graph down and
+stops; the same command resumes.
+
+Learned algorithms (q3d, c1, c2, c3, jerk) use the shipped checkpoints
+(``multicam_policy/checkpoints/<algorithm>.pt``) or ``--checkpoint-dir DIR/<algorithm>.pt``;
+every one is checked before the first run starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import hashlib
+import io
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from multicam_bringup.commands.common import TEST_SEED, write_json
+from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
+from multicam_bringup.commands.run import RunError, _sigterm_as_interrupt, run_graph
+from multicam_bringup.graph import GraphOptionsError, RunOptions
+from multicam_policy.algorithms import ALGORITHMS
+from multicam_policy.algorithms.registry import LEARNED
+
+SETTINGS_FILE = "compare.json"
+EXIT_INTERRUPTED = 130
+
+
+class CompareError(RuntimeError):
+    """The comparison cannot start or finish (the message names the run, file or option)."""
+
+
+class MissingCheckpointError(CompareError):
+    """A learned algorithm has no checkpoint file (the message names every missing path)."""
+
+
+@dataclass(frozen=True)
+class PlannedRun:
+    """One (algorithm, seed) of the comparison and the graph options that make it."""
+
+    algorithm: str
+    seed: int
+    options: RunOptions
+
+    @property
+    def name(self) -> str:
+        """``<algorithm>-seed<seed>``, the run's folder name."""
+        return f"{self.algorithm}-seed{self.seed}"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``compare`` sub-command."""
+    parser = subparsers.add_parser(
+        "compare",
+        help="run every algorithm on every seed through the ROS graph; Table I with 95% CIs",
+        description=__doc__.split("\n\n")[0],
+    )
+    parser.add_argument(
+        "--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS, metavar="ALGO",
+        help=f"algorithms to compare (default: all of {', '.join(ALGORITHMS)})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, default=[TEST_SEED], metavar="SEED",
+        help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--mode", choices=("lockstep", "realtime"), default="lockstep",
+        help="graph mode (default: %(default)s, deterministic)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--checkpoint-dir", type=Path, default=None, metavar="DIR",
+        help="folder holding <algorithm>.pt for the learned algorithms "
+        "(default: the shipped checkpoints)",
+    )  # fmt: skip
+    parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
+    parser.add_argument(
+        "--comfort-threshold", type=parse_threshold, default=None, metavar="X",
+        help="comfort threshold for M_J and M_S (one number, or M_J=X,M_S=Y); "
+        "default: the q3d runs' mean when q3d is compared, else each run's own mean",
+    )  # fmt: skip
+    parser.add_argument(
+        "--domain-id", type=int, default=None,
+        help="ROS_DOMAIN_ID of every run (default: a free one per run)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--timeout", type=float, default=None, metavar="S",
+        help="give up on a run after this many seconds (default: 60 s + 0.1 s a frame)",
+    )  # fmt: skip
+    parser.add_argument("--no-figures", action="store_true", help="write the tables only")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.set_defaults(func=run)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_scene_config(config_file: str, frames: int):
+    """The runs' :class:`~multicam_sim.config.SceneConfig`, checked against ``frames``.
+
+    Raises:
+        CompareError: the YAML cannot be read or holds a bad value, or ``frames`` is longer
+            than the sequence.
+    """
+    from multicam_sim.config import ConfigError
+    from multicam_sim.nodes.params import ParameterError, scene_config
+
+    try:
+        config = scene_config(config_file)
+    except (ParameterError, ConfigError) as error:
+        raise CompareError(f"--config: {error}") from None
+    if frames > config.frames:
+        raise CompareError(f"--frames {frames} exceeds the sequence's {config.frames} frames")
+    return config
+
+
+def resolve_checkpoints(
+    algorithms: list[str], checkpoint_dir: Path | None, config=None
+) -> dict[str, Path]:
+    """The checkpoint file of every learned algorithm in ``algorithms``, each checked.
+
+    Args:
+        algorithms: the compared algorithms (only the learned ones need a checkpoint).
+        checkpoint_dir: folder of ``<algorithm>.pt``; ``None`` = the shipped checkpoints.
+        config: the runs' scene config; each checkpoint must have been trained on it.
+
+    Raises:
+        MissingCheckpointError: a file does not exist (all missing ones are named).
+        CompareError: a file is not a checkpoint of its algorithm or of this scene.
+    """
+    learned = [algorithm for algorithm in algorithms if algorithm in LEARNED]
+    if not learned:
+        return {}
+    from multicam_policy.checkpoint import (
+        CheckpointError,
+        load_checkpoint,
+        shipped_checkpoint_path,
+    )
+
+    paths = {
+        algorithm: (
+            shipped_checkpoint_path(algorithm)
+            if checkpoint_dir is None
+            else checkpoint_dir / f"{algorithm}.pt"
+        ).resolve()
+        for algorithm in learned
+    }
+    missing = [f"{algorithm}: {path}" for algorithm, path in paths.items() if not path.is_file()]
+    if missing:
+        where = "shipped checkpoint" if checkpoint_dir is None else "checkpoint in --checkpoint-dir"
+        raise MissingCheckpointError(
+            f"no {where} for " + "; ".join(missing) + ". Train with `multicam train <algorithm>` "
+            "and pass --checkpoint-dir DIR holding <algorithm>.pt"
+        )
+    for algorithm, path in paths.items():
+        try:
+            load_checkpoint(path, algorithm=algorithm, scene_config=config)
+        except CheckpointError as error:
+            raise CompareError(f"checkpoint for {algorithm}: {error}") from None
+    return paths
+
+
+def plan_runs(
+    algorithms: list[str],
+    seeds: list[int],
+    out_dir: Path,
+    frames: int,
+    mode: str,
+    checkpoints: dict[str, Path],
+    config_file: str = "",
+) -> list[PlannedRun]:
+    """Every (algorithm, seed) run in order: seed by seed, algorithms in the given order.
+
+    Raises:
+        GraphOptionsError: a seed, frame count or mode out of range.
+    """
+    plan = []
+    for seed in dict.fromkeys(seeds):
+        for algorithm in dict.fromkeys(algorithms):
+            run_dir = out_dir / "runs" / f"{algorithm}-seed{seed}"
+            options = RunOptions(
+                out_dir=run_dir, algorithm=algorithm, seed=seed, frames=frames, mode=mode,
+                checkpoint=str(checkpoints.get(algorithm, "")), config_file=config_file,
+            )  # fmt: skip
+            plan.append(PlannedRun(algorithm, seed, options))
+    return plan
+
+
+def check_settings(out_dir: Path, settings: dict) -> None:
+    """Record the runs' settings in ``DIR/compare.json``, or check them against it.
+
+    Checkpoints of algorithms not yet in the file are added; every other entry must
+    equal the recorded one.
+
+    Raises:
+        CompareError: the folder holds runs made with other settings.
+    """
+    path = out_dir / SETTINGS_FILE
+    if path.exists():
+        try:
+            recorded = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise CompareError(f"{path} is not JSON ({error}); choose another --out") from None
+        problems = [
+            f"{key}: recorded {recorded.get(key)!r}, now {settings[key]!r}"
+            for key in settings
+            if key != "checkpoints" and recorded.get(key) != settings[key]
+        ]
+        known = recorded.get("checkpoints", {})
+        problems += [
+            f"checkpoint of {algorithm}: recorded {known[algorithm]}, now {entry}"
+            for algorithm, entry in settings["checkpoints"].items()
+            if algorithm in known and known[algorithm] != entry
+        ]
+        if problems:
+            raise CompareError(
+                f"{out_dir} holds runs made with other settings ({'; '.join(problems)}); "
+                "choose another --out"
+            )
+        settings = {**settings, "checkpoints": {**known, **settings["checkpoints"]}}
+    write_json(path, settings)
+
+
+def finished_record(run: PlannedRun):
+    """The run's bag as a :class:`~multicam_metrics.bagio.RunRecord` if the run finished.
+
+    Finished: ``summary.json`` names this algorithm, seed and frame count, and the bag
+    was closed and holds every frame. Returns ``None`` otherwise.
+    """
+    from multicam_metrics.bagio import BagError, read_run
+
+    options = run.options
+    try:
+        summary = json.loads((options.out_dir / "summary.json").read_text())
+        record = read_run(options.bag_dir)
+    except (OSError, json.JSONDecodeError, BagError):
+        return None
+    expected = (run.algorithm, run.seed, options.frames)
+    if (summary.get("algorithm"), summary.get("seed"), summary.get("frames")) != expected:
+        return None
+    if not record.complete or (record.algorithm, record.seed, record.n_frames) != expected:
+        return None
+    return record
+
+
+def _run_one(run: PlannedRun, domain_id: int | None, timeout_s: float | None):
+    """Run one graph episode from a clean folder; returns its record and wall time.
+
+    Raises:
+        CompareError: the run failed or its bag is not complete (its output is in the
+            message).
+    """
+    if run.options.out_dir.exists():  # an interrupted or failed earlier attempt
+        shutil.rmtree(run.options.out_dir)
+    output = io.StringIO()
+    started = time.monotonic()
+    try:
+        with contextlib.redirect_stderr(output), contextlib.redirect_stdout(output):
+            run_graph(run.options, domain_id, timeout_s)
+    except RunError as error:
+        raise CompareError(f"{run.name}: {error}") from None
+    record = finished_record(run)
+    if record is None:
+        said = " ".join(output.getvalue().split())
+        raise CompareError(
+            f"{run.name}: the bag did not read back complete ({said}; logs in "
+            f"{run.options.log_dir})"
+        )
+    return record, time.monotonic() - started
+
+
+def execute(plan: list[PlannedRun], domain_id: int | None, timeout_s: float | None):
+    """Skip finished runs, run the others with a progress bar.
+
+    Returns:
+        ``(records, ran_s, skipped, failures)``: the record of every finished run by run
+        name (plan order), the wall time of each run made now, how many were skipped,
+        and the error message of each failed run.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C / SIGTERM, after the running graph was shut down.
+    """
+    records, ran_s, failures = {}, {}, {}
+    for run in plan:
+        record = finished_record(run)
+        if record is not None:
+            records[run.name] = record
+    skipped = len(records)
+    print(
+        f"multicam compare: {len(plan)} runs, {skipped} finished before (skipped), "
+        f"{len(plan) - skipped} to run",
+        file=sys.stderr,
+    )
+    with tqdm(total=len(plan), initial=skipped, desc="compare", unit="run", file=sys.stderr) as bar:
+        for run in plan:
+            if run.name in records:
+                continue
+            bar.set_postfix_str(run.name)
+            try:
+                records[run.name], ran_s[run.name] = _run_one(run, domain_id, timeout_s)
+                tqdm.write(f"{run.name}: done in {ran_s[run.name]:.1f} s", file=sys.stderr)
+            except CompareError as error:
+                failures[run.name] = str(error)
+                tqdm.write(f"multicam compare: FAILED {error}", file=sys.stderr)
+            bar.update(1)
+    ordered = {run.name: records[run.name] for run in plan if run.name in records}
+    return ordered, ran_s, skipped, failures
+
+
+def evaluate(plan: list[PlannedRun], records: dict, args: argparse.Namespace) -> list[Path]:
+    """Table I over seeds and the per-seed figures from the finished runs' records."""
+    from multicam_metrics import comparison, figures, report
+
+    evaluation = report.evaluate_records(
+        list(records.values()),
+        comfort_threshold=args.comfort_threshold,
+        sources=[str(run.options.bag_dir) for run in plan],
+    )
+    written = comparison.write_comparison(evaluation, args.out)
+    if not args.no_figures:
+        for seed in dict.fromkeys(run.seed for run in plan):
+            runs = [result for result in evaluation.runs if result.seed == seed]
+            subset = report.Evaluation(runs=runs, thresholds=evaluation.thresholds)
+            written += figures.write_figures(subset, args.out / "figures" / f"seed{seed}")
+    print(comparison.markdown_comparison(evaluation), end="")
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    """The ``compare`` command; returns the exit code."""
+    from multicam_metrics.bagio import BagError
+    from multicam_metrics.errors import MetricsError
+
+    out_dir = args.out
+    try:
+        with _sigterm_as_interrupt():
+            config_file = str(Path(args.config).resolve()) if args.config else ""
+            config = load_scene_config(config_file, args.frames)
+            checkpoints = resolve_checkpoints(args.algorithms, args.checkpoint_dir, config)
+            plan = plan_runs(
+                args.algorithms, args.seeds, out_dir, args.frames, args.mode, checkpoints,
+                config_file,
+            )  # fmt: skip
+            settings = {
+                "frames": args.frames,
+                "mode": args.mode,
+                "config_sha256": _sha256(Path(config_file)) if config_file else None,
+                "checkpoints": {a: _sha256(p) for a, p in checkpoints.items()},
+            }
+            out_dir.mkdir(parents=True, exist_ok=True)
+            check_settings(out_dir, settings)
+            records, ran_s, skipped, failures = execute(plan, args.domain_id, args.timeout)
+            if failures:
+                raise CompareError(
+                    f"{len(failures)} of {len(plan)} runs failed ({', '.join(failures)}); the "
+                    "same command runs them again and keeps the finished ones"
+                )
+            written = evaluate(plan, records, args)
+    except (CompareError, GraphOptionsError, BagError, MetricsError, OSError) as error:
+        print(f"multicam compare: error: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(
+            "multicam compare: interrupted; the running graph was shut down. The same "
+            "command resumes (finished runs are kept).",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    timing = f", {sum(ran_s.values()) / len(ran_s):.1f} s per run" if ran_s else ""
+    print(
+        f"multicam compare: ran {len(ran_s)}, skipped {skipped}{timing}; "
+        f"wrote {len(written)} files under {out_dir}",
+        file=sys.stderr,
+    )
+    return 0

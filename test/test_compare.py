@@ -1,0 +1,194 @@
+"""``multicam compare`` through the real ROS graph: table with CIs, resume, errors, Ctrl-C.
+
+The graph runs are small (static and random, two seeds, 60 frames) and run once for the
+module; the resume test then breaks one run and compares again.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from multicam_bringup import cli
+from multicam_bringup.commands.compare import PlannedRun, finished_record, plan_runs
+
+FRAMES = 60
+SEEDS = ("1000", "1001")
+ALGORITHMS = ("static", "random")
+RUN_NAMES = [f"{a}-seed{s}" for s in SEEDS for a in ALGORITHMS]
+_COMPARED: dict[str, Path] = {}
+
+
+def _compare(out: Path, domain_id: int, *extra: str) -> int:
+    argv = ["compare", "--algorithms", *ALGORITHMS, "--seeds", *SEEDS, "--frames", str(FRAMES),
+            "--domain-id", str(domain_id), "--out", str(out), *extra]  # fmt: skip
+    return cli.main(argv)
+
+
+@pytest.fixture
+def compared(tmp_path_factory, ros_domain_id, capsys) -> Path:
+    """The folder of one compare (made by the first test that asks, then shared)."""
+    if "out" not in _COMPARED:
+        out = tmp_path_factory.mktemp("compare")
+        status = _compare(out, ros_domain_id)
+        captured = capsys.readouterr()
+        logs = {p.parent.parent.name + "/" + p.name: p.read_text()[-300:]
+                for p in out.glob("runs/*/logs/*.log")}  # fmt: skip
+        assert status == 0, (captured.err[-2000:], logs)
+        _COMPARED["out"] = out
+    return _COMPARED["out"]
+
+
+def _summary(out: Path, name: str) -> dict:
+    return json.loads((out / "runs" / name / "summary.json").read_text())
+
+
+def test_compare_writes_one_bag_and_summary_per_algorithm_and_seed(compared):
+    assert sorted(p.name for p in (compared / "runs").iterdir()) == sorted(RUN_NAMES)
+    for name in RUN_NAMES:
+        summary = _summary(compared, name)
+        assert f"{summary['algorithm']}-seed{summary['seed']}" == name
+        assert summary["frames"] == FRAMES
+        assert (compared / "runs" / name / "bag" / "metadata.yaml").is_file()
+
+
+def test_compare_table_holds_both_algorithms_with_mean_and_ci_columns(compared):
+    with (compared / "table.csv").open() as handle:
+        rows = {row["algorithm"]: row for row in csv.DictReader(handle) if row["row"] == "mean"}
+    assert set(rows) == set(ALGORITHMS)
+    for algorithm, row in rows.items():
+        values = [_summary(compared, f"{algorithm}-seed{s}")["visual"]["M_R"] for s in SEEDS]
+        assert float(row["M_R"]) == pytest.approx(np.mean(values))
+        assert row["runs"] == "2"
+        low, high = float(row["M_R_ci95_low"]), float(row["M_R_ci95_high"])
+        assert low <= float(row["M_R"]) <= high
+        assert low < high  # the two seeds differ, so the interval has a width
+    document = json.loads((compared / "table.json").read_text())
+    assert document["confidence"] == 0.95
+    assert {run["source"] for run in document["runs"]} == {
+        str(compared / "runs" / name / "bag") for name in RUN_NAMES
+    }
+    markdown = (compared / "table.md").read_text()
+    assert "95% confidence interval" in markdown and "| random (A_R) | 2 |" in markdown
+
+
+def test_compare_draws_the_papers_figures_for_each_seed(compared):
+    for seed in SEEDS:
+        figures = sorted(p.name for p in (compared / "figures" / f"seed{seed}").glob("*.png"))
+        assert len(figures) == 6 and figures[0].startswith("fig1")
+
+
+def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
+    compared, ros_domain_id, capsys
+):
+    stamps = {name: (compared / "runs" / name / "summary.json").stat().st_mtime_ns
+              for name in RUN_NAMES}  # fmt: skip
+    broken = "random-seed1001"
+    (compared / "runs" / broken / "bag" / "metadata.yaml").unlink()  # as if killed mid-run
+    table_stamp = (compared / "table.json").stat().st_mtime_ns
+
+    status = _compare(compared, ros_domain_id, "--no-figures")
+    err = capsys.readouterr().err
+    assert status == 0, err[-2000:]
+    assert "4 runs, 3 finished before (skipped), 1 to run" in err
+    assert "ran 1, skipped 3" in err
+    for name in RUN_NAMES:
+        now = (compared / "runs" / name / "summary.json").stat().st_mtime_ns
+        assert (now != stamps[name]) == (name == broken), name
+    assert (compared / "runs" / broken / "bag" / "metadata.yaml").is_file()
+    assert (compared / "table.json").stat().st_mtime_ns > table_stamp
+
+
+def test_compare_into_a_folder_made_with_other_frames_is_refused(compared, ros_domain_id, capsys):
+    argv = ["compare", "--algorithms", "static", "--seeds", "1000", "--frames", "80",
+            "--domain-id", str(ros_domain_id), "--out", str(compared)]  # fmt: skip
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "other settings" in err and "frames: recorded 60, now 80" in err
+    assert sorted(p.name for p in (compared / "runs").iterdir()) == sorted(RUN_NAMES)
+
+
+def test_missing_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, capsys):
+    checkpoints = tmp_path / "checkpoints"
+    checkpoints.mkdir()
+    out = tmp_path / "out"
+    argv = ["compare", "--algorithms", "static", "c3", "jerk", "--frames", str(FRAMES),
+            "--checkpoint-dir", str(checkpoints), "--domain-id", str(ros_domain_id),
+            "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert str(checkpoints / "c3.pt") in err and str(checkpoints / "jerk.pt") in err
+    assert "no checkpoint in --checkpoint-dir" in err
+    assert not out.exists()  # not even the static run was started
+
+
+def test_a_file_that_is_no_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, capsys):
+    (tmp_path / "c1.pt").write_bytes(b"not a checkpoint")
+    out = tmp_path / "out"
+    argv = ["compare", "--algorithms", "static", "c1", "--checkpoint-dir", str(tmp_path),
+            "--domain-id", str(ros_domain_id), "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "checkpoint for c1" in err and str(tmp_path / "c1.pt") in err
+    assert not out.exists()
+
+
+def test_more_frames_than_the_sequence_is_refused_before_any_run(tmp_path, ros_domain_id, capsys):
+    out = tmp_path / "out"
+    argv = ["compare", "--algorithms", "static", "--frames", "1001",
+            "--domain-id", str(ros_domain_id), "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 2
+    assert "--frames 1001 exceeds the sequence's 1000 frames" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def _processes_naming(text: str) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if text.encode() in (entry / "cmdline").read_bytes():
+                found.append(int(entry.name))
+        except OSError:
+            continue
+    return found
+
+
+def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path, ros_domain_id):
+    out = tmp_path / "out"
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "ROS_DOMAIN_ID": str(ros_domain_id)}  # fmt: skip
+    argv = [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
+            "--seeds", "1000", "--frames", "1000", "--domain-id", str(ros_domain_id),
+            "--out", str(out)]  # fmt: skip
+    mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
+    with subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and _size(mcap) < 2_000_000:  # a few frames in
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            time.sleep(0.2)
+        assert _processes_naming(str(out)), "the graph never started"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert "interrupted" in err.decode()
+    assert _processes_naming(str(out)) == []  # every node process is gone
+    (plan,) = plan_runs(["static"], [1000], out, 1000, "lockstep", {})
+    assert isinstance(plan, PlannedRun) and finished_record(plan) is None
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
