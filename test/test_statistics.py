@@ -22,7 +22,7 @@ from multicam_metrics.statistics import (
     format_interval,
     mean_interval,
 )
-from multicam_metrics.sweep import SweepError, plot_sweep, sweep_points
+from multicam_metrics.sweep import SweepError, compare_summaries, plot_sweep, sweep_points
 
 SMALL_GRID = (12, 16)
 
@@ -209,3 +209,14 @@ def test_sweep_plot_is_written_as_a_png(tmp_path):
 def test_a_malformed_sweep_is_a_named_error(summaries, words):
     with pytest.raises(SweepError, match=words):
         sweep_points(summaries)
+
+
+def test_sweep_summaries_are_read_from_a_compare_table(evaluation, tmp_path):
+    write_comparison(evaluation, tmp_path)
+    summaries = compare_summaries(tmp_path, "jerk")
+    assert summaries == [run.summary for run in evaluation.runs_of("jerk")]
+    assert sweep_points({0.2: summaries})[0].jerk.n == 3
+    with pytest.raises(SweepError, match="no c3 runs"):
+        compare_summaries(tmp_path, "c3")
+    with pytest.raises(SweepError, match="not a compare table"):
+        compare_summaries(tmp_path / "missing", "jerk")

@@ -9,11 +9,13 @@ joined from no penalty to the strongest penalty, which traces the curve the pape
 single A_J point sits on.
 
 Input is plain run summaries (the ``summary.json`` of ``multicam run`` / ``compare``),
-grouped by kappa_m, so the plot needs no bag and no ROS.
+grouped by kappa_m, so the plot needs no bag and no ROS. :func:`compare_summaries` takes
+them from the ``table.json`` of one ``multicam compare`` per trained model.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -42,6 +44,24 @@ class SweepPoint:
     def label(self) -> str:
         """``"no penalty (c3)"`` or ``"κ_m = 0.2"``."""
         return "no penalty (c3)" if self.kappa_m is None else f"κ_m = {self.kappa_m:g}"
+
+
+def compare_summaries(compare_dir: str | Path, algorithm: str) -> list[dict]:
+    """The run summaries of ``algorithm`` in a ``multicam compare`` output folder.
+
+    Raises:
+        SweepError: ``compare_dir/table.json`` is missing or unreadable, or holds no run
+            of ``algorithm``.
+    """
+    path = Path(compare_dir) / "table.json"
+    try:
+        document = json.loads(path.read_text())
+        summaries = [run["summary"] for run in document["runs"] if run["algorithm"] == algorithm]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
+        raise SweepError(f"{path}: not a compare table ({error})") from None
+    if not summaries:
+        raise SweepError(f"{path}: no {algorithm} runs")
+    return summaries
 
 
 def _metric(summary: Mapping, kappa_m: float | None, *keys: str) -> float:
