@@ -10,12 +10,14 @@ import sys
 import time
 from importlib.util import find_spec
 from pathlib import Path
+from xml.etree import ElementTree
 
 import psutil
 import pytest
 
 from multicam_bringup.graph import RunOptions, graph_nodes, subscriber_counts
 from multicam_bringup.launcher import (
+    FASTDDS_PROFILE,
     Launcher,
     LaunchError,
     NodeSpec,
@@ -76,6 +78,20 @@ def test_every_node_gets_localhost_discovery_and_the_run_domain():
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert env["ROS_DOMAIN_ID"] == "17"
     assert "ROS_STATIC_PEERS" not in env and env["PATH"] == "/bin"
+
+
+def test_fast_dds_profile_keeps_udp_on_loopback_unless_the_user_brings_one(tmp_path):
+    profile = ElementTree.fromstring(FASTDDS_PROFILE)
+    namespace = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    addresses = [
+        a.text for a in profile.iterfind(".//dds:interfaceWhiteList/dds:address", namespace)
+    ]
+    assert addresses == ["127.0.0.1"]
+    assert profile.find(".//dds:useBuiltinTransports", namespace).text == "false"
+    ours = graph_environment(5, {}, profile=tmp_path / "p.xml")
+    assert ours["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(tmp_path / "p.xml")
+    theirs = graph_environment(5, {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}, tmp_path)
+    assert theirs["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"
 
 
 def test_domain_leases_held_at_the_same_time_are_distinct():
@@ -163,16 +179,14 @@ def start_run(out: Path, frames: int = 1000) -> subprocess.Popen:
 
 
 def running_graph(launcher: subprocess.Popen, out: Path) -> list[psutil.Process]:
-    """Wait until all seven nodes run and the sim has started the episode."""
+    """Wait until all seven nodes run and frames reach the bag."""
     parent = psutil.Process(launcher.pid)
     wait_until(lambda: len(parent.children()) == 7, 60, "seven node processes")
 
-    def started() -> bool:
-        bag = out / "bag"
-        return bag.exists() and any(bag.glob("*.mcap")) and (out / "logs/policy_node.log").exists()
+    def recording() -> bool:  # a few clouds (460 kB each) are in the bag: frames flow
+        return sum(path.stat().st_size for path in (out / "bag").glob("*.mcap")) > 5_000_000
 
-    wait_until(started, 60, "the recorder to open its bag")
-    time.sleep(2.0)  # let some frames flow
+    wait_until(recording, 120, "the recorder to write frames")
     return parent.children()
 
 

@@ -89,8 +89,49 @@ def encode_parameter(value: Any) -> str:
     return text.removesuffix("\n...").strip()
 
 
-def graph_environment(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The environment of every node: DDS on localhost, the run's domain, unbuffered output."""
+# Fast DDS on this host only: UDP on the loopback interface, and a shared-memory segment
+# large enough for the 460 kB tissue cloud. With the default 512 kB segment the cloud
+# travels as UDP fragments, and one lost fragment stalls a reliable topic until the next
+# heartbeat (3 s). Used unless the user names a profile of their own.
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>multicam_shm</transport_id>
+      <type>SHM</type>
+      <segment_size>16777216</segment_size>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>multicam_loopback</transport_id>
+      <type>UDPv4</type>
+      <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="multicam_localhost" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>multicam_shm</transport_id>
+        <transport_id>multicam_loopback</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+"""
+PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def graph_environment(
+    domain_id: int, base: Mapping[str, str] | None = None, profile: Path | None = None
+) -> dict[str, str]:
+    """The environment of every node: DDS on localhost, the run's domain, unbuffered output.
+
+    Args:
+        domain_id: the run's ROS_DOMAIN_ID.
+        base: the environment to start from (default: this process's).
+        profile: a Fast DDS profile file (:data:`FASTDDS_PROFILE`) to use, unless the
+            environment already names one.
+    """
     env = dict(os.environ if base is None else base)
     env.update(
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
@@ -98,6 +139,8 @@ def graph_environment(domain_id: int, base: Mapping[str, str] | None = None) -> 
         PYTHONUNBUFFERED="1",
     )
     env.pop("ROS_STATIC_PEERS", None)
+    if profile is not None and not any(env.get(name) for name in PROFILE_VARIABLES):
+        env.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))
     return env
 
 
@@ -151,7 +194,9 @@ class Launcher:
     def start(self) -> None:
         """Start every node process (output to ``log_dir/<name>.log``)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        env = graph_environment(self.domain_id)
+        profile = self.log_dir / "fastdds_localhost.xml"
+        profile.write_text(FASTDDS_PROFILE)
+        env = graph_environment(self.domain_id, profile=profile)
         for node in self.nodes:
             with open(self.log_dir / f"{node.name}.log", "wb") as log:
                 self.processes[node.name] = subprocess.Popen(

@@ -44,8 +44,8 @@ def frame_messages(frame: Frame, fps: float) -> dict[str, object]:
     shaft = frame.tool_tip_mm - frame.tool_pivot_mm
     reward = dict(zip(REWARD_TERMS, frame.reward.as_array(), strict=True))
     cloud = convert.tissue_cloud(frame.tissue_points_mm, frame.n_views, frame.state)
+    # In publishing order: the small messages the policy waits for first, the 460 kB cloud last.
     return {
-        topics.TISSUE_POINTS: convert.cloud_to_message(cloud, world),
         topics.STATE_IMAGE: convert.image_to_message(frame.state, world),
         topics.CAMERA_POSES: convert.poses_to_message(
             frame.camera_position_mm / 1000.0, frame.camera_axis, world
@@ -53,4 +53,5 @@ def frame_messages(frame: Frame, fps: float) -> dict[str, object]:
         topics.TOOL_POSE: convert.pose_to_message(frame.tool_tip_mm / 1000.0, shaft, world),
         topics.REWARD: convert.named_values_to_message(reward, world),
         topics.CLOCK: Clock(clock=world.stamp),
+        topics.TISSUE_POINTS: convert.cloud_to_message(cloud, world),
     }

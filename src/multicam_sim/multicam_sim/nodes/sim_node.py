@@ -76,6 +76,8 @@ class SimNode(Node):
         self.positions = FrameAssembler(topics.CAMERA_IDS)
         self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
         self.missed_ticks = 0
+        self.round_trips_s: list[float] = []  # frame t published -> all positions of t + 1 in
+        self.published_at = 0.0
         self.started_at = 0.0
         self.waiting_since = time.monotonic()
         self.outputs = {
@@ -130,9 +132,10 @@ class SimNode(Node):
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
         complete = self.positions.add(frame, camera_id, convert.point_from_message(message)[:2])
         current = self.simulation.frame
-        if self.mode != "lockstep" or not complete or current is None or self.episode_over:
+        if not complete or current is None or self.episode_over or frame != current.index + 1:
             return  # (after the last frame the drivers' answers are not needed)
-        if frame == current.index + 1:
+        self.round_trips_s.append(time.perf_counter() - self.published_at)
+        if self.mode == "lockstep":
             self.step([complete[i] for i in topics.CAMERA_IDS])
 
     def on_tick(self) -> None:
@@ -177,6 +180,7 @@ class SimNode(Node):
 
     # --- publishing -----------------------------------------------------------------------
     def publish(self, frame: Frame) -> None:
+        self.published_at = time.perf_counter()
         for topic, message in frame_messages(frame, self.fps).items():
             self.outputs[topic].publish(message)
         if self.episode_over:
@@ -193,6 +197,7 @@ class SimNode(Node):
             "late_positions": {f"camera_{i}": n for i, n in self.late_positions.items()},
             "missed_ticks": self.missed_ticks,
             "dropped_position_frames": self.positions.dropped_frames,
+            "round_trip_ms": round_trip_summary(self.round_trips_s),
         }
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
         if self.stats_path:
@@ -202,6 +207,15 @@ class SimNode(Node):
     def fail(self, reason: str) -> None:
         if not self.finished.done():
             self.finished.set_exception(NodeFailure(reason))
+
+
+def round_trip_summary(seconds: list[float]) -> dict[str, float | int]:
+    """p50 / p99 / max in ms of the publish -> three positions back round trips."""
+    if not seconds:
+        return {"count": 0}
+    p50, p99 = np.percentile(np.asarray(seconds) * 1000.0, [50, 99])
+    return {"count": len(seconds), "p50": float(p50), "p99": float(p99),
+            "max": 1000.0 * max(seconds)}  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:
