@@ -12,13 +12,15 @@ import sys
 
 import numpy as np
 import pytest
-from driver_probe import Probe, node_env, node_process
+from driver_probe import FPS, Probe, node_env, node_process
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Bool
 
+from multicam_sim import topics
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+from multicam_sim.nodes import convert
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 START_MM = start_positions(SceneConfig())
@@ -127,3 +129,32 @@ def test_bad_parameter_set_at_run_time_is_rejected_with_a_reason(
         probe.step_camera_1(0, STILL)
         status = diagnostics_when(probe, lambda d: d.get("state") == "watchdog")
         assert "0.2 s" in status["message"]
+
+
+def test_lag_time_constant_gives_the_first_order_step_response(
+    probe: Probe, ros_domain_id: int, tmp_path
+) -> None:
+    parameters = {"camera_id": 1, "lag_time_constant_s": 0.1}
+    with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1"):
+        assert probe.wait_for_drivers()
+        reached = probe.step_camera_1(0, (1e-3, 0.0)) - START_MM[0]
+        # One frame (1/30 s) of a 0.1 s lag towards a 1 mm step: 1 - exp(-1/3) of it.
+        assert reached[0] == pytest.approx(1.0 - math.exp(-1.0 / 3.0), abs=1e-6)
+        assert reached[1] == 0.0
+
+
+def test_realtime_driver_answers_a_frame_whose_peer_commands_never_come(
+    ros_domain_id: int, tmp_path
+) -> None:
+    probe = Probe(ros_domain_id, mode="realtime", drivers=(1,))
+    try:
+        parameters = {"camera_id": 1, "mode": "realtime"}
+        with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1"):
+            assert probe.wait_for_drivers()
+            header = convert.header(0, FPS, topics.WALL_FRAME)
+            probe.cmd[1].publish(convert.vector_to_message((0.0, 1e-3), header))
+            np.testing.assert_array_equal(probe.wait_position(1, 1), START_MM[0] + [0.0, 1.0])
+            status = diagnostics_when(probe, lambda d: d.get("late_frames") == "1")
+            assert status["commands_applied"] == "1"
+    finally:
+        probe.close()
