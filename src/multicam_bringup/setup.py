@@ -1,4 +1,4 @@
-"""ament_python package multicam_bringup (built by colcon in ros2_ws, installed editable in .venv)."""
+"""ament_python package (built by colcon in ros2_ws, installed editable in .venv)."""
 
 from glob import glob
 

@@ -16,6 +16,7 @@ steps, the ICM terms are means (as in the ICM paper's code).
 
 from __future__ import annotations
 
+import os
 import signal
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -278,10 +279,16 @@ def rollout_loss(
         config.discount,
         config.gae_lambda,
     )
+    # The dense r_e (~1 per decision) makes returns ~100 and raw advantages ~3, which swamps
+    # the entropy bonus and collapses the policy within 60k frames; normalising the policy
+    # term's advantages keeps the bonus in proportion (the critic still fits raw returns).
+    policy_advantages = advantages
+    if config.normalize_advantages and advantages.numel() > 1:
+        policy_advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     log_probs = torch.log_softmax(logits, dim=-1)
     chosen = log_probs.gather(2, rollout.actions.unsqueeze(2)).squeeze(2).sum(dim=1)
     entropy = -(log_probs.exp() * log_probs).sum(dim=(1, 2))
-    policy_loss = -(chosen * advantages).sum() - config.entropy_coef * entropy.sum()
+    policy_loss = -(chosen * policy_advantages).sum() - config.entropy_coef * entropy.sum()
     value_loss = 0.5 * (returns - values).pow(2).sum()
     icm_loss = (
         1 - config.icm_forward_weight
@@ -371,7 +378,10 @@ def _worker_loop(spec: WorkerSpec, shared: SharedRun) -> None:
         spec.worker,
     )
     state = None
+    trainer = os.getppid()
     while not shared.stop.is_set() and shared.frames.value < spec.target_frames:
+        if os.getppid() != trainer:  # the trainer died (SIGKILL): do not run on as an orphan
+            return
         local.load_state_dict(shared.agent.state_dict())
         rollout, state = collect_rollout(
             local, stream, layout, config.n_steps, state, generator, config.action_repeat

@@ -53,12 +53,17 @@ class TrainingConfig:
 
     # --- A3C --------------------------------------------------------------------------------
     learning_rate: float = _help("shared Adam learning rate", 1e-4)
-    discount: float = _help("return discount gamma", 0.99)
+    discount: float = _help(
+        "return discount gamma (SPEC reference 0.99; see docs/training.md)", 0.9
+    )
     gae_lambda: float = _help("GAE lambda (1.0 = plain n-step returns)", 1.0)
-    entropy_coef: float = _help("entropy bonus weight", 0.01)
+    entropy_coef: float = _help("entropy bonus weight (SPEC reference 0.01)", 0.02)
     value_coef: float = _help("critic (value) loss weight", 0.5)
     n_steps: int = _help("decisions per rollout before each update", 20)
     grad_clip: float = _help("global gradient-norm clip", 40.0)
+    normalize_advantages: bool = _help(
+        "scale each rollout's advantages to zero mean, unit std in the policy term", False
+    )
     # --- ICM (Pathak et al. 2017) -------------------------------------------------------------
     icm_forward_weight: float = _help("ICM beta: (1-beta) inverse + beta forward loss", 0.2)
     icm_policy_weight: float = _help("ICM lambda: lambda * policy loss + ICM loss", 0.1)

@@ -48,16 +48,53 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--resume", action="store_true", help="continue from DIR/ALGO.pt and its frame count"
     )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a training hyperparameter (see docs/training.md), e.g. "
+        "--set entropy_coef=0.02; repeatable; recorded in the checkpoint",
+    )
+    parser.add_argument(
+        "--scene",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a scene/reward parameter, e.g. --scene motion_penalty_scale=0.5 "
+        "(the kappa_m sweep); repeatable; recorded in the checkpoint",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
 
+def parse_overrides(pairs: list[str]) -> dict:
+    """``["a=1", "b=[0.5, 0.25, 0.25]"]`` -> ``{"a": 1, "b": [0.5, 0.25, 0.25]}`` (YAML values)."""
+    import yaml
+
+    overrides = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"override {pair!r} is not NAME=VALUE")
+        overrides[name.strip()] = yaml.safe_load(value)
+    return overrides
+
+
 def run(args: argparse.Namespace) -> int:
     from multicam_policy.checkpoint import CheckpointError
-    from multicam_policy.config import TrainingConfigError
+    from multicam_policy.config import TrainingConfigError, default_config
     from multicam_policy.train import TrainingError, train
+    from multicam_sim.config import ConfigError, SceneConfig
 
     try:
+        overrides, scene_overrides = parse_overrides(args.set), parse_overrides(args.scene)
+        if args.resume and (overrides or scene_overrides):
+            raise ValueError("--resume continues with the checkpoint's configs; drop --set/--scene")
+        config = default_config(args.algorithm).replace(**overrides) if overrides else None
+        scene_config = (
+            SceneConfig().replace(**scene_overrides).to_dict() if scene_overrides else None
+        )
         result = train(
             args.algorithm,
             workers=args.workers,
@@ -65,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             out_dir=args.out,
             resume=args.resume,
+            config=config,
+            scene_config=scene_config,
             progress=not args.quiet,
         )
-    except (TrainingError, CheckpointError, TrainingConfigError) as error:
+    except (TrainingError, CheckpointError, TrainingConfigError, ConfigError, ValueError) as error:
         print(f"multicam train: {error}", file=sys.stderr)
         return 2
     state = "interrupted at" if result.interrupted else "trained"
