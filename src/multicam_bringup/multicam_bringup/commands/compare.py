@@ -10,7 +10,8 @@ and its 95% confidence interval (:mod:`multicam_metrics.comparison`:
 seed with every algorithm (``DIR/figures/seed<seed>/``).
 
 Resuming: a run counts as finished when its ``summary.json`` is there (for the same
-algorithm, seed and frames) and its bag reads back closed with every frame; a finished
+algorithm, seed and frames) and its bag reads back closed with every frame (in realtime,
+where frames may be lost by design, closed is enough); a finished
 run is skipped, anything else in its folder (an interrupted or failed run) is deleted
 and run again. ``DIR/compare.json`` records what the runs were made with (frames, mode,
 checkpoint and config file hashes); a later compare into the same DIR must match it
@@ -253,8 +254,10 @@ def check_settings(out_dir: Path, settings: dict) -> None:
 def finished_record(run: PlannedRun):
     """The run's bag as a :class:`~multicam_metrics.bagio.RunRecord` if the run finished.
 
-    Finished: ``summary.json`` names this algorithm, seed and frame count, and the bag
-    was closed and holds every frame. Returns ``None`` otherwise.
+    Finished: ``summary.json`` and the bag name this algorithm and seed, and the bag was
+    closed. In lockstep the summary and the bag must also hold every frame; in realtime
+    a frame may be lost by design (the bag's warnings say which, the table's JSON carries
+    them). Returns ``None`` otherwise.
     """
     from multicam_metrics.bagio import BagError, read_run
 
@@ -264,10 +267,12 @@ def finished_record(run: PlannedRun):
         record = read_run(options.bag_dir)
     except (OSError, json.JSONDecodeError, BagError):
         return None
-    expected = (run.algorithm, run.seed, options.frames)
-    if (summary.get("algorithm"), summary.get("seed"), summary.get("frames")) != expected:
+    names = (run.algorithm, run.seed)
+    same_run = (summary.get("algorithm"), summary.get("seed")) == names
+    if not (same_run and record.complete and (record.algorithm, record.seed) == names):
         return None
-    if not record.complete or (record.algorithm, record.seed, record.n_frames) != expected:
+    every_frame = (summary.get("frames"), record.n_frames) == (options.frames, options.frames)
+    if options.mode == "lockstep" and not every_frame:
         return None
     return record
 
