@@ -213,3 +213,17 @@ def test_a_killed_launcher_takes_its_nodes_with_it(tmp_path):
     gone, still = psutil.wait_procs(nodes, timeout=60)
     assert alive(still) == [], [p.cmdline()[2:3] for p in alive(still)]
     assert os.path.exists(out / "bag")
+
+
+def test_run_refuses_to_overwrite_a_bag_and_overwrite_removes_only_run_files(tmp_path, capsys):
+    from multicam_bringup import cli
+    from multicam_bringup.commands.run import remove_previous_run
+
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "summary.json").write_text("{}")
+    (tmp_path / "notes.txt").write_text("mine")
+    assert cli.main(["run", "--frames", "10", "--out", str(tmp_path)]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+    remove_previous_run(RunOptions(tmp_path))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import signal
 import sys
 import time
@@ -24,6 +25,7 @@ from multicam_bringup.commands.common import (
 )
 
 SUMMARY_KEYS = ("visual", "motion", "comfort")
+RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json")
 
 
 class RunError(RuntimeError):
@@ -70,6 +72,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (its bag/ must not exist)"
     )
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="delete a previous run's bag/, logs/ and JSON files in DIR first",
+    )  # fmt: skip
     parser.set_defaults(func=run)
 
 
@@ -87,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
             checkpoint=args.checkpoint or "",
             config_file=str(Path(args.config).resolve()) if args.config else "",
         )
+        if args.overwrite:
+            remove_previous_run(options)
         summary = run_graph(options, args.domain_id, args.timeout)
     except (GraphOptionsError, RunError) as error:
         print(f"multicam run: {error}", file=sys.stderr)
@@ -97,6 +105,15 @@ def run(args: argparse.Namespace) -> int:
     print(summary_table(summary))
     print(f"wrote {options.out_dir / 'summary.json'} and {options.bag_dir}")
     return 0
+
+
+def remove_previous_run(options) -> None:
+    """Delete what an earlier ``multicam run`` left in ``options.out_dir`` (nothing else)."""
+    for folder in (options.bag_dir, options.log_dir):
+        if folder.is_dir():
+            shutil.rmtree(folder)
+    for name in RUN_FILES:
+        (options.out_dir / name).unlink(missing_ok=True)
 
 
 @contextmanager

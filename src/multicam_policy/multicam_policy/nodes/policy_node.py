@@ -12,6 +12,7 @@ matched driver, so a sim that sees this node subscribed knows commands will arri
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
@@ -131,11 +132,12 @@ class PolicyNode(Node):
             self.commands[camera_id].publish(convert.vector_to_message(delta_m[index], header))
 
     def destroy_node(self) -> None:
-        if self.acted:
-            self.get_logger().info(
-                f"acted on {self.acted} frames, "
+        if self.acted:  # on stderr: after SIGINT the context (and /rosout) is already gone
+            print(
+                f"policy_node: acted on {self.acted} frames, "
                 f"{1000.0 * self.act_seconds / self.acted:.2f} ms per act, "
-                f"{self.frames.dropped_frames} frames dropped"
+                f"{self.frames.dropped_frames} frames dropped",
+                file=sys.stderr,
             )
         super().destroy_node()
 
