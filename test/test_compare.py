@@ -19,7 +19,13 @@ import numpy as np
 import pytest
 
 from multicam_bringup import cli
-from multicam_bringup.commands.compare import PlannedRun, finished_record, plan_runs
+from multicam_bringup.commands.compare import (
+    CompareError,
+    PlannedRun,
+    check_settings,
+    finished_record,
+    plan_runs,
+)
 
 FRAMES = 60
 SEEDS = ("1000", "1001")
@@ -115,6 +121,17 @@ def test_compare_into_a_folder_made_with_other_frames_is_refused(compared, ros_d
     err = capsys.readouterr().err
     assert "other settings" in err and "frames: recorded 60, now 80" in err
     assert sorted(p.name for p in (compared / "runs").iterdir()) == sorted(RUN_NAMES)
+
+
+def test_a_retrained_checkpoint_is_refused_and_a_new_algorithm_is_added(tmp_path):
+    settings = {"frames": 60, "mode": "lockstep", "config_sha256": None,
+                "checkpoints": {"c3": "aaa"}}  # fmt: skip
+    check_settings(tmp_path, settings)
+    with pytest.raises(CompareError, match="checkpoint of c3: recorded aaa, now bbb"):
+        check_settings(tmp_path, {**settings, "checkpoints": {"c3": "bbb"}})
+    check_settings(tmp_path, {**settings, "checkpoints": {"jerk": "ccc"}})
+    recorded = json.loads((tmp_path / "compare.json").read_text())
+    assert recorded["checkpoints"] == {"c3": "aaa", "jerk": "ccc"}
 
 
 def test_missing_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, capsys):
