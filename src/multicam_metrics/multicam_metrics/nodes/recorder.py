@@ -97,8 +97,8 @@ class Recorder(Node):
         compression = declare(
             self,
             "compression",
-            "none",
-            "MCAP chunk compression",
+            "zstd",
+            "MCAP chunk compression (zstd: a 1000-frame run is ~0.5 GB uncompressed)",
             choices=COMPRESSIONS,
             read_only=True,
         )
