@@ -43,7 +43,7 @@ lint:
 	$(BIN)/ruff check src test benchmarks
 
 bench: build
-	$(BIN)/python benchmarks/bench_env.py
+	for bench in benchmarks/bench_*.py; do echo "== $$bench"; $(BIN)/python $$bench || exit 1; done
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log
