@@ -9,10 +9,11 @@ import pytest
 
 from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec
-from multicam_metrics.bagio import read_run
+from multicam_metrics.bagio import BagReader
 from multicam_sim import topics
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+from multicam_sim.nodes import convert
 
 FRAMES = 90
 
@@ -41,13 +42,27 @@ def test_realtime_run_publishes_every_frame_and_counts_what_was_late(realtime_ru
     assert 0.0 < summary["visual"]["M_V"] <= 1.0
 
 
-def test_realtime_commands_move_the_cameras(realtime_run):
-    record = read_run(realtime_run / "bag")
-    assert record.complete and record.n_frames > FRAMES // 2
-    travelled_mm = np.abs(np.diff(record.camera_wall_mm, axis=0)).sum(axis=(0, 2))
+def recorded_wall_mm(bag_dir) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices and (3, 2) wall positions of every camera pose the recorder kept."""
+    frames, walls = [], []
+    with BagReader(bag_dir) as bag:
+        for item in bag.messages([topics.CAMERA_POSES]):
+            frames.append(convert.frame_from_stamp(item.message.header.stamp, 30.0))
+            walls.append(
+                [[p.position.x * 1000.0, p.position.y * 1000.0] for p in item.message.poses]
+            )
+    order = np.argsort(frames)
+    return np.asarray(frames)[order], np.asarray(walls)[order]
+
+
+def test_realtime_commands_move_the_cameras_within_the_speed_limit(realtime_run):
+    frames, wall_mm = recorded_wall_mm(realtime_run / "bag")
+    assert len(frames) > FRAMES // 2  # realtime may lose some, not most
+    travelled_mm = np.abs(np.diff(wall_mm, axis=0)).sum(axis=(0, 2))
     assert np.all(travelled_mm > 0)  # every random-walking camera left its start
-    steps = np.abs(np.diff(record.camera_wall_mm, axis=0))
-    assert steps.max() <= SceneConfig().max_step_mm + 1e-9  # the drivers' speed limit held
+    gaps = np.diff(frames)[:, None, None]
+    step_limit_mm = SceneConfig().max_step_mm * gaps + 1e-6
+    assert np.all(np.abs(np.diff(wall_mm, axis=0)) <= step_limit_mm)  # the drivers' limit
 
 
 def test_realtime_sim_finishes_on_its_own_when_no_driver_answers(ros_domain_id, tmp_path):
@@ -63,10 +78,11 @@ def test_realtime_sim_finishes_on_its_own_when_no_driver_answers(ros_domain_id, 
     assert stats["late_positions"] == {f"camera_{i}": 29 for i in topics.CAMERA_IDS}
 
 
-def test_start_positions_are_what_a_static_realtime_graph_holds(tmp_path):
+def test_a_static_realtime_graph_holds_the_start_positions(tmp_path):
     out = tmp_path / "static"
     assert cli.main(["run", "--algorithm", "static", "--mode", "realtime", "--frames", "30",
                      "--out", str(out)]) == 0  # fmt: skip
-    record = read_run(out / "bag")
+    frames, wall_mm = recorded_wall_mm(out / "bag")
+    assert len(frames) >= 15
     start = start_positions(SceneConfig())
-    np.testing.assert_array_equal(record.camera_wall_mm, np.repeat(start[None], record.n_frames, 0))
+    np.testing.assert_allclose(wall_mm, np.repeat(start[None], len(frames), 0), atol=1e-9)
