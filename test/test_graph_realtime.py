@@ -42,27 +42,38 @@ def test_realtime_run_publishes_every_frame_and_counts_what_was_late(realtime_ru
     assert 0.0 < summary["visual"]["M_V"] <= 1.0
 
 
-def recorded_wall_mm(bag_dir) -> tuple[np.ndarray, np.ndarray]:
-    """Frame indices and (3, 2) wall positions of every camera pose the recorder kept."""
+def recorded_wall_mm(bag_dir, topic: str = topics.CAMERA_POSES) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices and wall positions (mm) of every message of ``topic`` the bag kept.
+
+    ``cameras/poses`` gives (frames, 3, 2), a ``camera_i/magnet/position`` (frames, 2).
+    """
     frames, walls = [], []
     with BagReader(bag_dir) as bag:
-        for item in bag.messages([topics.CAMERA_POSES]):
-            frames.append(convert.frame_from_stamp(item.message.header.stamp, 30.0))
-            walls.append(
-                [[p.position.x * 1000.0, p.position.y * 1000.0] for p in item.message.poses]
-            )
-    order = np.argsort(frames)
-    return np.asarray(frames)[order], np.asarray(walls)[order]
+        for item in bag.messages([topic]):
+            message = item.message
+            frames.append(convert.frame_from_stamp(message.header.stamp, 30.0))
+            if topic == topics.CAMERA_POSES:
+                walls.append([[p.position.x, p.position.y] for p in message.poses])
+            else:
+                walls.append([message.point.x, message.point.y])
+    order = np.argsort(frames, kind="stable")
+    return np.asarray(frames)[order], np.asarray(walls)[order] * 1000.0
 
 
-def test_realtime_commands_move_the_cameras_within_the_speed_limit(realtime_run):
+def test_realtime_commands_move_the_cameras(realtime_run):
     frames, wall_mm = recorded_wall_mm(realtime_run / "bag")
     assert len(frames) > FRAMES // 2  # realtime may lose some, not most
     travelled_mm = np.abs(np.diff(wall_mm, axis=0)).sum(axis=(0, 2))
     assert np.all(travelled_mm > 0)  # every random-walking camera left its start
-    gaps = np.diff(frames)[:, None, None]
-    step_limit_mm = SceneConfig().max_step_mm * gaps + 1e-6
-    assert np.all(np.abs(np.diff(wall_mm, axis=0)) <= step_limit_mm)  # the drivers' limit
+
+
+def test_realtime_drivers_keep_their_speed_limit(realtime_run):
+    limit_mm = SceneConfig().max_step_mm
+    for camera_id in topics.CAMERA_IDS:
+        frames, wall_mm = recorded_wall_mm(realtime_run / "bag", topics.magnet_position(camera_id))
+        assert len(frames) > FRAMES // 2
+        gaps = np.maximum(np.diff(frames), 1)[:, None]  # a re-sent position has gap 0
+        assert np.all(np.abs(np.diff(wall_mm, axis=0)) <= limit_mm * gaps + 1e-6), camera_id
 
 
 def test_realtime_sim_finishes_on_its_own_when_no_driver_answers(ros_domain_id, tmp_path):
