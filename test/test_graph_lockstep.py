@@ -118,3 +118,34 @@ def test_lockstep_sim_without_drivers_fails_naming_what_it_waited_for(ros_domain
     assert status == 1
     log = (tmp_path / "sim_node.log").read_text()
     assert "graph not ready" in log and topics.magnet_position(1) in log
+
+
+def small_untrained_checkpoint(algorithm: str, path):
+    """A freshly initialised (small) network of ``algorithm``: enough to drive the cameras."""
+    from multicam_policy.checkpoint import Checkpoint, save_checkpoint
+    from multicam_policy.config import default_config
+    from multicam_policy.icm import CuriosityAgent
+    from multicam_policy.models import observation_layout
+
+    config = default_config(algorithm).replace(
+        hidden_units=32, icm_feature_units=32, conv_channels=8
+    )
+    agent = CuriosityAgent(observation_layout(algorithm), config)
+    return save_checkpoint(path, Checkpoint(algorithm, config, None, 0, agent.state_dict()))
+
+
+@pytest.mark.parametrize("algorithm", ["jerk", "q3d"])
+def test_lockstep_learned_policy_equals_in_process_episode(algorithm, tmp_path):
+    """The motion-history (jerk) and key-point (q3d) observations cross the wire exactly."""
+    checkpoint = small_untrained_checkpoint(algorithm, tmp_path / f"{algorithm}.pt")
+    frames = "60"
+    common = ["--algorithm", algorithm, "--seed", "1000", "--frames", frames,
+              "--checkpoint", str(checkpoint)]  # fmt: skip
+    assert cli.main(["run", *common, "--out", str(tmp_path / "graph")]) == 0
+    assert cli.main(["episode", *common, "--quiet", "--json", str(tmp_path / "episode.json")]) == 0
+    graph = json.loads((tmp_path / "graph" / "summary.json").read_text())
+    assert graph == json.loads((tmp_path / "episode.json").read_text())
+    record = run_episode(make_policy(algorithm, 1000, checkpoint=str(checkpoint)), 1000, 60)
+    bag = read_run(tmp_path / "graph" / "bag")
+    np.testing.assert_array_equal(bag.camera_wall_mm, record.camera_wall_mm)
+    assert np.abs(np.diff(record.camera_wall_mm, axis=0)).sum() > 0  # the network moved them
