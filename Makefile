@@ -16,7 +16,7 @@ export PYTHONUNBUFFERED := 1
 
 .PHONY: run test setup build lint bench clean
 run: build
-	$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --out runs/default
+	$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --overwrite --out runs/default
 
 test: build
 	$(BIN)/python -m pytest test

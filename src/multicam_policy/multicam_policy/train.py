@@ -15,15 +15,11 @@ Files in ``out_dir``: ``<algorithm>.pt`` (latest checkpoint), ``<algorithm>_log.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
 import queue
-import signal
 import sys
-import threading
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +45,7 @@ from multicam_policy.checkpoint import (
 from multicam_policy.config import TrainingConfig, default_config
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
+from multicam_sim.signals import sigterm_as_interrupt
 
 LOG_COLUMNS = (
     "frames",
@@ -234,23 +231,6 @@ class _Run:
         )
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """While training, SIGTERM stops cleanly like Ctrl-C (checkpoint saved, workers ended)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def interrupt(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def train(
     algorithm: str,
     *,
@@ -383,7 +363,7 @@ def _supervise(
         dynamic_ncols=True,
         mininterval=1.0,
     )
-    with open(log_path, mode, newline="") as handle, bar, _sigterm_as_interrupt():
+    with open(log_path, mode, newline="") as handle, bar, sigterm_as_interrupt():
         writer = csv.DictWriter(handle, LOG_COLUMNS)
         if mode == "w":
             writer.writeheader()

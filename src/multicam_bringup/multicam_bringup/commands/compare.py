@@ -40,10 +40,11 @@ from tqdm import tqdm
 
 from multicam_bringup.commands.common import TEST_SEED, write_json
 from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
-from multicam_bringup.commands.run import RunError, _sigterm_as_interrupt, run_graph
+from multicam_bringup.commands.run import RunError, run_graph
 from multicam_bringup.graph import GraphOptionsError, RunOptions
 from multicam_policy.algorithms import ALGORITHMS
 from multicam_policy.algorithms.registry import LEARNED
+from multicam_sim.signals import sigterm_as_interrupt
 
 SETTINGS_FILE = "compare.json"
 EXIT_INTERRUPTED = 130
@@ -367,7 +368,7 @@ def run(args: argparse.Namespace) -> int:
 
     out_dir = args.out
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             config_file = str(Path(args.config).resolve()) if args.config else ""
             config = load_scene_config(config_file, args.frames)
             checkpoints = resolve_checkpoints(args.algorithms, args.checkpoint_dir, config)

@@ -11,10 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import signal
 import sys
 import time
-from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -23,6 +21,7 @@ from multicam_bringup.commands.common import (
     summary_table,
     write_json,
 )
+from multicam_sim.signals import sigterm_as_interrupt
 
 SUMMARY_KEYS = ("visual", "motion", "comfort")
 RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json")
@@ -117,19 +116,6 @@ def remove_previous_run(options) -> None:
 
 
 @contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM to the launcher unwinds like Ctrl-C, so the nodes are shut down."""
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def run_graph(options, domain_id: int | None = None, timeout_s: float | None = None) -> dict:
     """Run one episode through the graph and write the run's files (module docstring).
 
@@ -150,7 +136,7 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
     options.out_dir.mkdir(parents=True, exist_ok=True)
     timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
     started = time.monotonic()
-    with _sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
+    with sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
         print(f"multicam run: ROS_DOMAIN_ID={domain}, logs in {options.log_dir}", file=sys.stderr)
         launcher = Launcher(graph_nodes(options), domain, options.log_dir)
         try:
