@@ -28,9 +28,22 @@ def install_base(tmp_path_factory) -> Path:
     work = tmp_path_factory.mktemp("ws")
     colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or "colcon"
     subprocess.run(
-        [colcon, "--log-base", str(work / "log"), "build", "--base-paths", str(ROOT / "src"),
-         "--build-base", str(work / "build"), "--install-base", str(work / "install")],
-        check=True, capture_output=True, text=True, cwd=work,
+        [
+            colcon,
+            "--log-base",
+            str(work / "log"),
+            "build",
+            "--base-paths",
+            str(ROOT / "src"),
+            "--build-base",
+            str(work / "build"),
+            "--install-base",
+            str(work / "install"),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=work,
     )
     return work / "install"
 
@@ -65,10 +78,17 @@ def test_ros2_run_lookup_finds_every_executable(install_base):
 
 def test_installed_multicam_executable_runs(install_base):
     site = next((install_base / "multicam_bringup" / "lib").glob("python3*/site-packages"))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]))
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")])
+    )
     result = subprocess.run(
-        [str(install_base / "multicam_bringup" / "lib" / "multicam_bringup" / "multicam"), "--help"],
-        capture_output=True, text=True, env=env,
+        [
+            str(install_base / "multicam_bringup" / "lib" / "multicam_bringup" / "multicam"),
+            "--help",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
     )
     assert result.returncode == 0, result.stderr
     assert "episode" in result.stdout

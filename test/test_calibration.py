@@ -14,9 +14,22 @@ PAPER_STATIC = {"M_V": 0.640, "M_R": 0.392}
 def test_static_cameras_on_the_test_sequence_match_the_paper_within_0_08(tmp_path):
     out = tmp_path / "static.json"
     subprocess.run(
-        [sys.executable, "-m", "multicam_bringup.cli", "episode", "--algorithm", "static",
-         "--seed", "1000", "--json", str(out), "--quiet"],
-        check=True, capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "multicam_bringup.cli",
+            "episode",
+            "--algorithm",
+            "static",
+            "--seed",
+            "1000",
+            "--json",
+            str(out),
+            "--quiet",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
     summary = json.loads(out.read_text())
     assert summary["frames"] == 1000 and summary["seed"] == 1000
@@ -28,7 +41,8 @@ def test_static_cameras_on_the_test_sequence_match_the_paper_within_0_08(tmp_pat
 def test_episode_command_reports_a_clear_error_for_a_bad_frame_count(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "multicam_bringup.cli", "episode", "--frames", "0", "--quiet"],
-        capture_output=True, text=True,
+        capture_output=True,
+        text=True,
     )
     assert result.returncode == 2
     assert "frames must be in" in result.stderr and "Traceback" not in result.stderr

@@ -22,7 +22,7 @@ def run_frames(seed: int, frames: int, actions_seed: int = 0):
 
 def test_same_seed_gives_the_same_frames_bit_for_bit():
     first, second = run_frames(11, 40), run_frames(11, 40)
-    for a, b in zip(first, second):
+    for a, b in zip(first, second, strict=True):
         assert np.array_equal(a.state, b.state)
         assert np.array_equal(a.tissue_points_mm, b.tissue_points_mm)
         assert np.array_equal(a.camera_position_mm, b.camera_position_mm)

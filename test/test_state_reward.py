@@ -56,7 +56,9 @@ def full_state(red: int, blue: int) -> np.ndarray:
 
 
 def test_reward_of_a_fully_reconstructed_stale_scene_near_the_tool_is_one():
-    terms = extrinsic_reward(full_state(100, 255), np.full(SHAPE, 255, np.uint8), 0.0, False, CONFIG)
+    terms = extrinsic_reward(
+        full_state(100, 255), np.full(SHAPE, 255, np.uint8), 0.0, False, CONFIG
+    )
     assert terms.coverage == pytest.approx(0.5)
     assert terms.staleness == pytest.approx(0.25)
     assert terms.tool == pytest.approx(0.25)

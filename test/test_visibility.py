@@ -84,7 +84,15 @@ def test_grid_window_equals_examining_every_point(seed):
     frame = scene.frame(200)
     wall = np.array([[40.0, 30.0], [-10.0, 0.0], [55.0, -45.0]])
     cameras, axes = camera_poses(wall, frame.time_s, CONFIG)
-    args = (frame.points_mm, frame.normals, cameras, axes, frame.tool_pivot_mm, frame.tool_tip_mm, CONFIG)
+    args = (
+        frame.points_mm,
+        frame.normals,
+        cameras,
+        axes,
+        frame.tool_pivot_mm,
+        frame.tool_tip_mm,
+        CONFIG,
+    )
     windowed = visibility_masks(*args, regular_grid=True)
     everything = visibility_masks(*args, regular_grid=False)
     assert windowed.any()

@@ -29,18 +29,24 @@ def start_positions(config: SceneConfig) -> np.ndarray:
     return quantise_mm(np.stack([radius * np.cos(angles), radius * np.sin(angles)], axis=1))
 
 
-def wall_height_mm(x_mm: np.ndarray, y_mm: np.ndarray, time_s: float, config: SceneConfig) -> np.ndarray:
+def wall_height_mm(
+    x_mm: np.ndarray, y_mm: np.ndarray, time_s: float, config: SceneConfig
+) -> np.ndarray:
     """z_w(x, y, t) = H - (x^2 + y^2) / (2 R_w) + b(t), b(t) = A sin(2 pi f_b t)."""
     breathing = config.wall_breathing_mm * np.sin(2.0 * np.pi * config.breathing_hz * time_s)
     return config.wall_height_mm - (x_mm**2 + y_mm**2) / (2.0 * config.wall_radius_mm) + breathing
 
 
-def camera_poses(wall_mm: np.ndarray, time_s: float, config: SceneConfig) -> tuple[np.ndarray, np.ndarray]:
+def camera_poses(
+    wall_mm: np.ndarray, time_s: float, config: SceneConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """3D positions (3, 3) and unit optical axes (3, 3) (inward wall normals) at time_s."""
     x, y = wall_mm[:, 0], wall_mm[:, 1]
     positions = np.stack([x, y, wall_height_mm(x, y, time_s, config)], axis=1)
     # The wall's upward normal is (x/R, y/R, 1); the camera looks the other way.
-    axes = -np.stack([x / config.wall_radius_mm, y / config.wall_radius_mm, np.ones_like(x)], axis=1)
+    axes = -np.stack(
+        [x / config.wall_radius_mm, y / config.wall_radius_mm, np.ones_like(x)], axis=1
+    )
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     return positions, axes
 
@@ -57,7 +63,9 @@ def action_to_delta_mm(action: np.ndarray, config: SceneConfig) -> np.ndarray:
     """(6,) action in {-1, 0, +1} (dx1, dy1, dx2, dy2, dx3, dy3) -> (3, 2) steps in mm."""
     action = np.asarray(action)
     if action.shape not in ((6,), (3, 2)):
-        raise ValueError(f"an action has 6 components (dx1, dy1, ..., dy3), got shape {action.shape}")
+        raise ValueError(
+            f"an action has 6 components (dx1, dy1, ..., dy3), got shape {action.shape}"
+        )
     return action.reshape(N_CAMERAS, 2).astype(np.float64) * config.max_step_mm
 
 

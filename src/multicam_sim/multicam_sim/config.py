@@ -169,7 +169,9 @@ class SceneConfig:
                     coerced = float(value)
                 elif isinstance(default, tuple):
                     if not isinstance(value, (tuple, list)) or len(value) != len(default):
-                        raise ConfigError(f.name, value, f"must be a list of {len(default)} numbers")
+                        raise ConfigError(
+                            f.name, value, f"must be a list of {len(default)} numbers"
+                        )
                     kind = type(default[0])
                     for item in value:
                         if isinstance(item, bool) or not isinstance(item, (int, float)):
@@ -188,16 +190,34 @@ class SceneConfig:
 
     def _check_ranges(self) -> None:
         for name in (
-            "fps", "pitch_mm", "breathing_hz", "heartbeat_hz", "heartbeat_sigma_mm",
-            "wall_height_mm", "wall_radius_mm", "tool_radius_mm", "tool_palpation_duration_s",
-            "tool_indent_sigma_mm", "depth_max_mm", "max_step_mm", "occlusion_bin_rad",
-            "staleness_tau_frames", "tool_weight_sigma_mm", "motion_penalty_scale",
-            "workspace_x_mm", "workspace_y_mm",
+            "fps",
+            "pitch_mm",
+            "breathing_hz",
+            "heartbeat_hz",
+            "heartbeat_sigma_mm",
+            "wall_height_mm",
+            "wall_radius_mm",
+            "tool_radius_mm",
+            "tool_palpation_duration_s",
+            "tool_indent_sigma_mm",
+            "depth_max_mm",
+            "max_step_mm",
+            "occlusion_bin_rad",
+            "staleness_tau_frames",
+            "tool_weight_sigma_mm",
+            "motion_penalty_scale",
+            "workspace_x_mm",
+            "workspace_y_mm",
         ):
             _positive(name, getattr(self, name))
         for name in (
-            "breathing_amplitude_mm", "heartbeat_amplitude_mm", "wall_breathing_mm",
-            "tool_y_wander_mm", "depth_min_mm", "min_separation_mm", "start_radius_mm",
+            "breathing_amplitude_mm",
+            "heartbeat_amplitude_mm",
+            "wall_breathing_mm",
+            "tool_y_wander_mm",
+            "depth_min_mm",
+            "min_separation_mm",
+            "start_radius_mm",
             "occlusion_tolerance_mm",
         ):
             _non_negative(name, getattr(self, name))
@@ -205,8 +225,13 @@ class SceneConfig:
             if getattr(self, name) < 1:
                 raise ConfigError(name, getattr(self, name), "must be >= 1")
         for name in (
-            "organ_bumps", "organ_bump_height_mm", "organ_bump_sigma_mm", "tool_hover_mm",
-            "tool_palpation_period_s", "tool_indent_depth_mm", "tool_x_travel_mm",
+            "organ_bumps",
+            "organ_bump_height_mm",
+            "organ_bump_sigma_mm",
+            "tool_hover_mm",
+            "tool_palpation_period_s",
+            "tool_indent_depth_mm",
+            "tool_x_travel_mm",
         ):
             low, high = getattr(self, name)
             if not (math.isfinite(low) and math.isfinite(high)) or low > high:
@@ -222,7 +247,8 @@ class SceneConfig:
             raise ConfigError("depth_min_mm", self.depth_min_mm, "must be below depth_max_mm")
         if not 0 < self.view_intensity <= 85:
             raise ConfigError(
-                "view_intensity", self.view_intensity,
+                "view_intensity",
+                self.view_intensity,
                 "must be in (0, 85] so that three views fit in a uint8 channel",
             )
         weights = self.reward_weights
@@ -234,7 +260,8 @@ class SceneConfig:
             raise ConfigError("wall_height_mm", self.wall_height_mm, "wall must stay above tissue")
         if 2 * self.start_radius_mm * math.sin(math.pi / 3) < self.min_separation_mm:
             raise ConfigError(
-                "min_separation_mm", self.min_separation_mm,
+                "min_separation_mm",
+                self.min_separation_mm,
                 "larger than the sides of the start triangle (start_radius_mm * sqrt(3))",
             )
         if self.start_radius_mm > min(self.workspace_x_mm, self.workspace_y_mm):

@@ -85,7 +85,9 @@ class MulticamEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         if algorithm not in ALGORITHMS:
-            raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}")
+            raise ValueError(
+                f"unknown algorithm {algorithm!r}; choose one of {', '.join(ALGORITHMS)}"
+            )
         self.algorithm = algorithm
         self.config = config or SceneConfig()
         self.frames = self.config.frames if frames is None else int(frames)
@@ -102,7 +104,9 @@ class MulticamEnv(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self.sequence_seed = int(seed)
-        self.simulation = Simulation(self.config, self.sequence_seed, motion_penalty=self.algorithm == "jerk")
+        self.simulation = Simulation(
+            self.config, self.sequence_seed, motion_penalty=self.algorithm == "jerk"
+        )
         frame = self.simulation.reset()
         return self.simulation.observation(self.kind, frame), self._info(frame)
 

@@ -48,7 +48,7 @@ def image_observation(state: np.ndarray, kind: str) -> np.ndarray:
 
 def motion_observation(wall_history_mm: np.ndarray) -> np.ndarray:
     """(6, 6) float32 last applied moves from the last 7 wall positions (7, 3, 2) in mm."""
-    history = np.asarray(wall_history_mm, dtype=np.float64)[-(MOTION_HISTORY + 1):]
+    history = np.asarray(wall_history_mm, dtype=np.float64)[-(MOTION_HISTORY + 1) :]
     moves = np.round(np.diff(history, axis=0), 6)  # on the 1 nm grid, exact through ROS
     return moves.reshape(MOTION_HISTORY, 6).astype(np.float32)
 

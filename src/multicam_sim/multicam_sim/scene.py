@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from multicam_sim.config import SceneConfig
 from multicam_sim.cameras import wall_height_mm
+from multicam_sim.config import SceneConfig
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,9 @@ def _gaussian(x: np.ndarray, y: np.ndarray, cx: float, cy: float, sigma: float) 
 
 
 @njit(cache=True)
-def _surface_kernel(surface, indentation, dimple_x, dimple_y, pitch, points, normals):  # pragma: no cover
+def _surface_kernel(
+    surface, indentation, dimple_x, dimple_y, pitch, points, normals
+):  # pragma: no cover
     """Heights (surface minus the tool's Gaussian dimple) into points[..., 2], and unit
     upward normals from central differences (one-sided at the edges, as numpy.gradient)."""
     rows, cols = surface.shape
@@ -126,7 +128,9 @@ class Scene:
         while centre < t[-1] + half_width:
             depth = rng.uniform(*c.tool_indent_depth_mm)
             centre_frame = min(int(round(centre * c.fps)), frames - 1)
-            press += (self.hover_mm[centre_frame] + depth) * _smooth_pulse((t - centre) / half_width)
+            press += (self.hover_mm[centre_frame] + depth) * _smooth_pulse(
+                (t - centre) / half_width
+            )
             centre += rng.uniform(*c.tool_palpation_period_s)
         self.press_mm = press
         self.tip_x_mm = np.clip(self.tip_x_mm, -half_x, half_x)

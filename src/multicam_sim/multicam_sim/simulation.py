@@ -84,7 +84,9 @@ class Simulation:
     def step(self, action: np.ndarray) -> Frame:
         """Advance one frame with an action in {-1, 0, +1}^6 (mm steps), clamped jointly."""
         current = self._require_frame()
-        move = clamp_moves(current.camera_wall_mm, action_to_delta_mm(action, self.config), self.config)
+        move = clamp_moves(
+            current.camera_wall_mm, action_to_delta_mm(action, self.config), self.config
+        )
         return self._advance(move.positions_mm, move.clamped)
 
     def step_to(self, positions_mm: np.ndarray, clamped: np.ndarray | None = None) -> Frame:
@@ -140,8 +142,14 @@ class Simulation:
         self._history = np.concatenate([self._history[1:], wall_mm[None]], axis=0)
         positions, axes = camera_poses(wall_mm, tissue.time_s, config)
         visible = visibility_masks(
-            tissue.points_mm, tissue.normals, positions, axes,
-            tissue.tool_pivot_mm, tissue.tool_tip_mm, config, regular_grid=True,
+            tissue.points_mm,
+            tissue.normals,
+            positions,
+            axes,
+            tissue.tool_pivot_mm,
+            tissue.tool_tip_mm,
+            config,
+            regular_grid=True,
         )
         n_views = visible.sum(axis=0).astype(np.uint8)
         green = self._staleness.update(n_views >= 2)

@@ -27,7 +27,9 @@ def red_channel(n_views: np.ndarray, config: SceneConfig) -> np.ndarray:
     return np.minimum(255, config.view_intensity * n_views.astype(np.int32)).astype(np.uint8)
 
 
-def tool_weight_channel(points_mm: np.ndarray, tool_tip_mm: np.ndarray, config: SceneConfig) -> np.ndarray:
+def tool_weight_channel(
+    points_mm: np.ndarray, tool_tip_mm: np.ndarray, config: SceneConfig
+) -> np.ndarray:
     """B = round(255 exp(-d^2 / (2 sigma_b^2))) as uint8."""
     flat = np.ascontiguousarray(points_mm, dtype=np.float64).reshape(-1, 3)
     tip = np.asarray(tool_tip_mm, dtype=np.float64)

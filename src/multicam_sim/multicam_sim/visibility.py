@@ -29,9 +29,13 @@ def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     else:  # axis x (0, 1, 0)
         first = np.array([-az, 0.0, ax])
     first /= np.sqrt(first @ first)
-    second = np.array([
-        ay * first[2] - az * first[1], az * first[0] - ax * first[2], ax * first[1] - ay * first[0]
-    ])
+    second = np.array(
+        [
+            ay * first[2] - az * first[1],
+            az * first[0] - ax * first[2],
+            ax * first[1] - ay * first[0],
+        ]
+    )
     return first, second
 
 
@@ -65,8 +69,22 @@ def _segment_distance(p0, p1, q0, q1) -> float:  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _visibility_kernel(
-    points, normals, camera, axis, first, second, cos_half, depth_min, depth_max,
-    bin_rad, extent, bins, tolerance, pivot, tip, tool_radius,
+    points,
+    normals,
+    camera,
+    axis,
+    first,
+    second,
+    cos_half,
+    depth_min,
+    depth_max,
+    bin_rad,
+    extent,
+    bins,
+    tolerance,
+    pivot,
+    tip,
+    tool_radius,
 ):  # pragma: no cover - compiled
     """Visibility of flat points (N, 3); the two passes of the module docstring."""
     n = points.shape[0]
@@ -124,10 +142,21 @@ def camera_visibility(
     bins = int(np.ceil(2 * extent / config.occlusion_bin_rad)) + 1
     as_float = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     return _visibility_kernel(
-        as_float(points), as_float(normals), as_float(camera), as_float(axis), first, second,
+        as_float(points),
+        as_float(normals),
+        as_float(camera),
+        as_float(axis),
+        first,
+        second,
         float(np.cos(np.deg2rad(config.fov_half_angle_deg))),
-        config.depth_min_mm, config.depth_max_mm, config.occlusion_bin_rad, float(extent),
-        bins, config.occlusion_tolerance_mm, as_float(tool_pivot), as_float(tool_tip),
+        config.depth_min_mm,
+        config.depth_max_mm,
+        config.occlusion_bin_rad,
+        float(extent),
+        bins,
+        config.occlusion_tolerance_mm,
+        as_float(tool_pivot),
+        as_float(tool_tip),
         config.tool_radius_mm,
     )
 
@@ -192,7 +221,7 @@ def visibility_masks(
     points_mm = np.ascontiguousarray(points_mm, dtype=np.float64)
     normals = np.ascontiguousarray(normals, dtype=np.float64)
     masks = np.zeros((len(camera_positions_mm), *shape), dtype=bool)
-    for k, (camera, axis) in enumerate(zip(camera_positions_mm, camera_axes)):
+    for k, (camera, axis) in enumerate(zip(camera_positions_mm, camera_axes, strict=True)):
         if regular_grid:
             rows, cols = _footprint_window(points_mm, camera, axis, config)
         else:
@@ -202,8 +231,13 @@ def visibility_masks(
             continue
         window_shape = window_points.shape[:2]
         seen = camera_visibility(
-            window_points.reshape(-1, 3), normals[rows, cols].reshape(-1, 3),
-            camera, axis, tool_pivot_mm, tool_tip_mm, config,
+            window_points.reshape(-1, 3),
+            normals[rows, cols].reshape(-1, 3),
+            camera,
+            axis,
+            tool_pivot_mm,
+            tool_tip_mm,
+            config,
         )
         masks[k, rows, cols] = seen.reshape(window_shape)
     return masks

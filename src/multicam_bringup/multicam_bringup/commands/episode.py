@@ -14,7 +14,8 @@ from multicam_bringup.commands.common import (
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "episode", help="run one in-process episode (no ROS) and report its metrics",
+        "episode",
+        help="run one in-process episode (no ROS) and report its metrics",
         description="Run one algorithm on one surgical sequence in-process and report the "
         "per-frame means of the visual and motion metrics.",
     )
