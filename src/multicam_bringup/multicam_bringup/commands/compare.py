@@ -76,7 +76,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``compare`` sub-command."""
     parser = subparsers.add_parser(
         "compare",
-        help="run every algorithm on every seed through the ROS graph; Table I with 95% CIs",
+        help="run every algorithm on every seed through the ROS graph; Table I with 95%% CIs",
         description=__doc__.split("\n\n")[0],
     )
     parser.add_argument(

@@ -13,7 +13,6 @@ import json
 import shutil
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 from multicam_bringup.commands.common import (
@@ -115,7 +114,6 @@ def remove_previous_run(options) -> None:
         (options.out_dir / name).unlink(missing_ok=True)
 
 
-@contextmanager
 def run_graph(options, domain_id: int | None = None, timeout_s: float | None = None) -> dict:
     """Run one episode through the graph and write the run's files (module docstring).
 
