@@ -62,16 +62,7 @@ LOG_COLUMNS = (
     "forward_loss",
     "grad_norm",
 )
-_STAT_COLUMNS = (
-    "r_e",
-    "r_i",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "inverse_loss",
-    "forward_loss",
-    "grad_norm",
-)
+_STAT_COLUMNS = LOG_COLUMNS[5:]  # the per-update statistics, r_e to grad_norm
 
 
 class TrainingError(RuntimeError):
