@@ -222,6 +222,29 @@ class _Run:
         )
 
 
+def _command(
+    algorithm: str,
+    workers: int,
+    frames: int,
+    seed: int,
+    resume: bool,
+    config: TrainingConfig,
+    scene_config: dict[str, Any] | None,
+) -> str:
+    """The ``multicam train`` command line that reproduces this run (overrides included)."""
+    words = [f"multicam train {algorithm} --workers {workers} --frames {frames} --seed {seed}"]
+    if resume:
+        return " ".join([*words, "--resume"])
+    defaults = default_config(algorithm).to_dict()
+    words += [f"--set {k}={v}" for k, v in config.to_dict().items() if defaults.get(k) != v]
+    if scene_config:
+        scene_defaults = default_scene_config() or {}
+        words += [
+            f"--scene {k}={v}" for k, v in scene_config.items() if scene_defaults.get(k) != v
+        ]
+    return " ".join(words)
+
+
 def train(
     algorithm: str,
     *,
@@ -281,9 +304,13 @@ def train(
         "workers": workers,
         "seed": seed,
         "frames": target,
-        "command": f"multicam train {algorithm} --workers {workers} --frames {target} "
-        f"--seed {seed}",
+        "command": _command(algorithm, workers, target, seed, resume, config, scene_config),
     }
+    if loaded is not None and loaded.run.get("command"):
+        run_info["previous_commands"] = [
+            *loaded.run.get("previous_commands", []),
+            loaded.run["command"],
+        ]
     run = _Run(algorithm, config, scene_config, loaded, run_info)
     return _supervise(
         run,
