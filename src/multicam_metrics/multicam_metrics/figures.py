@@ -149,7 +149,8 @@ def smoothness(evaluation: Evaluation, path: Path) -> Path:
         grid[1, column].set_xlabel("time [s]")
     grid[0, 0].legend(fontsize=6, loc="center right")
     figure.suptitle(
-        "Fig. 5: smoothness per camera (top bands: under threshold; bottom band: preferred view)"
+        "Fig. 5: smoothness per camera\n(top bands: under threshold; bottom: preferred view)",
+        fontsize=10,
     )
     return _save(figure, path)
 
