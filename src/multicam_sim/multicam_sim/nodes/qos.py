@@ -26,7 +26,11 @@ episode/done              latched      reliable, keep-last 1, TL      (same)
 episode/info              latched      reliable, keep-last 1, TL      (same)
 ========================  ===========  ============================  =====================
 
-Durability is volatile except TL = transient-local.
+Durability is volatile except TL = transient-local. In lockstep, ``camera_i/cmd`` and
+``camera_i/magnet/position`` are reliable, keep-all *and* TL: discovery completes
+asynchronously on each side, and a driver that matched the policy's command writer a
+moment after frame 0's command was sent would otherwise never get it (seen once in 77
+graph runs: the sim waited 10 s for camera 1 and failed the run).
 (*) a ``newest_only`` reader: sensor data = best effort, keep-last 5
 (``qos_profile_sensor_data``).
 
@@ -133,6 +137,15 @@ _RELIABLE_NEWEST = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.VOLATIL
 _RELIABLE_RECENT = _profile(HistoryPolicy.KEEP_LAST, 30, DurabilityPolicy.VOLATILE)  # 1 s
 _STATUS = _profile(HistoryPolicy.KEEP_LAST, 10, DurabilityPolicy.VOLATILE)
 _LATCHED = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.TRANSIENT_LOCAL)
+# Lockstep commands and magnet positions: keep-all and transient-local, so a reader whose
+# match with the writer completes only after frame 0's sample was sent (DDS discovery is
+# asynchronous on each side) still receives it, instead of the sim waiting forever.
+_RELIABLE_ALL_LATE_JOINERS = _profile(HistoryPolicy.KEEP_ALL, 1, DurabilityPolicy.TRANSIENT_LOCAL)
+_LATE_JOIN_TOPICS = frozenset(
+    name
+    for camera_id in topics.CAMERA_IDS
+    for name in (topics.camera_cmd(camera_id), topics.magnet_position(camera_id))
+)
 
 _PROFILES: dict[tuple[str, str], QoSProfile] = {
     (OBSERVATION, "lockstep"): _RELIABLE_ALL,
@@ -184,6 +197,8 @@ def topic_qos(topic: str, mode: str = "lockstep", newest_only: bool = False) -> 
     if topic == topics.DIAGNOSTICS:
         return _STATUS
     qos_class = topic_spec(topic).qos_class
+    if mode == "lockstep" and topic in _LATE_JOIN_TOPICS:
+        return _RELIABLE_ALL_LATE_JOINERS
     if newest_only and mode == "realtime" and qos_class == OBSERVATION:
         return qos_profile_sensor_data
     return _PROFILES[(qos_class, mode)]
