@@ -453,7 +453,7 @@ class MagnetDriver:
         *,
         mode: str = "lockstep",
         watchdog_s: float = 1.0,
-        feedback_timeout_s: float = 1.0,
+        feedback_timeout_s: float = 5.0,
         backend_name: str = "sim",
     ) -> None:
         check_driver_parameters(camera_id, mode, watchdog_s, 0.0, feedback_timeout_s)

@@ -54,7 +54,7 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
      {"float_range": (0.01, 3600.0)}),
     ("lag_time_constant_s", 0.0, "sim backend: first-order lag (0 = ideal)",
      {"float_range": (0.0, 10.0), "read_only": True}),
-    ("feedback_timeout_s", 1.0, "stop waiting for the backend's measurement after this long",
+    ("feedback_timeout_s", 5.0, "stop waiting for the backend's measurement after this long",
      {"float_range": (0.01, 3600.0)}),
     ("config_file", "", "YAML of SceneConfig overrides", {"read_only": True}),
 )  # fmt: skip
