@@ -24,11 +24,11 @@ from pathlib import Path
 
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.report import (
-    COLUMN_TITLES,
     Evaluation,
     _flat_values,
-    _format_difference,
     _threshold_text,
+    metric_table_lines,
+    reading_guide,
     table_document,
     table_rows,
 )
@@ -83,7 +83,6 @@ def markdown_comparison(evaluation: Evaluation, confidence: float = CONFIDENCE) 
     percent = _percent(confidence)
     seeds = sorted({seed for row in rows for seed in row["seeds"] if seed is not None})
     single = [row["algorithm"] for row in rows if row["runs"] < 2]
-    header = ["algorithm", "seeds", *(COLUMN_TITLES[name] for name in METRIC_NAMES)]
     lines = [
         f"# Table I over seeds: mean ± {percent}% confidence interval",
         "",
@@ -91,26 +90,18 @@ def markdown_comparison(evaluation: Evaluation, confidence: float = CONFIDENCE) 
         f"algorithm's seeds ± the half-width of the two-sided {percent}% Student-t interval "
         "(n - 1 degrees of freedom). "
         + (f"n = 1 (no interval, the mean alone): {', '.join(single)}. " if single else "")
-        + "M_V, M_R, M_T-R, M_A-R: higher is better; M_J, M_S: lower is better. "
-        + (
-            f"The row under each algorithm is the percentage difference of its means against "
-            f"{reference} (the paper's grey rows); '(better)' marks where it beats {reference}."
-            if reference
-            else "No jerk run among the inputs: no difference rows."
-        ),
+        + reading_guide(reference),
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
+        *metric_table_lines(
+            rows,
+            reference,
+            "seeds",
+            count=lambda row: (
+                str(row["runs"]) + (" (n = 1: no interval)" if row["runs"] < 2 else "")
+            ),
+            cell=lambda row, name: _cell(row["interval"][name]),
+        ),
     ]
-    for row in rows:
-        name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
-        count = str(row["runs"]) + (" (n = 1: no interval)" if row["runs"] < 2 else "")
-        cells = [_cell(row["interval"][n]) for n in METRIC_NAMES]
-        lines.append("| " + " | ".join([name, count, *cells]) + " |")
-        difference = row["difference_vs_reference_percent"]
-        if difference is not None:
-            cells = [_format_difference(n, difference[n]) for n in METRIC_NAMES]
-            lines.append("| " + " | ".join([f"vs {reference}", "", *cells]) + " |")
     lines += [
         "",
         f"# Comfort (Fig. 5, quantified), mean ± {percent}% confidence interval",

@@ -14,7 +14,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -267,35 +267,51 @@ def _format_difference(name: str, difference: float | None) -> str:
     return f"{abs(difference):.2f}% {arrow}{' (better)' if better else ''}"
 
 
+def reading_guide(reference: str | None) -> str:
+    """The sentence under a Table I heading: which way is better, what the grey rows are."""
+    return "M_V, M_R, M_T-R, M_A-R: higher is better; M_J, M_S: lower is better. " + (
+        f"The row under each algorithm is its percentage difference against {reference} "
+        "(the paper's grey rows); '(better)' marks where the algorithm beats it."
+        if reference
+        else "No jerk run among the inputs: no difference rows."
+    )
+
+
+def metric_table_lines(
+    rows: list[dict], reference: str | None, count_title: str, count: Callable, cell: Callable
+) -> list[str]:
+    """Table I's Markdown rows: one per algorithm (``count(row)``, ``cell(row, metric)``),
+    each followed by its difference row against ``reference`` when there is one."""
+    header = ["algorithm", count_title, *(COLUMN_TITLES[name] for name in METRIC_NAMES)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
+        cells = [cell(row, n) for n in METRIC_NAMES]
+        lines.append("| " + " | ".join([name, count(row), *cells]) + " |")
+        difference = row["difference_vs_reference_percent"]
+        if difference is not None:
+            cells = [_format_difference(n, difference[n]) for n in METRIC_NAMES]
+            lines.append("| " + " | ".join([f"vs {reference}", "", *cells]) + " |")
+    return lines
+
+
 def markdown_table(evaluation: Evaluation) -> str:
     """Table I (plus a comfort table) as Markdown."""
     rows = table_rows(evaluation)
     reference = evaluation.reference
-    header = ["algorithm", "runs", *(COLUMN_TITLES[name] for name in METRIC_NAMES)]
     lines = [
         "# Mean metric scores" + (f" and difference against {reference}" if reference else ""),
         "",
-        "M_V, M_R, M_T-R, M_A-R: higher is better; M_J, M_S: lower is better. "
-        + (
-            f"The row under each algorithm is its percentage difference against {reference} "
-            "(the paper's grey rows); '(better)' marks where the algorithm beats it."
-            if reference
-            else "No jerk run among the inputs: no difference rows."
-        ),
+        reading_guide(reference),
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + "---|" * len(header),
+        *metric_table_lines(
+            rows,
+            reference,
+            "runs",
+            count=lambda row: str(row["runs"]),
+            cell=lambda row, name: f"{row['values'][name]:.3f}",
+        ),
     ]
-    for row in rows:
-        name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
-        values = [f"{row['values'][n]:.3f}" for n in METRIC_NAMES]
-        lines.append("| " + " | ".join([name, str(row["runs"]), *values]) + " |")
-        if row["difference_vs_reference_percent"] is not None:
-            cells = [
-                _format_difference(n, row["difference_vs_reference_percent"][n])
-                for n in METRIC_NAMES
-            ]
-            lines.append("| " + " | ".join([f"vs {reference}", "", *cells]) + " |")
     lines += [
         "",
         "# Comfort (Fig. 5, quantified)",
