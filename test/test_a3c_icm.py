@@ -14,6 +14,7 @@ from multicam_policy.a3c import (
     advantages_and_returns,
     collect_rollout,
     push_gradients,
+    rollout_loss,
     training_seed,
 )
 from multicam_policy.algorithms.learned import LearnedPolicy
@@ -235,3 +236,26 @@ def test_action_repeat_holds_each_decision_for_k_environment_frames():
     # An episode end cuts the last hold short: 50 frames = 12 holds of 4 + one of 2.
     rollout, _ = collect_rollout(agent, stream, layout, 8, None, generator, action_repeat=4)
     assert rollout.frames == 30 and bool(rollout.ended[-1])
+
+
+def test_the_entropy_bonus_anneals_linearly_and_reaches_the_policy_loss():
+    constant = default_config("c3")
+    assert constant.entropy_coef_at(10**9) == constant.entropy_coef
+    annealed = constant.replace(entropy_anneal_frames=1000, entropy_coef_final=0.002)
+    assert annealed.entropy_coef_at(0) == pytest.approx(0.02)
+    assert annealed.entropy_coef_at(500) == pytest.approx(0.011)
+    assert annealed.entropy_coef_at(5000) == pytest.approx(0.002)
+    with pytest.raises(TrainingConfigError, match="entropy_coef_final"):
+        constant.replace(entropy_coef_final=-0.1)
+
+    layout = observation_layout("q3d")
+    config = default_config("q3d").replace(hidden_units=16, icm_feature_units=16)
+    agent = CuriosityAgent(layout, config)
+    stream = EnvStream("q3d", make_match_target_env, None, 50, 0, 0)
+    rollout, _ = collect_rollout(agent, stream, layout, 5, None, torch.Generator(), 1)
+    _, without = rollout_loss(agent, rollout, config, entropy_coef=0.0)
+    _, with_bonus = rollout_loss(agent, rollout, config, entropy_coef=0.5)
+    # The bonus is summed over the rollout's decisions: 5 * mean entropy * 0.5.
+    assert without.policy_loss - with_bonus.policy_loss == pytest.approx(
+        0.5 * 5 * without.entropy, rel=1e-4
+    )

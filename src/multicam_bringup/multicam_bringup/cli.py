@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("episode", "run", "evaluate", "train", "compare")
+COMMANDS = ("episode", "run", "evaluate", "train", "compare", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

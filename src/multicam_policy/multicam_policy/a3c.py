@@ -260,9 +260,18 @@ class UpdateStats:
 
 
 def rollout_loss(
-    agent: CuriosityAgent, rollout: Rollout, config: TrainingConfig
+    agent: CuriosityAgent,
+    rollout: Rollout,
+    config: TrainingConfig,
+    entropy_coef: float | None = None,
 ) -> tuple[torch.Tensor, UpdateStats]:
-    """The A3C + ICM loss of one rollout and its statistics."""
+    """The A3C + ICM loss of one rollout and its statistics.
+
+    ``entropy_coef`` overrides ``config.entropy_coef`` (the annealed value of the frame the
+    run has reached, :meth:`TrainingConfig.entropy_coef_at`).
+    """
+    if entropy_coef is None:
+        entropy_coef = config.entropy_coef
     logits, values = agent.policy.forward_sequence(
         rollout.main, rollout.motion, rollout.initial_state, rollout.starts
     )
@@ -288,7 +297,7 @@ def rollout_loss(
     log_probs = torch.log_softmax(logits, dim=-1)
     chosen = log_probs.gather(2, rollout.actions.unsqueeze(2)).squeeze(2).sum(dim=1)
     entropy = -(log_probs.exp() * log_probs).sum(dim=(1, 2))
-    policy_loss = -(chosen * policy_advantages).sum() - config.entropy_coef * entropy.sum()
+    policy_loss = -(chosen * policy_advantages).sum() - entropy_coef * entropy.sum()
     value_loss = 0.5 * (returns - values).pow(2).sum()
     icm_loss = (
         1 - config.icm_forward_weight
@@ -386,7 +395,9 @@ def _worker_loop(spec: WorkerSpec, shared: SharedRun) -> None:
         rollout, state = collect_rollout(
             local, stream, layout, config.n_steps, state, generator, config.action_repeat
         )
-        loss, stats = rollout_loss(local, rollout, config)
+        loss, stats = rollout_loss(
+            local, rollout, config, config.entropy_coef_at(shared.frames.value)
+        )
         local.zero_grad(set_to_none=True)
         loss.backward()
         with shared.lock:

@@ -58,6 +58,14 @@ class TrainingConfig:
     )
     gae_lambda: float = _help("GAE lambda (1.0 = plain n-step returns)", 1.0)
     entropy_coef: float = _help("entropy bonus weight (SPEC reference 0.01)", 0.02)
+    entropy_coef_final: float = _help(
+        "entropy bonus weight reached after entropy_anneal_frames (linear from entropy_coef)",
+        0.0,
+    )
+    entropy_anneal_frames: int = _help(
+        "frames (all workers) over which the entropy bonus anneals; 0 = constant entropy_coef",
+        0,
+    )
     value_coef: float = _help("critic (value) loss weight", 0.5)
     n_steps: int = _help("decisions per rollout before each update", 20)
     grad_clip: float = _help("global gradient-norm clip", 40.0)
@@ -107,6 +115,13 @@ class TrainingConfig:
         """A validated copy with some hyperparameters changed."""
         return type(self).from_dict({**self.to_dict(), **changes})
 
+    def entropy_coef_at(self, frames: int) -> float:
+        """The entropy bonus weight after ``frames`` trained frames (all workers)."""
+        if self.entropy_anneal_frames <= 0:
+            return self.entropy_coef
+        progress = min(max(frames, 0) / self.entropy_anneal_frames, 1.0)
+        return self.entropy_coef + progress * (self.entropy_coef_final - self.entropy_coef)
+
     @classmethod
     def help_strings(cls) -> dict[str, str]:
         """Field name -> help string."""
@@ -145,6 +160,8 @@ class TrainingConfig:
                 raise TrainingConfigError(name, getattr(self, name), "must be in [0, 1]")
         for name in (
             "entropy_coef",
+            "entropy_coef_final",
+            "entropy_anneal_frames",
             "value_coef",
             "icm_policy_weight",
             "icm_eta",

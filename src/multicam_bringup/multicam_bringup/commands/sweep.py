@@ -1,0 +1,268 @@
+"""``multicam sweep``: the smoothness trade-off, M_R against M_J over kappa_m.
+
+Each checkpoint is one trained model of the sweep: a ``c3`` checkpoint is the "no
+penalty" end, a ``jerk`` checkpoint sits at the kappa_m it was trained with (read from the
+checkpoint's scene config, ``motion_penalty_scale``; a smaller kappa_m penalises harder).
+Every model runs in-process on every seed (the lockstep graph gives the same numbers, see
+docs/ros_graph.md) into ``DIR/runs/<label>-seed<seed>.json`` (the run summary), then
+
+- ``DIR/sweep.json``: per model its kappa_m, checkpoint, and M_R and M_J (all cameras)
+  with mean and 95% Student-t interval over the seeds;
+- ``DIR/sweep.md``: the same as a table;
+- ``DIR/kappa_m.png``: M_R against M_J with confidence bars in both directions.
+
+Resuming: a run whose summary is there for the same checkpoint file (SHA-256), seed and
+frames is not run again, so an interrupted sweep (Ctrl-C / SIGTERM, exit 130) continues
+where it stopped and models can be added later.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from multicam_bringup.commands.common import TEST_SEED, write_json
+
+EXIT_ERROR = 2
+SWEEP_ALGORITHMS = ("c3", "jerk")
+
+
+class SweepCommandError(RuntimeError):
+    """The sweep cannot run (the message names the checkpoint or option)."""
+
+
+@dataclass(frozen=True)
+class SweepModel:
+    """One checkpoint of the sweep and the kappa_m it stands for (None = c3)."""
+
+    checkpoint: Path
+    algorithm: str
+    kappa_m: float | None
+    sha256: str
+    scene_config: dict
+
+    @property
+    def label(self) -> str:
+        """``c3`` or ``kappa<K>`` (a file-name-safe name of the model)."""
+        return "c3" if self.kappa_m is None else f"kappa{self.kappa_m:g}"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``sweep`` sub-command."""
+    parser = subparsers.add_parser(
+        "sweep",
+        help="M_R against M_J over jerk models trained with different kappa_m (and c3)",
+        description=__doc__.split("\n\n")[0],
+    )
+    parser.add_argument(
+        "checkpoints", nargs="+", type=Path, metavar="CHECKPOINT",
+        help="c3 / jerk checkpoints (.pt), one per kappa_m",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, default=[TEST_SEED], metavar="SEED",
+        help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
+    )
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_models(paths: list[Path]) -> list[SweepModel]:
+    """Read every checkpoint and find its kappa_m.
+
+    Raises:
+        SweepCommandError: a file is not a checkpoint, is neither c3 nor jerk, or two
+            checkpoints stand for the same kappa_m.
+    """
+    from multicam_policy.checkpoint import CheckpointError, load_checkpoint
+    from multicam_sim.config import SceneConfig
+
+    models: list[SweepModel] = []
+    for path in paths:
+        try:
+            checkpoint = load_checkpoint(path)
+        except CheckpointError as error:
+            raise SweepCommandError(str(error)) from None
+        if checkpoint.algorithm not in SWEEP_ALGORITHMS:
+            raise SweepCommandError(
+                f"{path}: a {checkpoint.algorithm} checkpoint; the sweep takes "
+                f"{' and '.join(SWEEP_ALGORITHMS)} checkpoints"
+            )
+        scene = dict(checkpoint.scene_config or {})
+        kappa_m = None
+        if checkpoint.algorithm == "jerk":
+            kappa_m = float(scene.get("motion_penalty_scale", SceneConfig().motion_penalty_scale))
+        models.append(SweepModel(path, checkpoint.algorithm, kappa_m, _sha256(path), scene))
+    labels = [model.label for model in models]
+    for label in dict.fromkeys(labels):
+        if labels.count(label) > 1:
+            same = ", ".join(str(m.checkpoint) for m in models if m.label == label)
+            raise SweepCommandError(f"two checkpoints for the same model {label}: {same}")
+    return models
+
+
+def _scene(model: SweepModel, frames: int):
+    from multicam_sim.config import SceneConfig
+
+    config = SceneConfig.from_dict(model.scene_config) if model.scene_config else SceneConfig()
+    if not 1 <= frames <= config.frames:
+        raise SweepCommandError(f"--frames must be in [1, {config.frames}], got {frames}")
+    return config
+
+
+def _finished(path: Path, model: SweepModel, seed: int, frames: int) -> dict | None:
+    """The stored summary of a finished run, or None when it must be (re)run."""
+    try:
+        document = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if (
+        document.get("checkpoint_sha256") == model.sha256
+        and document.get("seed") == seed
+        and document.get("frames") == frames
+        and "visual" in document
+        and "motion" in document
+    ):
+        return document
+    return None
+
+
+def run_model(model: SweepModel, seed: int, frames: int) -> dict:
+    """One in-process episode of ``model`` on ``seed``: its run summary."""
+    from multicam_metrics.summary import summarise
+    from multicam_policy.algorithms import make_policy
+    from multicam_sim.episode import run_episode
+
+    config = _scene(model, frames)
+    policy = make_policy(model.algorithm, seed, checkpoint=str(model.checkpoint))
+    record = run_episode(policy, seed, frames, config=config)
+    summary = {
+        "algorithm": model.algorithm,
+        "kappa_m": model.kappa_m,
+        "checkpoint": str(model.checkpoint),
+        "checkpoint_sha256": model.sha256,
+        "seed": int(seed),
+        "frames": record.frames,
+    }
+    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
+    return summary
+
+
+def sweep_table(points: list) -> str:
+    """The sweep as a markdown table (one row per model)."""
+
+    def cell(value) -> str:
+        text = f"{value.mean:.3f}" if value.mean < 10 else f"{value.mean:.1f}"
+        if value.has_interval:
+            width = f"{value.half_width:.3f}" if value.mean < 10 else f"{value.half_width:.1f}"
+            text += f" ± {width}"
+        return text
+
+    lines = [
+        "| model | kappa_m | seeds | M_R (95% CI) | M_J all (95% CI) |",
+        "|---|---|---|---|---|",
+    ]
+    for point in points:
+        kappa = "none" if point.kappa_m is None else f"{point.kappa_m:g}"
+        lines.append(
+            f"| {point.label} | {kappa} | {point.jerk.n} | {cell(point.reconstructability)} "
+            f"| {cell(point.jerk)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    from multicam_metrics.sweep import SweepError, plot_sweep, sweep_points
+    from multicam_sim.config import ConfigError
+    from multicam_sim.signals import sigterm_as_interrupt
+
+    seeds = list(dict.fromkeys(args.seeds))
+    try:
+        models = load_models(args.checkpoints)
+        for model in models:
+            _scene(model, args.frames)
+    except (SweepCommandError, ConfigError) as error:
+        print(f"multicam sweep: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    out_dir: Path = args.out
+    runs_dir = out_dir / "runs"
+    summaries: dict[float | None, list[dict]] = {model.kappa_m: [] for model in models}
+    todo = []
+    for model in models:
+        for seed in seeds:
+            path = runs_dir / f"{model.label}-seed{seed}.json"
+            done = _finished(path, model, seed, args.frames)
+            if done is None:
+                todo.append((model, seed, path))
+            else:
+                summaries[model.kappa_m].append(done)
+    total = len(models) * len(seeds)
+    with (
+        sigterm_as_interrupt(),
+        tqdm(
+            total=total,
+            initial=total - len(todo),
+            desc="sweep",
+            unit="run",
+            file=sys.stderr,
+            disable=args.quiet,
+        ) as bar,
+    ):
+        for model, seed, path in todo:
+            bar.set_postfix_str(f"{model.label} seed {seed}")
+            try:
+                summary = run_model(model, seed, args.frames)
+            except (ConfigError, ValueError, OSError) as error:
+                print(f"multicam sweep: {model.checkpoint} seed {seed}: {error}", file=sys.stderr)
+                return EXIT_ERROR
+            write_json(path, summary)
+            summaries[model.kappa_m].append(summary)
+            bar.update(1)
+    try:
+        points = sweep_points(summaries)
+        figure = plot_sweep(summaries, out_dir / "kappa_m.png")
+    except SweepError as error:
+        print(f"multicam sweep: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    by_kappa = {model.kappa_m: model for model in models}
+    document = {
+        "seeds": seeds,
+        "frames": args.frames,
+        "points": [
+            {
+                "label": point.label,
+                "kappa_m": point.kappa_m,
+                "algorithm": by_kappa[point.kappa_m].algorithm,
+                "checkpoint": str(by_kappa[point.kappa_m].checkpoint),
+                "checkpoint_sha256": by_kappa[point.kappa_m].sha256,
+                "M_R": point.reconstructability.to_dict(),
+                "M_J": point.jerk.to_dict(),
+            }
+            for point in points
+        ],
+    }
+    write_json(out_dir / "sweep.json", document)
+    table = sweep_table(points)
+    (out_dir / "sweep.md").write_text(
+        f"# kappa_m sweep: seeds {', '.join(map(str, seeds))}, {args.frames} frames\n\n{table}"
+    )
+    print(table, end="")
+    print(f"wrote {out_dir / 'sweep.json'}, {out_dir / 'sweep.md'}, {figure}")
+    return 0
