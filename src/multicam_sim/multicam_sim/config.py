@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -271,3 +272,21 @@ class SceneConfig:
 def config_fields() -> list[dataclasses.Field]:
     """The public fields of :class:`SceneConfig` (for CLIs and ROS parameter declarations)."""
     return [f for f in fields(SceneConfig) if not f.name.startswith("_")]
+
+
+# YAML 1.1 (PyYAML) reads "3e-4" or "1E3" as a string: a float needs a dot there.
+_EXPONENT_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+")
+
+
+def yaml_numbers(value: Any) -> Any:
+    """``value`` as loaded by PyYAML, with exponent numbers like ``"3e-4"`` made floats.
+
+    Lists and mappings are converted element by element; anything else is returned as is.
+    """
+    if isinstance(value, str) and _EXPONENT_NUMBER.fullmatch(value.strip()):
+        return float(value)
+    if isinstance(value, list):
+        return [yaml_numbers(item) for item in value]
+    if isinstance(value, dict):
+        return {key: yaml_numbers(item) for key, item in value.items()}
+    return value

@@ -69,15 +69,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def parse_overrides(pairs: list[str]) -> dict:
-    """``["a=1", "b=[0.5, 0.25, 0.25]"]`` -> ``{"a": 1, "b": [0.5, 0.25, 0.25]}`` (YAML values)."""
+    """``["a=1", "b=[0.5, 0.25, 0.25]"]`` -> ``{"a": 1, "b": [0.5, 0.25, 0.25]}`` (YAML values).
+
+    ``3e-4`` is the number 0.0003 (plain YAML 1.1 would read it as a string).
+    """
     import yaml
+
+    from multicam_sim.config import yaml_numbers
 
     overrides = {}
     for pair in pairs:
         name, sep, value = pair.partition("=")
         if not sep or not name.strip():
             raise ValueError(f"override {pair!r} is not NAME=VALUE")
-        overrides[name.strip()] = yaml.safe_load(value)
+        overrides[name.strip()] = yaml_numbers(yaml.safe_load(value))
     return overrides
 
 

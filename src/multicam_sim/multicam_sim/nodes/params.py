@@ -26,7 +26,7 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from multicam_sim.config import SceneConfig
+from multicam_sim.config import SceneConfig, yaml_numbers
 from multicam_sim.nodes.qos import MODES
 
 
@@ -123,7 +123,7 @@ def scene_config(path: str) -> SceneConfig:
             raise ParameterError(
                 f"parameter config_file={path!r}: must hold a mapping of overrides"
             )
-        overrides = loaded or {}
+        overrides = yaml_numbers(loaded or {})
     return SceneConfig.from_dict(overrides)
 
 
