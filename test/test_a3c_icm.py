@@ -259,3 +259,17 @@ def test_the_entropy_bonus_anneals_linearly_and_reaches_the_policy_loss():
     assert without.policy_loss - with_bonus.policy_loss == pytest.approx(
         0.5 * 5 * without.entropy, rel=1e-4
     )
+
+
+def test_the_initial_hold_logit_makes_hold_the_likely_first_choice_of_every_axis():
+    layout = observation_layout("q3d")
+    main = torch.randn(64, 90) * 0.05  # keypoints in metres
+    config = default_config("q3d").replace(hidden_units=16, initial_hold_logit=2.0)
+    agent = CuriosityAgent(layout, config)
+    logits, _, _ = agent.policy(main)
+    hold = torch.softmax(logits, dim=-1)[..., 1]  # category 1 = a move of 0 mm
+    expected = np.exp(2.0) / (np.exp(2.0) + 2.0)  # 0.787
+    assert float(hold.min()) > expected - 0.05 and float(hold.max()) < expected + 0.05
+    uniform = CuriosityAgent(layout, default_config("q3d").replace(hidden_units=16))
+    logits, _, _ = uniform.policy(main)
+    assert abs(float(torch.softmax(logits, dim=-1)[..., 1].mean()) - 1 / 3) < 0.05

@@ -82,6 +82,10 @@ class TrainingConfig:
     hidden_units: int = _help("width of the policy's feature layer", 256)
     conv_channels: int = _help("filters in each of the 4 conv layers (images)", 32)
     image_downsample: int = _help("average-pool factor applied to the 120x160 input", 2)
+    initial_hold_logit: float = _help(
+        "initial bias of each axis's 'hold' (0 mm) logit; 0 = uniform start, 2 = P(hold) 0.79",
+        0.0,
+    )
     icm_feature_units: int = _help("ICM feature size phi(s) (keypoint MLP only)", 128)
     use_lstm: bool = _help("LSTM(hidden_units) after the encoder", False)
     keypoint_scale_per_m: float = _help("keypoint metres are multiplied by this", 20.0)

@@ -187,6 +187,8 @@ class ActorCritic(nn.Module):
         # Small initial logits: the untrained policy is close to uniform on every axis.
         nn.init.normal_(self.policy_head.weight, std=0.01)
         nn.init.zeros_(self.policy_head.bias)
+        with torch.no_grad():  # category 1 of every axis is "hold" (a move of 0 mm)
+            self.policy_head.bias[1::CHOICES] = config.initial_hold_logit
 
     def initial_state(self, batch: int = 1) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Zero LSTM state, or None without an LSTM."""
