@@ -137,7 +137,11 @@ def plot_sweep(
         color="0.7",
         zorder=1,
     )
-    for point in points:
+    xs = [p.jerk.mean for p in points]
+    ys = [p.reconstructability.mean for p in points]
+    x_span = (max(xs) - min(xs)) or 1.0
+    y_span = (max(ys) - min(ys)) or 1.0
+    for index, point in enumerate(points):
         axes.errorbar(
             point.jerk.mean,
             point.reconstructability.mean,
@@ -147,17 +151,23 @@ def plot_sweep(
             capsize=3,
             zorder=2,
         )
+        # Points that (nearly) coincide get their labels stacked instead of overprinted.
+        below = sum(
+            abs(xs[other] - xs[index]) < 0.05 * x_span
+            and abs(ys[other] - ys[index]) < 0.05 * y_span
+            for other in range(index)
+        )
         axes.annotate(
             f"{point.label} (n = {point.jerk.n})",
             (point.jerk.mean, point.reconstructability.mean),
             textcoords="offset points",
-            xytext=(6, 6),
+            xytext=(8, 6 - 11 * below),
             fontsize=8,
         )
     axes.set_xlabel("M_J, all cameras (lower is smoother)")
     axes.set_ylabel("M_R (higher is better)")
     axes.set_title(
-        f"Smoothness trade-off over kappa_m; bars: {100 * confidence:g}% CI over seeds "
+        f"Smoothness trade-off over kappa_m\nbars: {100 * confidence:g}% CI over seeds "
         "(none where n = 1)",
         fontsize=9,
     )
