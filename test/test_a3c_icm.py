@@ -239,7 +239,10 @@ def test_action_repeat_holds_each_decision_for_k_environment_frames():
 
 
 def test_the_entropy_bonus_anneals_linearly_and_reaches_the_policy_loss():
-    constant = default_config("c3")
+    default = default_config("c3")  # 0.02 -> 0 over 400 k frames (docs/training.md)
+    assert default.entropy_coef_at(200_000) == pytest.approx(0.01)
+    assert default.entropy_coef_at(10**9) == 0.0
+    constant = default.replace(entropy_anneal_frames=0)
     assert constant.entropy_coef_at(10**9) == constant.entropy_coef
     annealed = constant.replace(entropy_anneal_frames=1000, entropy_coef_final=0.002)
     assert annealed.entropy_coef_at(0) == pytest.approx(0.02)

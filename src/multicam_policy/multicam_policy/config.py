@@ -52,7 +52,9 @@ class TrainingConfig:
     """A3C + ICM hyperparameters shared by all learned algorithms (SPEC 4 defaults)."""
 
     # --- A3C --------------------------------------------------------------------------------
-    learning_rate: float = _help("shared Adam learning rate", 1e-4)
+    learning_rate: float = _help(
+        "shared Adam learning rate (SPEC reference 1e-4; see docs/training.md)", 3e-4
+    )
     discount: float = _help(
         "return discount gamma (SPEC reference 0.99; see docs/training.md)", 0.9
     )
@@ -64,7 +66,7 @@ class TrainingConfig:
     )
     entropy_anneal_frames: int = _help(
         "frames (all workers) over which the entropy bonus anneals; 0 = constant entropy_coef",
-        0,
+        400_000,
     )
     value_coef: float = _help("critic (value) loss weight", 0.5)
     n_steps: int = _help("decisions per rollout before each update", 20)
@@ -95,7 +97,7 @@ class TrainingConfig:
         "frames each chosen action is held (frame skip); evaluation holds it as long", 4
     )
     # --- bookkeeping --------------------------------------------------------------------------
-    default_frames: int = _help("training frames when --frames is not given", 600_000)
+    default_frames: int = _help("training frames when --frames is not given", 400_000)
     log_every_frames: int = _help("frames between CSV rows / progress updates", 5_000)
     checkpoint_every_frames: int = _help("frames between periodic checkpoints", 50_000)
 
