@@ -20,6 +20,7 @@ from multicam_policy.checkpoint import (
     agent_from_checkpoint,
     load_checkpoint,
     save_checkpoint,
+    shipped_checkpoint_path,
 )
 from multicam_policy.config import default_config
 from multicam_policy.icm import CuriosityAgent
@@ -273,3 +274,19 @@ def test_a_learned_policy_holds_each_action_for_its_action_repeat(tmp_path):
     blocks = np.array(actions).reshape(4, 3, 6)
     assert (blocks == blocks[:, :1]).all()
     assert len({block[0].tobytes() for block in blocks}) > 1
+
+
+def test_a_checkpoint_from_before_the_entropy_anneal_keeps_its_constant_entropy():
+    from multicam_policy.config import config_from_dict
+
+    old = default_config("c1").to_dict()
+    for name in ("entropy_coef_final", "entropy_anneal_frames", "initial_hold_logit"):
+        del old[name]  # a first-session checkpoint's training config
+    old["learning_rate"] = 1e-4
+    config = config_from_dict("c1", old)
+    assert config.entropy_anneal_frames == 0
+    assert config.entropy_coef_at(10**6) == config.entropy_coef == 0.02
+    assert default_config("c1").entropy_anneal_frames == 400_000
+    shipped = load_checkpoint(shipped_checkpoint_path("c1"))  # trained in round 1
+    assert shipped.training_config.entropy_anneal_frames == 0
+    assert shipped.training_config.learning_rate == 1e-4

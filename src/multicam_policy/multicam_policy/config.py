@@ -243,6 +243,20 @@ def default_config(algorithm: str) -> TrainingConfig:
     return CONFIG_CLASSES[check_algorithm(algorithm)]()
 
 
+# Fields added after the first checkpoints were written, with the value that reproduces
+# how those checkpoints were trained (a round-1 checkpoint has a constant entropy bonus and
+# a uniform start; it must not pick up the newer defaults on --resume).
+ADDED_FIELDS: dict[str, Any] = {
+    "entropy_coef_final": 0.0,
+    "entropy_anneal_frames": 0,
+    "initial_hold_logit": 0.0,
+}
+
+
 def config_from_dict(algorithm: str, values: dict[str, Any]) -> TrainingConfig:
-    """The config class of ``algorithm`` built from a (checkpoint) dict."""
-    return CONFIG_CLASSES[check_algorithm(algorithm)].from_dict(values)
+    """The config class of ``algorithm`` built from a (checkpoint) dict.
+
+    A field the dict lacks because it predates the field takes its :data:`ADDED_FIELDS`
+    value (how that checkpoint was trained), not today's default.
+    """
+    return CONFIG_CLASSES[check_algorithm(algorithm)].from_dict({**ADDED_FIELDS, **values})
