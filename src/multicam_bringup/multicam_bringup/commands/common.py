@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -38,6 +39,33 @@ def add_episode_arguments(
         default=None,
         help="policy checkpoint for a learned algorithm (default: the shipped one)",
     )
+
+
+def add_seeds_argument(parser: argparse.ArgumentParser) -> None:
+    """--seeds SEED ...: the surgical sequences of a multi-run command (default: 1000)."""
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, default=[TEST_SEED], metavar="SEED",
+        help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
+    )  # fmt: skip
+
+
+def sha256_file(path: str | Path) -> str:
+    """The SHA-256 hex digest of a file (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def episode_summary(record, **header) -> dict:
+    """``header`` (algorithm, seed, ...), then ``frames`` and the metric summary of an
+    in-process episode record, as ``multicam episode --json`` writes it."""
+    from multicam_metrics.summary import summarise
+
+    summary = {**header, "frames": record.frames}
+    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
+    return summary
 
 
 def write_json(path: str | Path, payload: dict) -> Path:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import io
 import json
 import shutil
@@ -38,7 +37,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multicam_bringup.commands.common import TEST_SEED, write_json
+from multicam_bringup.commands.common import add_seeds_argument, sha256_file, write_json
 from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
 from multicam_bringup.commands.run import RunError, run_graph
 from multicam_bringup.graph import GraphOptionsError, RunOptions
@@ -83,10 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS, metavar="ALGO",
         help=f"algorithms to compare (default: all of {', '.join(ALGORITHMS)})",
     )  # fmt: skip
-    parser.add_argument(
-        "--seeds", nargs="+", type=int, default=[TEST_SEED], metavar="SEED",
-        help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
-    )  # fmt: skip
+    add_seeds_argument(parser)
     parser.add_argument(
         "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
     )
@@ -116,14 +112,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-figures", action="store_true", help="write the tables only")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.set_defaults(func=run)
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def load_scene_config(config_file: str, frames: int):
@@ -379,8 +367,8 @@ def run(args: argparse.Namespace) -> int:
             settings = {
                 "frames": args.frames,
                 "mode": args.mode,
-                "config_sha256": _sha256(Path(config_file)) if config_file else None,
-                "checkpoints": {a: _sha256(p) for a, p in checkpoints.items()},
+                "config_sha256": sha256_file(Path(config_file)) if config_file else None,
+                "checkpoints": {a: sha256_file(p) for a, p in checkpoints.items()},
             }
             out_dir.mkdir(parents=True, exist_ok=True)
             check_settings(out_dir, settings)

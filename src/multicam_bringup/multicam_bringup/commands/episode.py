@@ -7,6 +7,7 @@ import sys
 
 from multicam_bringup.commands.common import (
     add_episode_arguments,
+    episode_summary,
     summary_table,
     write_json,
 )
@@ -26,7 +27,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from multicam_metrics.summary import summarise
     from multicam_policy.algorithms import make_policy
     from multicam_sim.config import ConfigError
     from multicam_sim.episode import run_episode
@@ -37,8 +37,7 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError, OSError) as error:
         print(f"multicam episode: {error}", file=sys.stderr)
         return 2
-    summary = {"algorithm": args.algorithm, "seed": args.seed, "frames": record.frames}
-    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
+    summary = episode_summary(record, algorithm=args.algorithm, seed=args.seed)
     print(summary_table(summary))
     if args.json:
         print(f"wrote {write_json(args.json, summary)}")

@@ -19,17 +19,22 @@ where it stopped and models can be added later.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from tqdm import tqdm
 
-from multicam_bringup.commands.common import TEST_SEED, write_json
+from multicam_bringup.commands.common import (
+    add_seeds_argument,
+    episode_summary,
+    sha256_file,
+    write_json,
+)
+from multicam_bringup.commands.evaluate import EXIT_ERROR
 
-EXIT_ERROR = 2
 SWEEP_ALGORITHMS = ("c3", "jerk")
 
 
@@ -45,7 +50,7 @@ class SweepModel:
     algorithm: str
     kappa_m: float | None
     sha256: str
-    scene_config: dict
+    scene: Any  # the checkpoint's SceneConfig: the sweep evaluates each model on it
 
     @property
     def label(self) -> str:
@@ -64,24 +69,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "checkpoints", nargs="+", type=Path, metavar="CHECKPOINT",
         help="c3 / jerk checkpoints (.pt), one per kappa_m",
     )  # fmt: skip
-    parser.add_argument(
-        "--seeds", nargs="+", type=int, default=[TEST_SEED], metavar="SEED",
-        help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
-    )  # fmt: skip
+    add_seeds_argument(parser)
     parser.add_argument(
         "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
     )
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def load_models(paths: list[Path]) -> list[SweepModel]:
@@ -92,7 +86,7 @@ def load_models(paths: list[Path]) -> list[SweepModel]:
             checkpoints stand for the same kappa_m.
     """
     from multicam_policy.checkpoint import CheckpointError, load_checkpoint
-    from multicam_sim.config import SceneConfig
+    from multicam_sim.config import ConfigError, SceneConfig
 
     models: list[SweepModel] = []
     for path in paths:
@@ -105,26 +99,18 @@ def load_models(paths: list[Path]) -> list[SweepModel]:
                 f"{path}: a {checkpoint.algorithm} checkpoint; the sweep takes "
                 f"{' and '.join(SWEEP_ALGORITHMS)} checkpoints"
             )
-        scene = dict(checkpoint.scene_config or {})
-        kappa_m = None
-        if checkpoint.algorithm == "jerk":
-            kappa_m = float(scene.get("motion_penalty_scale", SceneConfig().motion_penalty_scale))
-        models.append(SweepModel(path, checkpoint.algorithm, kappa_m, _sha256(path), scene))
+        try:
+            scene = SceneConfig.from_dict(checkpoint.scene_config or {})
+        except ConfigError as error:
+            raise SweepCommandError(f"{path}: {error}") from None
+        kappa_m = scene.motion_penalty_scale if checkpoint.algorithm == "jerk" else None
+        models.append(SweepModel(path, checkpoint.algorithm, kappa_m, sha256_file(path), scene))
     labels = [model.label for model in models]
     for label in dict.fromkeys(labels):
         if labels.count(label) > 1:
             same = ", ".join(str(m.checkpoint) for m in models if m.label == label)
             raise SweepCommandError(f"two checkpoints for the same model {label}: {same}")
     return models
-
-
-def _scene(model: SweepModel, frames: int):
-    from multicam_sim.config import SceneConfig
-
-    config = SceneConfig.from_dict(model.scene_config) if model.scene_config else SceneConfig()
-    if not 1 <= frames <= config.frames:
-        raise SweepCommandError(f"--frames must be in [1, {config.frames}], got {frames}")
-    return config
 
 
 def _finished(path: Path, model: SweepModel, seed: int, frames: int) -> dict | None:
@@ -146,23 +132,19 @@ def _finished(path: Path, model: SweepModel, seed: int, frames: int) -> dict | N
 
 def run_model(model: SweepModel, seed: int, frames: int) -> dict:
     """One in-process episode of ``model`` on ``seed``: its run summary."""
-    from multicam_metrics.summary import summarise
     from multicam_policy.algorithms import make_policy
     from multicam_sim.episode import run_episode
 
-    config = _scene(model, frames)
     policy = make_policy(model.algorithm, seed, checkpoint=str(model.checkpoint))
-    record = run_episode(policy, seed, frames, config=config)
-    summary = {
-        "algorithm": model.algorithm,
-        "kappa_m": model.kappa_m,
-        "checkpoint": str(model.checkpoint),
-        "checkpoint_sha256": model.sha256,
-        "seed": int(seed),
-        "frames": record.frames,
-    }
-    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
-    return summary
+    record = run_episode(policy, seed, frames, config=model.scene)
+    return episode_summary(
+        record,
+        algorithm=model.algorithm,
+        kappa_m=model.kappa_m,
+        checkpoint=str(model.checkpoint),
+        checkpoint_sha256=model.sha256,
+        seed=int(seed),
+    )
 
 
 def sweep_table(points: list) -> str:
@@ -197,8 +179,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         models = load_models(args.checkpoints)
         for model in models:
-            _scene(model, args.frames)
-    except (SweepCommandError, ConfigError) as error:
+            if not 1 <= args.frames <= model.scene.frames:
+                raise SweepCommandError(
+                    f"--frames must be in [1, {model.scene.frames}], got {args.frames}"
+                )
+    except SweepCommandError as error:
         print(f"multicam sweep: {error}", file=sys.stderr)
         return EXIT_ERROR
     out_dir: Path = args.out
