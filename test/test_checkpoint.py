@@ -287,6 +287,6 @@ def test_a_checkpoint_from_before_the_entropy_anneal_keeps_its_constant_entropy(
     assert config.entropy_anneal_frames == 0
     assert config.entropy_coef_at(10**6) == config.entropy_coef == 0.02
     assert default_config("c1").entropy_anneal_frames == 400_000
-    shipped = load_checkpoint(shipped_checkpoint_path("c1"))  # trained in round 1
+    shipped = load_checkpoint(shipped_checkpoint_path("jerk"))  # trained in round 1
     assert shipped.training_config.entropy_anneal_frames == 0
     assert shipped.training_config.learning_rate == 1e-4
