@@ -217,12 +217,17 @@ def test_ctrl_c_stops_training_and_leaves_a_usable_checkpoint(tmp_path):
     )
     log = tmp_path / "c3_log.csv"
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (
-        not log.exists() or len(log.read_text().splitlines()) < 3
-    ):
-        time.sleep(0.2)
-    process.send_signal(signal.SIGINT)
-    stdout, stderr = process.communicate(timeout=60)
+    try:
+        while time.monotonic() < deadline and (
+            not log.exists() or len(log.read_text().splitlines()) < 3
+        ):
+            time.sleep(0.2)
+        process.send_signal(signal.SIGINT)
+        stdout, stderr = process.communicate(timeout=60)
+    finally:  # a trainer that did not stop must not outlive the test (its workers exit with it)
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
     assert process.returncode == 0, stderr
     assert stdout.startswith("interrupted")
     frames = int(stdout.split()[1])
