@@ -5,7 +5,8 @@ held for 4 frames: what an untrained learned policy with frame skip 4 does) and 
 checkpoints given, on sequences that are not the test sequence, and prints the mean per
 frame of each r_e term (coverage, staleness, tool, jerk penalty — the penalty only counts
 for jerk) and of M_V and M_R. It answers "does the learner earn more reward than the
-baselines?" without looking at seed 1000 (docs/training.md).
+baselines?" without looking at seed 1000 (docs/training.md). To rank checkpoints (training
+snapshots) against each other, ``multicam select`` does the same off all Table I seeds.
 
     .venv/bin/python benchmarks/reward_by_policy.py --checkpoint c3=runs/train/c3.pt
 """
@@ -16,9 +17,8 @@ import argparse
 
 import numpy as np
 
-from multicam_metrics.summary import summarise
+from multicam_bringup.commands.select import mean_terms
 from multicam_policy.algorithms import make_policy
-from multicam_sim.episode import run_episode
 from multicam_sim.reward import REWARD_TERMS
 
 
@@ -42,16 +42,6 @@ class HeldRandom:
             self.action = self.rng.integers(-1, 2, 6)
         self.frame += 1
         return self.action
-
-
-def policy_row(make, seeds: list[int]) -> np.ndarray:
-    """Mean over ``seeds`` of the reward terms per frame, then M_V and M_R."""
-    rows = []
-    for seed in seeds:
-        record = run_episode(make(seed), seed)
-        visual = summarise(record)["visual"]
-        rows.append([*record.reward.mean(axis=0), visual["M_V"], visual["M_R"]])
-    return np.mean(rows, axis=0)
 
 
 def main() -> None:
@@ -80,7 +70,7 @@ def main() -> None:
     header = "  ".join(f"{name:>12}" for name in (*REWARD_TERMS, "M_V", "M_R"))
     print(f"{'policy':<40}  {header}")
     for name, make in policies.items():
-        values = "  ".join(f"{value:12.4f}" for value in policy_row(make, args.seeds))
+        values = "  ".join(f"{value:12.4f}" for value in mean_terms(make, args.seeds))
         print(f"{name:<40}  {values}")
 
 

@@ -21,12 +21,13 @@ from multicam_policy.checkpoint import (
     load_checkpoint,
     save_checkpoint,
     shipped_checkpoint_path,
+    warm_start,
 )
 from multicam_policy.config import default_config
 from multicam_policy.icm import CuriosityAgent
-from multicam_policy.models import observation_layout
+from multicam_policy.models import MOTION_SHAPE, observation_layout
 from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
-from multicam_policy.train import TrainingError, read_log, train
+from multicam_policy.train import TrainingError, read_log, snapshot_path, train
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -295,3 +296,105 @@ def test_a_checkpoint_from_before_the_entropy_anneal_keeps_its_constant_entropy(
     shipped = load_checkpoint(shipped_checkpoint_path("jerk"))  # trained in round 1
     assert shipped.training_config.entropy_anneal_frames == 0
     assert shipped.training_config.learning_rate == 1e-4
+
+
+# --- warm starts across algorithms (jerk from c3) and training snapshots ---------------
+
+
+def _trained_checkpoint(algorithm: str, **changes) -> Checkpoint:
+    """A checkpoint whose weights are random but not the init (so copying is visible)."""
+    config = default_config(algorithm).replace(**{**SMALL, **changes})
+    torch.manual_seed(1)
+    agent = CuriosityAgent(observation_layout(algorithm), config)
+    with torch.no_grad():
+        for parameter in agent.parameters():
+            parameter.add_(torch.randn_like(parameter) * 0.1)
+    return Checkpoint(algorithm, config, None, 5000, agent.state_dict(), run={"command": "x"})
+
+
+def _fresh(algorithm: str, **changes) -> CuriosityAgent:
+    torch.manual_seed(2)
+    config = default_config(algorithm).replace(**{**SMALL, **changes})
+    return CuriosityAgent(observation_layout(algorithm), config)
+
+
+def test_jerk_warm_started_from_c3_acts_as_c3_whatever_its_move_history():
+    source = _trained_checkpoint("c3")
+    c3 = _fresh("c3")
+    c3.load_state_dict(source.model_state)
+    jerk = _fresh("jerk")
+    assert warm_start(jerk, source) == ["policy.body.0.weight"]
+    image = torch.randint(0, 256, (4, 3, 120, 160), dtype=torch.uint8)
+    moves = torch.randn(4, MOTION_SHAPE[0] * MOTION_SHAPE[1])
+    with torch.no_grad():
+        c3_logits, c3_value, _ = c3.policy(image)
+        jerk_logits, jerk_value, _ = jerk.policy(image, moves)
+        jerk_logits_still, _, _ = jerk.policy(image, torch.zeros_like(moves))
+    torch.testing.assert_close(jerk_logits, c3_logits)
+    torch.testing.assert_close(jerk_value, c3_value)
+    torch.testing.assert_close(jerk_logits_still, c3_logits)
+    # the ICM (images only for both) is carried over unchanged
+    for name, tensor in jerk.icm.state_dict().items():
+        torch.testing.assert_close(tensor, source.model_state[f"icm.{name}"])
+
+
+def test_a_warm_start_whose_weights_cannot_carry_over_names_them():
+    with pytest.raises(CheckpointError, match="cannot warm-start c3 from the q3d checkpoint"):
+        warm_start(_fresh("c3"), _trained_checkpoint("q3d"))
+    with pytest.raises(CheckpointError, match=r"policy.body.0.weight: \(32, .*\) does not fit"):
+        warm_start(_fresh("jerk", hidden_units=48), _trained_checkpoint("c3"))
+    # c3 (three channels) into c1 (one) would drop inputs: refused, not truncated
+    with pytest.raises(CheckpointError, match="encoder"):
+        warm_start(_fresh("c1"), _trained_checkpoint("c3"))
+
+
+def test_a_warm_started_run_counts_from_zero_and_records_its_source(tmp_path):
+    source_path = save_checkpoint(tmp_path / "c3.pt", _trained_checkpoint("c3"))
+    config = default_config("jerk").replace(**SMALL)
+    result = train(
+        "jerk", workers=1, frames=300, out_dir=tmp_path / "run", config=config,
+        init_from=source_path, env_factory=make_match_target_env, progress=False,
+    )  # fmt: skip
+    assert 300 <= result.frames < 400
+    loaded = load_checkpoint(result.checkpoint, algorithm="jerk")
+    assert loaded.frames == result.frames
+    source = loaded.run["init_from"]
+    assert source["algorithm"] == "c3" and source["frames"] == 5000
+    assert len(source["sha256"]) == 64 and source["commands"][-1] == "x"
+    assert f"--init-from {source_path}" in loaded.run["command"]
+    # resuming the warm-started run keeps the record of where it began
+    resumed = train(
+        "jerk", workers=1, frames=500, out_dir=tmp_path / "run", resume=True,
+        env_factory=make_match_target_env, progress=False,
+    )  # fmt: skip
+    assert load_checkpoint(resumed.checkpoint).run["init_from"] == source
+    with pytest.raises(TrainingError, match="cannot be combined with --resume"):
+        train(
+            "jerk", workers=1, frames=700, out_dir=tmp_path / "run", resume=True,
+            init_from=source_path, env_factory=make_match_target_env, progress=False,
+        )  # fmt: skip
+
+
+def test_snapshots_are_kept_at_each_multiple_and_are_loadable(tmp_path):
+    config = default_config("c2").replace(**SMALL)
+    result = train(
+        "c2", workers=1, frames=1000, out_dir=tmp_path, config=config, snapshot_every=300,
+        env_factory=make_match_target_env, progress=False,
+    )  # fmt: skip
+    snapshots = sorted((tmp_path / "c2_snapshots").glob("*.pt"))
+    frames = [load_checkpoint(path, algorithm="c2").frames for path in snapshots]
+    # one per crossing of 300, 600, 900, then the final state
+    assert len(frames) == 4 and frames == sorted(frames)
+    assert [f // 300 for f in frames[:3]] == [1, 2, 3]
+    assert frames[-1] == result.frames
+    assert snapshots[-1] == snapshot_path(tmp_path, "c2", result.frames)
+    final = load_checkpoint(result.checkpoint)
+    last = load_checkpoint(snapshots[-1])
+    for name, tensor in final.model_state.items():
+        torch.testing.assert_close(last.model_state[name], tensor)
+    assert not (tmp_path / "c2_snapshots" / "c2_0000000.pt").exists()
+
+
+def test_a_negative_snapshot_interval_is_refused(tmp_path):
+    with pytest.raises(TrainingError, match="snapshot_every must be >= 0"):
+        train("c2", frames=10, out_dir=tmp_path, snapshot_every=-5, progress=False)

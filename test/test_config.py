@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import re
+from dataclasses import fields
+from pathlib import Path
+
 import pytest
 
+from multicam_policy.config import default_config
 from multicam_sim.config import ConfigError, SceneConfig
 
 
@@ -52,3 +57,17 @@ def test_exponent_numbers_are_numbers_in_overrides_and_config_files(tmp_path):
     path = tmp_path / "scene.yaml"
     path.write_text("motion_penalty_scale: 5e-1\n")
     assert scene_config(str(path)).motion_penalty_scale == 0.5
+
+
+def test_the_hyperparameter_table_in_the_training_docs_matches_the_defaults():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "training.md").read_text()
+    table = dict(re.findall(r"^\| `(\w+)` \| ([^|]+?) \|", text, flags=re.MULTILINE))
+    config = default_config("c3")
+    names = [f.name for f in fields(config)]
+    assert sorted(table) == sorted(names)  # every field documented, nothing extra
+    for name in names:
+        value, documented = getattr(config, name), table[name].replace(" ", "").lower()
+        if isinstance(value, bool):
+            assert documented == str(value).lower(), name
+        else:
+            assert float(documented) == pytest.approx(value), name

@@ -181,3 +181,53 @@ def agent_from_checkpoint(checkpoint: Checkpoint) -> CuriosityAgent:
             f"weights of the {checkpoint.algorithm} checkpoint do not fit its network: {error}"
         ) from error
     return agent
+
+
+def warm_start(agent: CuriosityAgent, source: Checkpoint) -> list[str]:
+    """Load the weights of ``source`` (possibly another algorithm) into a fresh ``agent``.
+
+    Every tensor of ``agent`` must exist in ``source``. One with the same shape is copied.
+    One that is wider in its input dimension (dim 1) — the first body layer of jerk, which
+    also reads its 36 move-history inputs, warm-started from c3 — gets the source's columns
+    and zeros for the new ones, so the warm-started network starts out computing exactly
+    what the source did. Anything else is an error.
+
+    Returns:
+        The names of the widened tensors.
+
+    Raises:
+        CheckpointError: a tensor is missing from ``source`` or its shape cannot be
+            carried over (another encoder, hidden width or input kind).
+    """
+    target = agent.state_dict()
+    widened, problems = [], []
+    for name, tensor in target.items():
+        found = source.model_state.get(name)
+        if found is None:
+            problems.append(f"{name} is missing")
+        elif found.shape == tensor.shape:
+            continue
+        elif (
+            found.dim() == tensor.dim() >= 2
+            and found.shape[0] == tensor.shape[0]
+            and found.shape[2:] == tensor.shape[2:]
+            and found.shape[1] < tensor.shape[1]
+        ):
+            widened.append(name)
+        else:
+            problems.append(f"{name}: {tuple(found.shape)} does not fit {tuple(tensor.shape)}")
+    if problems:
+        raise CheckpointError(
+            f"cannot warm-start {agent.layout.algorithm} from the {source.algorithm} "
+            "checkpoint: " + "; ".join(problems)
+        )
+    state = {}
+    for name, tensor in target.items():
+        found = source.model_state[name]
+        if name in widened:
+            grown = torch.zeros_like(tensor)
+            grown[:, : found.shape[1]] = found
+            found = grown
+        state[name] = found.clone()
+    agent.load_state_dict(state)
+    return widened

@@ -7,15 +7,20 @@ checkpoints and, at the end, the final checkpoint and a learning-curve PNG.
 Workers train on training seeds only (:func:`multicam_policy.a3c.training_seed`, never the
 test sequence 1000). ``resume=True`` continues from ``<out>/<algorithm>.pt`` and its frame
 count; ``frames`` is the total to reach. Ctrl-C stops the workers and saves a usable
-checkpoint before returning.
+checkpoint before returning. ``init_from`` starts a new run from another checkpoint's
+weights (:func:`multicam_policy.checkpoint.warm_start`: jerk from c3), with a fresh Adam
+and a frame count from 0.
 
 Files in ``out_dir``: ``<algorithm>.pt`` (latest checkpoint), ``<algorithm>_log.csv``,
-``<algorithm>_curve.png``.
+``<algorithm>_curve.png``, and with ``snapshot_every`` > 0 a snapshot every that many
+frames, ``<algorithm>_snapshots/<algorithm>_<frames>.pt`` (full checkpoints), from which
+``multicam select`` picks one by its reward on sequences outside Table I.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 import queue
 import sys
@@ -41,6 +46,7 @@ from multicam_policy.checkpoint import (
     agent_from_checkpoint,
     load_checkpoint,
     save_checkpoint,
+    warm_start,
 )
 from multicam_policy.config import TrainingConfig, default_config
 from multicam_policy.icm import CuriosityAgent
@@ -134,6 +140,11 @@ class _Interval:
         return row
 
 
+def snapshot_path(out_dir: str | Path, algorithm: str, frames: int) -> Path:
+    """Where the snapshot of ``algorithm`` at ``frames`` frames goes."""
+    return Path(out_dir) / f"{algorithm}_snapshots" / f"{algorithm}_{int(frames):07d}.pt"
+
+
 def _paths(out_dir: Path, algorithm: str) -> tuple[Path, Path, Path]:
     return (
         out_dir / f"{algorithm}.pt",
@@ -194,6 +205,7 @@ class _Run:
         scene_config: dict | None,
         checkpoint: Checkpoint | None,
         run_info: dict[str, Any],
+        source: Checkpoint | None = None,
     ) -> None:
         self.algorithm = algorithm
         self.config = config
@@ -204,6 +216,8 @@ class _Run:
             if checkpoint
             else CuriosityAgent(observation_layout(algorithm), config)
         )
+        if source is not None:
+            self.widened = warm_start(self.agent, source)
         self.agent.share_memory()
         self.optimizer = SharedAdam(self.agent.parameters(), lr=config.learning_rate)
         if checkpoint and checkpoint.optimizer_state:
@@ -230,18 +244,22 @@ def _command(
     resume: bool,
     config: TrainingConfig,
     scene_config: dict[str, Any] | None,
+    init_from: Path | None = None,
+    snapshot_every: int = 0,
 ) -> str:
     """The ``multicam train`` command line that reproduces this run (overrides included)."""
     words = [f"multicam train {algorithm} --workers {workers} --frames {frames} --seed {seed}"]
+    if snapshot_every:
+        words.append(f"--snapshot-every {snapshot_every}")
     if resume:
         return " ".join([*words, "--resume"])
+    if init_from is not None:
+        words.append(f"--init-from {init_from}")
     defaults = default_config(algorithm).to_dict()
     words += [f"--set {k}={v}" for k, v in config.to_dict().items() if defaults.get(k) != v]
     if scene_config:
         scene_defaults = default_scene_config() or {}
-        words += [
-            f"--scene {k}={v}" for k, v in scene_config.items() if scene_defaults.get(k) != v
-        ]
+        words += [f"--scene {k}={v}" for k, v in scene_config.items() if scene_defaults.get(k) != v]
     return " ".join(words)
 
 
@@ -257,6 +275,8 @@ def train(
     scene_config: dict[str, Any] | None = None,
     env_factory: EnvFactory = make_multicam_env,
     progress: bool = True,
+    init_from: str | Path | None = None,
+    snapshot_every: int = 0,
 ) -> TrainResult:
     """Train a learned algorithm with A3C + ICM; see the module docstring.
 
@@ -272,15 +292,23 @@ def train(
         scene_config: scene parameters as a dict (default: the default ``SceneConfig``).
         env_factory: ``factory(algorithm, seed, scene_config, frames) -> env``.
         progress: show the tqdm bar.
+        init_from: a checkpoint (of this or another algorithm) whose weights start a new
+            run; its configs are not taken over. Not with ``resume``.
+        snapshot_every: keep a snapshot every this many frames (0: none).
 
     Raises:
         TrainingError: bad arguments, an existing run without ``resume``, a failed worker.
-        CheckpointError: ``resume`` with a missing or mismatching checkpoint.
+        CheckpointError: ``resume`` with a missing or mismatching checkpoint, an
+            ``init_from`` checkpoint that is unreadable or whose weights do not fit.
     """
     if workers < 1:
         raise TrainingError(f"workers must be >= 1, got {workers}")
     if seed < 0:
         raise TrainingError(f"seed must be >= 0, got {seed}")
+    if snapshot_every < 0:
+        raise TrainingError(f"snapshot_every must be >= 0 (0: no snapshots), got {snapshot_every}")
+    if resume and init_from is not None:
+        raise TrainingError("--init-from starts a new run; it cannot be combined with --resume")
     out_dir = Path(out_dir)
     checkpoint_path, log_path, curve_path = _paths(out_dir, algorithm)
     config = config or (None if resume else default_config(algorithm))
@@ -300,18 +328,26 @@ def train(
         raise TrainingError(f"frames must be >= 1, got {target}")
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
+    source = load_checkpoint(init_from) if init_from is not None else None
     run_info = {
         "workers": workers,
         "seed": seed,
         "frames": target,
-        "command": _command(algorithm, workers, target, seed, resume, config, scene_config),
-    }
+        "command": _command(
+            algorithm, workers, target, seed, resume, config, scene_config,
+            Path(init_from) if init_from is not None else None, snapshot_every,
+        ),
+    }  # fmt: skip
     if loaded is not None and loaded.run.get("command"):
         run_info["previous_commands"] = [
             *loaded.run.get("previous_commands", []),
             loaded.run["command"],
         ]
-    run = _Run(algorithm, config, scene_config, loaded, run_info)
+    if source is not None:
+        run_info["init_from"] = _source_info(Path(init_from), source)
+    elif loaded is not None and "init_from" in loaded.run:
+        run_info["init_from"] = loaded.run["init_from"]
+    run = _Run(algorithm, config, scene_config, loaded, run_info, source)
     return _supervise(
         run,
         workers,
@@ -323,7 +359,19 @@ def train(
         log_path,
         curve_path,
         resume,
+        snapshot_every,
     )
+
+
+def _source_info(path: Path, source: Checkpoint) -> dict[str, Any]:
+    """What a warm start came from: enough to trace the weights and their training time."""
+    return {
+        "path": str(path),
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "algorithm": source.algorithm,
+        "frames": source.frames,
+        "commands": [*source.run.get("previous_commands", []), source.run.get("command", "")],
+    }
 
 
 def _supervise(
@@ -337,6 +385,7 @@ def _supervise(
     log_path: Path,
     curve_path: Path,
     resume: bool,
+    snapshot_every: int = 0,
 ) -> TrainResult:
     context = mp.get_context("spawn")
     frames = context.Value("q", run.start_frames)
@@ -371,6 +420,7 @@ def _supervise(
     started = time.monotonic()
     next_log = run.start_frames + run.config.log_every_frames
     next_checkpoint = run.start_frames + run.config.checkpoint_every_frames
+    next_snapshot = _next_multiple(run.start_frames, snapshot_every)
     interrupted = False
     bar = tqdm(
         total=target,
@@ -416,6 +466,12 @@ def _supervise(
                 if done >= next_checkpoint:
                     save_checkpoint(checkpoint_path, run.checkpoint(done))
                     next_checkpoint = done + run.config.checkpoint_every_frames
+                if snapshot_every and done >= next_snapshot:
+                    save_checkpoint(
+                        snapshot_path(checkpoint_path.parent, run.algorithm, done),
+                        run.checkpoint(done),
+                    )
+                    next_snapshot = _next_multiple(done, snapshot_every)
         except KeyboardInterrupt:
             interrupted = True
             tqdm.write("interrupted: stopping the workers and saving a checkpoint", file=sys.stderr)
@@ -425,7 +481,10 @@ def _supervise(
     if errors:
         raise TrainingError(f"worker failed: {errors[0]}")
     final_frames = frames.value
-    save_checkpoint(checkpoint_path, run.checkpoint(final_frames))
+    final = run.checkpoint(final_frames)
+    save_checkpoint(checkpoint_path, final)
+    if snapshot_every:
+        save_checkpoint(snapshot_path(checkpoint_path.parent, run.algorithm, final_frames), final)
     plot_learning_curve(log_path, curve_path, f"{run.algorithm}: {final_frames} frames")
     for worker in interval.workers:  # updates after the last log row
         updates_per_worker[worker] += 1
@@ -439,6 +498,11 @@ def _supervise(
         updates_per_worker,
         list(shared.contributions),
     )
+
+
+def _next_multiple(frames: int, every: int) -> int:
+    """The first multiple of ``every`` above ``frames`` (0 when ``every`` is 0: off)."""
+    return (frames // every + 1) * every if every else 0
 
 
 def _drain(messages: Any, interval: _Interval, errors: list[str], timeout: float) -> None:

@@ -49,6 +49,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--resume", action="store_true", help="continue from DIR/ALGO.pt and its frame count"
     )
     parser.add_argument(
+        "--init-from",
+        default=None,
+        metavar="CKPT",
+        help="start a new run from this checkpoint's weights (another algorithm's too: "
+        "jerk from c3, the new move-history inputs starting at zero weight); fresh Adam, "
+        "frames from 0, this run's own --set/--scene configs",
+    )
+    parser.add_argument(
+        "--snapshot-every",
+        type=int,
+        default=0,
+        metavar="F",
+        help="also keep a checkpoint every F frames in DIR/ALGO_snapshots/ (default 0: "
+        "none); pick one with multicam select",
+    )
+    parser.add_argument(
         "--set",
         action="append",
         default=[],
@@ -110,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
             config=config,
             scene_config=scene_config,
             progress=not args.quiet,
+            init_from=args.init_from,
+            snapshot_every=args.snapshot_every,
         )
     except (TrainingError, CheckpointError, TrainingConfigError, ConfigError, ValueError) as error:
         print(f"multicam train: {error}", file=sys.stderr)

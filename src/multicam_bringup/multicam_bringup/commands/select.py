@@ -1,0 +1,161 @@
+"""``multicam select``: pick among checkpoints by the reward they earn off the Table I seeds.
+
+Training keeps only its latest checkpoint unless ``--snapshot-every`` is given; a run can
+pass through a better state than the one it ends in. ``select`` runs each candidate
+in-process on selection sequences and ranks them by r_e per frame, the quantity training
+maximises (for jerk with its motion penalty). The default sequences are the check seeds
+of docs/training.md: 2003 and 2004 (early training episodes of worker 0, each seen once
+among hundreds) and 902 (never trained on). The Table I seeds 1000-1010 are refused. M_V
+and M_R are printed alongside but do not decide. ``--copy-best`` copies the winner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from multicam_bringup.commands.common import sha256_file, write_json
+from multicam_bringup.commands.train import LEARNED
+
+SELECTION_SEEDS = (2003, 2004, 902)
+TABLE_SEEDS = range(1000, 1011)
+COLUMNS = ("coverage", "staleness", "tool", "jerk_penalty", "r_e", "M_V", "M_R")
+
+
+def mean_terms(
+    make: Callable[[int], object], seeds: Sequence[int], frames: int | None = None, bar=None
+) -> np.ndarray:
+    """Mean over ``seeds`` of the per-frame reward terms (REWARD_TERMS), then M_V and M_R.
+
+    ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed.
+    """
+    from multicam_metrics.summary import summarise
+    from multicam_sim.episode import run_episode
+
+    rows = []
+    for seed in seeds:
+        record = run_episode(make(seed), seed, frames)
+        visual = summarise(record)["visual"]
+        rows.append([*record.reward.mean(axis=0), visual["M_V"], visual["M_R"]])
+        if bar is not None:
+            bar.update(1)
+    return np.mean(rows, axis=0)
+
+
+def candidates(paths: Sequence[str]) -> list[Path]:
+    """The checkpoint files named, a folder standing for the ``*.pt`` files in it (sorted).
+
+    Raises:
+        ValueError: a path is missing or a folder holds no checkpoint.
+    """
+    found: list[Path] = []
+    for name in paths:
+        path = Path(name)
+        if path.is_dir():
+            inside = sorted(path.glob("*.pt"))
+            if not inside:
+                raise ValueError(f"{path} holds no .pt checkpoint")
+            found += inside
+        elif path.is_file():
+            found.append(path)
+        else:
+            raise ValueError(f"no checkpoint at {path}")
+    return list(dict.fromkeys(found))
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "select",
+        help="rank checkpoints (training snapshots) by r_e on selection sequences",
+        description="Run each checkpoint of ALGO in-process on selection sequences outside "
+        "Table I and rank them by extrinsic reward per frame (what training maximises). "
+        "Give the shipped checkpoint as a candidate to compare against it.",
+    )
+    parser.add_argument(
+        "algorithm", choices=LEARNED, metavar="ALGO", help="one of " + ", ".join(LEARNED)
+    )
+    parser.add_argument(
+        "checkpoints", nargs="+", metavar="CKPT",
+        help="checkpoint files, or folders of them (e.g. runs/train/c3_snapshots)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, default=list(SELECTION_SEEDS), metavar="SEED",
+        help="selection sequences (default: %(default)s); 1000-1010 (Table I) are refused",
+    )  # fmt: skip
+    parser.add_argument(
+        "--frames", type=int, default=None, help="frames per sequence (default: all 1000)"
+    )
+    parser.add_argument("--copy-best", default=None, metavar="PATH", help="copy the winner here")
+    parser.add_argument("--json", default=None, metavar="FILE", help="write the ranking here")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from multicam_policy.algorithms import make_policy
+    from multicam_policy.checkpoint import CheckpointError
+    from multicam_sim.config import ConfigError
+
+    try:
+        table = sorted(set(args.seeds) & set(TABLE_SEEDS))
+        if table:
+            raise ValueError(
+                f"seeds {table} are Table I sequences (1000-1010); selecting on them would "
+                "tune the policy to its evaluation"
+            )
+        paths = candidates(args.checkpoints)
+        for path in paths:  # fail on a wrong file before spending minutes on the others
+            make_policy(args.algorithm, args.seeds[0], checkpoint=path)
+        rows = {}
+        with tqdm(
+            total=len(paths) * len(args.seeds), unit="episode", disable=args.quiet,
+            desc=f"select {args.algorithm}",
+        ) as bar:  # fmt: skip
+            for path in paths:
+                rows[path] = mean_terms(
+                    lambda seed, p=path: make_policy(args.algorithm, seed, checkpoint=p),
+                    args.seeds,
+                    args.frames,
+                    bar,
+                )
+    except (CheckpointError, ConfigError, ValueError, OSError) as error:
+        print(f"multicam select: {error}", file=sys.stderr)
+        return 2
+    ranking = sorted(paths, key=lambda p: -rows[p][4])
+    width = max(len(str(p)) for p in paths)
+    print(f"{args.algorithm}: seeds {args.seeds}, means per frame, best r_e first")
+    print(f"{'checkpoint':<{width}}  " + "  ".join(f"{c:>12}" for c in COLUMNS))
+    for path in ranking:
+        print(f"{str(path):<{width}}  " + "  ".join(f"{v:12.4f}" for v in rows[path]))
+    best = ranking[0]
+    print(f"best: {best} (r_e {rows[best][4]:.4f})")
+    if args.copy_best:
+        target = Path(args.copy_best)
+        if not (target.exists() and target.resolve() == best.resolve()):
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(best, target)
+            print(f"copied {best} -> {target}")
+    if args.json:
+        payload = {
+            "algorithm": args.algorithm,
+            "seeds": list(args.seeds),
+            "frames": args.frames,
+            "best": str(best),
+            "ranking": [
+                {
+                    "checkpoint": str(path),
+                    "sha256": sha256_file(path),
+                    **{c: float(v) for c, v in zip(COLUMNS, rows[path], strict=True)},
+                }
+                for path in ranking
+            ],
+        }
+        print(f"wrote {write_json(args.json, payload)}")
+    return 0
