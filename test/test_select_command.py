@@ -11,15 +11,16 @@ from multicam_policy.checkpoint import Checkpoint, save_checkpoint, shipped_chec
 from multicam_policy.config import default_config
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
+from multicam_sim.config import SceneConfig
 
 SMALL = {"hidden_units": 32, "icm_feature_units": 32, "conv_channels": 8}
 
 
-def _untrained(path, algorithm="c3"):
+def _untrained(path, algorithm="c3", scene=None):
     torch.manual_seed(3)
     config = default_config(algorithm).replace(**SMALL)
     agent = CuriosityAgent(observation_layout(algorithm), config)
-    return save_checkpoint(path, Checkpoint(algorithm, config, None, 0, agent.state_dict()))
+    return save_checkpoint(path, Checkpoint(algorithm, config, scene, 0, agent.state_dict()))
 
 
 def test_select_ranks_by_r_e_and_copies_the_winner(tmp_path, capsys):
@@ -55,6 +56,12 @@ def test_select_refuses_the_table_seeds_and_wrong_checkpoints_before_running(tmp
     assert "algorithm 'q3d', not 'c3'" in capsys.readouterr().err
     assert cli.main(["select", "c3", str(tmp_path / "missing.pt"), "--quiet"]) == 2
     assert "no checkpoint at" in capsys.readouterr().err
+    milder = _untrained(
+        tmp_path / "jerk.pt", "jerk", SceneConfig().replace(motion_penalty_scale=1.0).to_dict()
+    )
+    shipped_jerk = str(shipped_checkpoint_path("jerk"))
+    assert cli.main(["select", "jerk", shipped_jerk, str(milder), "--quiet"]) == 2
+    assert "trained on another scene config" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     assert cli.main(["select", "c3", str(tmp_path / "empty"), "--quiet"]) == 2
     assert "holds no .pt checkpoint" in capsys.readouterr().err

@@ -28,18 +28,23 @@ COLUMNS = ("coverage", "staleness", "tool", "jerk_penalty", "r_e", "M_V", "M_R")
 
 
 def mean_terms(
-    make: Callable[[int], object], seeds: Sequence[int], frames: int | None = None, bar=None
+    make: Callable[[int], object],
+    seeds: Sequence[int],
+    frames: int | None = None,
+    bar=None,
+    config=None,
 ) -> np.ndarray:
     """Mean over ``seeds`` of the per-frame reward terms (REWARD_TERMS), then M_V and M_R.
 
-    ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed.
+    ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed;
+    ``config`` is the scene config (default: the default ``SceneConfig``).
     """
     from multicam_metrics.summary import summarise
     from multicam_sim.episode import run_episode
 
     rows = []
     for seed in seeds:
-        record = run_episode(make(seed), seed, frames)
+        record = run_episode(make(seed), seed, frames, config=config)
         visual = summarise(record)["visual"]
         rows.append([*record.reward.mean(axis=0), visual["M_V"], visual["M_R"]])
         if bar is not None:
@@ -66,6 +71,33 @@ def candidates(paths: Sequence[str]) -> list[Path]:
         else:
             raise ValueError(f"no checkpoint at {path}")
     return list(dict.fromkeys(found))
+
+
+def common_scene(algorithm: str, paths: Sequence[Path]):
+    """The scene config all candidates were trained on (checked before any episode runs).
+
+    Rewards are only comparable on one scene (kappa_m above all), so candidates trained on
+    different ones are refused rather than ranked.
+
+    Raises:
+        CheckpointError: a file is not a checkpoint of ``algorithm``.
+        ValueError: the candidates were trained on different scene configs.
+    """
+    from multicam_policy.checkpoint import load_checkpoint
+    from multicam_sim.config import SceneConfig
+
+    scenes = {}
+    for path in paths:
+        scene = SceneConfig.from_dict(load_checkpoint(path, algorithm=algorithm).scene_config or {})
+        scenes[path] = scene.replace(frames=SceneConfig().frames)  # the length does not matter
+    first = next(iter(scenes.values()))
+    others = [str(path) for path, scene in scenes.items() if scene != first]
+    if others:
+        raise ValueError(
+            f"{', '.join(others)} trained on another scene config than {paths[0]}; "
+            "rewards on different scenes (kappa_m) do not rank"
+        )
+    return first
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -111,8 +143,7 @@ def run(args: argparse.Namespace) -> int:
                 "tune the policy to its evaluation"
             )
         paths = candidates(args.checkpoints)
-        for path in paths:  # fail on a wrong file before spending minutes on the others
-            make_policy(args.algorithm, args.seeds[0], checkpoint=path)
+        scene = common_scene(args.algorithm, paths)
         rows = {}
         with tqdm(
             total=len(paths) * len(args.seeds), unit="episode", disable=args.quiet,
@@ -120,10 +151,13 @@ def run(args: argparse.Namespace) -> int:
         ) as bar:  # fmt: skip
             for path in paths:
                 rows[path] = mean_terms(
-                    lambda seed, p=path: make_policy(args.algorithm, seed, checkpoint=p),
+                    lambda seed, p=path: make_policy(
+                        args.algorithm, seed, checkpoint=p, config=scene
+                    ),
                     args.seeds,
                     args.frames,
                     bar,
+                    scene,
                 )
     except (CheckpointError, ConfigError, ValueError, OSError) as error:
         print(f"multicam select: {error}", file=sys.stderr)
