@@ -32,6 +32,7 @@ def test_select_ranks_by_r_e_and_copies_the_winner(tmp_path, capsys):
     code = cli.main([
         "select", "c3", str(shipped), str(folder), "--seeds", "902", "2005",
         "--frames", "60", "--json", str(out), "--copy-best", str(best), "--quiet",
+        "--plot", str(tmp_path / "ranking.png"),
     ])  # fmt: skip
     assert code == 0
     ranking = json.loads(out.read_text())
@@ -40,6 +41,9 @@ def test_select_ranks_by_r_e_and_copies_the_winner(tmp_path, capsys):
     values = [row["r_e"] for row in ranking["ranking"]]
     assert values == sorted(values, reverse=True) and values[0] > values[1]
     assert ranking["best"] == names[0] and ranking["seeds"] == [902, 2005]
+    frames = {row["checkpoint"]: row["frames"] for row in ranking["ranking"]}
+    assert frames[str(folder / "c3_0000000.pt")] == 0 and frames[str(shipped)] > 100_000
+    assert (tmp_path / "ranking.png").stat().st_size > 10_000
     assert best.read_bytes() == open(names[0], "rb").read()
     printed = capsys.readouterr().out
     assert f"best: {names[0]}" in printed and printed.index(names[0]) < printed.index(names[1])

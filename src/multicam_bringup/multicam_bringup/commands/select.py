@@ -74,7 +74,9 @@ def candidates(paths: Sequence[str]) -> list[Path]:
 
 
 def common_scene(algorithm: str, paths: Sequence[Path]):
-    """The scene config all candidates were trained on (checked before any episode runs).
+    """The scene config all candidates were trained on, and each one's trained frames.
+
+    Checked before any episode runs.
 
     Rewards are only comparable on one scene (kappa_m above all), so candidates trained on
     different ones are refused rather than ranked.
@@ -86,9 +88,11 @@ def common_scene(algorithm: str, paths: Sequence[Path]):
     from multicam_policy.checkpoint import load_checkpoint
     from multicam_sim.config import SceneConfig
 
-    scenes = {}
+    scenes, frames = {}, {}
     for path in paths:
-        scene = SceneConfig.from_dict(load_checkpoint(path, algorithm=algorithm).scene_config or {})
+        checkpoint = load_checkpoint(path, algorithm=algorithm)
+        frames[path] = checkpoint.frames
+        scene = SceneConfig.from_dict(checkpoint.scene_config or {})
         scenes[path] = scene.replace(frames=SceneConfig().frames)  # the length does not matter
     first = next(iter(scenes.values()))
     others = [str(path) for path, scene in scenes.items() if scene != first]
@@ -97,7 +101,7 @@ def common_scene(algorithm: str, paths: Sequence[Path]):
             f"{', '.join(others)} trained on another scene config than {paths[0]}; "
             "rewards on different scenes (kappa_m) do not rank"
         )
-    return first
+    return first, frames
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -124,6 +128,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--copy-best", default=None, metavar="PATH", help="copy the winner here")
     parser.add_argument("--json", default=None, metavar="FILE", help="write the ranking here")
+    parser.add_argument(
+        "--plot", default=None, metavar="PNG",
+        help="plot r_e and M_R of every candidate against its training frames",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -143,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
                 "tune the policy to its evaluation"
             )
         paths = candidates(args.checkpoints)
-        scene = common_scene(args.algorithm, paths)
+        scene, trained = common_scene(args.algorithm, paths)
         rows = {}
         with tqdm(
             total=len(paths) * len(args.seeds), unit="episode", disable=args.quiet,
@@ -186,10 +194,42 @@ def run(args: argparse.Namespace) -> int:
                 {
                     "checkpoint": str(path),
                     "sha256": sha256_file(path),
+                    "frames": trained[path],
                     **{c: float(v) for c, v in zip(COLUMNS, rows[path], strict=True)},
                 }
                 for path in ranking
             ],
         }
         print(f"wrote {write_json(args.json, payload)}")
+    if args.plot:
+        print(f"wrote {plot_ranking(args.algorithm, args.seeds, rows, trained, best, args.plot)}")
     return 0
+
+
+def plot_ranking(algorithm, seeds, rows, trained, best, png) -> Path:
+    """r_e and M_R per frame of each candidate against its trained frames; best circled."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    order = sorted(rows, key=lambda p: (trained[p], str(p)))
+    frames = [trained[p] / 1e3 for p in order]
+    figure, axes = plt.subplots(1, 2, figsize=(10, 3.2))
+    for axis, column in zip(axes, ("r_e", "M_R"), strict=True):
+        index = COLUMNS.index(column)
+        axis.plot(frames, [rows[p][index] for p in order], "o-", markersize=4)
+        axis.plot(
+            [trained[best] / 1e3], [rows[best][index]], "o", markersize=11,
+            markerfacecolor="none", markeredgecolor="tab:red", label=f"best r_e: {best.name}",
+        )  # fmt: skip
+        axis.set_xlabel("training frames (thousands)")
+        axis.set_title(f"{column} per frame, seeds {', '.join(map(str, seeds))}", fontsize=9)
+    axes[0].legend(fontsize=7)
+    figure.suptitle(f"multicam select {algorithm}: candidates ranked by r_e")
+    figure.tight_layout()
+    path = Path(png)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+    return path
