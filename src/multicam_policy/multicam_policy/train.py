@@ -216,8 +216,7 @@ class _Run:
             if checkpoint
             else CuriosityAgent(observation_layout(algorithm), config)
         )
-        if source is not None:
-            self.widened = warm_start(self.agent, source)
+        self.widened = warm_start(self.agent, source) if source is not None else []
         self.agent.share_memory()
         self.optimizer = SharedAdam(self.agent.parameters(), lr=config.learning_rate)
         if checkpoint and checkpoint.optimizer_state:
@@ -348,6 +347,13 @@ def train(
     elif loaded is not None and "init_from" in loaded.run:
         run_info["init_from"] = loaded.run["init_from"]
     run = _Run(algorithm, config, scene_config, loaded, run_info, source)
+    if source is not None:
+        widened = ", ".join(run.widened) or "none"
+        print(
+            f"warm start from {init_from} ({source.algorithm}, {source.frames} frames); "
+            f"widened with zero weights: {widened}",
+            file=sys.stderr,
+        )
     return _supervise(
         run,
         workers,
