@@ -25,6 +25,7 @@ from multicam_bringup.commands.train import LEARNED
 SELECTION_SEEDS = (2003, 2004, 902)
 TABLE_SEEDS = range(1000, 1011)
 COLUMNS = ("coverage", "staleness", "tool", "jerk_penalty", "r_e", "M_V", "M_R")
+R_E = COLUMNS.index("r_e")  # the ranking key; the reward terms end in r_e (their total)
 
 
 def mean_terms(
@@ -170,14 +171,14 @@ def run(args: argparse.Namespace) -> int:
     except (CheckpointError, ConfigError, ValueError, OSError) as error:
         print(f"multicam select: {error}", file=sys.stderr)
         return 2
-    ranking = sorted(paths, key=lambda p: -rows[p][4])
+    ranking = sorted(paths, key=lambda p: -rows[p][R_E])
     width = max(len(str(p)) for p in paths)
     print(f"{args.algorithm}: seeds {args.seeds}, means per frame, best r_e first")
     print(f"{'checkpoint':<{width}}  " + "  ".join(f"{c:>12}" for c in COLUMNS))
     for path in ranking:
         print(f"{str(path):<{width}}  " + "  ".join(f"{v:12.4f}" for v in rows[path]))
     best = ranking[0]
-    print(f"best: {best} (r_e {rows[best][4]:.4f})")
+    print(f"best: {best} (r_e {rows[best][R_E]:.4f})")
     if args.copy_best:
         target = Path(args.copy_best)
         if not (target.exists() and target.resolve() == best.resolve()):
