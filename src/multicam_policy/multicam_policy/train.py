@@ -309,6 +309,7 @@ def train(
     if resume and init_from is not None:
         raise TrainingError("--init-from starts a new run; it cannot be combined with --resume")
     out_dir = Path(out_dir)
+    init_from = Path(init_from) if init_from is not None else None
     checkpoint_path, log_path, curve_path = _paths(out_dir, algorithm)
     config = config or (None if resume else default_config(algorithm))
     loaded = None
@@ -333,8 +334,8 @@ def train(
         "seed": seed,
         "frames": target,
         "command": _command(
-            algorithm, workers, target, seed, resume, config, scene_config,
-            Path(init_from) if init_from is not None else None, snapshot_every,
+            algorithm, workers, target, seed, resume, config, scene_config, init_from,
+            snapshot_every,
         ),
     }  # fmt: skip
     if loaded is not None and loaded.run.get("command"):
@@ -343,7 +344,7 @@ def train(
             loaded.run["command"],
         ]
     if source is not None:
-        run_info["init_from"] = _source_info(Path(init_from), source)
+        run_info["init_from"] = _source_info(init_from, source)
     elif loaded is not None and "init_from" in loaded.run:
         run_info["init_from"] = loaded.run["init_from"]
     run = _Run(algorithm, config, scene_config, loaded, run_info, source)

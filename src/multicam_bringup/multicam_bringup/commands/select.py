@@ -21,11 +21,13 @@ import numpy as np
 
 from multicam_bringup.commands.common import sha256_file, write_json
 from multicam_bringup.commands.train import LEARNED
+from multicam_sim.reward import REWARD_TERMS
 
 SELECTION_SEEDS = (2003, 2004, 902)
 TABLE_SEEDS = range(1000, 1011)
-COLUMNS = ("coverage", "staleness", "tool", "jerk_penalty", "r_e", "M_V", "M_R")
-R_E = COLUMNS.index("r_e")  # the ranking key; the reward terms end in r_e (their total)
+# What mean_terms returns: the reward terms (their "total" is r_e, the ranking key), M_V, M_R.
+COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R")
+R_E = REWARD_TERMS.index("total")
 
 
 def mean_terms(
