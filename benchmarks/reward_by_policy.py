@@ -17,7 +17,7 @@ import argparse
 
 import numpy as np
 
-from multicam_bringup.commands.select import mean_terms
+from multicam_bringup.commands.select import COLUMNS, mean_terms
 from multicam_policy.algorithms import make_policy
 from multicam_sim.reward import REWARD_TERMS
 
@@ -67,7 +67,7 @@ def main() -> None:
             a, seed, checkpoint=p
         )
     print(f"seeds {args.seeds}, 1000 frames, means per frame")
-    header = "  ".join(f"{name:>12}" for name in (*REWARD_TERMS, "M_V", "M_R"))
+    header = "  ".join(f"{name[:12]:>12}" for name in COLUMNS)
     print(f"{'policy':<40}  {header}")
     for name, make in policies.items():
         values = "  ".join(f"{value:12.4f}" for value in mean_terms(make, args.seeds))

@@ -57,21 +57,34 @@ def _evaluate(policy: LearnedPolicy, frames: int = 300) -> float:
     return float(np.mean(rewards))
 
 
-@pytest.fixture(scope="module")
-def toy_run(tmp_path_factory):
-    """Two workers train q3d's MLP on the match-the-target task for 14k frames."""
-    config = default_config("q3d").replace(**TINY)
-    out = tmp_path_factory.mktemp("toy")
+def _toy_train(out, workers: int, frames: int, seed: int = 3, **changes):
+    config = default_config("q3d").replace(**{**TINY, **changes})
     return train(
         "q3d",
-        workers=2,
-        frames=14_000,
-        seed=3,
+        workers=workers,
+        frames=frames,
+        seed=seed,
         out_dir=out,
         config=config,
         env_factory=make_match_target_env,
         progress=False,
     )
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    """One worker trains q3d's MLP on the match-the-target task for 14k frames.
+
+    One worker, fixed seeds and a frame budget (not a time budget) make the run
+    deterministic, so its score does not depend on the machine or its load.
+    """
+    return _toy_train(tmp_path_factory.mktemp("toy"), workers=1, frames=14_000)
+
+
+@pytest.fixture(scope="module")
+def two_worker_run(tmp_path_factory):
+    """Two asynchronous workers on the same problem: for the mechanics, not for a score."""
+    return _toy_train(tmp_path_factory.mktemp("toy2"), workers=2, frames=4_000)
 
 
 def test_a3c_finds_the_trivial_policy_on_a_tiny_problem(toy_run):
@@ -81,18 +94,38 @@ def test_a3c_finds_the_trivial_policy_on_a_tiny_problem(toy_run):
     assert toy_run.rows[-1]["r_e"] > toy_run.rows[0]["r_e"] + 0.25
 
 
+def test_a_one_worker_run_is_the_same_on_every_run_with_the_same_seed(tmp_path):
+    first = _toy_train(tmp_path / "a", workers=1, frames=2_000)
+    second = _toy_train(tmp_path / "b", workers=1, frames=2_000)
+    # (The log rows are cut where the trainer finds the shared frame counter, which depends
+    # on timing; the weights and what they do are the run's result.)
+    assert first.frames == second.frames
+    weights_a = load_checkpoint(first.checkpoint).model_state
+    weights_b = load_checkpoint(second.checkpoint).model_state
+    assert weights_a.keys() == weights_b.keys()
+    assert all(torch.equal(weights_a[name], weights_b[name]) for name in weights_a)
+    policy_a = LearnedPolicy("q3d", seed=0, checkpoint=first.checkpoint)
+    policy_b = LearnedPolicy("q3d", seed=0, checkpoint=second.checkpoint)
+    assert _evaluate(policy_a, frames=100) == _evaluate(policy_b, frames=100)
+
+
 def test_icm_inverse_loss_falls_while_training(toy_run):
     first, last = toy_run.rows[0]["inverse_loss"], toy_run.rows[-1]["inverse_loss"]
     assert last < 0.3 * first
 
 
-def test_every_worker_pushes_gradients_to_the_shared_model(toy_run):
-    assert len(toy_run.updates_per_worker) == 2
-    assert all(count > 10 for count in toy_run.updates_per_worker)
-    assert all(norm > 0 for norm in toy_run.gradient_norm_per_worker)
+def test_every_worker_pushes_gradients_to_the_shared_model(two_worker_run):
+    run = two_worker_run
+    assert len(run.updates_per_worker) == 2
+    assert all(count > 0 for count in run.updates_per_worker)
+    assert all(norm > 0 for norm in run.gradient_norm_per_worker)
     # The shared Adam's step counter lives in shared memory: it counts every worker's update.
-    optimizer_state = load_checkpoint(toy_run.checkpoint).optimizer_state
-    assert int(optimizer_state["state"][0]["step"]) == sum(toy_run.updates_per_worker)
+    optimizer_state = load_checkpoint(run.checkpoint).optimizer_state
+    assert int(optimizer_state["state"][0]["step"]) == sum(run.updates_per_worker)
+    # The frame counter adds up every worker's frames: it reaches the target, overshooting
+    # by at most one rollout per worker.
+    rollout = TINY["action_repeat"] * default_config("q3d").n_steps
+    assert 4_000 <= run.frames <= 4_000 + 2 * rollout
 
 
 def test_push_gradients_moves_the_shared_parameters_against_the_local_gradient():
@@ -276,3 +309,98 @@ def test_the_initial_hold_logit_makes_hold_the_likely_first_choice_of_every_axis
     uniform = CuriosityAgent(layout, default_config("q3d").replace(hidden_units=16))
     logits, _, _ = uniform.policy(main)
     assert abs(float(torch.softmax(logits, dim=-1)[..., 1].mean()) - 1 / 3) < 0.05
+
+
+def _jerk_agent(repeat_move_logit: float) -> CuriosityAgent:
+    config = default_config("jerk").replace(
+        hidden_units=16, conv_channels=4, repeat_move_logit=repeat_move_logit
+    )
+    torch.manual_seed(0)
+    return CuriosityAgent(observation_layout("jerk"), config)
+
+
+def test_the_repeat_move_prior_puts_its_bonus_on_each_axis_last_applied_move():
+    layout = observation_layout("jerk")
+    last = np.array([1, 0, -1, 1, 0, -1], np.float32)
+    motion = np.zeros((6, 6), np.float32)
+    motion[-1] = last
+    motion[-2] = -last  # only the newest move counts
+    observation = {"image": np.zeros((120, 160, 3), np.uint8), "motion": motion}
+    main, moves = observation_to_tensors(observation, layout)
+    with torch.no_grad():
+        plain = _jerk_agent(0.0).policy(main, moves)[0]
+        prior = _jerk_agent(3.0).policy(main, moves)[0]
+    bonus = (prior - plain)[0]
+    expected = torch.zeros(AXES, CHOICES)
+    expected[torch.arange(AXES), torch.from_numpy(last).long() + 1] = 3.0
+    assert torch.allclose(bonus, expected, atol=1e-6)
+    # A clamped, fractional move (0.4 mm) counts as its nearest category: hold.
+    motion[-1, 0] = 0.4
+    main, moves = observation_to_tensors(observation, layout)
+    with torch.no_grad():
+        clamped = _jerk_agent(3.0).policy(main, moves)[0] - plain
+    assert int(clamped[0, 0].argmax()) == 1
+
+
+def _change_rate(repeat_move_logit: float, decisions: int = 400) -> float:
+    """Fraction of decisions on which an untrained jerk policy changes an axis's move."""
+    layout = observation_layout("jerk")
+    agent = _jerk_agent(repeat_move_logit)
+    stream = EnvStream("jerk", make_match_target_env, None, decisions + 1, 0, 0)
+    rollout, _ = collect_rollout(
+        agent, stream, layout, decisions, None, torch.Generator().manual_seed(1)
+    )
+    moves = rollout.actions.numpy()
+    return float(np.mean(moves[1:] != moves[:-1]))
+
+
+def test_with_the_repeat_move_prior_an_untrained_policy_explores_with_persistent_moves():
+    # Uniform per-axis sampling changes an axis's move on 2/3 of the decisions; a bonus b
+    # on the last move changes it with probability 2 / (e^b + 2): 0.09 for b = 3.
+    assert _change_rate(0.0) == pytest.approx(2 / 3, abs=0.04)
+    assert _change_rate(3.0) == pytest.approx(2 / (np.exp(3.0) + 2), abs=0.03)
+
+
+def test_the_repeat_move_prior_needs_the_motion_input():
+    config = default_config("c3").replace(repeat_move_logit=2.0)
+    with pytest.raises(TrainingConfigError, match="repeat_move_logit.*motion input"):
+        CuriosityAgent(observation_layout("c3"), config)
+    with pytest.raises(TrainingConfigError, match="repeat_move_logit"):
+        default_config("jerk").replace(repeat_move_logit=-1.0)
+
+
+def test_the_penalty_curriculum_ramps_the_jerk_penalty_into_the_return():
+    config = default_config("jerk").replace(motion_penalty_ramp_frames=1000)
+    assert [config.motion_penalty_weight_at(f) for f in (0, 250, 1000, 10**6)] == [
+        0.0,
+        0.25,
+        1.0,
+        1.0,
+    ]
+    assert default_config("jerk").motion_penalty_weight_at(0) == 1.0  # off: full penalty
+    from multicam_policy.train import make_multicam_env
+
+    # Two streams on one sequence with the same zig-zag moves: the return of the one at
+    # weight 0.25 gets back 3/4 of the penalty; both episodes keep the full-penalty r_e.
+    zigzag = [np.full(6, 2), np.full(6, 0), np.full(6, 1)]
+    streams = [EnvStream("jerk", make_multicam_env, None, 20, 0, 0) for _ in range(2)]
+    reference = make_multicam_env("jerk", training_seed(0, 0, 0), None, 20)
+    reference.reset(seed=training_seed(0, 0, 0))
+    gained, penalties = [], []
+    for step in range(6):
+        action = zigzag[step % 3]
+        rewards = []
+        for stream, weight in zip(streams, (1.0, 0.25), strict=True):
+            stream.current()
+            rewards.append(stream.step(action, repeat=2, penalty_weight=weight)[1])
+        gained.append(rewards[1] - rewards[0])
+        penalties.append(sum(reference.step(action)[4]["jerk_penalty"] for _ in range(2)))
+    assert sum(penalties) > 0
+    assert gained == pytest.approx([0.75 * p for p in penalties], rel=1e-9, abs=1e-12)
+    assert streams[0].extrinsic == streams[1].extrinsic
+    # c3's env reports the penalty but does not subtract it: nothing is given back.
+    c3 = EnvStream("c3", make_multicam_env, None, 12, 0, 0)
+    c3.current()
+    plain = EnvStream("c3", make_multicam_env, None, 12, 0, 0)
+    plain.current()
+    assert c3.step(zigzag[0], 2, penalty_weight=0.0)[1] == plain.step(zigzag[0], 2)[1]

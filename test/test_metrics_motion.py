@@ -14,7 +14,9 @@ from multicam_metrics.errors import MetricsError
 from multicam_metrics.motion import (
     MotionTracker,
     camera_means,
+    camera_steps_mm,
     jerk_series,
+    path_summary,
     sparc,
     sparc_series,
     window_speeds,
@@ -207,3 +209,42 @@ def test_bad_input_raises_a_named_error(call, message):
 def test_window_speeds_are_step_lengths_over_dt():
     positions_m = np.array([[0.0, 0.0], [3e-3, 4e-3]])
     assert window_speeds(positions_m, 0.5)[0] == pytest.approx(1e-2)
+
+
+def _wall(frames: int) -> np.ndarray:
+    return np.zeros((frames, 3, 2))
+
+
+def test_path_counts_each_cameras_distance_and_all_is_their_mean():
+    wall = _wall(10)
+    wall[1:, 0, 0] = np.arange(1, 10)  # camera 1: 1 mm/frame along x for 9 frames
+    wall[5:, 1] = [3.0, 4.0]  # camera 2: one 5 mm jump into frame 5
+    summary = path_summary(camera_steps_mm(wall))
+    assert summary["path_mm"] == {"camera1": 9.0, "camera2": 5.0, "camera3": 0.0, "all": 14 / 3}
+    assert summary["moving_fraction"]["camera1"] == 1.0
+    assert summary["moving_fraction"]["camera2"] == pytest.approx(1 / 9)
+    assert summary["moving_fraction"]["camera3"] == 0.0
+
+
+def test_one_early_move_then_holding_shows_no_path_after_frame_200():
+    wall = _wall(1000)
+    wall[11:, :, 1] = 13.0  # every camera makes one 13 mm move into frame 11, then holds
+    wall[600:, 2, 0] = 2.0  # camera 3 moves again into frame 600
+    summary = path_summary(camera_steps_mm(wall))
+    assert summary["path_mm"]["camera1"] == 13.0
+    assert summary["path_mm_after_frame_200"]["camera1"] == 0.0
+    assert summary["path_mm_after_frame_200"]["camera3"] == 2.0
+    assert summary["moving_fraction"]["camera3"] == pytest.approx(2 / 999)
+
+
+def test_a_move_into_frame_201_is_after_frame_200_and_one_into_200_is_not():
+    wall = _wall(300)
+    wall[200:, 0, 0] = 1.0
+    wall[201:, 1, 0] = 1.0
+    after = path_summary(camera_steps_mm(wall))["path_mm_after_frame_200"]
+    assert (after["camera1"], after["camera2"]) == (0.0, 1.0)
+
+
+def test_path_of_a_bad_trajectory_is_a_named_error():
+    with pytest.raises(MetricsError, match="camera_wall_mm"):
+        camera_steps_mm(np.zeros((5, 2, 2)))

@@ -91,7 +91,7 @@ def test_summary_of_a_static_run_scores_zero_motion():
     motion = summarise(record)["motion"]
     assert motion == {
         metric: {"camera1": 0.0, "camera2": 0.0, "camera3": 0.0, "all": 0.0}
-        for metric in ("M_J", "M_S")
+        for metric in ("M_J", "M_S", "path_mm", "path_mm_after_frame_200", "moving_fraction")
     }
 
 

@@ -12,8 +12,8 @@ from metrics_records import make_record
 
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.figures import FIGURES, write_figures
-from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.report import (
+    TABLE_COLUMNS,
     evaluate_records,
     markdown_table,
     percent_difference,
@@ -59,7 +59,7 @@ def test_differences_are_percentages_against_the_jerk_row(evaluation):
     rows = {row["algorithm"]: row for row in table_rows(evaluation)}
     jerk = rows["jerk"]["values"]
     assert all(value == 0.0 for value in rows["jerk"]["difference_vs_reference_percent"].values())
-    for name in METRIC_NAMES:
+    for name in TABLE_COLUMNS:
         expected = 100.0 * (rows["random"]["values"][name] - jerk[name]) / abs(jerk[name])
         assert rows["random"]["difference_vs_reference_percent"][name] == pytest.approx(expected)
     # static cameras score 0 motion: -100 % against jerk
@@ -112,17 +112,19 @@ def test_tables_are_written_in_the_table_i_layout(evaluation, tmp_path):
     assert sorted(p.name for p in paths) == ["table.csv", "table.json", "table.md"]
     with (tmp_path / "table.csv").open() as handle:
         rows = list(csv.reader(handle))
-    assert rows[0] == ["algorithm", "row", "runs", *METRIC_NAMES]
+    assert rows[0] == ["algorithm", "row", "runs", *TABLE_COLUMNS]
     assert [r[:2] for r in rows[1:3]] == [
         ["static", "mean"],
         ["static", "difference_vs_jerk_percent"],
     ]
     assert len(rows) == 1 + 2 * 4
     document = json.loads((tmp_path / "table.json").read_text())
-    assert document["reference"] == "jerk" and document["columns"] == list(METRIC_NAMES)
+    assert document["reference"] == "jerk" and document["columns"] == list(TABLE_COLUMNS)
     assert len(document["runs"]) == 5
     random_mean = next(r for r in rows if r[:2] == ["random", "mean"])
-    assert float(random_mean[3 + METRIC_NAMES.index("M_V")]) == document["rows"][1]["values"]["M_V"]
+    assert (
+        float(random_mean[3 + TABLE_COLUMNS.index("M_V")]) == document["rows"][1]["values"]["M_V"]
+    )
     markdown = (tmp_path / "table.md").read_text()
     assert "| algorithm | runs | M_V | M_R | M_T-R | M_A-R | M_J camera1 |" in markdown
     assert markdown.count("| vs jerk |") == 4

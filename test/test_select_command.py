@@ -69,3 +69,52 @@ def test_select_refuses_the_table_seeds_and_wrong_checkpoints_before_running(tmp
     (tmp_path / "empty").mkdir()
     assert cli.main(["select", "c3", str(tmp_path / "empty"), "--quiet"]) == 2
     assert "holds no .pt checkpoint" in capsys.readouterr().err
+
+
+def test_the_smooth_rule_takes_the_best_m_r_within_the_jerk_and_path_limits():
+    from multicam_bringup.commands.select import COLUMNS, smooth_ranking
+
+    def row(m_r, m_j, paths):
+        values = [0.0] * len(COLUMNS)
+        values[COLUMNS.index("M_R")], values[COLUMNS.index("M_J")] = m_r, m_j
+        for index, path in enumerate(paths, start=1):
+            values[COLUMNS.index(f"path_mm_camera{index}")] = path
+        return values
+
+    rows = {
+        "jerky": row(0.40, 50.0, (300, 300, 300)),  # best M_R, but M_J > 0.4 x 80 = 32
+        "still": row(0.39, 0.0, (30, 30, 5)),  # one camera moves 5 mm only
+        "smooth": row(0.37, 20.0, (40, 60, 25)),
+        "smoother": row(0.36, 10.0, (200, 200, 200)),
+    }
+    ranking, reasons = smooth_ranking(
+        rows, reference_jerk=80.0, max_jerk_fraction=0.4, min_path_mm=20
+    )
+    assert ranking[:2] == ["smooth", "smoother"]
+    assert reasons["smooth"] == "" and "M_J 50.0 > 0.4 x 80.0" in reasons["jerky"]
+    assert "path 5.0 mm < 20" in reasons["still"]
+
+
+def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys):
+    milder = _untrained(
+        tmp_path / "k1.pt", "jerk", SceneConfig().replace(motion_penalty_scale=1.0).to_dict()
+    )
+    harder = _untrained(tmp_path / "k02.pt", "jerk", None)
+    out = tmp_path / "ranking.json"
+    code = cli.main([
+        "select", "jerk", str(milder), str(harder), "--rule", "smooth", "--seeds", "902",
+        "--frames", "60", "--quiet", "--json", str(out), "--max-jerk-fraction", "100",
+        "--min-path-mm", "0",
+    ])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    ranking = json.loads(out.read_text())
+    assert ranking["rule"] == "smooth" and ranking["jerk_reference_M_J"] > 0
+    assert {row["kappa_m"] for row in ranking["ranking"]} == {1.0, 0.2}
+    m_r = [row["M_R"] for row in ranking["ranking"]]
+    assert m_r == sorted(m_r, reverse=True)
+    # Limits no candidate meets: exit 1 and say why, naming no winner.
+    code = cli.main([
+        "select", "jerk", str(milder), "--rule", "smooth", "--seeds", "902", "--frames", "60",
+        "--quiet", "--min-path-mm", "1000",
+    ])  # fmt: skip
+    assert code == 1 and "no candidate is within the limits" in capsys.readouterr().err

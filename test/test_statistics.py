@@ -14,8 +14,7 @@ from metrics_records import make_record
 from scipy import stats
 
 from multicam_metrics.comparison import comparison_rows, markdown_comparison, write_comparison
-from multicam_metrics.online import METRIC_NAMES
-from multicam_metrics.report import evaluate_records, table_rows
+from multicam_metrics.report import TABLE_COLUMNS, evaluate_records, table_rows
 from multicam_metrics.statistics import (
     MeanInterval,
     StatisticsError,
@@ -144,7 +143,7 @@ def test_markdown_shows_plus_minus_and_says_when_n_is_one(evaluation):
     assert "95% confidence interval" in text
     static_line = next(line for line in text.splitlines() if line.startswith("| static"))
     random_line = next(line for line in text.splitlines() if line.startswith("| random"))
-    assert static_line.count("±") == len(METRIC_NAMES)
+    assert static_line.count("±") == len(TABLE_COLUMNS)
     assert "n = 1: no interval" in random_line and "±" not in random_line
     assert "| vs jerk |" in text
 

@@ -22,8 +22,8 @@ import json
 from collections.abc import Mapping
 from pathlib import Path
 
-from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.report import (
+    TABLE_COLUMNS,
     Evaluation,
     _flat_values,
     _threshold_text,
@@ -58,7 +58,7 @@ def comparison_rows(evaluation: Evaluation, confidence: float = CONFIDENCE) -> l
         flat = [_flat_values(run.summary) for run in runs]
         row["interval"] = {
             name: mean_interval([values[name] for values in flat], confidence).to_dict()
-            for name in METRIC_NAMES
+            for name in TABLE_COLUMNS
         }
         row["comfort_interval"] = {
             metric: {
@@ -130,7 +130,7 @@ def csv_header(confidence: float = CONFIDENCE) -> list[str]:
     """``algorithm, row, runs`` then ``<metric>, <metric>_ci95_low, <metric>_ci95_high``."""
     suffix = f"ci{_percent(confidence)}"
     columns = ["algorithm", "row", "runs"]
-    for name in METRIC_NAMES:
+    for name in TABLE_COLUMNS:
         columns += [name, f"{name}_{suffix}_low", f"{name}_{suffix}_high"]
     return columns
 
@@ -164,14 +164,14 @@ def write_comparison(
         writer.writerow(csv_header(confidence))
         for row in rows:
             cells = [row["algorithm"], "mean", row["runs"]]
-            for name in METRIC_NAMES:
+            for name in TABLE_COLUMNS:
                 interval = row["interval"][name]
                 cells += [repr(interval["mean"]), _blank(interval["low"]), _blank(interval["high"])]
             writer.writerow(cells)
             difference = row["difference_vs_reference_percent"]
             if difference is not None:
                 cells = [row["algorithm"], f"difference_vs_{evaluation.reference}_percent", ""]
-                for name in METRIC_NAMES:
+                for name in TABLE_COLUMNS:
                     cells += [_blank(difference[name]), "", ""]
                 writer.writerow(cells)
 

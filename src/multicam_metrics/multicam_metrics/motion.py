@@ -212,6 +212,49 @@ def camera_means(scores: np.ndarray) -> dict[str, float]:
     return means
 
 
+PATH_AFTER_FRAME = 200
+"""``path_mm_after_frame_200`` counts the moves that reach frames after this one."""
+MOVING_TOLERANCE_MM = 1e-6
+"""A camera moved on a frame when its wall coordinate changed by more than this (mm)."""
+PATH_NAMES = ("path_mm", f"path_mm_after_frame_{PATH_AFTER_FRAME}", "moving_fraction")
+
+
+def camera_steps_mm(camera_wall_mm: np.ndarray) -> np.ndarray:
+    """(T, 3) distance each camera moved to reach frame t, in mm (0 for frame 0)."""
+    wall = np.asarray(camera_wall_mm, dtype=np.float64)
+    if wall.ndim != 3 or wall.shape[1:] != (CAMERAS, 2) or wall.shape[0] == 0:
+        raise MetricsError(f"camera_wall_mm must be (T, {CAMERAS}, 2), got {wall.shape}")
+    steps = np.zeros(wall.shape[:2])
+    steps[1:] = np.linalg.norm(np.diff(wall, axis=0), axis=2)
+    return steps
+
+
+def path_summary(steps_mm: np.ndarray) -> dict[str, dict[str, float]]:
+    """Path length, path after frame 200 and the moving fraction, per camera and ``all``.
+
+    ``path_mm`` sums each camera's frame-to-frame distance over the episode;
+    ``path_mm_after_frame_200`` only the moves into frames 201 and later (a policy that
+    makes a few early moves and then holds shows 0 there); ``moving_fraction`` is the
+    fraction of the T - 1 frame-to-frame steps on which the camera moved. ``all`` is the
+    mean over the three cameras.
+    """
+    steps = np.asarray(steps_mm, dtype=np.float64)
+    if steps.ndim != 2 or steps.shape[1] != CAMERAS or steps.shape[0] == 0:
+        raise MetricsError(f"steps must be (T, {CAMERAS}) with T >= 1, got {steps.shape}")
+    moved = steps[1:] > MOVING_TOLERANCE_MM
+    per_camera = {
+        "path_mm": steps.sum(axis=0),
+        PATH_NAMES[1]: steps[PATH_AFTER_FRAME + 1 :].sum(axis=0),
+        "moving_fraction": moved.mean(axis=0) if len(moved) else np.zeros(CAMERAS),
+    }
+    summary = {}
+    for name, values in per_camera.items():
+        entry = {key: float(values[index]) for index, key in enumerate(CAMERA_KEYS)}
+        entry["all"] = float(np.mean(values))
+        summary[name] = entry
+    return summary
+
+
 def motion_series(
     camera_wall_m: np.ndarray,
     dt_s: float,

@@ -57,6 +57,16 @@ COLUMN_TITLES = {
     },
 }
 HIGHER_IS_BETTER = {"M_V", "M_R", "M_TR", "M_AR"}
+# Table I's columns: the online metrics, with the mean path per camera beside M_J (a policy
+# that makes one move and holds has a small M_J and a small path). A longer path is
+# neither better nor worse, so its difference row carries no "(better)".
+TABLE_COLUMNS = (
+    *METRIC_NAMES[: METRIC_NAMES.index("M_J_all") + 1],
+    "path_mm_all",
+    *METRIC_NAMES[METRIC_NAMES.index("M_J_all") + 1 :],
+)
+COLUMN_TITLES["path_mm_all"] = "path mm all"
+NEUTRAL_COLUMNS = {"path_mm_all"}
 
 
 @dataclass(frozen=True)
@@ -111,7 +121,10 @@ def _flat_values(summary: Mapping) -> dict[str, float]:
     for metric in MOTION_NAMES:
         for key, value in summary["motion"][metric].items():
             values[f"{metric}_{key}"] = value
-    return {name: float(values[name]) for name in METRIC_NAMES}
+    if "path_mm" not in summary["motion"]:
+        raise MetricsError("a run summary without motion.path_mm (written before it): re-run it")
+    values["path_mm_all"] = summary["motion"]["path_mm"]["all"]
+    return {name: float(values[name]) for name in TABLE_COLUMNS}
 
 
 def percent_difference(value: float, reference: float) -> float | None:
@@ -218,7 +231,7 @@ def table_rows(evaluation: Evaluation) -> list[dict]:
     means = {}
     for algorithm in evaluation.algorithms:
         flat = [_flat_values(run.summary) for run in evaluation.runs_of(algorithm)]
-        means[algorithm] = {name: float(np.mean([v[name] for v in flat])) for name in METRIC_NAMES}
+        means[algorithm] = {name: float(np.mean([v[name] for v in flat])) for name in TABLE_COLUMNS}
     reference = evaluation.reference
     rows = []
     for algorithm in evaluation.algorithms:
@@ -227,7 +240,7 @@ def table_rows(evaluation: Evaluation) -> list[dict]:
         if reference is not None:
             difference = {
                 name: percent_difference(means[algorithm][name], means[reference][name])
-                for name in METRIC_NAMES
+                for name in TABLE_COLUMNS
             }
         comfort_row = {}
         for metric in MOTION_NAMES:
@@ -263,7 +276,7 @@ def _format_difference(name: str, difference: float | None) -> str:
     if difference == 0.0:
         return "0%"
     arrow = "↑" if difference > 0 else "↓"
-    better = (difference > 0) == (name in HIGHER_IS_BETTER)
+    better = (difference > 0) == (name in HIGHER_IS_BETTER) and name not in NEUTRAL_COLUMNS
     return f"{abs(difference):.2f}% {arrow}{' (better)' if better else ''}"
 
 
@@ -282,15 +295,15 @@ def metric_table_lines(
 ) -> list[str]:
     """Table I's Markdown rows: one per algorithm (``count(row)``, ``cell(row, metric)``),
     each followed by its difference row against ``reference`` when there is one."""
-    header = ["algorithm", count_title, *(COLUMN_TITLES[name] for name in METRIC_NAMES)]
+    header = ["algorithm", count_title, *(COLUMN_TITLES[name] for name in TABLE_COLUMNS)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
-        cells = [cell(row, n) for n in METRIC_NAMES]
+        cells = [cell(row, n) for n in TABLE_COLUMNS]
         lines.append("| " + " | ".join([name, count(row), *cells]) + " |")
         difference = row["difference_vs_reference_percent"]
         if difference is not None:
-            cells = [_format_difference(n, difference[n]) for n in METRIC_NAMES]
+            cells = [_format_difference(n, difference[n]) for n in TABLE_COLUMNS]
             lines.append("| " + " | ".join([f"vs {reference}", "", *cells]) + " |")
     return lines
 
@@ -366,19 +379,21 @@ def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
     csv_path = out_dir / "table.csv"
     with csv_path.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["algorithm", "row", "runs", *METRIC_NAMES])
+        writer.writerow(["algorithm", "row", "runs", *TABLE_COLUMNS])
         for row in rows:
             writer.writerow(
                 [
                     row["algorithm"],
                     "mean",
                     row["runs"],
-                    *(repr(row["values"][n]) for n in METRIC_NAMES),
+                    *(repr(row["values"][n]) for n in TABLE_COLUMNS),
                 ]
             )
             difference = row["difference_vs_reference_percent"]
             if difference is not None:
-                cells = ["" if difference[n] is None else repr(difference[n]) for n in METRIC_NAMES]
+                cells = [
+                    "" if difference[n] is None else repr(difference[n]) for n in TABLE_COLUMNS
+                ]
                 writer.writerow(
                     [row["algorithm"], f"difference_vs_{evaluation.reference}_percent", "", *cells]
                 )
@@ -398,7 +413,7 @@ def table_document(evaluation: Evaluation, rows: list[dict]) -> dict:
     """
     return {
         "reference": evaluation.reference,
-        "columns": list(METRIC_NAMES),
+        "columns": list(TABLE_COLUMNS),
         "comfort_threshold": {
             metric: None if chosen is None else {"value": chosen[0], "source": chosen[1]}
             for metric, chosen in evaluation.thresholds.items()

@@ -23,7 +23,13 @@ import numpy as np
 from multicam_metrics.comfort import comfort
 from multicam_metrics.config import CAMERAS, JERK_WINDOW_SAMPLES, MetricsConfig
 from multicam_metrics.errors import MetricsError
-from multicam_metrics.motion import camera_means, motion_series, sparc_window_samples
+from multicam_metrics.motion import (
+    camera_means,
+    camera_steps_mm,
+    motion_series,
+    path_summary,
+    sparc_window_samples,
+)
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.visual import VISUAL_NAMES, visual_series
 
@@ -40,12 +46,14 @@ class RunSeries:
         jerk: (T, 3) per-camera M_J.
         arc: (T, 3) per-camera M_S.
         first_full_frame: ``{"M_J": 3, "M_S": 60}``, the first frame with a full window.
+        steps_mm: (T, 3) distance each camera moved to reach each frame (mm).
     """
 
     visual: dict[str, np.ndarray]
     jerk: np.ndarray
     arc: np.ndarray
     first_full_frame: dict[str, int]
+    steps_mm: np.ndarray
 
     @property
     def frames(self) -> int:
@@ -120,12 +128,18 @@ def run_series(record: object, config: MetricsConfig | None = None) -> RunSeries
             "M_J": min(JERK_WINDOW_SAMPLES - 1, frames - 1),
             "M_S": min(sparc_window_samples(config.sparc_window_s, dt_s), frames - 1),
         },
+        steps_mm=camera_steps_mm(camera_wall_mm),
     )
 
 
 def motion_means(series: RunSeries) -> dict[str, dict[str, float]]:
     """``{"M_J": {"camera1", "camera2", "camera3", "all"}, "M_S": {...}}`` over all frames."""
     return {name: camera_means(series.motion(name)) for name in MOTION_NAMES}
+
+
+def motion_summary(series: RunSeries) -> dict[str, dict[str, float]]:
+    """The motion means plus ``path_mm``, ``path_mm_after_frame_200``, ``moving_fraction``."""
+    return {**motion_means(series), **path_summary(series.steps_mm)}
 
 
 def resolve_thresholds(
@@ -163,7 +177,7 @@ def summarise_series(series: RunSeries, comfort_threshold: ComfortThreshold = No
     return {
         "frames": series.frames,
         "visual": {name: float(np.mean(series.visual[name])) for name in VISUAL_NAMES},
-        "motion": motion_means(series),
+        "motion": motion_summary(series),
         "comfort": comfort_part,
     }
 
@@ -177,7 +191,8 @@ def summarise(
 
     Returns:
         ``{"frames", "visual": {"M_V", "M_R", "M_TR", "M_AR"},
-        "motion": {"M_J": {"camera1", "camera2", "camera3", "all"}, "M_S": {...}},
+        "motion": {"M_J": {"camera1", "camera2", "camera3", "all"}, "M_S": {...},
+        "path_mm": {...}, "path_mm_after_frame_200": {...}, "moving_fraction": {...}},
         "comfort": {"M_J": {...}, "M_S": {...}}}`` (see :func:`comfort.comfort`).
 
     Raises:

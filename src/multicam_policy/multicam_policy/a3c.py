@@ -125,20 +125,28 @@ class EnvStream:
             self.starting, self.extrinsic, self.length = True, 0.0, 0
         return self.observation
 
-    def step(self, moves_index: np.ndarray, repeat: int = 1) -> tuple[Any, float, bool, bool, int]:
+    def step(
+        self, moves_index: np.ndarray, repeat: int = 1, penalty_weight: float = 1.0
+    ) -> tuple[Any, float, bool, bool, int]:
         """Hold an action for ``repeat`` frames (fewer at an episode end).
+
+        ``penalty_weight`` < 1 gives back that share of A_J's jerk penalty in the returned
+        reward (the penalty curriculum); the episode's own r_e keeps the full penalty.
 
         Returns ``(next observation, r_e summed over the frames, ended, terminated, frames)``.
         """
-        total, frames = 0.0, 0
+        total, frames, penalty = 0.0, 0, 0.0
         for _ in range(repeat):
-            observation, reward, terminated, truncated, _ = self.env.step(moves_index)
+            observation, reward, terminated, truncated, info = self.env.step(moves_index)
             total += float(reward)
+            if self.algorithm == "jerk":
+                penalty += float(info.get("jerk_penalty", 0.0))
             frames += 1
             ended = bool(terminated or truncated)
             if ended:
                 break
         self.extrinsic += total
+        total += (1.0 - penalty_weight) * penalty
         self.length += frames
         self.starting = False
         if ended:
@@ -166,8 +174,11 @@ def collect_rollout(
     state: Any,
     generator: torch.Generator,
     action_repeat: int = 1,
+    penalty_weight: float = 1.0,
 ) -> tuple[Rollout, Any]:
     """Take ``n_steps`` decisions with ``agent``, each held ``action_repeat`` frames.
+
+    ``penalty_weight`` is the share of A_J's jerk penalty in the rewards (the curriculum).
 
     Returns the rollout (one transition per decision) and the LSTM state.
     """
@@ -186,7 +197,7 @@ def collect_rollout(
         action = sample_actions(logits, generator)[0]
         starts.append(stream.starting)
         next_observation, reward, ended, terminated, frames = stream.step(
-            action.numpy(), action_repeat
+            action.numpy(), action_repeat, penalty_weight
         )
         frame_count += frames
         next_main, _ = observation_to_tensors(next_observation, layout)
@@ -393,7 +404,14 @@ def _worker_loop(spec: WorkerSpec, shared: SharedRun) -> None:
             return
         local.load_state_dict(shared.agent.state_dict())
         rollout, state = collect_rollout(
-            local, stream, layout, config.n_steps, state, generator, config.action_repeat
+            local,
+            stream,
+            layout,
+            config.n_steps,
+            state,
+            generator,
+            config.action_repeat,
+            config.motion_penalty_weight_at(shared.frames.value),
         )
         loss, stats = rollout_loss(
             local, rollout, config, config.entropy_coef_at(shared.frames.value)

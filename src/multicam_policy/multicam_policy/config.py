@@ -80,12 +80,22 @@ class TrainingConfig:
     icm_eta: float = _help("ICM eta: r_i = eta/2 * ||phi_hat - phi||^2", 0.01)
     intrinsic_reward_clip: float = _help("upper bound on r_i per decision (0 = no bound)", 1.0)
     extrinsic_reward_scale: float = _help("factor on r_e before it enters the return", 1.0)
+    motion_penalty_ramp_frames: int = _help(
+        "frames (all workers) over which the jerk penalty's weight in the return rises "
+        "linearly from 0 to 1 (a curriculum, A_J); 0 = the full penalty from the start",
+        0,
+    )
     # --- network ------------------------------------------------------------------------------
     hidden_units: int = _help("width of the policy's feature layer", 256)
     conv_channels: int = _help("filters in each of the 4 conv layers (images)", 32)
     image_downsample: int = _help("average-pool factor applied to the 120x160 input", 2)
     initial_hold_logit: float = _help(
         "initial bias of each axis's 'hold' (0 mm) logit; 0 = uniform start, 2 = P(hold) 0.79",
+        0.0,
+    )
+    repeat_move_logit: float = _help(
+        "fixed logit bonus for repeating, on each axis, the last applied move (A_J's motion "
+        "input): 'keep the previous move' becomes the cheap default; 0 = none",
         0.0,
     )
     icm_feature_units: int = _help("ICM feature size phi(s) (keypoint MLP only)", 128)
@@ -127,6 +137,12 @@ class TrainingConfig:
             return self.entropy_coef
         progress = min(max(frames, 0) / self.entropy_anneal_frames, 1.0)
         return self.entropy_coef + progress * (self.entropy_coef_final - self.entropy_coef)
+
+    def motion_penalty_weight_at(self, frames: int) -> float:
+        """The weight of the jerk penalty in the return after ``frames`` trained frames."""
+        if self.motion_penalty_ramp_frames <= 0:
+            return 1.0
+        return min(max(frames, 0) / self.motion_penalty_ramp_frames, 1.0)
 
     @classmethod
     def help_strings(cls) -> dict[str, str]:
@@ -172,6 +188,8 @@ class TrainingConfig:
             "icm_policy_weight",
             "icm_eta",
             "intrinsic_reward_clip",
+            "motion_penalty_ramp_frames",
+            "repeat_move_logit",
         ):
             if getattr(self, name) < 0:
                 raise TrainingConfigError(name, getattr(self, name), "must be >= 0")
@@ -250,6 +268,8 @@ ADDED_FIELDS: dict[str, Any] = {
     "entropy_coef_final": 0.0,
     "entropy_anneal_frames": 0,
     "initial_hold_logit": 0.0,
+    "motion_penalty_ramp_frames": 0,
+    "repeat_move_logit": 0.0,
 }
 
 

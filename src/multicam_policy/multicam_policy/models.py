@@ -6,7 +6,10 @@ units (optionally an LSTM). To keep a CPU core fast the 120 x 160 input is first
 average-pooled by ``image_downsample`` (2 -> 60 x 80) inside the model; only the channels
 an algorithm sees are fed (c1: R, c2: R G, c3 / jerk: R G B). A_Q's 90 keypoint
 coordinates go through an MLP. A_J also gets the last six applied moves (6 x 6, mm), the
-history its jerk penalty depends on (SPEC 4).
+history its jerk penalty depends on (SPEC 4). With ``repeat_move_logit`` > 0, A_J's
+logits also get a fixed bonus on each axis's last applied move: a stochastic policy then
+keeps its velocity for several decisions instead of resampling it every decision, so it
+can explore without paying the jerk penalty on every decision (docs/training.md).
 
 The action head is factorised: 6 independent 3-way categoricals, one per axis
 (dx_1, dy_1, ..., dy_3); category k means a move of k - 1 mm.
@@ -21,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from multicam_policy.config import TrainingConfig, check_algorithm
+from multicam_policy.config import TrainingConfig, TrainingConfigError, check_algorithm
 
 AXES = 6
 CHOICES = 3
@@ -182,6 +185,13 @@ class ActorCritic(nn.Module):
         self.lstm = (
             nn.LSTMCell(config.hidden_units, config.hidden_units) if config.use_lstm else None
         )
+        if config.repeat_move_logit > 0 and layout.motion_shape is None:
+            raise TrainingConfigError(
+                "repeat_move_logit",
+                config.repeat_move_logit,
+                f"needs the motion input, which {layout.algorithm} does not have (jerk only)",
+            )
+        self.repeat_move_logit = config.repeat_move_logit
         self.policy_head = nn.Linear(config.hidden_units, AXES * CHOICES)
         self.value_head = nn.Linear(config.hidden_units, 1)
         # Small initial logits: the untrained policy is close to uniform on every axis.
@@ -212,6 +222,8 @@ class ActorCritic(nn.Module):
             state = self.lstm(hidden, state)
             hidden = state[0]
         logits = self.policy_head(hidden).view(-1, AXES, CHOICES)
+        if self.repeat_move_logit and motion is not None:
+            logits = logits + self.repeat_move_logit * repeat_move_prior(motion)
         return logits, self.value_head(hidden).squeeze(1), state
 
     def forward_sequence(
@@ -237,6 +249,16 @@ class ActorCritic(nn.Module):
             logits, value, state = self.forward(main[t : t + 1], step_motion, state)
             outputs.append((logits, value))
         return torch.cat([o[0] for o in outputs]), torch.cat([o[1] for o in outputs])
+
+
+def repeat_move_prior(motion: torch.Tensor) -> torch.Tensor:
+    """One-hot (B, 6, 3) of each axis's last applied move, from the (B, 36) motion input.
+
+    The newest move is the motion input's last row; a clamped (fractional) move counts as
+    its nearest category, so a camera held at the workspace edge defaults to holding.
+    """
+    last = motion[:, -AXES:].round().clamp(-1, 1).long() + 1
+    return nn.functional.one_hot(last, CHOICES).float()
 
 
 def actions_to_moves(indices: torch.Tensor | np.ndarray) -> np.ndarray:

@@ -347,7 +347,9 @@ def train(
         run_info["init_from"] = _source_info(init_from, source)
     elif loaded is not None and "init_from" in loaded.run:
         run_info["init_from"] = loaded.run["init_from"]
-    run = _Run(algorithm, config, scene_config, loaded, run_info, source)
+    with torch.random.fork_rng(devices=[]):  # the run seed fixes the initial weights too
+        torch.manual_seed(seed)
+        run = _Run(algorithm, config, scene_config, loaded, run_info, source)
     if source is not None:
         widened = ", ".join(run.widened) or "none"
         print(

@@ -91,4 +91,11 @@ def summary_table(summary: dict) -> str:
             lines.append(
                 f"{metric} (camera1, camera2, camera3) = ({cams}), all {values['all']:.3f}"
             )
+        if "path_mm" in motion:
+            paths = ", ".join(f"{motion['path_mm'][f'camera{i}']:.1f}" for i in (1, 2, 3))
+            after = motion["path_mm_after_frame_200"]["all"]
+            lines.append(
+                f"path mm (camera1, camera2, camera3) = ({paths}), after frame 200 {after:.1f}"
+                f" (mean), moving on {100 * motion['moving_fraction']['all']:.1f}% of frames"
+            )
     return "\n".join(lines)

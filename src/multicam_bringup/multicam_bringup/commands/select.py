@@ -7,6 +7,12 @@ maximises (for jerk with its motion penalty). The default sequences are the chec
 of docs/training.md: 2003 and 2004 (early training episodes of worker 0, each seen once
 among hundreds) and 902 (never trained on). The Table I seeds 1000-1010 are refused. M_V
 and M_R are printed alongside but do not decide. ``--copy-best`` copies the winner.
+
+``--rule smooth`` is A_J's shipping rule (docs/training.md): the highest M_R among the
+candidates whose M_J is at most ``--max-jerk-fraction`` (0.4) of a reference's M_J on the
+same seeds (``--jerk-reference``, default the shipped c3) and whose path is at least
+``--min-path-mm`` (20) for every camera. It ranks by penalty-free metrics, so candidates
+trained with different kappa_m compete; their scenes may differ in kappa_m only.
 """
 
 from __future__ import annotations
@@ -25,9 +31,14 @@ from multicam_sim.reward import REWARD_TERMS
 
 SELECTION_SEEDS = (2003, 2004, 902)
 TABLE_SEEDS = range(1000, 1011)
-# What mean_terms returns: the reward terms (their "total" is r_e, the ranking key), M_V, M_R.
-COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R")
+# What mean_terms returns: the reward terms (their "total" is r_e, the ranking key), M_V,
+# M_R, M_J (all cameras) and each camera's path in mm.
+PATH_COLUMNS = ("path_mm_camera1", "path_mm_camera2", "path_mm_camera3")
+COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS)
 R_E = REWARD_TERMS.index("total")
+RULES = ("r_e", "smooth")
+MAX_JERK_FRACTION = 0.4
+MIN_PATH_MM = 20.0
 
 
 def mean_terms(
@@ -37,7 +48,8 @@ def mean_terms(
     bar=None,
     config=None,
 ) -> np.ndarray:
-    """Mean over ``seeds`` of the per-frame reward terms (REWARD_TERMS), then M_V and M_R.
+    """Mean over ``seeds`` of the per-frame reward terms (REWARD_TERMS), then M_V, M_R,
+    M_J (all cameras) and the path of each camera (mm per episode): :data:`COLUMNS`.
 
     ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed;
     ``config`` is the scene config (default: the default ``SceneConfig``).
@@ -48,8 +60,13 @@ def mean_terms(
     rows = []
     for seed in seeds:
         record = run_episode(make(seed), seed, frames, config=config)
-        visual = summarise(record)["visual"]
-        rows.append([*record.reward.mean(axis=0), visual["M_V"], visual["M_R"]])
+        summary = summarise(record)
+        visual, motion = summary["visual"], summary["motion"]
+        paths = [motion["path_mm"][f"camera{i}"] for i in (1, 2, 3)]
+        rows.append(
+            [*record.reward.mean(axis=0), visual["M_V"], visual["M_R"], motion["M_J"]["all"]]
+            + paths
+        )
         if bar is not None:
             bar.update(1)
     return np.mean(rows, axis=0)
@@ -76,13 +93,14 @@ def candidates(paths: Sequence[str]) -> list[Path]:
     return list(dict.fromkeys(found))
 
 
-def common_scene(algorithm: str, paths: Sequence[Path]):
-    """The scene config all candidates were trained on, and each one's trained frames.
+def common_scene(algorithm: str, paths: Sequence[Path], ignore: Sequence[str] = ()):
+    """Each candidate's scene config and trained frames, once checked to be one scene.
 
     Checked before any episode runs.
 
     Rewards are only comparable on one scene (kappa_m above all), so candidates trained on
-    different ones are refused rather than ranked.
+    different ones are refused rather than ranked. Fields in ``ignore`` may differ (the
+    smooth rule ranks by metrics that kappa_m does not enter).
 
     Raises:
         CheckpointError: a file is not a checkpoint of ``algorithm``.
@@ -97,14 +115,43 @@ def common_scene(algorithm: str, paths: Sequence[Path]):
         frames[path] = checkpoint.frames
         scene = SceneConfig.from_dict(checkpoint.scene_config or {})
         scenes[path] = scene.replace(frames=SceneConfig().frames)  # the length does not matter
-    first = next(iter(scenes.values()))
-    others = [str(path) for path, scene in scenes.items() if scene != first]
+    default = SceneConfig()
+    compared = {
+        path: scene.replace(**{name: getattr(default, name) for name in ignore})
+        for path, scene in scenes.items()
+    }
+    first = next(iter(compared.values()))
+    others = [str(path) for path, scene in compared.items() if scene != first]
     if others:
         raise ValueError(
             f"{', '.join(others)} trained on another scene config than {paths[0]}; "
             "rewards on different scenes (kappa_m) do not rank"
         )
-    return first, frames
+    return scenes, frames
+
+
+def smooth_ranking(
+    rows: dict, reference_jerk: float, max_jerk_fraction: float, min_path_mm: float
+) -> tuple[list, dict]:
+    """A_J's rule: candidates by M_R, highest first, the eligible ones ahead.
+
+    Eligible: M_J <= ``max_jerk_fraction`` * ``reference_jerk`` and every camera's path
+    >= ``min_path_mm``. Returns the ranking and, per candidate, why it is not eligible
+    ("" when it is).
+    """
+    jerk, recon = COLUMNS.index("M_J"), COLUMNS.index("M_R")
+    paths = [COLUMNS.index(c) for c in PATH_COLUMNS]
+    reasons = {}
+    for key, values in rows.items():
+        why = []
+        if values[jerk] > max_jerk_fraction * reference_jerk:
+            why.append(f"M_J {values[jerk]:.1f} > {max_jerk_fraction:g} x {reference_jerk:.1f}")
+        shortest = min(values[i] for i in paths)
+        if shortest < min_path_mm:
+            why.append(f"path {shortest:.1f} mm < {min_path_mm:g}")
+        reasons[key] = "; ".join(why)
+    ranking = sorted(rows, key=lambda k: (bool(reasons[k]), -rows[k][recon]))
+    return ranking, reasons
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -135,6 +182,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--plot", default=None, metavar="PNG",
         help="plot r_e and M_R of every candidate against its training frames",
     )  # fmt: skip
+    parser.add_argument(
+        "--rule", choices=RULES, default="r_e",
+        help="r_e: highest r_e per frame (default); smooth: A_J's rule, the highest M_R "
+        "among candidates within the M_J and path limits below",
+    )  # fmt: skip
+    parser.add_argument(
+        "--jerk-reference", default=None, metavar="CKPT",
+        help="smooth rule: the c3 checkpoint whose M_J on the same seeds sets the limit "
+        "(default: the shipped c3)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-jerk-fraction", type=float, default=MAX_JERK_FRACTION, metavar="F",
+        help="smooth rule: M_J at most F x the reference's (default %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--min-path-mm", type=float, default=MIN_PATH_MM, metavar="MM",
+        help="smooth rule: every camera moves at least MM per episode (default %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -153,34 +218,67 @@ def run(args: argparse.Namespace) -> int:
                 f"seeds {table} are Table I sequences (1000-1010); selecting on them would "
                 "tune the policy to its evaluation"
             )
+        if not 0 < args.max_jerk_fraction or args.min_path_mm < 0:
+            raise ValueError("--max-jerk-fraction must be > 0 and --min-path-mm >= 0")
         paths = candidates(args.checkpoints)
-        scene, trained = common_scene(args.algorithm, paths)
+        smooth = args.rule == "smooth"
+        ignore = ("motion_penalty_scale",) if smooth else ()
+        scenes, trained = common_scene(args.algorithm, paths, ignore)
         rows = {}
+        episodes = (len(paths) + smooth) * len(args.seeds)
         with tqdm(
-            total=len(paths) * len(args.seeds), unit="episode", disable=args.quiet,
-            desc=f"select {args.algorithm}",
+            total=episodes, unit="episode", disable=args.quiet, desc=f"select {args.algorithm}",
         ) as bar:  # fmt: skip
             for path in paths:
                 rows[path] = mean_terms(
                     lambda seed, p=path: make_policy(
-                        args.algorithm, seed, checkpoint=p, config=scene
+                        args.algorithm, seed, checkpoint=p, config=scenes[p]
                     ),
                     args.seeds,
                     args.frames,
                     bar,
-                    scene,
+                    scenes[path],
                 )
+            reference_jerk = None
+            if smooth:
+                reference = mean_terms(
+                    lambda seed: make_policy("c3", seed, checkpoint=args.jerk_reference),
+                    args.seeds,
+                    args.frames,
+                    bar,
+                )
+                reference_jerk = float(reference[COLUMNS.index("M_J")])
     except (CheckpointError, ConfigError, ValueError, OSError) as error:
         print(f"multicam select: {error}", file=sys.stderr)
         return 2
-    ranking = sorted(paths, key=lambda p: -rows[p][R_E])
+    reasons = dict.fromkeys(paths, "")
+    if smooth:
+        ranking, reasons = smooth_ranking(
+            rows, reference_jerk, args.max_jerk_fraction, args.min_path_mm
+        )
+        key, order = "M_R", "best M_R within the limits first"
+    else:
+        ranking = sorted(paths, key=lambda p: -rows[p][R_E])
+        key, order = "r_e", "best r_e first"
     width = max(len(str(p)) for p in paths)
-    print(f"{args.algorithm}: seeds {args.seeds}, means per frame, best r_e first")
-    print(f"{'checkpoint':<{width}}  " + "  ".join(f"{c:>12}" for c in COLUMNS))
+    print(f"{args.algorithm}: seeds {args.seeds}, means per frame (path: mm), {order}")
+    if smooth:
+        print(
+            f"limits: M_J <= {args.max_jerk_fraction:g} x c3's {reference_jerk:.1f} = "
+            f"{args.max_jerk_fraction * reference_jerk:.1f}; every camera's path >= "
+            f"{args.min_path_mm:g} mm"
+        )
+    print(f"{'checkpoint':<{width}}  " + "  ".join(f"{c[:12]:>12}" for c in COLUMNS))
     for path in ranking:
-        print(f"{str(path):<{width}}  " + "  ".join(f"{v:12.4f}" for v in rows[path]))
+        line = f"{str(path):<{width}}  " + "  ".join(f"{v:12.4f}" for v in rows[path])
+        print(line + (f"  out: {reasons[path]}" if reasons[path] else ""))
     best = ranking[0]
-    print(f"best: {best} (r_e {rows[best][R_E]:.4f})")
+    if reasons[best]:
+        print(
+            f"multicam select: no candidate is within the limits ({reasons[best]})", file=sys.stderr
+        )
+        return 1
+    print(f"best: {best} ({key} {rows[best][COLUMNS.index(key)]:.4f})")
     if args.copy_best:
         target = Path(args.copy_best)
         if not (target.exists() and target.resolve() == best.resolve()):
@@ -192,24 +290,37 @@ def run(args: argparse.Namespace) -> int:
             "algorithm": args.algorithm,
             "seeds": list(args.seeds),
             "frames": args.frames,
+            "rule": args.rule,
             "best": str(best),
+            **(
+                {
+                    "jerk_reference_M_J": reference_jerk,
+                    "max_jerk_fraction": args.max_jerk_fraction,
+                    "min_path_mm": args.min_path_mm,
+                }
+                if smooth
+                else {}
+            ),
             "ranking": [
                 {
                     "checkpoint": str(path),
                     "sha256": sha256_file(path),
                     "frames": trained[path],
+                    "kappa_m": scenes[path].motion_penalty_scale,
                     **{c: float(v) for c, v in zip(COLUMNS, rows[path], strict=True)},
+                    **({"excluded": reasons[path]} if smooth else {}),
                 }
                 for path in ranking
             ],
         }
         print(f"wrote {write_json(args.json, payload)}")
     if args.plot:
-        print(f"wrote {plot_ranking(args.algorithm, args.seeds, rows, trained, best, args.plot)}")
+        png = plot_ranking(args.algorithm, args.seeds, rows, trained, best, args.plot, key)
+        print(f"wrote {png}")
     return 0
 
 
-def plot_ranking(algorithm, seeds, rows, trained, best, png) -> Path:
+def plot_ranking(algorithm, seeds, rows, trained, best, png, key="r_e") -> Path:
     """r_e and M_R per frame of each candidate against its trained frames; best circled."""
     import matplotlib
 
@@ -224,12 +335,12 @@ def plot_ranking(algorithm, seeds, rows, trained, best, png) -> Path:
         axis.plot(frames, [rows[p][index] for p in order], "o-", markersize=4)
         axis.plot(
             [trained[best] / 1e3], [rows[best][index]], "o", markersize=11,
-            markerfacecolor="none", markeredgecolor="tab:red", label=f"best r_e: {best.name}",
+            markerfacecolor="none", markeredgecolor="tab:red", label=f"best {key}: {best.name}",
         )  # fmt: skip
         axis.set_xlabel("training frames (thousands)")
         axis.set_title(f"{column} per frame, seeds {', '.join(map(str, seeds))}", fontsize=9)
     axes[0].legend(fontsize=7)
-    figure.suptitle(f"multicam select {algorithm}: candidates ranked by r_e")
+    figure.suptitle(f"multicam select {algorithm}: candidates ranked by {key}")
     figure.tight_layout()
     path = Path(png)
     path.parent.mkdir(parents=True, exist_ok=True)
