@@ -19,7 +19,6 @@ import numpy as np
 
 from multicam_bringup.commands.select import COLUMNS, mean_terms
 from multicam_policy.algorithms import make_policy
-from multicam_sim.reward import REWARD_TERMS
 
 
 class HeldRandom:
