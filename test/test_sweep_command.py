@@ -90,3 +90,13 @@ def test_two_checkpoints_for_one_kappa_are_a_clear_error(models, tmp_path, capsy
 def test_a_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
     assert _sweep(tmp_path, tmp_path / "nope.pt") == 2
     assert "nope.pt" in capsys.readouterr().err
+
+
+def test_the_sweep_reports_each_models_path_per_camera(models, tmp_path):
+    assert _sweep(tmp_path, models["c3"], models["jerk"]) == 0
+    document = json.loads((tmp_path / "sweep.json").read_text())
+    for point in document["points"]:
+        assert point["model"] in ("c3", "kappa0.2") and point["n_seeds"] == 2
+        assert point["path_mm"]["n"] == 2 and point["path_mm"]["mean"] >= 0.0
+    c3 = document["points"][0]
+    assert c3["path_mm"]["mean"] > 0.0  # c3 moves

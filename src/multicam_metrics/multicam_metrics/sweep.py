@@ -39,6 +39,7 @@ class SweepPoint:
     kappa_m: float | None
     reconstructability: MeanInterval
     jerk: MeanInterval
+    path_mm: MeanInterval | None = None  # mean path per camera (mm per episode)
 
     @property
     def label(self) -> str:
@@ -80,7 +81,8 @@ def sweep_points(
 
     Args:
         summaries: kappa_m (``None`` = c3, no penalty) -> the run summaries of that model,
-            one per evaluation seed (``visual.M_R`` and ``motion.M_J.all`` are used).
+            one per evaluation seed (``visual.M_R``, ``motion.M_J.all`` and, where every
+            summary has it, ``motion.path_mm.all`` are used).
         confidence: level of the confidence bars.
 
     Raises:
@@ -99,11 +101,15 @@ def sweep_points(
             raise SweepError(f"kappa_m={kappa_m}: no run summaries")
         reconstructability = [_metric(run, kappa_m, "visual", "M_R") for run in runs]
         jerk = [_metric(run, kappa_m, "motion", "M_J", "all") for run in runs]
+        paths = None
+        if all("path_mm" in run.get("motion", {}) for run in runs):
+            paths = [_metric(run, kappa_m, "motion", "path_mm", "all") for run in runs]
         points.append(
             SweepPoint(
                 kappa_m=None if kappa_m is None else float(kappa_m),
                 reconstructability=mean_interval(reconstructability, confidence),
                 jerk=mean_interval(jerk, confidence),
+                path_mm=None if paths is None else mean_interval(paths, confidence),
             )
         )
     # No penalty first, then decreasing kappa_m = increasing penalty.
@@ -157,8 +163,9 @@ def plot_sweep(
             and abs(ys[other] - ys[index]) < 0.05 * y_span
             for other in range(index)
         )
+        moved = "" if point.path_mm is None else f", {point.path_mm.mean:.0f} mm"
         axes.annotate(
-            f"{point.label} (n = {point.jerk.n})",
+            f"{point.label} (n = {point.jerk.n}{moved})",
             (point.jerk.mean, point.reconstructability.mean),
             textcoords="offset points",
             xytext=(8, 6 - 11 * below),

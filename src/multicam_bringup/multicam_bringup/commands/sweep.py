@@ -6,8 +6,9 @@ checkpoint's scene config, ``motion_penalty_scale``; a smaller kappa_m penalises
 Every model runs in-process on every seed (the lockstep graph gives the same numbers, see
 docs/ros_graph.md) into ``DIR/runs/<label>-seed<seed>.json`` (the run summary), then
 
-- ``DIR/sweep.json``: per model its kappa_m, checkpoint, and M_R and M_J (all cameras)
-  with mean and 95% Student-t interval over the seeds;
+- ``DIR/sweep.json``: ``{"points": [{"model", "kappa_m", "n_seeds", "M_R", "M_J",
+  "path_mm", ...}]}``, per model its checkpoint, and M_R, M_J (all cameras) and the path
+  per camera (mm per episode) with mean and 95% Student-t interval over the seeds;
 - ``DIR/sweep.md``: the same as a table;
 - ``DIR/kappa_m.png``: M_R against M_J with confidence bars in both directions.
 
@@ -158,14 +159,15 @@ def sweep_table(points: list) -> str:
         return text
 
     lines = [
-        "| model | kappa_m | seeds | M_R (95% CI) | M_J all (95% CI) |",
-        "|---|---|---|---|---|",
+        "| model | kappa_m | seeds | M_R (95% CI) | M_J all (95% CI) | path mm per camera |",
+        "|---|---|---|---|---|---|",
     ]
     for point in points:
         kappa = "none" if point.kappa_m is None else f"{point.kappa_m:g}"
+        path = "n/a" if point.path_mm is None else f"{point.path_mm.mean:.0f}"
         lines.append(
             f"| {point.label} | {kappa} | {point.jerk.n} | {cell(point.reconstructability)} "
-            f"| {cell(point.jerk)} |"
+            f"| {cell(point.jerk)} | {path} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -232,13 +234,16 @@ def run(args: argparse.Namespace) -> int:
         "frames": args.frames,
         "points": [
             {
+                "model": by_kappa[point.kappa_m].label,
                 "label": point.label,
                 "kappa_m": point.kappa_m,
+                "n_seeds": point.jerk.n,
                 "algorithm": by_kappa[point.kappa_m].algorithm,
                 "checkpoint": str(by_kappa[point.kappa_m].checkpoint),
                 "checkpoint_sha256": by_kappa[point.kappa_m].sha256,
                 "M_R": point.reconstructability.to_dict(),
                 "M_J": point.jerk.to_dict(),
+                "path_mm": None if point.path_mm is None else point.path_mm.to_dict(),
             }
             for point in points
         ],
