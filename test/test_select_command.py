@@ -74,16 +74,18 @@ def test_select_refuses_the_table_seeds_and_wrong_checkpoints_before_running(tmp
 def test_the_smooth_rule_takes_the_best_m_r_within_the_jerk_and_path_limits():
     from multicam_bringup.commands.select import COLUMNS, smooth_ranking
 
-    def row(m_r, m_j, paths):
+    def row(m_r, m_j, paths, late=(15, 15, 15)):
         values = [0.0] * len(COLUMNS)
         values[COLUMNS.index("M_R")], values[COLUMNS.index("M_J")] = m_r, m_j
-        for index, path in enumerate(paths, start=1):
+        for index, (path, late_path) in enumerate(zip(paths, late, strict=True), start=1):
             values[COLUMNS.index(f"path_mm_camera{index}")] = path
+            values[COLUMNS.index(f"late_path_mm_camera{index}")] = late_path
         return values
 
     rows = {
         "jerky": row(0.40, 50.0, (300, 300, 300)),  # best M_R, but M_J > 0.4 x 80 = 32
         "still": row(0.39, 0.0, (30, 30, 5)),  # one camera moves 5 mm only
+        "early": row(0.385, 1.0, (30, 30, 30), (12, 0, 12)),  # camera 2 holds after frame 200
         "smooth": row(0.37, 20.0, (40, 60, 25)),
         "smoother": row(0.36, 10.0, (200, 200, 200)),
     }
@@ -93,6 +95,7 @@ def test_the_smooth_rule_takes_the_best_m_r_within_the_jerk_and_path_limits():
     assert ranking[:2] == ["smooth", "smoother"]
     assert reasons["smooth"] == "" and "M_J 50.0 > 0.4 x 80.0" in reasons["jerky"]
     assert "path 5.0 mm < 20" in reasons["still"]
+    assert "path after frame 200 0.0 mm < 10" in reasons["early"]
 
 
 def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys):
@@ -104,7 +107,7 @@ def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys
     code = cli.main([
         "select", "jerk", str(milder), str(harder), "--rule", "smooth", "--seeds", "902",
         "--frames", "60", "--quiet", "--json", str(out), "--max-jerk-fraction", "100",
-        "--min-path-mm", "0",
+        "--min-path-mm", "0", "--min-late-path-mm", "0",
     ])  # fmt: skip
     assert code == 0, capsys.readouterr().err
     ranking = json.loads(out.read_text())

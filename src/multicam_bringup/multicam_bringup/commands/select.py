@@ -11,7 +11,8 @@ and M_R are printed alongside but do not decide. ``--copy-best`` copies the winn
 ``--rule smooth`` is A_J's shipping rule (docs/training.md): the highest M_R among the
 candidates whose M_J is at most ``--max-jerk-fraction`` (0.4) of a reference's M_J on the
 same seeds (``--jerk-reference``, default the shipped c3) and whose path is at least
-``--min-path-mm`` (20) for every camera. It ranks by penalty-free metrics, so candidates
+``--min-path-mm`` (20) for every camera, 10 of them after frame 200
+(``--min-late-path-mm``: it still moves). It ranks by penalty-free metrics, so candidates
 trained with different kappa_m compete; their scenes may differ in kappa_m only.
 """
 
@@ -34,11 +35,13 @@ TABLE_SEEDS = range(1000, 1011)
 # What mean_terms returns: the reward terms (their "total" is r_e, the ranking key), M_V,
 # M_R, M_J (all cameras) and each camera's path in mm.
 PATH_COLUMNS = ("path_mm_camera1", "path_mm_camera2", "path_mm_camera3")
-COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS)
+LATE_PATH_COLUMNS = tuple(f"late_{name}" for name in PATH_COLUMNS)  # after frame 200
+COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS, *LATE_PATH_COLUMNS)
 R_E = REWARD_TERMS.index("total")
 RULES = ("r_e", "smooth")
 MAX_JERK_FRACTION = 0.4
 MIN_PATH_MM = 20.0
+MIN_LATE_PATH_MM = 10.0
 
 
 def mean_terms(
@@ -49,7 +52,8 @@ def mean_terms(
     config=None,
 ) -> np.ndarray:
     """Mean over ``seeds`` of the per-frame reward terms (REWARD_TERMS), then M_V, M_R,
-    M_J (all cameras) and the path of each camera (mm per episode): :data:`COLUMNS`.
+    M_J (all cameras), the path of each camera (mm per episode) and its path after frame
+    200: :data:`COLUMNS`.
 
     ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed;
     ``config`` is the scene config (default: the default ``SceneConfig``).
@@ -63,9 +67,11 @@ def mean_terms(
         summary = summarise(record)
         visual, motion = summary["visual"], summary["motion"]
         paths = [motion["path_mm"][f"camera{i}"] for i in (1, 2, 3)]
+        late = [motion["path_mm_after_frame_200"][f"camera{i}"] for i in (1, 2, 3)]
         rows.append(
             [*record.reward.mean(axis=0), visual["M_V"], visual["M_R"], motion["M_J"]["all"]]
             + paths
+            + late
         )
         if bar is not None:
             bar.update(1)
@@ -131,16 +137,21 @@ def common_scene(algorithm: str, paths: Sequence[Path], ignore: Sequence[str] = 
 
 
 def smooth_ranking(
-    rows: dict, reference_jerk: float, max_jerk_fraction: float, min_path_mm: float
+    rows: dict,
+    reference_jerk: float,
+    max_jerk_fraction: float = MAX_JERK_FRACTION,
+    min_path_mm: float = MIN_PATH_MM,
+    min_late_path_mm: float = MIN_LATE_PATH_MM,
 ) -> tuple[list, dict]:
     """A_J's rule: candidates by M_R, highest first, the eligible ones ahead.
 
-    Eligible: M_J <= ``max_jerk_fraction`` * ``reference_jerk`` and every camera's path
-    >= ``min_path_mm``. Returns the ranking and, per candidate, why it is not eligible
-    ("" when it is).
+    Eligible: M_J <= ``max_jerk_fraction`` * ``reference_jerk``, every camera's path
+    >= ``min_path_mm`` and its path after frame 200 >= ``min_late_path_mm`` (it still
+    moves). Returns the ranking and, per candidate, why it is not eligible ("" when it is).
     """
     jerk, recon = COLUMNS.index("M_J"), COLUMNS.index("M_R")
     paths = [COLUMNS.index(c) for c in PATH_COLUMNS]
+    late_paths = [COLUMNS.index(c) for c in LATE_PATH_COLUMNS]
     reasons = {}
     for key, values in rows.items():
         why = []
@@ -149,6 +160,9 @@ def smooth_ranking(
         shortest = min(values[i] for i in paths)
         if shortest < min_path_mm:
             why.append(f"path {shortest:.1f} mm < {min_path_mm:g}")
+        shortest_late = min(values[i] for i in late_paths)
+        if shortest_late < min_late_path_mm:
+            why.append(f"path after frame 200 {shortest_late:.1f} mm < {min_late_path_mm:g}")
         reasons[key] = "; ".join(why)
     ranking = sorted(rows, key=lambda k: (bool(reasons[k]), -rows[k][recon]))
     return ranking, reasons
@@ -200,6 +214,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--min-path-mm", type=float, default=MIN_PATH_MM, metavar="MM",
         help="smooth rule: every camera moves at least MM per episode (default %(default)s)",
     )  # fmt: skip
+    parser.add_argument(
+        "--min-late-path-mm", type=float, default=MIN_LATE_PATH_MM, metavar="MM",
+        help="smooth rule: every camera still moves at least MM after frame 200 "
+        "(default %(default)s)",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -218,8 +237,10 @@ def run(args: argparse.Namespace) -> int:
                 f"seeds {table} are Table I sequences (1000-1010); selecting on them would "
                 "tune the policy to its evaluation"
             )
-        if not 0 < args.max_jerk_fraction or args.min_path_mm < 0:
-            raise ValueError("--max-jerk-fraction must be > 0 and --min-path-mm >= 0")
+        if not 0 < args.max_jerk_fraction or min(args.min_path_mm, args.min_late_path_mm) < 0:
+            raise ValueError(
+                "--max-jerk-fraction must be > 0, --min-path-mm and --min-late-path-mm >= 0"
+            )
         paths = candidates(args.checkpoints)
         smooth = args.rule == "smooth"
         ignore = ("motion_penalty_scale",) if smooth else ()
@@ -254,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
     reasons = dict.fromkeys(paths, "")
     if smooth:
         ranking, reasons = smooth_ranking(
-            rows, reference_jerk, args.max_jerk_fraction, args.min_path_mm
+            rows, reference_jerk, args.max_jerk_fraction, args.min_path_mm, args.min_late_path_mm
         )
         key, order = "M_R", "best M_R within the limits first"
     else:
@@ -266,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"limits: M_J <= {args.max_jerk_fraction:g} x c3's {reference_jerk:.1f} = "
             f"{args.max_jerk_fraction * reference_jerk:.1f}; every camera's path >= "
-            f"{args.min_path_mm:g} mm"
+            f"{args.min_path_mm:g} mm, after frame 200 >= {args.min_late_path_mm:g} mm"
         )
     print(f"{'checkpoint':<{width}}  " + "  ".join(f"{c[:12]:>12}" for c in COLUMNS))
     for path in ranking:
@@ -297,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
                     "jerk_reference_M_J": reference_jerk,
                     "max_jerk_fraction": args.max_jerk_fraction,
                     "min_path_mm": args.min_path_mm,
+                    "min_late_path_mm": args.min_late_path_mm,
                 }
                 if smooth
                 else {}
