@@ -398,3 +398,21 @@ def test_snapshots_are_kept_at_each_multiple_and_are_loadable(tmp_path):
 def test_a_negative_snapshot_interval_is_refused(tmp_path):
     with pytest.raises(TrainingError, match="snapshot_every must be >= 0"):
         train("c2", frames=10, out_dir=tmp_path, snapshot_every=-5, progress=False)
+
+
+def test_the_shipped_jerk_checkpoints_recorded_command_reproduces_its_configs():
+    import shlex
+
+    from multicam_bringup.cli import build_parser
+    from multicam_bringup.commands.train import configs_from_args
+    from multicam_policy.checkpoint import shipped_checkpoint_path
+    from multicam_sim.config import SceneConfig
+
+    shipped = load_checkpoint(shipped_checkpoint_path("jerk"), algorithm="jerk")
+    words = shlex.split(shipped.run["command"])
+    assert words[:3] == ["multicam", "train", "jerk"] and "--resume" not in words
+    args = build_parser().parse_args(words[1:])
+    config, scene = configs_from_args(args)
+    assert (config or default_config("jerk")) == shipped.training_config
+    assert SceneConfig.from_dict(scene or {}) == SceneConfig.from_dict(shipped.scene_config or {})
+    assert args.frames <= shipped.frames + 2 * 4 * shipped.training_config.n_steps

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 LEARNED = ("q3d", "c1", "c2", "c3", "jerk")
 
@@ -102,20 +103,33 @@ def parse_overrides(pairs: list[str]) -> dict:
     return overrides
 
 
+def configs_from_args(args: argparse.Namespace) -> tuple[Any, dict | None]:
+    """The training config and scene config dict a ``multicam train`` command line asks for.
+
+    ``(None, None)`` stands for the defaults (and, with ``--resume``, the checkpoint's).
+
+    Raises:
+        ValueError, TrainingConfigError, ConfigError: a malformed or invalid override.
+    """
+    from multicam_policy.config import default_config
+    from multicam_sim.config import SceneConfig
+
+    overrides, scene_overrides = parse_overrides(args.set), parse_overrides(args.scene)
+    if args.resume and (overrides or scene_overrides):
+        raise ValueError("--resume continues with the checkpoint's configs; drop --set/--scene")
+    config = default_config(args.algorithm).replace(**overrides) if overrides else None
+    scene_config = SceneConfig().replace(**scene_overrides).to_dict() if scene_overrides else None
+    return config, scene_config
+
+
 def run(args: argparse.Namespace) -> int:
     from multicam_policy.checkpoint import CheckpointError
-    from multicam_policy.config import TrainingConfigError, default_config
+    from multicam_policy.config import TrainingConfigError
     from multicam_policy.train import TrainingError, train
-    from multicam_sim.config import ConfigError, SceneConfig
+    from multicam_sim.config import ConfigError
 
     try:
-        overrides, scene_overrides = parse_overrides(args.set), parse_overrides(args.scene)
-        if args.resume and (overrides or scene_overrides):
-            raise ValueError("--resume continues with the checkpoint's configs; drop --set/--scene")
-        config = default_config(args.algorithm).replace(**overrides) if overrides else None
-        scene_config = (
-            SceneConfig().replace(**scene_overrides).to_dict() if scene_overrides else None
-        )
+        config, scene_config = configs_from_args(args)
         result = train(
             args.algorithm,
             workers=args.workers,
