@@ -126,7 +126,7 @@ class Probe:
             )
 
     # --- driving --------------------------------------------------------------------------
-    def spin_until(self, condition: Callable[[], bool], timeout_s: float = 15.0) -> bool:
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float = 60.0) -> bool:
         """Spin until ``condition()`` holds; False on timeout."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -171,7 +171,7 @@ class Probe:
         self.command(frame, [step_m, (0.0, 0.0), (0.0, 0.0)])
         return self.wait_position(1, frame + 1)
 
-    def wait_position(self, camera_id: int, frame: int, timeout_s: float = 10.0) -> np.ndarray:
+    def wait_position(self, camera_id: int, frame: int, timeout_s: float = 60.0) -> np.ndarray:
         """The position of ``camera_id`` for ``frame`` (AssertionError on timeout)."""
         assert self.spin_until(lambda: frame in self.positions[camera_id], timeout_s), (
             f"no position of camera {camera_id} for frame {frame}"

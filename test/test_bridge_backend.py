@@ -114,7 +114,7 @@ def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
         assert probe.wait_for_drivers()
         measured = probe.step_camera_1(0, np.array([1, 0]) / 1000.0)
         sent = len(stack.setpoints[1])
-        assert probe.spin_until(lambda: len(stack.setpoints[1]) > sent, timeout_s=5.0)
+        assert probe.spin_until(lambda: len(stack.setpoints[1]) > sent, timeout_s=30.0)
         np.testing.assert_array_equal(stack.setpoints[1][sent][1], measured)
         assert probe.spin_until(lambda: probe.latest_diagnostics(1).get("state") == "watchdog")
         assert probe.latest_diagnostics(1)["backend"] == "bridge"

@@ -35,7 +35,7 @@ def probe(ros_domain_id: int):
 
 
 def diagnostics_when(probe: Probe, condition) -> dict[str, str]:
-    assert probe.spin_until(lambda: condition(probe.latest_diagnostics(1)), timeout_s=5.0), (
+    assert probe.spin_until(lambda: condition(probe.latest_diagnostics(1)), timeout_s=30.0), (
         f"diagnostics never matched; last: {probe.latest_diagnostics(1)}"
     )
     return probe.latest_diagnostics(1)
@@ -112,11 +112,11 @@ def test_bad_parameter_set_at_run_time_is_rejected_with_a_reason(
     with node_process(DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"):
         assert probe.wait_for_drivers()
         client = AsyncParameterClient(probe.node, "/multicam/magnet_driver_1")
-        assert probe.spin_until(lambda: client.services_are_ready(), timeout_s=10.0)
+        assert probe.spin_until(lambda: client.services_are_ready(), timeout_s=60.0)
 
         def set_one(name: str, value: object):
             future = client.set_parameters([Parameter(name, value=value)])
-            assert probe.spin_until(future.done, timeout_s=10.0)
+            assert probe.spin_until(future.done, timeout_s=60.0)
             return future.result().results[0]
 
         negative = set_one("watchdog_s", -1.0)

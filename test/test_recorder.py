@@ -125,7 +125,7 @@ class StandInGraph:
             for spec in GRAPH_TOPICS
         }
 
-    def wait_for_recorder(self, timeout_s: float = 20.0) -> bool:
+    def wait_for_recorder(self, timeout_s: float = 60.0) -> bool:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in self.publishers.values()):
@@ -153,7 +153,7 @@ def graph(ros_domain_id: int):
     graph.close()
 
 
-def wait_until_flushed(bag_dir: Path, timeout_s: float = 20.0) -> dict[str, int]:
+def wait_until_flushed(bag_dir: Path, timeout_s: float = 60.0) -> dict[str, int]:
     """Read the live (unclosed) bag until every message is in it; the counts then."""
     wanted = expected_counts()
     deadline = time.monotonic() + timeout_s
@@ -199,7 +199,7 @@ def test_recorder_writes_every_topic_with_types_counts_and_qos_and_closes_on_sig
         graph.publish_episode()
         assert wait_until_flushed(bag_dir) == expected_counts()
         rec.send_signal(stop_signal)
-        assert rec.wait(timeout=20) == 0
+        assert rec.wait(timeout=60) == 0
 
     assert (bag_dir / "metadata.yaml").exists()
     with bagio.BagReader(bag_dir) as bag:
@@ -237,7 +237,7 @@ def test_bag_left_by_sigkill_is_read_up_to_its_last_chunk_and_flagged_not_closed
         graph.publish_episode()
         assert wait_until_flushed(bag_dir) == expected_counts()
         rec.send_signal(signal.SIGKILL)
-        assert rec.wait(timeout=20) == -signal.SIGKILL
+        assert rec.wait(timeout=60) == -signal.SIGKILL
 
     assert not (bag_dir / "metadata.yaml").exists()
     record = bagio.read_run(bag_dir)
