@@ -64,6 +64,10 @@ class LearnedPolicy:
         self.checkpoint_path = str(path)
         self.layout = observation_layout(algorithm)
         self.observation_kind = self.layout.kind
+        # One decision is a small forward pass: on one thread it takes ~1 ms, while torch's
+        # default thread pool spins against other busy processes (an episode ran 6x slower
+        # beside a training run). Training workers use one thread too.
+        torch.set_num_threads(1)
         self.model = agent_from_checkpoint(self.checkpoint).policy.eval()
         self.action_repeat = self.checkpoint.training_config.action_repeat
         self.seed = int(seed)
