@@ -134,7 +134,7 @@ def plot_sweep(
         SweepError: see :func:`sweep_points`.
     """
     points = sweep_points(summaries, confidence)
-    figure = _new_figure(1, 1, width=5.5, height=4.2)
+    figure = _new_figure(1, 1, width=7.5, height=4.5)
     axes = figure.subplots()
     axes.plot(
         [p.jerk.mean for p in points],
@@ -147,6 +147,7 @@ def plot_sweep(
     ys = [p.reconstructability.mean for p in points]
     x_span = (max(xs) - min(xs)) or 1.0
     y_span = (max(ys) - min(ys)) or 1.0
+    slots: list[int] = []
     for index, point in enumerate(points):
         axes.errorbar(
             point.jerk.mean,
@@ -157,13 +158,17 @@ def plot_sweep(
             capsize=3,
             zorder=2,
         )
-        # Points that (nearly) coincide get their labels stacked instead of overprinted.
-        below = sum(
-            abs(xs[other] - xs[index]) < 0.05 * x_span
-            and abs(ys[other] - ys[index]) < 0.05 * y_span
+        # Labels of nearby points (a label is about half the width) take the first free
+        # line below instead of overprinting each other.
+        taken = {
+            slots[other]
             for other in range(index)
-        )
-        moved = "" if point.path_mm is None else f", {point.path_mm.mean:.0f} mm"
+            if abs(xs[other] - xs[index]) < 0.6 * x_span
+            and abs(ys[other] - ys[index]) < 0.05 * y_span
+        }
+        below = next(slot for slot in range(len(points)) if slot not in taken)
+        slots.append(below)
+        moved = "" if point.path_mm is None else f", path {point.path_mm.mean:.0f} mm"
         axes.annotate(
             f"{point.label} (n = {point.jerk.n}{moved})",
             (point.jerk.mean, point.reconstructability.mean),
