@@ -112,7 +112,7 @@ def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys
     assert code == 0, capsys.readouterr().err
     ranking = json.loads(out.read_text())
     assert ranking["rule"] == "smooth" and ranking["jerk_reference_M_J"] > 0
-    assert {row["kappa_m"] for row in ranking["ranking"]} == {1.0, 0.2}
+    assert {row["kappa_m"] for row in ranking["ranking"]} == {1.0, 5.0}
     m_r = [row["M_R"] for row in ranking["ranking"]]
     assert m_r == sorted(m_r, reverse=True)
     # Limits no candidate meets: exit 1 and say why, naming no winner.

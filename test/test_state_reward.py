@@ -85,8 +85,10 @@ def test_no_visible_point_gives_zero_normalised_terms():
 def test_jerk_penalty_of_a_start_from_rest():
     history = np.zeros((7, 3, 2))
     history[-1, 0, 0] = 1.0  # camera 1 takes one 1 mm step from rest
-    # third difference 1 mm/frame^3 in the last frame, averaged over 4 -> 0.25; / (3 * 0.2)
-    assert jerk_penalty(history, CONFIG) == pytest.approx(0.25 / 0.6)
+    # third difference 1 mm/frame^3 in the last frame, averaged over 4 -> 0.25; / (3 kappa_m)
+    assert jerk_penalty(history, CONFIG) == pytest.approx(0.25 / (3 * CONFIG.motion_penalty_scale))
+    paper = CONFIG.replace(motion_penalty_scale=0.2)  # the paper's value, 25x as harsh
+    assert jerk_penalty(history, paper) == pytest.approx(0.25 / 0.6)
     constant_velocity = np.arange(7)[:, None, None] * np.ones((7, 3, 2))
     assert jerk_penalty(constant_velocity, CONFIG) == pytest.approx(0.0)
 

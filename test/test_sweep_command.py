@@ -38,10 +38,10 @@ def _sweep(out, *checkpoints, seeds=SEEDS):
 def test_the_sweep_orders_models_by_penalty_and_matches_in_process_episodes(models, tmp_path):
     assert _sweep(tmp_path, models["jerk"], models["c3"], models["jerk-1.0"]) == 0
     document = json.loads((tmp_path / "sweep.json").read_text())
-    assert [p["kappa_m"] for p in document["points"]] == [None, 1.0, 0.2]
+    assert [p["kappa_m"] for p in document["points"]] == [None, 5.0, 1.0]
     assert all(p["M_R"]["n"] == 2 and p["M_J"]["n"] == 2 for p in document["points"])
     assert (tmp_path / "kappa_m.png").stat().st_size > 10_000
-    assert "κ_m = 0.2" in (tmp_path / "sweep.md").read_text()
+    assert "κ_m = 5" in (tmp_path / "sweep.md").read_text()
 
     # The c3 point is the mean of plain in-process episodes of the same checkpoint.
     expected = []
@@ -84,7 +84,7 @@ def test_a_checkpoint_that_is_not_c3_or_jerk_is_a_clear_error(tmp_path, capsys):
 
 def test_two_checkpoints_for_one_kappa_are_a_clear_error(models, tmp_path, capsys):
     assert _sweep(tmp_path, models["jerk"], models["jerk"]) == 2
-    assert "two checkpoints for the same model kappa0.2" in capsys.readouterr().err
+    assert "two checkpoints for the same model kappa5" in capsys.readouterr().err
 
 
 def test_a_missing_checkpoint_is_a_clear_error(tmp_path, capsys):
@@ -96,7 +96,7 @@ def test_the_sweep_reports_each_models_path_per_camera(models, tmp_path):
     assert _sweep(tmp_path, models["c3"], models["jerk"]) == 0
     document = json.loads((tmp_path / "sweep.json").read_text())
     for point in document["points"]:
-        assert point["model"] in ("c3", "kappa0.2") and point["n_seeds"] == 2
+        assert point["model"] in ("c3", "kappa5") and point["n_seeds"] == 2
         assert point["path_mm"]["n"] == 2 and point["path_mm"]["mean"] >= 0.0
     c3 = document["points"][0]
     assert c3["path_mm"]["mean"] > 0.0  # c3 moves

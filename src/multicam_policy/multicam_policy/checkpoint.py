@@ -110,7 +110,8 @@ def load_checkpoint(
         path: the ``.pt`` file.
         algorithm: if given, the checkpoint must be of this algorithm (and its layout).
         scene_config: if given (a ``SceneConfig`` or dict), the checkpoint's scene config
-            must equal it (the episode length ``frames`` excepted).
+            must equal it (the episode length ``frames`` excepted, and kappa_m
+            ``motion_penalty_scale`` for every algorithm but jerk, whose reward alone has it).
         training_config: if given, the checkpoint's training config must equal it.
 
     Raises:
@@ -150,7 +151,10 @@ def load_checkpoint(
             raise CheckpointError(f"{path} training config differs: " + "; ".join(problems))
     if scene_config is not None and payload["scene_config"] is not None:
         expected = scene_config if isinstance(scene_config, dict) else scene_config.to_dict()
-        problems = _differences(expected, payload["scene_config"], _SCENE_KEYS_IGNORED)
+        ignored = _SCENE_KEYS_IGNORED
+        if found != "jerk":  # kappa_m enters jerk's reward only: no other policy depends on it
+            ignored = (*ignored, "motion_penalty_scale")
+        problems = _differences(expected, payload["scene_config"], ignored)
         if problems:
             raise CheckpointError(
                 f"{path} was trained on another scene config: " + "; ".join(problems)

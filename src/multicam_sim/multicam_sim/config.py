@@ -108,7 +108,10 @@ class SceneConfig:
 
     # --- reward (SPEC 3) -------------------------------------------------------------------
     reward_weights: tuple[float, float, float] = (0.5, 0.25, 0.25)
-    motion_penalty_scale: float = 0.2
+    # kappa_m: the paper's 0.2 is in units it does not state; in ours (mm/frame^3) it makes
+    # one start or stop cost ~0.8 against gains of ~0.01-0.03 per frame, and every learner
+    # held still. 5 is the calibrated value the shipped jerk was trained with (docs/spec.md).
+    motion_penalty_scale: float = 5.0
     jerk_smoothing_frames: int = 4
 
     def __post_init__(self) -> None:

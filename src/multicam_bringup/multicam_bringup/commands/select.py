@@ -121,6 +121,8 @@ def common_scene(algorithm: str, paths: Sequence[Path], ignore: Sequence[str] = 
         frames[path] = checkpoint.frames
         scene = SceneConfig.from_dict(checkpoint.scene_config or {})
         scenes[path] = scene.replace(frames=SceneConfig().frames)  # the length does not matter
+    if algorithm != "jerk":  # kappa_m enters jerk's reward only
+        ignore = (*ignore, "motion_penalty_scale")
     default = SceneConfig()
     compared = {
         path: scene.replace(**{name: getattr(default, name) for name in ignore})
