@@ -299,9 +299,9 @@ def rollout_loss(
         config.discount,
         config.gae_lambda,
     )
-    # The dense r_e (~1 per decision) makes returns ~100 and raw advantages ~3, which swamps
-    # the entropy bonus and collapses the policy within 60k frames; normalising the policy
-    # term's advantages keeps the bonus in proportion (the critic still fits raw returns).
+    # Optional (off by default): scale the policy term's advantages per rollout (the critic
+    # still fits raw returns). It was meant to keep the entropy bonus in proportion to the
+    # dense r_e, but in round 1 it collapsed the policy faster (docs/training.md).
     policy_advantages = advantages
     if config.normalize_advantages and advantages.numel() > 1:
         policy_advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
