@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from multicam_policy.config import TEST_SEED, TrainingConfig
+from multicam_policy.config import PENALISED_ALGORITHM, TEST_SEED, TrainingConfig
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import (
     ObservationLayout,
@@ -139,7 +139,7 @@ class EnvStream:
         for _ in range(repeat):
             observation, reward, terminated, truncated, info = self.env.step(moves_index)
             total += float(reward)
-            if self.algorithm == "jerk":
+            if self.algorithm == PENALISED_ALGORITHM:
                 penalty += float(info.get("jerk_penalty", 0.0))
             frames += 1
             ended = bool(terminated or truncated)

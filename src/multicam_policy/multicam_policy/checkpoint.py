@@ -17,7 +17,12 @@ from typing import Any
 
 import torch
 
-from multicam_policy.config import TrainingConfig, TrainingConfigError, config_from_dict
+from multicam_policy.config import (
+    PENALISED_ALGORITHM,
+    TrainingConfig,
+    TrainingConfigError,
+    config_from_dict,
+)
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
 
@@ -98,6 +103,17 @@ def _differences(
     ]
 
 
+def scene_keys_ignored(algorithm: str) -> tuple[str, ...]:
+    """Scene-config fields a checkpoint of ``algorithm`` does not depend on.
+
+    The episode length never matters; kappa_m (``motion_penalty_scale``) enters the
+    reward of the penalised algorithm (jerk) only.
+    """
+    if algorithm == PENALISED_ALGORITHM:
+        return _SCENE_KEYS_IGNORED
+    return (*_SCENE_KEYS_IGNORED, "motion_penalty_scale")
+
+
 def load_checkpoint(
     path: str | os.PathLike,
     algorithm: str | None = None,
@@ -151,10 +167,7 @@ def load_checkpoint(
             raise CheckpointError(f"{path} training config differs: " + "; ".join(problems))
     if scene_config is not None and payload["scene_config"] is not None:
         expected = scene_config if isinstance(scene_config, dict) else scene_config.to_dict()
-        ignored = _SCENE_KEYS_IGNORED
-        if found != "jerk":  # kappa_m enters jerk's reward only: no other policy depends on it
-            ignored = (*ignored, "motion_penalty_scale")
-        problems = _differences(expected, payload["scene_config"], ignored)
+        problems = _differences(expected, payload["scene_config"], scene_keys_ignored(found))
         if problems:
             raise CheckpointError(
                 f"{path} was trained on another scene config: " + "; ".join(problems)

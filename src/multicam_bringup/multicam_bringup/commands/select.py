@@ -58,6 +58,7 @@ def mean_terms(
     ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed;
     ``config`` is the scene config (default: the default ``SceneConfig``).
     """
+    from multicam_metrics.motion import CAMERA_KEYS
     from multicam_metrics.summary import summarise
     from multicam_sim.episode import run_episode
 
@@ -66,8 +67,8 @@ def mean_terms(
         record = run_episode(make(seed), seed, frames, config=config)
         summary = summarise(record)
         visual, motion = summary["visual"], summary["motion"]
-        paths = [motion["path_mm"][f"camera{i}"] for i in (1, 2, 3)]
-        late = [motion["path_mm_after_frame_200"][f"camera{i}"] for i in (1, 2, 3)]
+        paths = [motion["path_mm"][key] for key in CAMERA_KEYS]
+        late = [motion["path_mm_after_frame_200"][key] for key in CAMERA_KEYS]
         rows.append(
             [*record.reward.mean(axis=0), visual["M_V"], visual["M_R"], motion["M_J"]["all"]]
             + paths
@@ -112,7 +113,7 @@ def common_scene(algorithm: str, paths: Sequence[Path], ignore: Sequence[str] = 
         CheckpointError: a file is not a checkpoint of ``algorithm``.
         ValueError: the candidates were trained on different scene configs.
     """
-    from multicam_policy.checkpoint import load_checkpoint
+    from multicam_policy.checkpoint import load_checkpoint, scene_keys_ignored
     from multicam_sim.config import SceneConfig
 
     scenes, frames = {}, {}
@@ -121,8 +122,7 @@ def common_scene(algorithm: str, paths: Sequence[Path], ignore: Sequence[str] = 
         frames[path] = checkpoint.frames
         scene = SceneConfig.from_dict(checkpoint.scene_config or {})
         scenes[path] = scene.replace(frames=SceneConfig().frames)  # the length does not matter
-    if algorithm != "jerk":  # kappa_m enters jerk's reward only
-        ignore = (*ignore, "motion_penalty_scale")
+    ignore = (*ignore, *scene_keys_ignored(algorithm))
     default = SceneConfig()
     compared = {
         path: scene.replace(**{name: getattr(default, name) for name in ignore})
