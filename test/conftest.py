@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-import itertools
 import os
 import signal
+from collections.abc import Iterator
 
 import pytest
 
+from multicam_bringup.launcher import lease_domain_id
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 # The Ctrl-C tests send SIGINT to the processes they start. A shell that starts the test
@@ -19,14 +20,18 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-# Domain ids 100-229 for graph tests; the start is spread by pid so that two test runs on
-# one machine rarely meet.
-_DOMAIN_IDS = itertools.cycle(range(100, 230))
-for _ in range(os.getpid() % 130):
-    next(_DOMAIN_IDS)
+# Domain ids 100-229 for graph tests, each held under the same machine-wide lock as
+# `multicam run`'s, so that two test runs on one machine (two checkouts, CI beside a
+# session) never share a domain.
+TEST_DOMAIN_IDS = tuple(range(100, 230))
+
+# The test process's own nodes get a leased domain too, held until it exits.
+_PROCESS_DOMAIN = lease_domain_id(domain_ids=TEST_DOMAIN_IDS)
+os.environ["ROS_DOMAIN_ID"] = str(_PROCESS_DOMAIN.__enter__())
 
 
 @pytest.fixture
-def ros_domain_id() -> int:
+def ros_domain_id() -> Iterator[int]:
     """A fresh ROS_DOMAIN_ID for processes a test starts (pass it in their env)."""
-    return next(_DOMAIN_IDS)
+    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:
+        yield domain_id

@@ -289,19 +289,22 @@ class Launcher:
 
 
 @contextlib.contextmanager
-def lease_domain_id(preferred: int | None = None) -> Iterator[int]:
+def lease_domain_id(
+    preferred: int | None = None, domain_ids: tuple[int, ...] = DOMAIN_IDS
+) -> Iterator[int]:
     """Hold a ROS domain id no other multicam run or test on this machine holds.
 
     Args:
         preferred: use exactly this id (still locked, so others avoid it).
+        domain_ids: the ids to choose from (the tests hold their own range, 100-229).
 
     Raises:
-        DomainsExhaustedError: no id in :data:`DOMAIN_IDS` is free.
+        DomainsExhaustedError: no id in ``domain_ids`` is free.
     """
     lock_dir = Path(tempfile.gettempdir()) / "multicam-ros-domains"
     lock_dir.mkdir(exist_ok=True)
-    start = os.getpid() % len(DOMAIN_IDS)  # spread parallel runs over the ids
-    candidates = (preferred,) if preferred is not None else DOMAIN_IDS[start:] + DOMAIN_IDS[:start]
+    start = os.getpid() % len(domain_ids)  # spread parallel runs over the ids
+    candidates = (preferred,) if preferred is not None else domain_ids[start:] + domain_ids[:start]
     for domain_id in candidates:
         handle = open(lock_dir / f"{domain_id}.lock", "w")
         try:
@@ -317,4 +320,4 @@ def lease_domain_id(preferred: int | None = None) -> Iterator[int]:
         finally:
             handle.close()
         return
-    raise DomainsExhaustedError(f"all ROS domain ids {DOMAIN_IDS[0]}..{DOMAIN_IDS[-1]} are in use")
+    raise DomainsExhaustedError(f"all ROS domain ids {domain_ids[0]}..{domain_ids[-1]} are in use")
