@@ -1,94 +1,178 @@
-"""Benchmark of the ROS 2 graph: every node its own process, real DDS on localhost.
+"""Benchmark of the ROS 2 graph against its own core, in one run (docs/performance.md).
 
-Prints, for a lockstep and a realtime run of the test sequence (issue 3 goals in brackets):
+Every node is its own process on real DDS (localhost). Printed, side by side:
 
-- lockstep frames per second through the whole graph (>= 100 fps),
-- realtime missed ticks and late positions over the run (0),
-- round trip sim publish -> all three magnet positions back, p50 / p99 (p99 <= 5 ms),
-- peak resident memory of each node and of the whole graph (<= 2 GB).
+- the in-process episode's frames/s (the core: ``run_episode``, same algorithm and frames)
+  and the lockstep graph's, with their ratio (goal >= 0.6);
+- each node's CPU ms per frame while frames flow (start-up excluded), and the sum;
+- realtime delivery: clouds recorded, commands recorded per camera, missed ticks, gaps
+  between recorded clouds p50 / p99 (goal: within 10 % of 1 / fps, <= 45 ms), round trip
+  sim publish -> three positions back p50 / p99 (goal <= 15 ms);
+- start-up: seconds from starting the launcher to frame 0 (goal <= 5 s);
+- with ``--soak-frames N`` (e.g. 18000, 10 min): a long realtime run, its delivery, and
+  each node's resident memory early in the run and at its end.
 
     .venv/bin/python benchmarks/bench_graph.py [--frames 1000] [--algorithm random]
+        [--modes lockstep,realtime] [--soak-frames 18000]
+
+Machines differ several-fold: read the ratios, and keep every figure with its machine.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import tempfile
 import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from multicam_bringup.graph import RunOptions, graph_nodes
 from multicam_bringup.launcher import Launcher, lease_domain_id
+from multicam_metrics.bagio import BagReader
+from multicam_sim import topics
 
 
-def peak_rss_mb(pid: int) -> float | None:
-    """The kernel's high-water mark of a process's resident memory (VmHWM), in MiB."""
+def proc_status_mb(pid: int, key: str) -> float | None:
+    """A memory line of /proc/PID/status (``VmHWM``: peak, ``VmRSS``: now), in MiB."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
+            if line.startswith(key + ":"):
                 return int(line.split()[1]) / 1024.0
     except OSError:
         return None
     return None
 
 
-class PeakMemory(threading.Thread):
-    """Samples VmHWM of every node process until stopped (the last sample is the peak)."""
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time a process has used so far (/proc/PID/stat), in seconds."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class ProcessSampler(threading.Thread):
+    """Samples every node process's CPU time and memory (wall-clock stamped) until stopped."""
 
     def __init__(self, launcher: Launcher, period_s: float = 0.1) -> None:
         super().__init__(daemon=True)
         self.launcher = launcher
         self.period_s = period_s
+        self.samples: dict[str, list[tuple[float, float, float]]] = {}  # (unix s, cpu s, rss)
         self.peaks: dict[str, float] = {}
         self.stopped = threading.Event()
 
     def run(self) -> None:
         while not self.stopped.is_set():
+            now = time.time()
             for name, process in list(self.launcher.processes.items()):
-                value = peak_rss_mb(process.pid)
-                if value is not None:
-                    self.peaks[name] = max(self.peaks.get(name, 0.0), value)
+                cpu, rss = cpu_seconds(process.pid), proc_status_mb(process.pid, "VmRSS")
+                peak = proc_status_mb(process.pid, "VmHWM")
+                if cpu is not None and rss is not None:
+                    self.samples.setdefault(name, []).append((now, cpu, rss))
+                if peak is not None:
+                    self.peaks[name] = max(self.peaks.get(name, 0.0), peak)
             self.stopped.wait(self.period_s)
 
+    def cpu_between(self, name: str, start_s: float, end_s: float) -> float:
+        """CPU seconds ``name`` used between two wall-clock times (interpolated samples)."""
+        times, cpu, _ = np.array(self.samples[name]).T
+        return float(np.interp(end_s, times, cpu) - np.interp(start_s, times, cpu))
 
-def run(options: RunOptions) -> dict:
-    """One graph run; returns the sim's statistics, peak memory and wall times."""
+    def rss_at(self, name: str, at_s: float) -> float:
+        """Resident memory (MiB) of ``name`` at a wall-clock time (the nearest sample)."""
+        times, _, rss = np.array(self.samples[name]).T
+        return float(rss[np.argmin(np.abs(times - at_s))])
+
+
+def graph_run(options: RunOptions) -> dict:
+    """One graph run: the sim's statistics, the process samples and the start-up time."""
     with lease_domain_id() as domain_id:
         launcher = Launcher(graph_nodes(options), domain_id, options.log_dir)
-        sampler = PeakMemory(launcher)
-        started = time.monotonic()
+        sampler = ProcessSampler(launcher)
+        launched = time.time()
         with launcher:
             sampler.start()
-            launcher.wait_for_episode(timeout_s=600)
+            launcher.wait_for_episode(timeout_s=120 + 0.2 * options.frames)
             sampler.stopped.set()
             sampler.join()
-        total_s = time.monotonic() - started
     stats = json.loads(options.sim_stats_path.read_text())
-    return {"stats": stats, "peak_rss_mb": sampler.peaks, "total_s": total_s}
+    return {"stats": stats, "sampler": sampler, "startup_s": stats["started_at_unix_s"] - launched}
 
 
-def report(mode: str, result: dict) -> None:
+def in_process_fps(algorithm: str, frames: int) -> float:
+    """Frames/s of the in-process episode (the core the graph wraps)."""
+    from multicam_policy.algorithms import make_policy
+    from multicam_sim.episode import run_episode
+
+    policy = make_policy(algorithm, 1000)
+    run_episode(policy, 1000, 5)  # compile and warm up outside the timing
+    started = time.perf_counter()
+    run_episode(policy, 1000, frames)
+    return frames / (time.perf_counter() - started)
+
+
+def report_cpu(result: dict, frames: int) -> None:
+    stats, sampler = result["stats"], result["sampler"]
+    start, end = stats["started_at_unix_s"], stats["finished_at_unix_s"]
+    total = 0.0
+    for name in sorted(sampler.samples):
+        milliseconds = 1000.0 * sampler.cpu_between(name, start, end) / frames
+        total += milliseconds
+        print(f"  CPU {name:<18} {milliseconds:7.2f} ms per frame")
+    print(f"  CPU whole graph        {total:7.2f} ms per frame (frames flowing; start-up excluded)")
+
+
+def report_delivery(options: RunOptions, result: dict) -> None:
     stats = result["stats"]
     frames = stats["frames"]
-    print(f"\n== {mode}: {frames} frames, {stats['wall_time_s']:.2f} s of episode, "
-          f"{result['total_s']:.2f} s with start-up and shutdown")  # fmt: skip
-    if mode == "lockstep":
-        print(f"lockstep throughput: {frames / stats['wall_time_s']:.1f} frames/s (goal >= 100)")
-    else:
-        late = stats["late_positions"]
-        print(f"realtime missed ticks: {stats['missed_ticks']} (goal 0); late positions per "
-              f"camera: {late}")  # fmt: skip
-    trip = stats["round_trip_ms"]
+    with BagReader(options.bag_dir) as bag:
+        counts = {name: info.message_count for name, info in bag.topics.items()}
+        cloud_times = np.array(
+            [m.log_time_ns for m in bag.messages([topics.TISSUE_POINTS])], dtype=np.int64
+        )
+    clouds = counts.get(topics.TISSUE_POINTS, 0)
+    print(f"  clouds recorded: {clouds} / {frames} ({100.0 * clouds / frames:.2f} %; "
+          f"goal >= 99.5 %)")  # fmt: skip
+    commands = {i: counts.get(topics.camera_cmd(i), 0) for i in topics.CAMERA_IDS}
+    print("  commands recorded per camera: "
+          + ", ".join(f"camera {i}: {n} ({100.0 * n / frames:.1f} %)" for i, n in commands.items())
+          + " (goal >= 99 %)")  # fmt: skip
+    print(f"  missed ticks: {stats['missed_ticks']} (goal 0); late positions per camera: "
+          f"{stats['late_positions']}")  # fmt: skip
+    if cloud_times.size > 2:
+        gaps_ms = np.diff(np.sort(cloud_times)) / 1e6
+        p50, p99 = np.percentile(gaps_ms, [50, 99])
+        print(f"  cloud gaps at the recorder: p50 {p50:.2f} ms, p99 {p99:.2f} ms, max "
+              f"{gaps_ms.max():.2f} ms (goal p50 within 10 % of 33.3, p99 <= 45)")  # fmt: skip
+
+
+def report_round_trip(result: dict, goal: str) -> None:
+    trip = result["stats"]["round_trip_ms"]
     if trip.get("count"):
-        print(f"round trip publish -> 3 positions: p50 {trip['p50']:.2f} ms, p99 "
+        print(f"  round trip publish -> 3 positions: p50 {trip['p50']:.2f} ms, p99 "
               f"{trip['p99']:.2f} ms, max {trip['max']:.2f} ms over {trip['count']} frames "
-              f"(goal p99 <= 5 ms)")  # fmt: skip
-    peaks = result["peak_rss_mb"]
-    for name, value in sorted(peaks.items()):
-        print(f"  peak RSS {name:<16} {value:8.1f} MiB")
-    print(f"  peak RSS whole graph     {sum(peaks.values()):8.1f} MiB (goal <= 2048)")
+              f"({goal})")  # fmt: skip
+
+
+def report_memory(result: dict) -> None:
+    stats, sampler = result["stats"], result["sampler"]
+    start, end = stats["started_at_unix_s"], stats["finished_at_unix_s"]
+    early = start + 0.1 * (end - start)  # past the first frames' allocations
+    first_total = last_total = 0.0
+    for name in sorted(sampler.samples):
+        first, last = sampler.rss_at(name, early), sampler.rss_at(name, end)
+        first_total, last_total = first_total + first, last_total + last
+        print(f"  RSS {name:<18} {first:7.1f} MiB at 10 % of the run -> {last:7.1f} MiB at its "
+              f"end ({100.0 * (last / first - 1.0):+.1f} %)")  # fmt: skip
+    print(f"  RSS whole graph        {first_total:7.1f} MiB -> {last_total:7.1f} MiB "
+          f"({100.0 * (last_total / first_total - 1.0):+.1f} %; goal <= +5 %)")  # fmt: skip
 
 
 def main() -> None:
@@ -96,13 +180,41 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--algorithm", default="random")
     parser.add_argument("--modes", default="lockstep,realtime")
+    parser.add_argument("--soak-frames", type=int, default=0,
+                        help="also a realtime run this long (18000: 10 min); 0: none")  # fmt: skip
     args = parser.parse_args()
+    executor = os.environ.get("MULTICAM_EXECUTOR", "events")
+    load = os.getloadavg()[0]
+    print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, executor {executor}, load {load:.2f}")  # fmt: skip
+    core_fps = in_process_fps(args.algorithm, args.frames)
+    print(f"\n== in-process episode ({args.algorithm}, {args.frames} frames): "
+          f"{core_fps:.1f} frames/s")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as scratch:
-        for mode in args.modes.split(","):
-            options = RunOptions(Path(scratch) / mode, algorithm=args.algorithm, frames=args.frames,
-                                 mode=mode)  # fmt: skip
+        runs = [(mode, args.frames) for mode in args.modes.split(",") if mode]
+        if args.soak_frames:
+            runs.append(("realtime", args.soak_frames))
+        for mode, frames in runs:
+            options = RunOptions(Path(scratch) / f"{mode}-{frames}", algorithm=args.algorithm,
+                                 frames=frames, mode=mode)  # fmt: skip
             options.out_dir.mkdir(parents=True)
-            report(mode, run(options))
+            result = graph_run(options)
+            stats = result["stats"]
+            print(f"\n== {mode} graph, {frames} frames: {stats['wall_time_s']:.2f} s of episode, "
+                  f"frame 0 {result['startup_s']:.2f} s after launch (goal <= 5 s)")  # fmt: skip
+            if mode == "lockstep":
+                fps = frames / stats["wall_time_s"]
+                print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
+                      f"in-process episode (goal >= 0.6x)")  # fmt: skip
+                report_round_trip(result, "the lockstep frame time's floor")
+            else:
+                report_delivery(options, result)
+                report_round_trip(result, "goal p99 <= 15 ms")
+            report_cpu(result, frames)
+            if frames > args.frames:
+                report_memory(result)
+            peaks = result["sampler"].peaks
+            print(f"  peak RSS whole graph   {sum(peaks.values()):7.1f} MiB (goal <= 2048)")
 
 
 if __name__ == "__main__":

@@ -115,7 +115,7 @@ def test_metrics_node_rejects_an_out_of_range_drain_time(live):
 def test_parameters_are_described_with_their_ranges_and_choices(live):
     frames = live.describe("sim_node", "frames")
     assert frames.type == ParameterType.PARAMETER_INTEGER and frames.read_only
-    assert (frames.integer_range[0].from_value, frames.integer_range[0].to_value) == (1, 10_000_000)
+    assert (frames.integer_range[0].from_value, frames.integer_range[0].to_value) == (0, 10_000_000)
     assert frames.description
     algorithm = live.describe("policy_node", "algorithm")
     assert (
@@ -137,7 +137,7 @@ def started(spec: NodeSpec, domain_id: int, log_dir: Path) -> Iterator[Launcher]
         (SIM, "frames", 0, "frames"),
         (SIM, "mode", "fast", "mode"),
         (SIM, "wait_for_subscribers", ["nowhere=1"], "wait_for_subscribers"),
-        (SIM, "frames", 5000, "exceeds"),
+        (SIM, "frames", -1, "frames"),
         (POLICY, "algorithm", "bogus", "algorithm"),
         (METRICS, "drain_s", -1.0, "drain_s"),
     ],

@@ -44,6 +44,11 @@ class RunOptions:
     config_file: str = ""
     record: bool = True
 
+    @property
+    def until_stopped(self) -> bool:
+        """``frames = 0``: a realtime run that goes on until Ctrl-C / SIGTERM."""
+        return self.frames == 0
+
     def __post_init__(self) -> None:
         checks = (
             ("algorithm", self.algorithm in ALGORITHMS, f"one of {', '.join(ALGORITHMS)}"),
@@ -54,11 +59,14 @@ class RunOptions:
                 f"one of {', '.join(DRIVER_BACKENDS)}",
             ),
             ("seed", 0 <= self.seed < 2**31, "an integer in [0, 2^31)"),
-            ("frames", 2 <= self.frames <= 10_000_000, "an integer in [2, 10^7]"),
-        )
+            ("frames", self.frames == 0 or 2 <= self.frames <= 10_000_000,
+             "an integer in [2, 10^7], or 0 (realtime: until Ctrl-C / SIGTERM)"),
+        )  # fmt: skip
         for name, ok, expected in checks:
             if not ok:
                 raise GraphOptionsError(f"{name}={getattr(self, name)!r} must be {expected}")
+        if self.frames == 0 and self.mode != "realtime":
+            raise GraphOptionsError("frames=0 (run until stopped) needs mode realtime")
         object.__setattr__(self, "out_dir", Path(self.out_dir))
 
     @property

@@ -124,12 +124,62 @@ def run_series(record: object, config: MetricsConfig | None = None) -> RunSeries
         ),
         jerk=jerk,
         arc=arc,
-        first_full_frame={
-            "M_J": min(JERK_WINDOW_SAMPLES - 1, frames - 1),
-            "M_S": min(sparc_window_samples(config.sparc_window_s, dt_s), frames - 1),
-        },
+        first_full_frame=first_full_frames(frames, dt_s, config),
         steps_mm=camera_steps_mm(camera_wall_mm),
     )
+
+
+def first_full_frames(frames: int, dt_s: float, config: MetricsConfig) -> dict[str, int]:
+    """``{"M_J": 3, "M_S": 60}``: each motion metric's first frame with a full window."""
+    return {
+        "M_J": min(JERK_WINDOW_SAMPLES - 1, frames - 1),
+        "M_S": min(sparc_window_samples(config.sparc_window_s, dt_s), frames - 1),
+    }
+
+
+class SeriesRecorder:
+    """Keeps a run's per-frame metric *values* (as :class:`~multicam_metrics.online.OnlineMetrics`
+    streams them) and wall positions, and builds the same :class:`RunSeries` and summary as
+    :func:`run_series` on the whole record, without the record's images.
+
+    That is 112 bytes a frame instead of the ~38 kB of a frame's n_views and tool weight, so
+    a metrics node's memory stays flat over a long run (18 000 frames: 2 MB instead of 690 MB).
+    """
+
+    _COLUMNS = len(METRIC_NAMES) + 2 * CAMERAS  # the values, then the wall x, y of each camera
+
+    def __init__(self, config: MetricsConfig | None = None, capacity: int = 1024) -> None:
+        self.config = config or MetricsConfig()
+        self._rows = np.empty((capacity, self._COLUMNS), dtype=np.float64)
+        self.frames = 0
+
+    def add(self, values: Mapping[str, float], camera_wall_mm: np.ndarray) -> None:
+        """Store one frame: its metric values by name and its (3, 2) wall positions (mm)."""
+        if self.frames == self._rows.shape[0]:
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        row = self._rows[self.frames]
+        row[: len(METRIC_NAMES)] = [values[name] for name in METRIC_NAMES]
+        row[len(METRIC_NAMES) :] = np.asarray(camera_wall_mm, dtype=np.float64).reshape(-1)
+        self.frames += 1
+
+    def series(self) -> RunSeries:
+        """The stored frames as a :class:`RunSeries` (equal to :func:`run_series`'s)."""
+        if self.frames == 0:
+            raise MetricsError("no frame was added")
+        rows = self._rows[: self.frames]
+        column = {name: rows[:, index] for index, name in enumerate(METRIC_NAMES)}
+        per_camera = [f"camera{index + 1}" for index in range(CAMERAS)]
+        return RunSeries(
+            visual={name: column[name].copy() for name in VISUAL_NAMES},
+            jerk=np.stack([column[f"M_J_{key}"] for key in per_camera], axis=1),
+            arc=np.stack([column[f"M_S_{key}"] for key in per_camera], axis=1),
+            first_full_frame=first_full_frames(self.frames, self.config.dt_s, self.config),
+            steps_mm=camera_steps_mm(rows[:, len(METRIC_NAMES) :].reshape(-1, CAMERAS, 2)),
+        )
+
+    def summarise(self, comfort_threshold: ComfortThreshold = None) -> dict:
+        """The run's summary (:func:`summarise`'s schema and values)."""
+        return summarise_series(self.series(), comfort_threshold)
 
 
 def motion_means(series: RunSeries) -> dict[str, dict[str, float]]:

@@ -67,7 +67,8 @@ class MulticamEnv(gym.Env):
 
     **Arguments** ``algorithm`` (one of static, random, q3d, c1, c2, c3, jerk), ``seed``
     (the sequence; ``reset(seed=s)`` switches to sequence s), ``config``
-    (:class:`SceneConfig`), ``frames`` (episode length, at most ``config.frames``).
+    (:class:`SceneConfig`), ``frames`` (episode length; default ``config.frames``; a longer
+    episode continues the scene).
 
     **Info** ``frame``, ``M_V``, ``M_R`` (fractions of points seen by >= 1 / >= 2
     cameras), ``n_views_counts`` (points seen by 0, 1, 2, 3 cameras), ``clamped``, and the
@@ -91,8 +92,8 @@ class MulticamEnv(gym.Env):
         self.algorithm = algorithm
         self.config = config or SceneConfig()
         self.frames = self.config.frames if frames is None else int(frames)
-        if not 2 <= self.frames <= self.config.frames:
-            raise ValueError(f"frames must be in [2, {self.config.frames}], got {frames!r}")
+        if not 2 <= self.frames:  # past config.frames the scene goes on (scene.py)
+            raise ValueError(f"frames must be >= 2, got {frames!r}")
         self.render_mode = render_mode
         self.kind = OBSERVATION_KIND[algorithm]
         self.sequence_seed = int(seed)

@@ -61,8 +61,8 @@ def run_episode(
     """Run ``policy`` on sequence ``seed`` for ``frames`` frames (default: the sequence)."""
     config = config or SceneConfig()
     frames = config.frames if frames is None else int(frames)
-    if not 1 <= frames <= config.frames:
-        raise ValueError(f"frames must be in [1, {config.frames}], got {frames}")
+    if not 1 <= frames:  # past config.frames the scene goes on (scene.py)
+        raise ValueError(f"frames must be >= 1, got {frames}")
     simulation = Simulation(config, seed, motion_penalty=policy.algorithm == "jerk")
     shape = (frames, config.grid_rows, config.grid_cols)
     record = EpisodeRecord(

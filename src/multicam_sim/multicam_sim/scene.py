@@ -7,10 +7,18 @@ of the frame index.
 
 World frame ``abdomen``: x right, y forward, z up, origin at the tissue patch centre.
 Grid cell (r, c) — row along y, column along x — is tissue point and state pixel (r, c).
+
+The sequence is ``config.frames`` long (the test sequence: 1000 frames, the tool's x trend
+spans them), and it goes on past that for any number of frames: breathing, heartbeat, the
+tool's wander and hover are functions of time; the x trend runs back and forth (a
+triangle wave over the sequence length, so the tool never leaves its travel); further
+palpations are drawn, in order, from the same generator. Frames inside the sequence are
+exactly what they were before the continuation existed.
 """
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,18 +133,25 @@ class Scene:
         start = rng.uniform(0.5, c.tool_palpation_period_s[1])
         centre = start
         half_width = c.tool_palpation_duration_s / 2
+        self._palpations: list[tuple[float, float]] = []  # (centre s, press amplitude mm)
         while centre < t[-1] + half_width:
             depth = rng.uniform(*c.tool_indent_depth_mm)
             centre_frame = min(int(round(centre * c.fps)), frames - 1)
-            press += (self.hover_mm[centre_frame] + depth) * _smooth_pulse(
-                (t - centre) / half_width
-            )
+            amplitude = self.hover_mm[centre_frame] + depth
+            press += amplitude * _smooth_pulse((t - centre) / half_width)
+            self._palpations.append((centre, amplitude))
             centre += rng.uniform(*c.tool_palpation_period_s)
         self.press_mm = press
         self.tip_x_mm = np.clip(self.tip_x_mm, -half_x, half_x)
         self.tip_y_mm = np.clip(self.tip_y_mm, -half_y, half_y)
         px, py = c.tool_pivot_mm
         self._pivot_xy = (px, py)
+        # What the continuation past the sequence needs (``_tool_after_sequence``).
+        self._rng, self._next_palpation_s = rng, centre
+        self._half_extent = (half_x, half_y)
+        self._x_wander = (wander[0][0], wander[1][0])
+        self._hover_wave = (hover_mid, hover_amp, wander[0][1], wander[1][1])
+        self._y_waves = (y_freqs, y_phases)
 
     # ------------------------------------------------------------------------------------
     def _surface_mm(self, time_s: float) -> np.ndarray:
@@ -148,21 +163,62 @@ class Scene:
         )
         return self.organ_mm + breathing * self.breathing_weight + heartbeat * self.heartbeat_weight
 
-    def _frame_index(self, index: int) -> int:
-        if not 0 <= index < self.config.frames:
-            raise IndexError(f"frame {index} outside the sequence of {self.config.frames} frames")
-        return index
+    def _tool_path(self, index: int) -> tuple[float, float, float, float]:
+        """Tool tip x, y, hover height and palpation press (mm) at frame ``index``."""
+        if index < self.config.frames:
+            return (self.tip_x_mm[index], self.tip_y_mm[index], self.hover_mm[index],
+                    self.press_mm[index])  # fmt: skip
+        return self._tool_after_sequence(index)
+
+    def _tool_after_sequence(self, index: int) -> tuple[float, float, float, float]:
+        """The tool path past the sequence: the same formulas as a function of time, the x
+        trend mirrored every ``frames - 1`` frames, palpations drawn on as time reaches them."""
+        c = self.config
+        time_s = index / c.fps
+        span = max(c.frames - 1, 1)
+        phase = index % (2 * span)
+        progress = (phase if phase <= span else 2 * span - phase) / span
+        x0, x1 = c.tool_x_travel_mm
+        frequency, offset = self._x_wander
+        tip_x = x0 + (x1 - x0) * progress + 4.0 * np.sin(2 * np.pi * frequency * time_s + offset)
+        (f0, f1), (p0, p1) = self._y_waves
+        tip_y = c.tool_y_wander_mm * (
+            0.6 * np.sin(2 * np.pi * f0 * time_s + p0) + 0.4 * np.sin(2 * np.pi * f1 * time_s + p1)
+        )
+        half_x, half_y = self._half_extent
+        half_width = c.tool_palpation_duration_s / 2
+        while self._next_palpation_s < time_s + half_width:
+            centre = self._next_palpation_s
+            depth = self._rng.uniform(*c.tool_indent_depth_mm)
+            self._palpations.append((centre, self._hover_at(round(centre * c.fps)) + depth))
+            self._next_palpation_s = centre + self._rng.uniform(*c.tool_palpation_period_s)
+        # The presses under way at time_s (centres are increasing; ~60 bytes a palpation).
+        first = bisect.bisect_right(self._palpations, (time_s - half_width, np.inf))
+        press = sum(
+            amplitude * float(_smooth_pulse(np.array((time_s - centre) / half_width)))
+            for centre, amplitude in self._palpations[first:]
+            if abs(time_s - centre) < half_width
+        )
+        return (float(np.clip(tip_x, -half_x, half_x)), float(np.clip(tip_y, -half_y, half_y)),
+                self._hover_at(index), float(press))  # fmt: skip
+
+    def _hover_at(self, index: int) -> float:
+        middle, amplitude, frequency, offset = self._hover_wave
+        time_s = index / self.config.fps
+        return float(middle + amplitude * np.sin(2 * np.pi * frequency * time_s + offset))
 
     def frame(self, index: int) -> TissueFrame:
-        """The tissue surface, its normals and the tool at frame ``index``."""
+        """The tissue surface, its normals and the tool at frame ``index`` (any index >= 0;
+        past ``config.frames`` the scene goes on, see the module docstring)."""
         c = self.config
-        index = self._frame_index(index)
+        if index < 0:
+            raise IndexError(f"frame {index} is before the sequence's start")
         time_s = index / c.fps
         surface = self._surface_mm(time_s)
-        tip_x, tip_y = self.tip_x_mm[index], self.tip_y_mm[index]
+        tip_x, tip_y, hover, press = self._tool_path(index)
         # Surface height under the tip (bilinear in the grid).
         under_tip = self._interpolate(surface, tip_x, tip_y)
-        clearance = self.hover_mm[index] - self.press_mm[index]
+        clearance = hover - press
         indentation = max(0.0, -clearance)
         dimple_x = _gaussian_1d(self.x_mm[0], tip_x, c.tool_indent_sigma_mm)
         dimple_y = _gaussian_1d(self.y_mm[:, 0], tip_y, c.tool_indent_sigma_mm)

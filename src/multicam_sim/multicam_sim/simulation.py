@@ -98,11 +98,6 @@ class Simulation:
         flags = np.zeros(3, dtype=bool) if clamped is None else np.asarray(clamped, dtype=bool)
         return self._advance(positions, flags)
 
-    @property
-    def done(self) -> bool:
-        """True once the last frame of the sequence has been produced."""
-        return self.frame is not None and self.frame.index >= self.config.frames - 1
-
     # ------------------------------------------------------------------------------------
     def observation(self, kind: str, frame: Frame | None = None) -> np.ndarray | dict:
         """The observation of ``kind`` (see multicam_sim.observations) for a frame."""
@@ -129,8 +124,6 @@ class Simulation:
 
     def _advance(self, positions: np.ndarray, clamped: np.ndarray) -> Frame:
         current = self._require_frame()
-        if current.index + 1 >= self.config.frames:
-            raise IndexError(f"the sequence has {self.config.frames} frames; it is over")
         self._previous_green = current.state[..., 1]
         self.frame = self._compute(current.index + 1, positions, clamped)
         return self.frame

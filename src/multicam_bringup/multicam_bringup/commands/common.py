@@ -32,7 +32,8 @@ def add_episode_arguments(
         "--frames",
         type=int,
         default=None,
-        help="frames to run (default: the whole sequence, 1000)",
+        help="frames to run (default: the test sequence's 1000; any number: the scene goes on "
+        "past it; `multicam run --mode realtime --frames 0` runs until Ctrl-C / SIGTERM)",
     )
     parser.add_argument(
         "--checkpoint",

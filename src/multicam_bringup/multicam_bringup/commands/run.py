@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import time
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
             out_dir=Path(args.out),
             algorithm=args.algorithm,
             seed=args.seed,
-            frames=args.frames or 1000,
+            frames=1000 if args.frames is None else args.frames,
             mode=args.mode,
             driver_backend=args.driver_backend,
             checkpoint=args.checkpoint or "",
@@ -100,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("multicam run: interrupted; every node was shut down", file=sys.stderr)
         return 130
+    if options.until_stopped:
+        print(f"multicam run: stopped after {summary['frames']} frames", file=sys.stderr)
     print(summary_table(summary))
     print(f"wrote {options.out_dir / 'summary.json'} and {options.bag_dir}")
     return 0
@@ -120,9 +123,13 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
     Returns:
         The summary (``multicam episode --json`` schema).
 
+    A run with ``frames = 0`` goes on until Ctrl-C / SIGTERM; that stop shuts the graph
+    down (the recorder last, so the bag is closed) and the summary is of the frames run.
+
     Raises:
         RunError: the bag folder exists, a node failed, or the episode timed out.
-        KeyboardInterrupt: Ctrl-C / SIGTERM (after every node has been shut down).
+        KeyboardInterrupt: Ctrl-C / SIGTERM (after every node has been shut down), except
+            in a run with ``frames = 0``, which it ends.
     """
     from multicam_bringup.graph import graph_nodes
     from multicam_bringup.launcher import Launcher, LaunchError, lease_domain_id
@@ -132,16 +139,23 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
             f"{options.bag_dir} exists; a bag is never overwritten (choose another --out)"
         )
     options.out_dir.mkdir(parents=True, exist_ok=True)
-    timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
+    if timeout_s is None:
+        timeout_s = math.inf if options.until_stopped else 60.0 + 0.1 * options.frames
     started = time.monotonic()
     with sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
         print(f"multicam run: ROS_DOMAIN_ID={domain}, logs in {options.log_dir}", file=sys.stderr)
+        if options.until_stopped:
+            print("multicam run: running until Ctrl-C / SIGTERM", file=sys.stderr)
         launcher = Launcher(graph_nodes(options), domain, options.log_dir)
         try:
             with launcher:
                 episode_s = launcher.wait_for_episode(timeout_s)
         except LaunchError as error:
             raise RunError(str(error)) from None
+        except KeyboardInterrupt:
+            if not options.until_stopped:
+                raise
+            episode_s = time.monotonic() - started  # the launcher has shut every node down
     run_info = {
         "domain_id": domain,
         "mode": options.mode,
@@ -159,6 +173,8 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
 def _summary(options, run_info: dict) -> dict:
     """The run summary from the bag, or from the metrics node if there is no usable bag."""
     head = {"algorithm": options.algorithm, "seed": options.seed, "frames": options.frames}
+    if not options.metrics_path.exists():
+        raise RunError(f"the metrics node wrote no {options.metrics_path} (see {options.log_dir})")
     own = json.loads(options.metrics_path.read_text())
     run_info["metrics_node"] = {k: own[k] for k in ("frames_received", "frames_missing")}
     if options.record:
@@ -171,7 +187,9 @@ def _summary(options, run_info: dict) -> dict:
             "complete": record.complete,
             "warnings": record.warnings,
         }
-        if record.n_frames == options.frames:
+        if options.until_stopped and record.n_frames:
+            head["frames"] = record.n_frames
+        if record.n_frames == head["frames"]:
             from_bag = summarise(record)
             run_info["metrics_node_agrees"] = all(from_bag[k] == own.get(k) for k in SUMMARY_KEYS)
             return {**head, **{k: from_bag[k] for k in SUMMARY_KEYS}}

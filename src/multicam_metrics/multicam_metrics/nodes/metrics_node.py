@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -28,7 +27,7 @@ from std_msgs.msg import Bool
 
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.online import OnlineMetrics
-from multicam_metrics.summary import summarise
+from multicam_metrics.summary import SeriesRecorder
 from multicam_sim import topics
 from multicam_sim.nodes import convert
 from multicam_sim.nodes.params import declare, declare_shared, scene_config
@@ -54,10 +53,9 @@ class MetricsNode(Node):
         self.online = OnlineMetrics(self.config)
         self.finished = Future()
         self.pairs = FrameAssembler((topics.TISSUE_POINTS, topics.CAMERA_POSES))
-        self.n_views: list[np.ndarray] = []
-        self.tool_weight: list[np.ndarray] = []
-        self.camera_wall_mm: list[np.ndarray] = []
+        self.series = SeriesRecorder(self.config)  # per-frame values only: flat memory
         self.done_at: float | None = None
+        self.summary_written = False
         self.publisher = self.create_publisher(
             JointState, topics.METRICS, topic_qos(topics.METRICS, self.mode)
         )
@@ -86,16 +84,15 @@ class MetricsNode(Node):
             value = convert.wall_mm_from_poses(convert.poses_from_message(message)[0])
         frame = convert.frame_from_stamp(message.header.stamp, self.config.fps)
         parts = self.pairs.add(frame, topic, value)
-        if parts is not None and frame < self.frames and not self.finished.done():
+        wanted = self.frames == 0 or frame < self.frames  # frames = 0: until stopped
+        if parts is not None and wanted and not self.finished.done():
             self.add_frame(message.header, *parts[topics.TISSUE_POINTS], parts[topics.CAMERA_POSES])
 
     def add_frame(
         self, header, n_views: np.ndarray, tool_weight: np.ndarray, wall_mm: np.ndarray
     ) -> None:
-        self.n_views.append(n_views)
-        self.tool_weight.append(tool_weight)
-        self.camera_wall_mm.append(wall_mm)
         values = self.online.update(n_views, tool_weight, wall_mm / 1000.0)
+        self.series.add(values, wall_mm)
         self.publisher.publish(convert.named_values_to_message(values, header))
         if self.received == self.frames:
             self.write_summary()
@@ -103,7 +100,7 @@ class MetricsNode(Node):
     @property
     def received(self) -> int:
         """Frames added so far."""
-        return len(self.n_views)
+        return self.series.frames
 
     def on_done(self, message: Bool) -> None:
         # Lockstep loses nothing: the summary waits for the last frame, however late.
@@ -118,19 +115,13 @@ class MetricsNode(Node):
         ):
             self.write_summary()
 
-    def write_summary(self) -> None:
+    def write_summary(self, publish: bool = True) -> None:
         if self.finished.done():
             return
         count = self.received
-        summary = {"frames_received": count, "frames_missing": self.frames - count}
+        summary = {"frames_received": count, "frames_missing": max(self.frames - count, 0)}
         if count:
-            record = SimpleNamespace(
-                n_views=np.stack(self.n_views),
-                tool_weight=np.stack(self.tool_weight),
-                camera_wall_mm=np.stack(self.camera_wall_mm),
-                dt_s=self.config.dt_s,
-            )
-            summary.update(summarise(record))
+            summary.update(self.series.summarise())
         self.get_logger().info(
             f"summary of {count}/{self.frames} frames ({self.pairs.dropped_frames} dropped, "
             f"{self.pairs.stale_messages} stale): {json.dumps(summary.get('visual'))}"
@@ -140,9 +131,18 @@ class MetricsNode(Node):
             temporary = path.with_suffix(".partial")
             temporary.write_text(json.dumps(summary, indent=2) + "\n")
             temporary.replace(path)  # readers never see a half-written file
-        self.publish_diagnostics()
+        self.summary_written = True
+        if publish:
+            self.publish_diagnostics()
         if self.exit_when_done:
             self.finished.set_result(summary)
+
+    def destroy_node(self) -> None:
+        # Stopped before the summary (frames = 0, or Ctrl-C): summarise what came in. The
+        # context is gone by now, so nothing is published.
+        if not self.summary_written and self.summary_path:
+            self.write_summary(publish=False)
+        super().destroy_node()
 
     def publish_diagnostics(self) -> None:
         values = {

@@ -130,7 +130,8 @@ def scene_config(path: str) -> SceneConfig:
 # The parameters several nodes share, declared the same way everywhere.
 _SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
     "mode": ("lockstep", "lockstep or realtime (docs/ros_graph.md)", {"choices": MODES}),
-    "frames": (1000, "frames in the episode", {"integer_range": (1, 10_000_000)}),
+    "frames": (1000, "frames in the episode (0: realtime, until stopped)",
+               {"integer_range": (0, 10_000_000)}),  # fmt: skip
     "seed": (
         1000,
         "surgical sequence / policy seed (1000 = the test sequence)",

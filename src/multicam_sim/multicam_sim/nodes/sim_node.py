@@ -43,6 +43,7 @@ from multicam_sim.nodes.runtime import NodeFailure, run_node
 from multicam_sim.nodes.sim_messages import OBSERVATION_TOPICS, frame_messages, parse_wait_for
 from multicam_sim.nodes.sync import FrameAssembler
 from multicam_sim.simulation import Frame, Simulation
+from multicam_sim.timing import LatencyHistogram
 
 
 class SimNode(Node):
@@ -64,21 +65,20 @@ class SimNode(Node):
                                   read_only=True)  # fmt: skip
         install_choice_check(self, {"algorithm": ALGORITHMS})
         self.wait_for = parse_wait_for([entry for entry in wait_for if entry])
-        # The sequence is config.frames long (its tool path spans them); a run may stop earlier.
+        # Any length: past config.frames the scene goes on (multicam_sim.scene).
         self.config = scene_config(config_file)
-        if self.frames > self.config.frames:
-            raise ParameterError(
-                f"parameter frames={self.frames} exceeds the sequence's {self.config.frames}"
-            )
+        if self.frames == 0 and self.mode != "realtime":
+            raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
         self.fps = self.config.fps
         self.simulation = Simulation(self.config, self.seed, motion_penalty=algorithm == "jerk")
         self.finished = Future()
         self.positions = FrameAssembler(topics.CAMERA_IDS)
         self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
         self.missed_ticks = 0
-        self.round_trips_s: list[float] = []  # frame t published -> all positions of t + 1 in
+        self.round_trips = LatencyHistogram()  # frame t published -> all positions of t + 1 in
         self.published_at = 0.0
         self.started_at = 0.0
+        self.started_at_unix_s = 0.0
         self.waiting_since = time.monotonic()
         self.outputs = {
             t: self.create_publisher(message_type(t), t, topic_qos(t, self.mode))
@@ -122,8 +122,11 @@ class SimNode(Node):
                 self.fail("graph not ready: waiting for " + ", ".join(missing))
             return
         self.start_timer.cancel()
+        waited = time.monotonic() - self.waiting_since
+        self.started_at_unix_s = time.time()
         self.publish(self.simulation.reset())
         self.started_at = time.monotonic()  # realtime: frame k is due k / fps after this
+        self.get_logger().info(f"frame 0 published ({waited:.2f} s waiting for the graph)")
         if self.mode == "realtime":
             self.tick_timer = self.create_timer(1.0 / self.fps, self.on_tick)
 
@@ -134,7 +137,7 @@ class SimNode(Node):
         current = self.simulation.frame
         if not complete or current is None or self.episode_over or frame != current.index + 1:
             return  # (after the last frame the drivers' answers are not needed)
-        self.round_trips_s.append(time.perf_counter() - self.published_at)
+        self.round_trips.add(time.perf_counter() - self.published_at)
         if self.mode == "lockstep":
             self.step([complete[i] for i in topics.CAMERA_IDS])
 
@@ -163,8 +166,9 @@ class SimNode(Node):
 
     @property
     def episode_over(self) -> bool:
-        """The run's last frame has been published."""
-        return self.simulation.frame is not None and self.simulation.frame.index >= self.frames - 1
+        """The run's last frame has been published (never, with frames = 0)."""
+        frame = self.simulation.frame
+        return self.frames > 0 and frame is not None and frame.index >= self.frames - 1
 
     def check_progress(self) -> None:
         current = self.simulation.frame
@@ -194,10 +198,12 @@ class SimNode(Node):
             "frames": self.frames,
             "mode": self.mode,
             "wall_time_s": time.monotonic() - self.started_at,
+            "started_at_unix_s": self.started_at_unix_s,  # frame 0 published
+            "finished_at_unix_s": time.time(),  # the last frame published
             "late_positions": {f"camera_{i}": n for i, n in self.late_positions.items()},
             "missed_ticks": self.missed_ticks,
             "dropped_position_frames": self.positions.dropped_frames,
-            "round_trip_ms": round_trip_summary(self.round_trips_s),
+            "round_trip_ms": self.round_trips.summary(),
         }
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
         if self.stats_path:
@@ -207,15 +213,6 @@ class SimNode(Node):
     def fail(self, reason: str) -> None:
         if not self.finished.done():
             self.finished.set_exception(NodeFailure(reason))
-
-
-def round_trip_summary(seconds: list[float]) -> dict[str, float | int]:
-    """p50 / p99 / max in ms of the publish -> three positions back round trips."""
-    if not seconds:
-        return {"count": 0}
-    p50, p99 = np.percentile(np.asarray(seconds) * 1000.0, [50, 99])
-    return {"count": len(seconds), "p50": float(p50), "p99": float(p99),
-            "max": 1000.0 * max(seconds)}  # fmt: skip
 
 
 def main(args: list[str] | None = None) -> int:
