@@ -115,7 +115,7 @@ def test_subscriber_counts_follow_the_readers_of_each_topic(tmp_path):
 
 def test_graph_nodes_are_installed_executables_and_importable_modules(tmp_path):
     nodes = graph_nodes(RunOptions(tmp_path, algorithm="random", driver_backend="bridge"))
-    assert [n.name for n in nodes][-1] == "sim_node"  # the sim starts last
+    assert [n.name for n in nodes][0] == "sim_node"  # the sim, slowest to start, starts first
     assert {n.parameters.get("backend") for n in nodes if "driver" in n.name} == {"bridge"}
     for node in nodes:
         setup = (ROOT / "src" / node.package / "setup.py").read_text()

@@ -71,6 +71,21 @@ def test_an_in_process_episode_runs_past_the_sequence():
     assert np.abs(np.diff(record.camera_wall_mm[40:], axis=0)).sum() > 0
 
 
+def test_prefetching_the_next_scene_frame_changes_nothing():
+    from multicam_sim.simulation import Simulation
+
+    plain, ahead = Simulation(SceneConfig(), 9), Simulation(SceneConfig(), 9)
+    plain.reset(), ahead.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        target = plain.frame.camera_wall_mm + rng.integers(-1, 2, size=(3, 2))
+        ahead.prefetch()
+        a, b = plain.step_to(target), ahead.step_to(target)
+        assert a.index == b.index and a.reward == b.reward
+        np.testing.assert_array_equal(a.state, b.state)
+        np.testing.assert_array_equal(a.tissue_points_mm, b.tissue_points_mm)
+
+
 def test_latency_histogram_percentiles_match_numpy_to_a_bin():
     rng = np.random.default_rng(0)
     seconds = rng.gamma(4.0, 0.004, size=5000)

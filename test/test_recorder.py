@@ -257,3 +257,19 @@ def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() 
     assert not recording_finished(True, 1.5, 1.0, 10.0, short)  # frames still due
     assert recording_finished(True, 10.5, 1.0, 10.0, short)  # given up on them
     assert not recording_finished(True, 100.0, 0.0, 10.0, [])  # linger_s 0: until a signal
+
+
+def test_recorder_subscribes_keep_last_topics_deep_enough_not_to_lose_realtime_commands():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy
+
+    from multicam_metrics.nodes.recorder import RECORDING_DEPTH, recording_qos
+    from multicam_sim.nodes.qos import topic_qos
+
+    command = topic_qos(topics.camera_cmd(1), "realtime")  # offered keep-last 1
+    deep = recording_qos(command)
+    assert command.depth == 1 and deep.depth == RECORDING_DEPTH
+    assert (deep.reliability, deep.durability) == (command.reliability, command.durability)
+    latched = recording_qos(topic_qos(topics.EPISODE_INFO, "realtime"))
+    assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    keep_all = topic_qos(topics.TISSUE_POINTS, "lockstep")
+    assert recording_qos(keep_all) is keep_all and keep_all.history == HistoryPolicy.KEEP_ALL

@@ -15,12 +15,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from multicam_bringup.launcher import NodeSpec
-from multicam_policy.algorithms import ALGORITHMS
 from multicam_policy.nodes.observation_builder import NEEDED_TOPICS
 from multicam_sim import topics
-from multicam_sim.env import OBSERVATION_KIND
-from multicam_sim.nodes.qos import MODES
-from multicam_sim.nodes.sim_messages import OBSERVATION_TOPICS
+from multicam_sim.names import ALGORITHMS, MODES, OBSERVATION_KIND
+from multicam_sim.topics import OBSERVATION_TOPICS
 
 DRIVER_BACKENDS = ("sim", "bridge")
 RECORDER_LINGER_S = 1.0
@@ -104,9 +102,13 @@ def _node(name: str, package: str, executable: str, parameters: dict, **flags: o
 
 
 def graph_nodes(options: RunOptions) -> list[NodeSpec]:
-    """The node processes of a run, in start order (readers first, the sim last)."""
+    """The node processes of a run, in start order: the sim first (its start-up is the
+    longest, and it waits for every reader before frame 0), then the readers."""
     scene = {"mode": options.mode, "config_file": options.config_file}
-    nodes = []
+    sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
+           "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
+           "stats_path": str(options.sim_stats_path)}  # fmt: skip
+    nodes = [_node("sim_node", "multicam_sim", "sim_node", sim, ends_episode=True)]
     if options.record:
         # It closes its bag and exits once episode/done is in and the graph went quiet.
         recorder = {"mode": options.mode, "output": str(options.bag_dir),
@@ -126,8 +128,4 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
               "checkpoint": options.checkpoint}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
-    sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
-           "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
-           "stats_path": str(options.sim_stats_path)}  # fmt: skip
-    nodes.append(_node("sim_node", "multicam_sim", "sim_node", sim, ends_episode=True))
     return nodes

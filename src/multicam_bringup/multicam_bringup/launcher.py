@@ -92,7 +92,10 @@ def encode_parameter(value: Any) -> str:
 # Fast DDS on this host only: UDP on the loopback interface, and a shared-memory segment
 # large enough for the 460 kB tissue cloud. With the default 512 kB segment the cloud
 # travels as UDP fragments, and one lost fragment stalls a reliable topic until the next
-# heartbeat (3 s). Used unless the user names a profile of their own.
+# heartbeat (3 s). Each participant announces itself 30 times 50 ms apart when it starts
+# (Fast DDS: 5 times, 100 ms apart), so seven processes starting together find each other
+# in well under a second instead of waiting for the 3 s periodic announcement (start-up:
+# docs/performance.md). Used unless the user names a profile of their own.
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -114,6 +117,14 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
         <transport_id>multicam_loopback</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>30</count>
+            <period><sec>0</sec><nanosec>50000000</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
+      </builtin>
     </rtps>
   </participant>
 </profiles>

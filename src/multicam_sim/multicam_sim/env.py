@@ -9,19 +9,9 @@ import numpy as np
 from gymnasium import spaces
 
 from multicam_sim.config import SceneConfig
+from multicam_sim.names import ALGORITHMS, OBSERVATION_KIND
 from multicam_sim.observations import KEYPOINT_SIZE, MOTION_HISTORY
 from multicam_sim.simulation import Frame, Simulation
-
-ALGORITHMS = ("static", "random", "q3d", "c1", "c2", "c3", "jerk")
-OBSERVATION_KIND = {
-    "static": "image_rgb",
-    "random": "image_rgb",
-    "q3d": "keypoints",
-    "c1": "image_r",
-    "c2": "image_rg",
-    "c3": "image_rgb",
-    "jerk": "image_motion",
-}
 
 
 def observation_space(kind: str, config: SceneConfig) -> spaces.Space:

@@ -43,9 +43,9 @@ import numpy as np
 
 from multicam_sim.cameras import N_CAMERAS, clamp_moves, quantise_mm, start_positions
 from multicam_sim.config import SceneConfig
+from multicam_sim.names import MODES
 
 ENTRY_POINT_GROUP = "multicam.magnet_backends"
-MODES = ("lockstep", "realtime")
 MM_PER_M = 1000.0
 
 # Reasons a command is rejected; each is counted in the driver's diagnostics.

@@ -25,7 +25,7 @@ from multicam_sim.observations import (
     subgrid_index,
 )
 from multicam_sim.reward import RewardTerms, extrinsic_reward, history_length, jerk_penalty
-from multicam_sim.scene import Scene
+from multicam_sim.scene import Scene, TissueFrame
 from multicam_sim.state import StalenessTracker, compose_state, red_channel, tool_weight_channel
 from multicam_sim.visibility import visibility_masks
 
@@ -68,6 +68,7 @@ class Simulation:
         self.scene = Scene(config, seed)
         self._subgrid = subgrid_index(config.grid_rows, config.grid_cols)
         self.frame: Frame | None = None
+        self._scene_ahead: TissueFrame | None = None
 
     def reset(self) -> Frame:
         """Frame 0 with the cameras at the start triangle (at rest before it)."""
@@ -97,6 +98,14 @@ class Simulation:
             raise ValueError(f"camera positions must be finite, got {positions.tolist()}")
         flags = np.zeros(3, dtype=bool) if clamped is None else np.asarray(clamped, dtype=bool)
         return self._advance(positions, flags)
+
+    def prefetch(self) -> None:
+        """Compute the next frame's scene now (it does not depend on the cameras), so that
+        :meth:`step_to` has less to do once the drivers answer (the lockstep sim node calls
+        this while the policy and the drivers work). Results are unchanged."""
+        current = self._require_frame()
+        if self._scene_ahead is None or self._scene_ahead.index != current.index + 1:
+            self._scene_ahead = self.scene.frame(current.index + 1)
 
     # ------------------------------------------------------------------------------------
     def observation(self, kind: str, frame: Frame | None = None) -> np.ndarray | dict:
@@ -130,7 +139,8 @@ class Simulation:
 
     def _compute(self, index: int, wall_mm: np.ndarray, clamped: np.ndarray) -> Frame:
         config = self.config
-        tissue = self.scene.frame(index)
+        ahead, self._scene_ahead = self._scene_ahead, None
+        tissue = ahead if ahead is not None and ahead.index == index else self.scene.frame(index)
         previous_wall = self._history[-1]
         self._history = np.concatenate([self._history[1:], wall_mm[None]], axis=0)
         positions, axes = camera_poses(wall_mm, tissue.time_s, config)

@@ -28,6 +28,10 @@ EPISODE_DONE = f"{NAMESPACE}/episode/done"  # std_msgs/Bool, transient-local
 EPISODE_INFO = f"{NAMESPACE}/episode/info"
 
 
+# What the sim publishes every frame (multicam_sim.nodes.sim_messages.frame_messages).
+OBSERVATION_TOPICS = (TISSUE_POINTS, STATE_IMAGE, CAMERA_POSES, TOOL_POSE, REWARD, CLOCK)
+
+
 def camera_topic(camera_id: int, leaf: str) -> str:
     """``/multicam/camera_<id>/<leaf>`` for a camera id in 1..3."""
     if camera_id not in CAMERA_IDS:

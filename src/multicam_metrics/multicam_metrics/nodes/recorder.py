@@ -19,7 +19,7 @@ import time
 from collections.abc import Mapping
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
@@ -53,6 +53,21 @@ def recording_finished(
     if not done or linger_s <= 0:
         return False
     return idle_s >= (drain_timeout_s if short else linger_s)
+
+
+RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
+
+
+def recording_qos(profile: QoSProfile) -> QoSProfile:
+    """The recorder's subscription profile for a topic offered with ``profile``: the same,
+    but a keep-last history at least :data:`RECORDING_DEPTH` deep. Depth does not enter QoS
+    matching; it is how many received samples wait for the recorder's callback, so a
+    realtime command (offered keep-last 1: a driver wants only the newest) is not lost
+    when a 460 kB cloud holds the recorder up for a moment."""
+    if profile.history != HistoryPolicy.KEEP_LAST or profile.depth >= RECORDING_DEPTH:
+        return profile
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDING_DEPTH,
+                      reliability=profile.reliability, durability=profile.durability)  # fmt: skip
 
 
 def message_class(type_name: str) -> type:
@@ -151,7 +166,7 @@ class Recorder(Node):
                     message_class(spec.type_name),
                     spec.name,
                     lambda data, topic=spec.name: self.on_message(topic, data),
-                    profile,
+                    recording_qos(profile),
                     raw=True,
                 )
             )

@@ -69,8 +69,7 @@ from rclpy.qos import (
 )
 
 from multicam_sim import topics
-
-MODES = ("lockstep", "realtime")
+from multicam_sim.names import MODES
 
 OBSERVATION = "observation"
 CONTROL = "control"

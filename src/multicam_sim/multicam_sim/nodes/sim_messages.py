@@ -14,14 +14,7 @@ from multicam_sim.nodes.params import ParameterError
 from multicam_sim.reward import REWARD_TERMS
 from multicam_sim.simulation import Frame
 
-OBSERVATION_TOPICS = (
-    topics.TISSUE_POINTS,
-    topics.STATE_IMAGE,
-    topics.CAMERA_POSES,
-    topics.TOOL_POSE,
-    topics.REWARD,
-    topics.CLOCK,
-)
+OBSERVATION_TOPICS = topics.OBSERVATION_TOPICS
 
 
 def parse_wait_for(entries: list[str]) -> dict[str, int]:

@@ -71,6 +71,9 @@ class SimNode(Node):
             raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
         self.fps = self.config.fps
         self.simulation = Simulation(self.config, self.seed, motion_penalty=algorithm == "jerk")
+        # Frame 0 once now: the kernels load (numba cache) while DDS discovery runs, not
+        # after the graph is ready. try_start resets again; reset() is a fresh start.
+        self.simulation.reset()
         self.finished = Future()
         self.positions = FrameAssembler(topics.CAMERA_IDS)
         self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
@@ -79,6 +82,7 @@ class SimNode(Node):
         self.published_at = 0.0
         self.started_at = 0.0
         self.started_at_unix_s = 0.0
+        self.running = False  # frame 0 is out
         self.waiting_since = time.monotonic()
         self.outputs = {
             t: self.create_publisher(message_type(t), t, topic_qos(t, self.mode))
@@ -126,6 +130,7 @@ class SimNode(Node):
         self.started_at_unix_s = time.time()
         self.publish(self.simulation.reset())
         self.started_at = time.monotonic()  # realtime: frame k is due k / fps after this
+        self.running = True
         self.get_logger().info(f"frame 0 published ({waited:.2f} s waiting for the graph)")
         if self.mode == "realtime":
             self.tick_timer = self.create_timer(1.0 / self.fps, self.on_tick)
@@ -134,7 +139,7 @@ class SimNode(Node):
     def on_position(self, camera_id: int, message: convert.PointStamped) -> None:
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
         complete = self.positions.add(frame, camera_id, convert.point_from_message(message)[:2])
-        current = self.simulation.frame
+        current = self.simulation.frame if self.running else None
         if not complete or current is None or self.episode_over or frame != current.index + 1:
             return  # (after the last frame the drivers' answers are not needed)
         self.round_trips.add(time.perf_counter() - self.published_at)
@@ -171,7 +176,7 @@ class SimNode(Node):
         return self.frames > 0 and frame is not None and frame.index >= self.frames - 1
 
     def check_progress(self) -> None:
-        current = self.simulation.frame
+        current = self.simulation.frame if self.running else None
         if self.mode != "lockstep" or current is None or self.finished.done():
             return
         waited = time.monotonic() - self.waiting_since
@@ -189,6 +194,8 @@ class SimNode(Node):
             self.outputs[topic].publish(message)
         if self.episode_over:
             self.finish()
+        elif self.mode == "lockstep":
+            self.simulation.prefetch()  # while the policy and the drivers answer
 
     def finish(self) -> None:
         if self.tick_timer is not None:
