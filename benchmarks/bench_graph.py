@@ -129,14 +129,26 @@ def report_cpu(result: dict, frames: int) -> None:
     print(f"  CPU whole graph        {total:7.2f} ms per frame (frames flowing; start-up excluded)")
 
 
+def recorded_messages(bag_dir: Path, topic: str):
+    """The MCAP records of one topic, undecoded (receive times of an 18 000-frame bag in
+    seconds, where decoding every cloud would take minutes)."""
+    from mcap.reader import make_reader
+
+    for path in sorted(bag_dir.glob("*.mcap")):
+        with open(path, "rb") as stream:
+            for _, _, message in make_reader(stream).iter_messages(topics=[topic]):
+                yield message
+
+
 def report_delivery(options: RunOptions, result: dict) -> None:
     stats = result["stats"]
     frames = stats["frames"]
     with BagReader(options.bag_dir) as bag:
         counts = {name: info.message_count for name, info in bag.topics.items()}
-        cloud_times = np.array(
-            [m.log_time_ns for m in bag.messages([topics.TISSUE_POINTS])], dtype=np.int64
-        )
+    cloud_times = np.array(
+        [message.log_time for message in recorded_messages(options.bag_dir, topics.TISSUE_POINTS)],
+        dtype=np.int64,
+    )
     clouds = counts.get(topics.TISSUE_POINTS, 0)
     print(f"  clouds recorded: {clouds} / {frames} ({100.0 * clouds / frames:.2f} %; "
           f"goal >= 99.5 %)")  # fmt: skip
@@ -180,6 +192,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--algorithm", default="random")
     parser.add_argument("--modes", default="lockstep,realtime")
+    parser.add_argument("--compose", default="no", choices=("no", "yes", "both"),
+                        help="sim, drivers, policy in one process (both: side by side)")
     parser.add_argument("--soak-frames", type=int, default=0,
                         help="also a realtime run this long (18000: 10 min); 0: none")  # fmt: skip
     args = parser.parse_args()
@@ -191,17 +205,20 @@ def main() -> None:
     print(f"\n== in-process episode ({args.algorithm}, {args.frames} frames): "
           f"{core_fps:.1f} frames/s")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as scratch:
-        runs = [(mode, args.frames) for mode in args.modes.split(",") if mode]
+        composes = {"no": [False], "yes": [True], "both": [False, True]}[args.compose]
+        runs = [(mode, args.frames, c) for mode in args.modes.split(",") if mode for c in composes]
         if args.soak_frames:
-            runs.append(("realtime", args.soak_frames))
-        for mode, frames in runs:
-            options = RunOptions(Path(scratch) / f"{mode}-{frames}", algorithm=args.algorithm,
-                                 frames=frames, mode=mode)  # fmt: skip
+            runs += [("realtime", args.soak_frames, c) for c in composes]
+        for mode, frames, compose in runs:
+            label = f"{mode}-{frames}" + ("-composed" if compose else "")
+            options = RunOptions(Path(scratch) / label, algorithm=args.algorithm, frames=frames,
+                                 mode=mode, compose=compose)  # fmt: skip
             options.out_dir.mkdir(parents=True)
             result = graph_run(options)
             stats = result["stats"]
-            print(f"\n== {mode} graph, {frames} frames: {stats['wall_time_s']:.2f} s of episode, "
-                  f"frame 0 {result['startup_s']:.2f} s after launch (goal <= 5 s)")  # fmt: skip
+            layout = "sim + drivers + policy in one process" if compose else "a process per node"
+            print(f"\n== {mode} graph ({layout}), {frames} frames: {stats['wall_time_s']:.2f} s "
+                  f"of episode, frame 0 {result['startup_s']:.2f} s after launch")  # fmt: skip
             if mode == "lockstep":
                 fps = frames / stats["wall_time_s"]
                 print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "

@@ -41,6 +41,7 @@ class RunOptions:
     checkpoint: str = ""
     config_file: str = ""
     record: bool = True
+    compose: bool = False  # the sim, the drivers and the policy in one process
 
     @property
     def until_stopped(self) -> bool:
@@ -128,4 +129,18 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
               "checkpoint": options.checkpoint}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
+    if options.compose:
+        return compose_core(nodes)
     return nodes
+
+
+COMPOSED = ("sim_node", "magnet_driver_1", "magnet_driver_2", "magnet_driver_3", "policy_node")
+
+
+def compose_core(nodes: list[NodeSpec]) -> list[NodeSpec]:
+    """The lockstep loop's nodes (sim, drivers, policy) as one container process, ``core``;
+    the recorder and the metrics node, off that loop, stay processes of their own."""
+    members = tuple(node for node in nodes if node.name in COMPOSED)
+    core = NodeSpec("core", "multicam_bringup", "container", "multicam_bringup.container",
+                    ends_episode=True, members=members)  # fmt: skip
+    return [core, *(node for node in nodes if node.name not in COMPOSED)]

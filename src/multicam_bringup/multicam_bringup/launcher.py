@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import fcntl
+import json
 import os
 import signal
 import subprocess
@@ -62,6 +63,8 @@ class NodeSpec:
         stop_last: stopped after the others at shutdown (the recorder).
         exit_grace_s: after a finished episode, first wait this long for the node to exit
             on its own (the recorder closes its bag once the graph is quiet).
+        members: a container (:mod:`multicam_bringup.container`): these nodes, each with
+            its own name and parameters, in this one process (``multicam run --compose``).
     """
 
     name: str
@@ -72,13 +75,21 @@ class NodeSpec:
     ends_episode: bool = False
     stop_last: bool = False
     exit_grace_s: float = 0.0
+    members: tuple[NodeSpec, ...] = ()
 
-    def command(self, python: str = sys.executable) -> list[str]:
-        """The argv that starts this node."""
-        argv = [python, "-m", self.module, "--ros-args", "-r", f"__node:={self.name}"]
+    def ros_args(self) -> list[str]:
+        """``--ros-args -r __node:=NAME -p key:=value ...`` of this node."""
+        argv = ["--ros-args", "-r", f"__node:={self.name}"]
         for key, value in self.parameters.items():
             argv += ["-p", f"{key}:={encode_parameter(value)}"]
         return argv
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        """The argv that starts this node (a container: its members, as JSON)."""
+        if self.members:
+            members = [{"module": m.module, "ros_args": m.ros_args()} for m in self.members]
+            return [python, "-m", self.module, json.dumps(members)]
+        return [python, "-m", self.module, *self.ros_args()]
 
 
 def encode_parameter(value: Any) -> str:
@@ -92,7 +103,10 @@ def encode_parameter(value: Any) -> str:
 # Fast DDS on this host only: UDP on the loopback interface, and a shared-memory segment
 # large enough for the 460 kB tissue cloud. With the default 512 kB segment the cloud
 # travels as UDP fragments, and one lost fragment stalls a reliable topic until the next
-# heartbeat (3 s). Each participant announces itself 30 times 50 ms apart when it starts
+# heartbeat (3 s). A writer's segment holds every sample its readers have not taken yet:
+# 128 MB is ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
+# behind a fast lockstep sim; at 16 MB (~34 clouds) a composed sim outran a loaded metrics
+# node and 98 clouds never reached it (docs/performance.md). Docker needs --shm-size. Each participant announces itself 30 times 50 ms apart when it starts
 # (Fast DDS: 5 times, 100 ms apart), so seven processes starting together find each other
 # in well under a second instead of waiting for the 3 s periodic announcement (start-up:
 # docs/performance.md). Used unless the user names a profile of their own.
@@ -102,7 +116,7 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
     <transport_descriptor>
       <transport_id>multicam_shm</transport_id>
       <type>SHM</type>
-      <segment_size>16777216</segment_size>
+      <segment_size>134217728</segment_size>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>multicam_loopback</transport_id>

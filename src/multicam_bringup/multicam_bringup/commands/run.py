@@ -60,6 +60,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="ROS_DOMAIN_ID of the graph (default: a free one, printed)",
     )
+    parser.add_argument(
+        "--compose", action="store_true",
+        help="run the sim, the three drivers and the policy in one process (one executor; "
+        "the same topics and results, a faster lockstep loop on few cores: "
+        "docs/performance.md); the recorder and the metrics node stay separate",
+    )  # fmt: skip
     parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
     parser.add_argument(
         "--timeout",
@@ -91,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
             driver_backend=args.driver_backend,
             checkpoint=args.checkpoint or "",
             config_file=str(Path(args.config).resolve()) if args.config else "",
+            compose=args.compose,
         )
         if args.overwrite:
             remove_previous_run(options)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -39,8 +40,9 @@ from multicam_sim.nodes.sync import FrameAssembler
 class MetricsNode(Node):
     """The metrics shell: pairs cloud and poses, streams metrics, writes the summary."""
 
-    def __init__(self) -> None:
-        super().__init__("metrics_node", namespace=topics.NAMESPACE)
+    def __init__(self, **node_options: Any) -> None:
+        # node_options: rclpy Node keywords (a container passes each node its own cli_args).
+        super().__init__("metrics_node", namespace=topics.NAMESPACE, **node_options)
         self.frames, self.mode, config_file = declare_shared(self, "frames", "mode", "config_file")
         self.summary_path = declare(self, "summary_path", "", "write the run summary JSON here",
                                     read_only=True)  # fmt: skip

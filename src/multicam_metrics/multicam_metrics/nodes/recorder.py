@@ -17,6 +17,7 @@ import importlib
 import json
 import time
 from collections.abc import Mapping
+from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile
@@ -93,8 +94,9 @@ def bag_qos(profile: QoSProfile):
 class Recorder(Node):
     """Subscriptions to every graph topic, written to one bag."""
 
-    def __init__(self) -> None:
-        super().__init__("recorder", namespace=topics.NAMESPACE)
+    def __init__(self, **node_options: Any) -> None:
+        # node_options: rclpy Node keywords (a container passes each node its own cli_args).
+        super().__init__("recorder", namespace=topics.NAMESPACE, **node_options)
         output = declare(
             self, "output", "", "bag directory to create (must not exist)", read_only=True
         )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
@@ -47,8 +48,9 @@ _DECODERS = {
 class PolicyNode(Node):
     """The policy shell: parameters, observation pairing, command publishing."""
 
-    def __init__(self) -> None:
-        super().__init__("policy_node", namespace=topics.NAMESPACE)
+    def __init__(self, **node_options: Any) -> None:
+        # node_options: rclpy Node keywords (a container passes each node its own cli_args).
+        super().__init__("policy_node", namespace=topics.NAMESPACE, **node_options)
         seed, self.mode, config_file = declare_shared(self, "seed", "mode", "config_file")
         algorithm = declare(self, "algorithm", "static", "which policy", choices=ALGORITHMS,
                             read_only=True)  # fmt: skip

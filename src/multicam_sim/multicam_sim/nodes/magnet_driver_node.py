@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, Vector3Stamped
@@ -63,8 +64,9 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
 class MagnetDriverNode(Node):
     """Parameters, publishers and subscriptions around one :class:`MagnetDriver`."""
 
-    def __init__(self) -> None:
-        super().__init__("magnet_driver", namespace=topics.NAMESPACE)
+    def __init__(self, **node_options: Any) -> None:
+        # node_options: rclpy Node keywords (a container passes each node its own cli_args).
+        super().__init__("magnet_driver", namespace=topics.NAMESPACE, **node_options)
         backends = available_backends()
         choices = {"backend": backends, "mode": MODES}
         value = {

@@ -25,7 +25,6 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.task import Future
 
 from multicam_sim.config import ConfigError
 from multicam_sim.nodes.params import ParameterError
@@ -58,37 +57,49 @@ class NodeFailure(RuntimeError):
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Create the node, spin it, and return the process exit status.
+    """Create the node, spin it, and return the process exit status (:func:`run_nodes`)."""
+    return run_nodes([make_node], args)
 
-    The node's optional ``finished`` attribute (an :class:`rclpy.task.Future`) ends the
-    spin when it completes; its result, if an exception, is reported as a failure.
+
+def run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None = None) -> int:
+    """Create the nodes (one process, one executor), spin them, return the exit status.
+
+    A node's optional ``finished`` attribute (an :class:`rclpy.task.Future`) marks work that
+    ends: the spin ends once every such future is done (if none has one, at SIGINT /
+    SIGTERM); an exception in one is reported as a failure (status 1). Several nodes in
+    one process are ``multicam run --compose`` (docs/performance.md).
     """
     rclpy.init(args=list(sys.argv if args is None else args))
-    node: Node | None = None
+    nodes: list[Node] = []
     try:
         try:
-            node = make_node()
+            for make_node in makers:
+                nodes.append(make_node())
             executor = make_executor()
         except STARTUP_ERRORS as error:
             print(f"error: {error}", file=sys.stderr)
             return EXIT_BAD_PARAMETER
-        executor.add_node(node)
-        finished: Future | None = getattr(node, "finished", None)
-        if finished is None:
+        for node in nodes:
+            executor.add_node(node)
+        ending = [(node, node.finished) for node in nodes if getattr(node, "finished", None)]
+        if not ending:
             spin_until(executor)
-        else:
-            spin_until(executor, finished.done)
-            if not finished.done():  # interrupted
-                return EXIT_OK
-            if finished.exception() is not None:
-                node.get_logger().error(str(finished.exception()))
-                return EXIT_FAILED
+            return EXIT_OK
+        spin_until(executor, lambda: all(finished.done() for _, finished in ending))
+        if not all(finished.done() for _, finished in ending):  # interrupted
+            return EXIT_OK
+        failures = [(node, f.exception()) for node, f in ending if f.exception() is not None]
+        for node, error in failures:
+            node.get_logger().error(str(error))
+        if failures:
+            return EXIT_FAILED
+        for node in nodes:
             for publisher in node.publishers:  # reliable readers (the recorder) get it all
                 publisher.wait_for_all_acked(ACK_TIMEOUT)
         return EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_OK
     finally:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rclpy.node import Node
@@ -49,8 +50,9 @@ from multicam_sim.timing import LatencyHistogram
 class SimNode(Node):
     """The simulation shell: parameters, publishers, lockstep / realtime timing."""
 
-    def __init__(self) -> None:
-        super().__init__("sim_node", namespace=topics.NAMESPACE)
+    def __init__(self, **node_options: Any) -> None:
+        # node_options: rclpy Node keywords (a container passes each node its own cli_args).
+        super().__init__("sim_node", namespace=topics.NAMESPACE, **node_options)
         shared = declare_shared(self, "seed", "frames", "mode", "config_file")
         self.seed, self.frames, self.mode, config_file = shared
         algorithm = declare(self, "algorithm", "static", "algorithm (metadata; jerk adds gamma)",
