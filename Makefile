@@ -6,6 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PACKAGES := multicam_sim multicam_policy multicam_metrics multicam_bringup
 VENV_STAMP := $(VENV)/.multicam-installed
+RAY_STAMP := $(VENV)/.multicam-ray-installed
 WS_STAMP := ros2_ws/install/.multicam-built
 PACKAGE_FILES := $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 
@@ -14,14 +15,15 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 export PYTHONUNBUFFERED := 1
 
-.PHONY: run test setup build lint bench clean
+.PHONY: run test setup ray build lint bench clean
 run: build
 	$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --overwrite --out runs/default
 
-test: build
+test: build $(RAY_STAMP)
 	$(BIN)/python -m pytest test
 
 setup: $(VENV_STAMP)
+ray: $(RAY_STAMP)
 build: $(WS_STAMP)
 
 $(VENV_STAMP): requirements.txt requirements-core.txt requirements-ros.txt $(PACKAGE_FILES)
@@ -31,6 +33,10 @@ $(VENV_STAMP): requirements.txt requirements-core.txt requirements-ros.txt $(PAC
 	$(BIN)/python -m pip install --quiet -r requirements.txt && \
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e src/$(p)) && \
 	touch $@ && echo "set-up of $(VENV) took $$(( $$(date +%s) - start )) s"
+
+# The optional Ray extra (--ray; docs/scaling.md): the tests need it, `make run` does not.
+$(RAY_STAMP): requirements-ray.txt $(VENV_STAMP)
+	$(BIN)/python -m pip install --quiet -r requirements-ray.txt && touch $@
 
 # colcon builds every package into ros2_ws/install/<pkg> so that `ros2 run` finds
 # install/<pkg>/lib/<pkg>/<executable>; --symlink-install keeps the sources live.

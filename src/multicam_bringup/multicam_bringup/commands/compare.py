@@ -18,6 +18,10 @@ checkpoint and config file hashes); a later compare into the same DIR must match
 (adding algorithms or seeds is fine). Ctrl-C / SIGTERM shuts the running graph down and
 stops; the same command resumes.
 
+``--ray ADDRESS`` runs each (algorithm, seed) as one Ray task on whichever worker has a
+CPU free (:mod:`multicam_bringup.commands.ray_tasks`, docs/scaling.md); resume, the
+settings check and the table are the same.
+
 Learned algorithms (q3d, c1, c2, c3, jerk) use the shipped checkpoints
 (``multicam_policy/checkpoints/<algorithm>.pt``) or ``--checkpoint-dir DIR/<algorithm>.pt``;
 every one is checked before the first run starts.
@@ -40,6 +44,12 @@ from tqdm import tqdm
 from multicam_bringup.commands.common import add_seeds_argument, sha256_file, write_json
 from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
 from multicam_bringup.commands.run import RunError, run_graph
+from multicam_bringup.distributed import (
+    RayConnectError,
+    RayUnavailableError,
+    add_ray_argument,
+    import_ray,
+)
 from multicam_bringup.graph import GraphOptionsError, RunOptions
 from multicam_policy.algorithms import ALGORITHMS
 from multicam_policy.algorithms.registry import LEARNED
@@ -110,6 +120,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="give up on a run after this many seconds (default: 60 s + 0.1 s a frame)",
     )  # fmt: skip
     parser.add_argument("--no-figures", action="store_true", help="write the tables only")
+    add_ray_argument(parser)
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.set_defaults(func=run)
 
@@ -236,7 +247,7 @@ def check_settings(out_dir: Path, settings: dict) -> None:
                 f"{out_dir} holds runs made with other settings ({'; '.join(problems)}); "
                 "choose another --out"
             )
-        settings = {**settings, "checkpoints": {**known, **settings["checkpoints"]}}
+        settings = {**recorded, **settings, "checkpoints": {**known, **settings["checkpoints"]}}
     write_json(path, settings)
 
 
@@ -292,8 +303,14 @@ def _run_one(run: PlannedRun, domain_id: int | None, timeout_s: float | None):
     return record, time.monotonic() - started
 
 
-def execute(plan: list[PlannedRun], domain_id: int | None, timeout_s: float | None):
-    """Skip finished runs, run the others with a progress bar.
+def execute(
+    plan: list[PlannedRun],
+    domain_id: int | None,
+    timeout_s: float | None,
+    ray_address: str | None = None,
+):
+    """Skip finished runs, run the others with a progress bar (as Ray tasks with
+    ``ray_address``).
 
     Returns:
         ``(records, ran_s, skipped, failures)``: the record of every finished run by run
@@ -314,6 +331,13 @@ def execute(plan: list[PlannedRun], domain_id: int | None, timeout_s: float | No
         f"{len(plan) - skipped} to run",
         file=sys.stderr,
     )
+    if ray_address is not None:
+        from multicam_bringup.commands.ray_tasks import compare_on_ray
+
+        todo = [run for run in plan if run.name not in records]
+        ran_s, failures = compare_on_ray(ray_address, todo, records, timeout_s, len(plan))
+        ordered = {run.name: records[run.name] for run in plan if run.name in records}
+        return ordered, ran_s, skipped, failures
     with tqdm(total=len(plan), initial=skipped, desc="compare", unit="run", file=sys.stderr) as bar:
         for run in plan:
             if run.name in records:
@@ -370,16 +394,28 @@ def run(args: argparse.Namespace) -> int:
                 "config_sha256": sha256_file(Path(config_file)) if config_file else None,
                 "checkpoints": {a: sha256_file(p) for a, p in checkpoints.items()},
             }
+            if args.ray is not None and args.domain_id is not None:
+                raise CompareError(
+                    f"--domain-id {args.domain_id} with --ray: runs in parallel need a domain "
+                    "each; drop --domain-id (each run leases one on its worker)"
+                )
+            if args.ray is not None:
+                import_ray(args.ray)  # before anything is written: name what to install
             out_dir.mkdir(parents=True, exist_ok=True)
             check_settings(out_dir, settings)
-            records, ran_s, skipped, failures = execute(plan, args.domain_id, args.timeout)
+            records, ran_s, skipped, failures = execute(
+                plan, args.domain_id, args.timeout, args.ray
+            )
             if failures:
                 raise CompareError(
                     f"{len(failures)} of {len(plan)} runs failed ({', '.join(failures)}); the "
                     "same command runs them again and keeps the finished ones"
                 )
             written = evaluate(plan, records, args)
-    except (CompareError, GraphOptionsError, BagError, MetricsError, OSError) as error:
+    except (
+        CompareError, GraphOptionsError, BagError, MetricsError, OSError, RayUnavailableError,
+        RayConnectError,
+    ) as error:  # fmt: skip
         print(f"multicam compare: error: {error}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

@@ -28,6 +28,7 @@ import numpy as np
 
 from multicam_bringup.commands.common import sha256_file, write_json
 from multicam_bringup.commands.train import LEARNED
+from multicam_bringup.distributed import add_ray_argument
 from multicam_sim.reward import REWARD_TERMS
 
 SELECTION_SEEDS = (2003, 2004, 902)
@@ -58,25 +59,39 @@ def mean_terms(
     ``make(seed)`` builds the policy for one sequence; ``bar`` (tqdm) advances per seed;
     ``config`` is the scene config (default: the default ``SceneConfig``).
     """
+    rows = []
+    for seed in seeds:
+        rows.append(_row(make(seed), seed, frames, config))
+        if bar is not None:
+            bar.update(1)
+    return np.mean(rows, axis=0)
+
+
+def _row(policy, seed: int, frames: int | None, config) -> list[float]:
+    """One episode's :data:`COLUMNS`."""
     from multicam_metrics.motion import CAMERA_KEYS
     from multicam_metrics.summary import summarise
     from multicam_sim.episode import run_episode
 
-    rows = []
-    for seed in seeds:
-        record = run_episode(make(seed), seed, frames, config=config)
-        summary = summarise(record)
-        visual, motion = summary["visual"], summary["motion"]
-        paths = [motion["path_mm"][key] for key in CAMERA_KEYS]
-        late = [motion["path_mm_after_frame_200"][key] for key in CAMERA_KEYS]
-        rows.append(
-            [*record.reward.mean(axis=0), visual["M_V"], visual["M_R"], motion["M_J"]["all"]]
-            + paths
-            + late
-        )
-        if bar is not None:
-            bar.update(1)
-    return np.mean(rows, axis=0)
+    record = run_episode(policy, seed, frames, config=config)
+    summary = summarise(record)
+    visual, motion = summary["visual"], summary["motion"]
+    paths = [motion["path_mm"][key] for key in CAMERA_KEYS]
+    late = [motion["path_mm_after_frame_200"][key] for key in CAMERA_KEYS]
+    return (
+        [*record.reward.mean(axis=0), visual["M_V"], visual["M_R"], motion["M_J"]["all"]]
+        + paths
+        + late
+    )
+
+
+def episode_row(algorithm: str, checkpoint, seed: int, frames: int | None, config) -> list:
+    """:data:`COLUMNS` of one episode of ``checkpoint`` on ``seed`` (a Ray task of
+    ``--ray``: everything it needs is in its arguments)."""
+    from multicam_policy.algorithms import make_policy
+
+    policy = make_policy(algorithm, seed, checkpoint=checkpoint, config=config)
+    return _row(policy, seed, frames, config)
 
 
 def candidates(paths: Sequence[str]) -> list[Path]:
@@ -222,6 +237,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(default %(default)s)",
     )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_ray_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -247,31 +263,34 @@ def run(args: argparse.Namespace) -> int:
         smooth = args.rule == "smooth"
         ignore = ("motion_penalty_scale",) if smooth else ()
         scenes, trained = common_scene(args.algorithm, paths, ignore)
-        rows = {}
-        episodes = (len(paths) + smooth) * len(args.seeds)
-        with tqdm(
-            total=episodes, unit="episode", disable=args.quiet, desc=f"select {args.algorithm}",
-        ) as bar:  # fmt: skip
-            for path in paths:
-                rows[path] = mean_terms(
-                    lambda seed, p=path: make_policy(
-                        args.algorithm, seed, checkpoint=p, config=scenes[p]
-                    ),
-                    args.seeds,
-                    args.frames,
-                    bar,
-                    scenes[path],
-                )
-            reference_jerk = None
-            if smooth:
-                reference = mean_terms(
-                    lambda seed: make_policy("c3", seed, checkpoint=args.jerk_reference),
-                    args.seeds,
-                    args.frames,
-                    bar,
-                )
-                reference_jerk = float(reference[COLUMNS.index("M_J")])
-    except (CheckpointError, ConfigError, ValueError, OSError) as error:
+        if args.ray is not None:
+            rows, reference_jerk = _rows_on_ray(args, paths, scenes)
+        else:
+            rows = {}
+            episodes = (len(paths) + smooth) * len(args.seeds)
+            with tqdm(
+                total=episodes, unit="episode", disable=args.quiet, desc=f"select {args.algorithm}",
+            ) as bar:  # fmt: skip
+                for path in paths:
+                    rows[path] = mean_terms(
+                        lambda seed, p=path: make_policy(
+                            args.algorithm, seed, checkpoint=p, config=scenes[p]
+                        ),
+                        args.seeds,
+                        args.frames,
+                        bar,
+                        scenes[path],
+                    )
+                reference_jerk = None
+                if smooth:
+                    reference = mean_terms(
+                        lambda seed: make_policy("c3", seed, checkpoint=args.jerk_reference),
+                        args.seeds,
+                        args.frames,
+                        bar,
+                    )
+                    reference_jerk = float(reference[COLUMNS.index("M_J")])
+    except (CheckpointError, ConfigError, ValueError, OSError, RuntimeError) as error:
         print(f"multicam select: {error}", file=sys.stderr)
         return 2
     reasons = dict.fromkeys(paths, "")
@@ -342,6 +361,30 @@ def run(args: argparse.Namespace) -> int:
         png = plot_ranking(args.algorithm, args.seeds, rows, trained, best, args.plot, key)
         print(f"wrote {png}")
     return 0
+
+
+def _rows_on_ray(args: argparse.Namespace, paths: list[Path], scenes: dict):
+    """``--ray``: every (candidate, seed) episode, and the smooth rule's c3 reference ones,
+    as Ray tasks; the candidates' mean rows and the reference's M_J (None for r_e), the
+    same numbers as the sequential loop."""
+    from multicam_bringup.commands.ray_tasks import rows_on_ray
+
+    seeds = list(enumerate(args.seeds))
+    episodes = [
+        ((path, i), args.algorithm, path, seed, args.frames, scenes[path])
+        for path in paths
+        for i, seed in seeds
+    ]
+    if args.rule == "smooth":
+        episodes += [(("reference", i), "c3", args.jerk_reference, seed, args.frames, None)
+                     for i, seed in seeds]  # fmt: skip
+    logs = Path(args.json).parent / "select_logs" if args.json else None
+    got = rows_on_ray(args.ray, episodes, logs)
+    rows = {path: np.mean([got[(path, i)] for i, _ in seeds], axis=0) for path in paths}
+    if args.rule != "smooth":
+        return rows, None
+    reference = np.mean([got[("reference", i)] for i, _ in seeds], axis=0)
+    return rows, float(reference[COLUMNS.index("M_J")])
 
 
 def plot_ranking(algorithm, seeds, rows, trained, best, png, key="r_e") -> Path:

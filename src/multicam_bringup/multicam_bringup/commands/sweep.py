@@ -14,7 +14,8 @@ docs/ros_graph.md) into ``DIR/runs/<label>-seed<seed>.json`` (the run summary), 
 
 Resuming: a run whose summary is there for the same checkpoint file (SHA-256), seed and
 frames is not run again, so an interrupted sweep (Ctrl-C / SIGTERM, exit 130) continues
-where it stopped and models can be added later.
+where it stopped and models can be added later. ``--ray ADDRESS`` runs each (model, seed)
+as one Ray task (docs/scaling.md); the checkpoints must be at the same path on every worker.
 """
 
 from __future__ import annotations
@@ -35,6 +36,12 @@ from multicam_bringup.commands.common import (
     write_json,
 )
 from multicam_bringup.commands.evaluate import EXIT_ERROR
+from multicam_bringup.distributed import (
+    RayConnectError,
+    RayUnavailableError,
+    add_ray_argument,
+    import_ray,
+)
 
 SWEEP_ALGORITHMS = ("c3", "jerk")
 
@@ -76,6 +83,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_ray_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -185,7 +193,9 @@ def run(args: argparse.Namespace) -> int:
                 raise SweepCommandError(
                     f"--frames must be in [1, {model.scene.frames}], got {args.frames}"
                 )
-    except SweepCommandError as error:
+        if args.ray is not None:
+            import_ray(args.ray)
+    except (SweepCommandError, RayUnavailableError) as error:
         print(f"multicam sweep: {error}", file=sys.stderr)
         return EXIT_ERROR
     out_dir: Path = args.out
@@ -201,6 +211,31 @@ def run(args: argparse.Namespace) -> int:
             else:
                 summaries[model.kappa_m].append(done)
     total = len(models) * len(seeds)
+    if args.ray is not None:
+        from multicam_bringup.commands.ray_tasks import sweep_on_ray
+
+        failed = 0
+        try:
+            with sigterm_as_interrupt():
+                for model, _, path, summary in sweep_on_ray(
+                    args.ray, todo, args.frames, out_dir, total
+                ):
+                    if summary is None:
+                        failed += 1
+                        continue
+                    write_json(path, summary)
+                    summaries[model.kappa_m].append(summary)
+        except RayConnectError as error:
+            print(f"multicam sweep: {error}", file=sys.stderr)
+            return EXIT_ERROR
+        if failed:
+            print(
+                f"multicam sweep: {failed} of {len(todo)} runs failed; the same command runs "
+                "them again and keeps the finished ones",
+                file=sys.stderr,
+            )
+            return EXIT_ERROR
+        todo = []
     with (
         sigterm_as_interrupt(),
         tqdm(
@@ -209,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
             desc="sweep",
             unit="run",
             file=sys.stderr,
-            disable=args.quiet,
+            disable=args.quiet or args.ray is not None,
         ) as bar,
     ):
         for model, seed, path in todo:

@@ -1,0 +1,246 @@
+"""Running a study's tasks on Ray (``--ray ADDRESS``; docs/scaling.md).
+
+A study (``multicam compare``, ``sweep``, ``select``, ``train-sweep``) is a list of
+:class:`Task`: one graph run, episode or training each, a plain function with picklable
+arguments. Without ``--ray`` the commands run them one after the other as they always
+did; with it, :func:`run_tasks` hands each to Ray as one task that declares the CPUs it
+needs, and yields every outcome as it arrives, under one tqdm bar (done / running /
+failed). Ray is an optional extra (``requirements-ray.txt``); nothing here imports it
+until ``--ray`` is given, so ``multicam run`` never does.
+
+A task runs on whichever worker machine Ray picks. Everything it starts stays on that
+machine: a graph run leases its ROS domain there (:func:`~multicam_bringup.launcher.
+lease_domain_id`, a lock file per id on that machine) and keeps DDS on its localhost.
+A task is never retried by Ray (``max_retries=0``): a failed or killed task is reported
+with its log, and the next identical command runs it again, as without Ray.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+RAY_REQUIREMENT = "ray==2.61.0"
+LOCAL = "local"
+CANCEL_GRACE_S = 20.0  # after Ctrl-C, how long running tasks get to shut their graph down
+
+
+class RayUnavailableError(RuntimeError):
+    """``--ray`` was given but the ``ray`` package is not installed (the message says what
+    to install)."""
+
+
+class RayConnectError(RuntimeError):
+    """Ray could not be started or reached at the given address (the message names it)."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """One unit of a study.
+
+    Attributes:
+        name: what the progress bar and the messages call it (e.g. ``static-seed1000``).
+        function: a module-level function (Ray pickles it by reference).
+        args: its positional arguments (picklable).
+        cpus: the CPUs it occupies while it runs (Ray's ``num_cpus``).
+        log: the file its stdout / stderr go to on the worker (its parent is created); a
+            failure names it.
+    """
+
+    name: str
+    function: Callable[..., Any]
+    args: tuple
+    cpus: float
+    log: Path
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What came back of one task: its result, or the reason it failed."""
+
+    task: Task
+    result: Any = None
+    error: str = ""
+    host: str = ""
+    seconds: float = 0.0
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.error)
+
+
+def add_ray_argument(parser) -> None:
+    """``--ray ADDRESS`` (host:port, ``auto`` or ``local``) on a study command."""
+    parser.add_argument(
+        "--ray", default=None, metavar="ADDRESS",
+        help="run the study's tasks on Ray: a cluster's host:port, auto (the cluster this "
+        "machine belongs to), or local (a Ray instance on this machine for the command's "
+        f"duration); needs {RAY_REQUIREMENT} (pip install -r requirements-ray.txt). "
+        "Default: one after the other in this process",
+    )  # fmt: skip
+
+
+def loopback_only(address: str) -> bool:
+    """``local`` or an address on 127.0.0.1 / localhost: a Ray of this machine only."""
+    host = address.rpartition(":")[0] if ":" in address else address
+    return address == LOCAL or host in ("127.0.0.1", "localhost")
+
+
+def import_ray(address: str = LOCAL):
+    """The ``ray`` module, set up for ``address``.
+
+    No usage report is sent. For a loopback address Ray is told to stay on this machine
+    (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: its node address is then 127.0.0.1, and its
+    servers listen there only; docs/scaling.md).
+
+    Raises:
+        RayUnavailableError: it is not installed (the message names the requirement).
+    """
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if loopback_only(address):
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailableError(
+            f"--ray needs the ray package, which is not installed here: "
+            f"pip install {RAY_REQUIREMENT} (or pip install -r requirements-ray.txt)"
+        ) from None
+    return ray
+
+
+@contextlib.contextmanager
+def ray_session(address: str, num_cpus: int | None = None) -> Iterator[Any]:
+    """Connected to Ray for the block: the cluster at ``address``, or with ``local`` a
+    Ray instance of this machine (loopback only, no dashboard) that ends with the block.
+
+    Raises:
+        RayUnavailableError: ray is not installed.
+        RayConnectError: no cluster answers at ``address`` / the local one did not start.
+    """
+    ray = import_ray(address)
+    if address == LOCAL:
+        temp_dir = tempfile.mkdtemp(prefix="ray-")  # short: Ray's socket paths have a limit
+        options = dict(
+            address="local", include_dashboard=False, _node_ip_address="127.0.0.1",
+            num_cpus=num_cpus or os.cpu_count(), _temp_dir=temp_dir,
+        )  # fmt: skip
+    else:
+        options = dict(address=address)
+    try:
+        ray.init(**options, log_to_driver=False, configure_logging=False)
+    except (ConnectionError, RuntimeError, ValueError) as error:
+        raise RayConnectError(f"--ray {address}: {error}") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _execute(function: Callable[..., Any], args: tuple, log: str) -> tuple[Any, str, float]:
+    """Worker side: ``function(*args)`` with its output in ``log``; (result, host, s)."""
+    path = Path(log)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    started = time.monotonic()
+    with path.open("a") as handle, contextlib.redirect_stdout(handle):
+        with contextlib.redirect_stderr(handle):
+            print(f"== {socket.gethostname()} pid {os.getpid()}", flush=True)
+            try:
+                result = function(*args)
+            except BaseException:
+                traceback.print_exc()
+                raise
+    return result, socket.gethostname(), time.monotonic() - started
+
+
+def _reason(error: BaseException) -> str:
+    """One line on why a task failed (the task's own exception when it raised one)."""
+    cause = getattr(error, "cause", None)
+    if isinstance(cause, BaseException):
+        return f"{type(cause).__name__}: {cause}"
+    text = " ".join(str(error).split())
+    return f"{type(error).__name__}: {text[:400]}"
+
+
+def run_tasks(
+    ray, tasks: Sequence[Task], desc: str, initial: int = 0, total: int | None = None
+) -> Iterator[Outcome]:
+    """Run ``tasks`` as Ray tasks; yield each :class:`Outcome` as it arrives.
+
+    One tqdm bar counts the study (``initial`` done before, of ``total``) and shows how
+    many tasks are running and failed; a failure is printed with the task's log.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C / SIGTERM: every task still running was cancelled (told
+            to stop, then killed after :data:`CANCEL_GRACE_S`) first.
+    """
+    from tqdm import tqdm
+
+    remote = ray.remote(_execute)
+    pending = {}
+    for task in tasks:
+        ref = remote.options(num_cpus=task.cpus, max_retries=0, name=task.name).remote(
+            task.function, task.args, str(task.log)
+        )
+        pending[ref] = task
+    failed = 0
+    total = len(tasks) + initial if total is None else total
+    with tqdm(total=total, initial=initial, desc=desc, unit="task", file=sys.stderr) as bar:
+        try:
+            shown = ""
+            while pending:
+                state = f"running {_running(ray, pending)}, failed {failed}"
+                if state != shown:
+                    bar.set_postfix_str(shown := state)
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
+                for ref in ready:
+                    task = pending.pop(ref)
+                    try:
+                        result, host, seconds = ray.get(ref)
+                        outcome = Outcome(task, result, host=host, seconds=seconds)
+                    except ray.exceptions.RayError as error:
+                        failed += 1
+                        outcome = Outcome(task, error=f"{_reason(error)} (log: {task.log})")
+                        tqdm.write(f"{desc}: FAILED {task.name}: {outcome.error}", file=sys.stderr)
+                    bar.update(1)
+                    yield outcome
+        except KeyboardInterrupt:
+            _cancel(ray, list(pending))
+            raise
+
+
+def _running(ray, pending: dict) -> int:
+    """How many of the pending tasks are running: the CPUs in use on the cluster over a
+    task's CPUs (without the dashboard Ray keeps no cheaper count), at most all pending."""
+    if not pending:
+        return 0
+    try:
+        used = ray.cluster_resources().get("CPU", 0.0) - ray.available_resources().get("CPU", 0.0)
+    except Exception:  # noqa: BLE001 - the count is for the bar only
+        return len(pending)
+    per_task = max(min(task.cpus for task in pending.values()), 1e-9)
+    return min(len(pending), max(0, round(used / per_task)))
+
+
+def _cancel(ray, refs: list) -> None:
+    """Ask every task to stop (KeyboardInterrupt on its worker: a graph shuts down in
+    order), then kill the workers of those still running after the grace time."""
+    for ref in refs:
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=False)
+    deadline = time.monotonic() + CANCEL_GRACE_S
+    left = refs
+    while left and time.monotonic() < deadline:
+        _, left = ray.wait(left, num_returns=len(left), timeout=0.5)
+    for ref in left:
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=True)
