@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("episode", "run", "evaluate", "train", "select", "compare", "sweep")
+COMMANDS = ("episode", "run", "evaluate", "train", "select", "compare", "sweep", "train-sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,10 +20,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
+        module_name = f"multicam_bringup.commands.{name.replace('-', '_')}"
         try:
-            module = importlib.import_module(f"multicam_bringup.commands.{name}")
+            module = importlib.import_module(module_name)
         except ModuleNotFoundError as error:
-            if error.name == f"multicam_bringup.commands.{name}":
+            if error.name == module_name:
                 continue  # not built yet
             raise
         module.register(subparsers)

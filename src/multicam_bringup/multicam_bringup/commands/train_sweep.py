@@ -1,0 +1,407 @@
+"""``multicam train-sweep``: one training per grid point, each point's snapshots selected.
+
+``--scene NAME=V1,V2,...`` (repeatable; the grid is every combination) or ``--grid
+YAML`` (a mapping of scene parameter to its list of values) names the points, e.g.
+``--scene motion_penalty_scale=20,5,2`` for the kappa_m sweep. Per point, in
+``DIR/points/<label>/`` (``kappa<K>`` for motion_penalty_scale, ``NAME<V>`` otherwise):
+
+1. ``multicam train ALGO`` with that point's scene and the sweep's shared flags (its own
+   workers, snapshots, log and curve; a point whose checkpoint already has the frames
+   asked for is not trained again, a shorter one is resumed);
+2. ``multicam select`` on the point's snapshots and final checkpoint with the shipping
+   rule of docs/training.md (``--rule``, default ``smooth`` for jerk, ``r_e`` otherwise),
+   ranking into ``select.json``; the winner is copied to ``DIR/models/<label>.pt``, the
+   models ``multicam sweep`` takes.
+
+``DIR/train_sweep.json`` records the shared flags; a later train-sweep into the same DIR
+must use the same ones (adding points and raising ``--frames`` are fine). Without
+``--ray`` the trainings run one after the other; with it each is one Ray task declaring
+``--workers`` CPUs (docs/scaling.md), and the selections' episodes are Ray tasks too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import re
+import sys
+from pathlib import Path
+
+from multicam_bringup.commands.common import sha256_file, write_json
+from multicam_bringup.commands.select import (
+    MAX_JERK_FRACTION,
+    MIN_LATE_PATH_MM,
+    MIN_PATH_MM,
+    RULES,
+    SELECTION_SEEDS,
+)
+from multicam_bringup.commands.train import LEARNED, parse_overrides
+from multicam_bringup.distributed import (
+    RayConnectError,
+    RayUnavailableError,
+    Task,
+    add_ray_argument,
+    import_ray,
+)
+
+SETTINGS_FILE = "train_sweep.json"
+EXIT_ERROR, EXIT_NONE_ELIGIBLE, EXIT_INTERRUPTED = 2, 1, 130
+
+
+class TrainSweepError(RuntimeError):
+    """The sweep cannot start (the message names the option, value or file)."""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "train-sweep",
+        help="train ALGO once per grid point (e.g. kappa_m), select each point's snapshots",
+        description=__doc__.split("\n\n")[0],
+    )
+    parser.add_argument(
+        "algorithm", choices=LEARNED, metavar="ALGO", help="one of " + ", ".join(LEARNED)
+    )
+    parser.add_argument(
+        "--scene", action="append", default=[], metavar="NAME=V1,V2,...",
+        help="a scene parameter and its grid values, e.g. motion_penalty_scale=5,2; "
+        "repeatable (every combination is a point)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--grid", type=Path, default=None, metavar="YAML",
+        help="the grid as a YAML mapping NAME: [V1, V2, ...] (instead of --scene)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a training hyperparameter of every point (multicam train --set)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="worker processes of each training (default 2)",
+    )
+    parser.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        metavar="F",
+        help="training frames of each point (default: the algorithm's)",
+    )
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="run seed (default 0)")
+    parser.add_argument(
+        "--init-from",
+        default=None,
+        metavar="CKPT",
+        help="warm-start every point from this checkpoint",
+    )
+    parser.add_argument(
+        "--snapshot-every",
+        type=int,
+        default=0,
+        metavar="F",
+        help="keep a snapshot every F frames: the selection's candidates",
+    )
+    parser.add_argument(
+        "--rule",
+        choices=RULES,
+        default=None,
+        help="selection rule (default: smooth for jerk, r_e otherwise)",
+    )
+    parser.add_argument(
+        "--select-seeds", nargs="+", type=int, default=list(SELECTION_SEEDS), metavar="SEED",
+        help="selection sequences (default: %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--select-frames",
+        type=int,
+        default=None,
+        metavar="N",
+        help="frames per selection episode (default: all 1000)",
+    )
+    parser.add_argument(
+        "--jerk-reference",
+        default=None,
+        metavar="CKPT",
+        help="smooth rule: the c3 whose M_J sets the limit (default shipped)",
+    )
+    parser.add_argument("--max-jerk-fraction", type=float, default=MAX_JERK_FRACTION)
+    parser.add_argument("--min-path-mm", type=float, default=MIN_PATH_MM)
+    parser.add_argument("--min-late-path-mm", type=float, default=MIN_LATE_PATH_MM)
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_ray_argument(parser)
+    parser.set_defaults(func=run)
+
+
+def parse_grid(pairs: list[str], grid_file: Path | None) -> list[dict]:
+    """The grid points, each ``{name: value}``, in the order the values were given.
+
+    ``NAME=V1,V2`` is read as the YAML list ``[V1, V2]`` (a list value goes in brackets,
+    ``b=[0.5,0.25,0.25],[0.4,0.3,0.3]``); ``3e-4`` is a number.
+
+    Raises:
+        TrainSweepError: a malformed pair or file, an empty or repeated value list, or
+            both --scene and --grid.
+    """
+    import yaml
+
+    from multicam_sim.config import yaml_numbers
+
+    if bool(pairs) == (grid_file is not None):
+        raise TrainSweepError("give the grid as --scene NAME=V1,V2,... or as --grid YAML")
+    axes: dict[str, list] = {}
+    try:
+        if grid_file is not None:
+            document = yaml_numbers(yaml.safe_load(grid_file.read_text()))
+            if not isinstance(document, dict):
+                raise TrainSweepError(f"--grid {grid_file}: not a mapping NAME: [V1, V2, ...]")
+            axes = {str(k): v if isinstance(v, list) else [v] for k, v in document.items()}
+        for pair in pairs:
+            name, sep, values = pair.partition("=")
+            if not sep or not name.strip() or not values.strip():
+                raise TrainSweepError(f"--scene {pair!r} is not NAME=V1,V2,...")
+            axes[name.strip()] = yaml_numbers(yaml.safe_load(f"[{values}]"))
+    except (OSError, yaml.YAMLError) as error:
+        raise TrainSweepError(f"grid: {error}") from None
+    for name, values in axes.items():
+        if not values or len({json.dumps(v) for v in values}) != len(values):
+            raise TrainSweepError(f"grid {name}: {values!r} must be distinct values, at least one")
+    names = list(axes)
+    return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*axes.values())]
+
+
+def point_label(point: dict) -> str:
+    """``kappa5`` for motion_penalty_scale 5 (as ``multicam sweep`` names it), ``NAME<V>``
+    for others, joined by ``_``; file-name safe."""
+    parts = []
+    for name, value in point.items():
+        text = f"{value:g}" if isinstance(value, float) else str(value)
+        parts.append(("kappa" if name == "motion_penalty_scale" else name) + text)
+    return re.sub(r"[^A-Za-z0-9_.+-]", "", "_".join(parts))
+
+
+def check_settings(out_dir: Path, settings: dict, points: dict) -> None:
+    """Record the sweep's shared flags in ``DIR/train_sweep.json`` or check them.
+
+    Raises:
+        TrainSweepError: the folder holds a sweep made with other flags, or a label
+            recorded for another point.
+    """
+    path = out_dir / SETTINGS_FILE
+    known = {}
+    if path.exists():
+        try:
+            recorded = json.loads(path.read_text())
+        except json.JSONDecodeError as error:
+            raise TrainSweepError(f"{path} is not JSON ({error}); choose another --out") from None
+        problems = [
+            f"{key}: recorded {recorded.get(key)!r}, now {value!r}"
+            for key, value in settings.items()
+            if recorded.get(key) != value
+        ]
+        known = recorded.get("points", {})
+        problems += [
+            f"point {label}: recorded {known[label]}, now {point}"
+            for label, point in points.items()
+            if label in known and known[label] != point
+        ]
+        if problems:
+            raise TrainSweepError(
+                f"{out_dir} holds a train-sweep with other settings ({'; '.join(problems)}); "
+                "choose another --out"
+            )
+    write_json(path, {**settings, "points": {**known, **points}})
+
+
+def train_point(algorithm: str, point_dir: Path, scene: dict, flags: dict) -> tuple[int, bool]:
+    """Train one grid point (a Ray task with ``--ray``); (frames reached, interrupted).
+
+    A checkpoint with the frames asked for is kept as it is; a shorter one is resumed.
+    """
+    from multicam_policy.checkpoint import load_checkpoint
+    from multicam_policy.config import default_config
+    from multicam_policy.train import train
+    from multicam_sim.config import SceneConfig
+
+    overrides = flags["set"]
+    config = default_config(algorithm).replace(**overrides) if overrides else None
+    target = flags["frames"] or (config or default_config(algorithm)).default_frames
+    checkpoint = point_dir / f"{algorithm}.pt"
+    resume = checkpoint.exists()
+    if resume:
+        frames = load_checkpoint(checkpoint, algorithm=algorithm).frames
+        if frames >= target:
+            print(f"{checkpoint}: {frames} frames, trained", flush=True)
+            return frames, False
+    result = train(
+        algorithm,
+        workers=flags["workers"],
+        frames=target,
+        seed=flags["seed"],
+        out_dir=point_dir,
+        resume=resume,
+        config=None if resume else config,
+        scene_config=None if resume else SceneConfig().replace(**scene).to_dict(),
+        progress=flags["progress"],
+        init_from=None if resume else flags["init_from"],
+        snapshot_every=flags["snapshot_every"],
+    )
+    return result.frames, result.interrupted
+
+
+def _select_argv(args: argparse.Namespace, point_dir: Path, model: Path) -> list[str]:
+    """The ``multicam select`` command line of one point."""
+    candidates = [str(point_dir / f"{args.algorithm}.pt")]
+    snapshots = point_dir / f"{args.algorithm}_snapshots"
+    if snapshots.is_dir() and any(snapshots.glob("*.pt")):
+        candidates.append(str(snapshots))
+    rule = args.rule or ("smooth" if args.algorithm == "jerk" else "r_e")
+    argv = ["select", args.algorithm, *candidates, "--rule", rule,
+            "--seeds", *map(str, args.select_seeds), "--json", str(point_dir / "select.json"),
+            "--copy-best", str(model), "--max-jerk-fraction", str(args.max_jerk_fraction),
+            "--min-path-mm", str(args.min_path_mm),
+            "--min-late-path-mm", str(args.min_late_path_mm)]  # fmt: skip
+    if args.select_frames:
+        argv += ["--frames", str(args.select_frames)]
+    if args.jerk_reference:
+        argv += ["--jerk-reference", args.jerk_reference]
+    if args.quiet:
+        argv.append("--quiet")
+    if args.ray is not None:
+        argv += ["--ray", args.ray]
+    return argv
+
+
+def _train_all(args, todo: dict, points: dict, flags: dict) -> tuple[dict, bool]:
+    """Train every point of ``todo`` (label -> folder); (error per failed label, interrupted)."""
+    failures, interrupted = {}, False
+    if args.ray is None:
+        from tqdm import tqdm
+
+        from multicam_policy.checkpoint import CheckpointError
+        from multicam_policy.config import TrainingConfigError
+        from multicam_policy.train import TrainingError
+        from multicam_sim.config import ConfigError
+
+        with tqdm(total=len(todo), desc="train-sweep", unit="point", disable=args.quiet) as bar:
+            for label, point_dir in todo.items():
+                bar.set_postfix_str(label)
+                try:
+                    _, interrupted = train_point(args.algorithm, point_dir, points[label], flags)
+                except (TrainingError, CheckpointError, TrainingConfigError, ConfigError,
+                        ValueError) as error:  # fmt: skip
+                    failures[label] = str(error)
+                    bar.write(f"train-sweep: FAILED {label}: {error}", file=sys.stderr)
+                if interrupted:
+                    return failures, True
+                bar.update(1)
+        return failures, False
+    from multicam_bringup.distributed import ray_session, run_tasks
+
+    tasks = [
+        Task(
+            label,
+            train_point,
+            (args.algorithm, point_dir, points[label], {**flags, "progress": False}),
+            args.workers,
+            point_dir / "train_task.log",
+        )  # fmt: skip
+        for label, point_dir in todo.items()
+    ]
+    with ray_session(args.ray) as ray:
+        for outcome in run_tasks(ray, tasks, "train-sweep"):
+            if outcome.failed:
+                failures[outcome.task.name] = outcome.error
+            elif outcome.result[1]:
+                interrupted = True
+    return failures, interrupted
+
+
+def run(args: argparse.Namespace) -> int:
+    """The ``train-sweep`` command; returns the exit code."""
+    from multicam_bringup import cli
+
+    try:
+        grid = parse_grid(args.scene, args.grid)
+        points = {point_label(point): point for point in grid}
+        if len(points) != len(grid):
+            raise TrainSweepError(f"two grid points share a label: {sorted(points)}")
+        overrides = parse_overrides(args.set)
+        _check_configs(args.algorithm, overrides, grid)
+        if args.workers < 1 or args.snapshot_every < 0:
+            raise TrainSweepError("--workers must be >= 1 and --snapshot-every >= 0")
+        if args.ray is not None:
+            import_ray(args.ray)
+        settings = {
+            "algorithm": args.algorithm,
+            "set": overrides,
+            "seed": args.seed,
+            "workers": args.workers,
+            "snapshot_every": args.snapshot_every,
+            "init_from_sha256": sha256_file(args.init_from) if args.init_from else None,
+        }
+        args.out.mkdir(parents=True, exist_ok=True)
+        check_settings(args.out, settings, points)
+    except (TrainSweepError, RayUnavailableError, ValueError, OSError) as error:
+        print(f"multicam train-sweep: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    flags = {"set": overrides, "frames": args.frames, "workers": args.workers,
+             "seed": args.seed, "init_from": args.init_from,
+             "snapshot_every": args.snapshot_every, "progress": not args.quiet}  # fmt: skip
+    folders = {label: args.out / "points" / label for label in points}
+    try:
+        failures, interrupted = _train_all(args, folders, points, flags)
+    except RayConnectError as error:
+        print(f"multicam train-sweep: {error}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        interrupted = True
+    if interrupted:
+        print("multicam train-sweep: interrupted; the same command resumes every point",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_INTERRUPTED
+    models, unselected = {}, {}
+    for label, point_dir in folders.items():
+        if label in failures:
+            continue
+        model = args.out / "models" / f"{label}.pt"
+        code = cli.main(_select_argv(args, point_dir, model))
+        if code == 0:
+            models[label] = str(model)
+        else:
+            unselected[label] = f"multicam select exit {code} (see {point_dir / 'select.json'})"
+    write_json(args.out / "models.json", {"models": models, "not_selected": unselected,
+                                          "failed": failures})  # fmt: skip
+    for label, error in {**failures, **unselected}.items():
+        print(f"multicam train-sweep: {label}: {error}", file=sys.stderr)
+    print(f"models for multicam sweep: {' '.join(models.values()) or 'none'}")
+    if failures:
+        print(
+            f"multicam train-sweep: {len(failures)} of {len(points)} trainings failed; the "
+            "same command runs them again and keeps the finished ones",
+            file=sys.stderr,
+        )
+        return EXIT_ERROR
+    return EXIT_NONE_ELIGIBLE if unselected else 0
+
+
+def _check_configs(algorithm: str, overrides: dict, grid: list[dict]) -> None:
+    """Every point's training and scene config is valid (before anything trains).
+
+    Raises:
+        TrainSweepError: a bad hyperparameter or scene value (the message names it).
+    """
+    from multicam_policy.config import TrainingConfigError, default_config
+    from multicam_sim.config import ConfigError, SceneConfig
+
+    try:
+        default_config(algorithm).replace(**overrides)
+        for point in grid:
+            SceneConfig().replace(**point)
+    except (TrainingConfigError, ConfigError, TypeError, ValueError) as error:
+        raise TrainSweepError(str(error)) from None
