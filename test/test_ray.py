@@ -7,6 +7,7 @@ when the module ends. Compare runs go through the real graph.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -148,17 +149,30 @@ def _processes_naming(text: str) -> list[psutil.Process]:
     return found
 
 
-def test_a_killed_task_is_reported_and_run_again_by_the_same_command(ray_head, tmp_path):
-    out = tmp_path / "out"
-    argv = [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
-            "--seeds", "1000", "--frames", "300", "--no-figures", "--out", str(out),
-            "--ray", ray_head["address"]]  # fmt: skip
+def _compare_argv(out: Path, frames: int, address: str) -> list[str]:
+    """A static seed-1000 compare on Ray as its own process."""
+    return [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
+            "--seeds", "1000", "--frames", str(frames), "--no-figures", "--out", str(out),
+            "--ray", address]  # fmt: skip
+
+
+@contextlib.contextmanager
+def _started_graph(argv: list[str], out: Path):
+    """The command's process, once its graph has recorded a few frames."""
     mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
     with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         deadline = time.monotonic() + 180.0
         while time.monotonic() < deadline and (mcap.stat().st_size if mcap.exists() else 0) < 2e6:
             assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
             time.sleep(0.2)
+        assert _processes_naming(str(out / "runs")), "the graph never started"
+        yield proc
+
+
+def test_a_killed_task_is_reported_and_run_again_by_the_same_command(ray_head, tmp_path):
+    out = tmp_path / "out"
+    argv = _compare_argv(out, 300, ray_head["address"])
+    with _started_graph(argv, out) as proc:
         nodes = _processes_naming(str(out / "runs"))
         assert nodes, "the graph never started"
         worker = nodes[0].parent()  # the Ray worker that runs the launcher
@@ -183,16 +197,7 @@ def test_a_killed_task_is_reported_and_run_again_by_the_same_command(ray_head, t
 
 def test_ctrl_c_on_ray_stops_the_graph_and_the_same_command_resumes(ray_head, tmp_path):
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
-            "--seeds", "1000", "--frames", "1000", "--no-figures", "--out", str(out),
-            "--ray", ray_head["address"]]  # fmt: skip
-    mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
-    with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
-        deadline = time.monotonic() + 180.0
-        while time.monotonic() < deadline and (mcap.stat().st_size if mcap.exists() else 0) < 2e6:
-            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
-            time.sleep(0.2)
-        assert _processes_naming(str(out / "runs")), "the graph never started"
+    with _started_graph(_compare_argv(out, 1000, ray_head["address"]), out) as proc:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
     err = err.decode()
@@ -209,11 +214,14 @@ def test_ctrl_c_on_ray_stops_the_graph_and_the_same_command_resumes(ray_head, tm
     assert finished_record(run) is None  # the interrupted run is not counted
 
 
-def test_sweep_and_select_on_ray_give_the_numbers_of_the_sequential_loop(ray_head, tmp_path):
+def test_sweep_and_select_on_ray_give_the_numbers_of_the_sequential_loop(
+    ray_head, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # relative paths mean the driver's folder on the workers too
     c3, jerk = shipped_checkpoint_path("c3"), shipped_checkpoint_path("jerk")
     sweep = ["sweep", str(c3), str(jerk), "--seeds", "900", "901", "--frames", "24", "--quiet"]
     assert cli.main([*sweep, "--out", str(tmp_path / "s1")]) == 0
-    assert cli.main([*sweep, "--out", str(tmp_path / "s2"), "--ray", ray_head["address"]]) == 0
+    assert cli.main([*sweep, "--out", "s2", "--ray", ray_head["address"]]) == 0
     first, second = (json.loads((tmp_path / s / "sweep.json").read_text()) for s in ("s1", "s2"))
     assert len(second["points"]) == 2 and second == first
     assert sorted(p.name for p in (tmp_path / "s2" / "ray_logs").iterdir()) == sorted(

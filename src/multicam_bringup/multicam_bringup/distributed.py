@@ -146,20 +146,30 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[Any]:
         ray.shutdown()
 
 
-def _execute(function: Callable[..., Any], args: tuple, log: str) -> tuple[Any, str, float]:
-    """Worker side: ``function(*args)`` with its output in ``log``; (result, host, s)."""
-    path = Path(log)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    started = time.monotonic()
-    with path.open("a") as handle, contextlib.redirect_stdout(handle):
-        with contextlib.redirect_stderr(handle):
-            print(f"== {socket.gethostname()} pid {os.getpid()}", flush=True)
-            try:
-                result = function(*args)
-            except BaseException:
-                traceback.print_exc()
-                raise
-    return result, socket.gethostname(), time.monotonic() - started
+def _execute(
+    function: Callable[..., Any], args: tuple, log: str, cwd: str
+) -> tuple[Any, str, float]:
+    """Worker side: ``function(*args)`` in the driver's folder ``cwd`` (when the worker
+    has it: shared storage; relative paths then mean the same) with its output in
+    ``log``; (result, host, seconds)."""
+    before = os.getcwd()
+    with contextlib.suppress(OSError):
+        os.chdir(cwd)
+    try:
+        path = Path(log)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        started = time.monotonic()
+        with path.open("a") as handle, contextlib.redirect_stdout(handle):
+            with contextlib.redirect_stderr(handle):
+                print(f"== {socket.gethostname()} pid {os.getpid()} in {os.getcwd()}", flush=True)
+                try:
+                    result = function(*args)
+                except BaseException:
+                    traceback.print_exc()
+                    raise
+        return result, socket.gethostname(), time.monotonic() - started
+    finally:
+        os.chdir(before)
 
 
 def _reason(error: BaseException) -> str:
@@ -189,7 +199,7 @@ def run_tasks(
     pending = {}
     for task in tasks:
         ref = remote.options(num_cpus=task.cpus, max_retries=0, name=task.name).remote(
-            task.function, task.args, str(task.log)
+            task.function, task.args, str(task.log), os.getcwd()
         )
         pending[ref] = task
     failed = 0

@@ -76,6 +76,8 @@ def sweep_on_ray(address: str, todo: list, frames: int, out_dir: Path, total: in
     """
     from multicam_bringup.commands.sweep import run_model
 
+    if not todo:  # every run finished before: no Ray needed
+        return
     tasks = [
         Task(
             f"{model.label}-seed{seed}",

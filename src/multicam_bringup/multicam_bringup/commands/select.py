@@ -185,6 +185,36 @@ def smooth_ranking(
     return ranking, reasons
 
 
+def add_rule_arguments(parser: argparse.ArgumentParser, default_rule: str | None = "r_e") -> None:
+    """--rule and the smooth rule's limits (select's, and train-sweep's for each point)."""
+    default = {"r_e": "default", None: "default for jerk: smooth, for the others: r_e"}.get(
+        default_rule, f"default {default_rule}"
+    )
+    parser.add_argument(
+        "--rule", choices=RULES, default=default_rule,
+        help=f"r_e: highest r_e per frame ({default}); smooth: A_J's rule, the highest M_R "
+        "among candidates within the M_J and path limits below",
+    )  # fmt: skip
+    parser.add_argument(
+        "--jerk-reference", default=None, metavar="CKPT",
+        help="smooth rule: the c3 checkpoint whose M_J on the same seeds sets the limit "
+        "(default: the shipped c3)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--max-jerk-fraction", type=float, default=MAX_JERK_FRACTION, metavar="F",
+        help="smooth rule: M_J at most F x the reference's (default %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--min-path-mm", type=float, default=MIN_PATH_MM, metavar="MM",
+        help="smooth rule: every camera moves at least MM per episode (default %(default)s)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--min-late-path-mm", type=float, default=MIN_LATE_PATH_MM, metavar="MM",
+        help="smooth rule: every camera still moves at least MM after frame 200 "
+        "(default %(default)s)",
+    )  # fmt: skip
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "select",
@@ -213,29 +243,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--plot", default=None, metavar="PNG",
         help="plot r_e and M_R of every candidate against its training frames",
     )  # fmt: skip
-    parser.add_argument(
-        "--rule", choices=RULES, default="r_e",
-        help="r_e: highest r_e per frame (default); smooth: A_J's rule, the highest M_R "
-        "among candidates within the M_J and path limits below",
-    )  # fmt: skip
-    parser.add_argument(
-        "--jerk-reference", default=None, metavar="CKPT",
-        help="smooth rule: the c3 checkpoint whose M_J on the same seeds sets the limit "
-        "(default: the shipped c3)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--max-jerk-fraction", type=float, default=MAX_JERK_FRACTION, metavar="F",
-        help="smooth rule: M_J at most F x the reference's (default %(default)s)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--min-path-mm", type=float, default=MIN_PATH_MM, metavar="MM",
-        help="smooth rule: every camera moves at least MM per episode (default %(default)s)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--min-late-path-mm", type=float, default=MIN_LATE_PATH_MM, metavar="MM",
-        help="smooth rule: every camera still moves at least MM after frame 200 "
-        "(default %(default)s)",
-    )  # fmt: skip
+    add_rule_arguments(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_ray_argument(parser)
     parser.set_defaults(func=run)

@@ -29,13 +29,7 @@ import sys
 from pathlib import Path
 
 from multicam_bringup.commands.common import sha256_file, write_json
-from multicam_bringup.commands.select import (
-    MAX_JERK_FRACTION,
-    MIN_LATE_PATH_MM,
-    MIN_PATH_MM,
-    RULES,
-    SELECTION_SEEDS,
-)
+from multicam_bringup.commands.select import SELECTION_SEEDS, add_rule_arguments
 from multicam_bringup.commands.train import LEARNED, parse_overrides
 from multicam_bringup.distributed import (
     RayConnectError,
@@ -106,12 +100,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="F",
         help="keep a snapshot every F frames: the selection's candidates",
     )
-    parser.add_argument(
-        "--rule",
-        choices=RULES,
-        default=None,
-        help="selection rule (default: smooth for jerk, r_e otherwise)",
-    )
+    add_rule_arguments(parser, default_rule=None)  # None: smooth for jerk, r_e otherwise
     parser.add_argument(
         "--select-seeds", nargs="+", type=int, default=list(SELECTION_SEEDS), metavar="SEED",
         help="selection sequences (default: %(default)s)",
@@ -123,15 +112,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="frames per selection episode (default: all 1000)",
     )
-    parser.add_argument(
-        "--jerk-reference",
-        default=None,
-        metavar="CKPT",
-        help="smooth rule: the c3 whose M_J sets the limit (default shipped)",
-    )
-    parser.add_argument("--max-jerk-fraction", type=float, default=MAX_JERK_FRACTION)
-    parser.add_argument("--min-path-mm", type=float, default=MIN_PATH_MM)
-    parser.add_argument("--min-late-path-mm", type=float, default=MIN_LATE_PATH_MM)
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     add_ray_argument(parser)
