@@ -106,9 +106,10 @@ def encode_parameter(value: Any) -> str:
 # heartbeat (3 s). A writer's segment holds every sample its readers have not taken yet:
 # 128 MB is ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
 # behind a fast lockstep sim; at 16 MB (~34 clouds) a composed sim outran a loaded metrics
-# node and 98 clouds never reached it (docs/performance.md). Docker needs --shm-size. Each participant announces itself 30 times 50 ms apart when it starts
-# (Fast DDS: 5 times, 100 ms apart), so seven processes starting together find each other
-# in well under a second instead of waiting for the 3 s periodic announcement (start-up:
+# node and 98 clouds never reached it (docs/performance.md); Docker needs --shm-size.
+# Each participant announces itself 30 times 50 ms apart when it starts (Fast DDS: 5
+# times, 100 ms apart), so seven processes starting together find each other in well
+# under a second instead of waiting for the 3 s periodic announcement (start-up:
 # docs/performance.md). Used unless the user names a profile of their own.
 FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
