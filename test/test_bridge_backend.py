@@ -1,9 +1,10 @@
 """The bridge backend against stand-in actuation stacks: real rclpy nodes over DDS.
 
 A stand-in stack subscribes to ``camera_i/magnet/setpoint`` and answers on
-``camera_i/magnet/feedback`` with the position it "measures". The ideal one echoes each
-setpoint; a sluggish one only gets half way. With the ideal one, a whole lockstep
-``multicam run --driver-backend bridge`` equals the sim-backend run.
+``camera_i/magnet/feedback`` with the position it "measures", after each setpoint and
+every 0.1 s. The ideal one echoes each setpoint; a sluggish one only gets half way. With
+the ideal one, a whole lockstep ``multicam run --driver-backend bridge`` equals the
+sim-backend run. (The fault-injection suite is test/test_fault_injection.py.)
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from driver_probe import FPS, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from std_msgs.msg import Header
 
 from multicam_metrics import bagio
+from multicam_metrics.bagio import BagReader
 from multicam_sim import topics
 from multicam_sim.cameras import quantise_mm, start_positions
 from multicam_sim.config import SceneConfig
@@ -33,16 +36,18 @@ START_MM = start_positions(SceneConfig())
 
 
 class StandInStack:
-    """An actuation stack for some cameras: each setpoint answered by one feedback.
+    """An actuation stack for some cameras: each setpoint answered by one feedback, and
+    the measured position published every 0.1 s (stamped with the newest setpoint's stamp).
 
     ``gain`` 1 echoes the setpoint (an ideal stack); 0.5 moves half way from the last
-    measured position (a sluggish one). Feedback keeps the setpoint's stamp.
+    measured position (a sluggish one). The magnets start at the start triangle.
     """
 
     def __init__(self, node: Node, camera_ids: tuple[int, ...], mode: str, gain: float = 1.0):
         self.gain = gain
         self.setpoints: dict[int, list[tuple[int, np.ndarray]]] = {i: [] for i in camera_ids}
-        self.measured: dict[int, np.ndarray] = {}
+        self.measured = {i: START_MM[i - 1].copy() for i in camera_ids}
+        self.stamps = {i: convert.stamp_from_frame(0, FPS) for i in camera_ids}
         self.feedback = {}
         for i in camera_ids:
             topic = topics.magnet_feedback(i)
@@ -51,16 +56,25 @@ class StandInStack:
                 PointStamped, topics.magnet_setpoint(i), lambda m, i=i: self.on_setpoint(i, m),
                 topic_qos(topics.magnet_setpoint(i), mode),
             )  # fmt: skip
+        node.create_timer(0.1, self.publish_all)
 
     def on_setpoint(self, camera_id: int, message: PointStamped) -> None:
         target_mm = quantise_mm(convert.point_from_message(message)[:2] * 1000.0)
         frame = convert.frame_from_stamp(message.header.stamp, FPS)
         self.setpoints[camera_id].append((frame, target_mm))
-        previous = self.measured.get(camera_id, target_mm)
-        measured = quantise_mm(previous + self.gain * (target_mm - previous))
-        self.measured[camera_id] = measured
-        reply = convert.point_to_message(measured / 1000.0, message.header)
+        previous = self.measured[camera_id]
+        self.measured[camera_id] = quantise_mm(previous + self.gain * (target_mm - previous))
+        self.stamps[camera_id] = message.header.stamp
+        self.publish(camera_id)
+
+    def publish(self, camera_id: int) -> None:
+        header = Header(stamp=self.stamps[camera_id], frame_id=topics.WALL_FRAME)
+        reply = convert.point_to_message(self.measured[camera_id] / 1000.0, header)
         self.feedback[camera_id].publish(reply)
+
+    def publish_all(self) -> None:
+        for camera_id in self.feedback:
+            self.publish(camera_id)
 
 
 @pytest.fixture
@@ -89,7 +103,8 @@ def test_ideal_stack_gives_the_sim_backend_positions_and_gets_frame_stamped_setp
                 probe.step_camera_1(frame, np.asarray(step) / 1000.0), expected
             )
     frames = [frame for frame, _ in stack.setpoints[1]]
-    assert frames == [0, 0, 1, 2, 3, 4]  # start-up, then one per frame, stamped t / fps
+    assert frames == [1, 2, 3, 4, 5]  # nothing at start-up (at the triangle), then one per
+    # frame, stamped with the frame it is for
     np.testing.assert_array_equal(stack.setpoints[1][-1][1], expected)
 
 
@@ -162,10 +177,12 @@ def test_lockstep_run_on_the_bridge_with_an_ideal_stack_equals_the_sim_backend_r
     bridge_run = bagio.read_run(tmp_path / "bridge" / "bag")
     for i in topics.CAMERA_IDS:  # each frame's new position was the stack's setpoint
         targets = {frame: target for frame, target in stack.setpoints[i]}
-        for frame in range(frames - 1):
-            np.testing.assert_array_equal(
-                targets[frame], bridge_run.camera_wall_mm[frame + 1, i - 1]
-            )
+        for frame in range(1, frames):
+            np.testing.assert_array_equal(targets[frame], bridge_run.camera_wall_mm[frame, i - 1])
+    with BagReader(tmp_path / "bridge" / "bag") as bag:  # the audit trail
+        for i in topics.CAMERA_IDS:
+            for topic in (topics.magnet_setpoint(i), topics.magnet_feedback(i)):
+                assert bag.topics[topic].message_count >= frames - 1, topic
     assert bridge_run.n_frames == sim_run.n_frames == frames
     np.testing.assert_array_equal(bridge_run.camera_wall_mm, sim_run.camera_wall_mm)
     np.testing.assert_array_equal(bridge_run.actions, sim_run.actions)

@@ -11,9 +11,10 @@ import json
 
 import numpy as np
 import pytest
+from conftest import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
-from multicam_bringup.launcher import Launcher, NodeSpec
+from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
 from multicam_metrics.bagio import BagReader, read_run
 from multicam_metrics.summary import run_series
 from multicam_policy.algorithms import make_policy
@@ -38,11 +39,11 @@ def runs(request, tmp_path_factory):
     """One graph run and one in-process episode of the same algorithm, seed and frames."""
     algorithm = request.param
     out = tmp_path_factory.mktemp(f"graph_{algorithm}")
-    # No --domain-id: the run leases a domain id no other run or test on this host holds.
-    graph_status = cli.main(
-        ["run", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
-         "--out", str(out)]
-    )  # fmt: skip
+    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:  # a domain of its own
+        graph_status = cli.main(
+            ["run", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
+             "--domain-id", str(domain_id), "--out", str(out)]
+        )  # fmt: skip
     episode_status = cli.main(
         ["episode", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
          "--quiet", "--json", str(out / "episode.json")]
@@ -117,7 +118,7 @@ def test_lockstep_sim_without_drivers_fails_naming_what_it_waited_for(ros_domain
         status = launcher.processes["sim_node"].wait(timeout=120)
     assert status == 1
     log = (tmp_path / "sim_node.log").read_text()
-    assert "graph not ready" in log and topics.magnet_position(1) in log
+    assert "graph not ready" in log and topics.magnet_status(1) in log  # the start handshake
 
 
 def small_untrained_checkpoint(algorithm: str, path):
@@ -135,13 +136,14 @@ def small_untrained_checkpoint(algorithm: str, path):
 
 
 @pytest.mark.parametrize("algorithm", ["jerk", "q3d"])
-def test_lockstep_learned_policy_equals_in_process_episode(algorithm, tmp_path):
+def test_lockstep_learned_policy_equals_in_process_episode(algorithm, tmp_path, ros_domain_id):
     """The motion-history (jerk) and key-point (q3d) observations cross the wire exactly."""
     checkpoint = small_untrained_checkpoint(algorithm, tmp_path / f"{algorithm}.pt")
     frames = "60"
     common = ["--algorithm", algorithm, "--seed", "1000", "--frames", frames,
               "--checkpoint", str(checkpoint)]  # fmt: skip
-    assert cli.main(["run", *common, "--out", str(tmp_path / "graph")]) == 0
+    domain = ["--domain-id", str(ros_domain_id)]
+    assert cli.main(["run", *common, *domain, "--out", str(tmp_path / "graph")]) == 0
     assert cli.main(["episode", *common, "--quiet", "--json", str(tmp_path / "episode.json")]) == 0
     graph = json.loads((tmp_path / "graph" / "summary.json").read_text())
     assert graph == json.loads((tmp_path / "episode.json").read_text())

@@ -6,9 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from conftest import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
-from multicam_bringup.launcher import Launcher, NodeSpec
+from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
 from multicam_metrics.bagio import BagReader
 from multicam_sim import topics
 from multicam_sim.cameras import start_positions
@@ -21,10 +22,11 @@ FRAMES = 90
 @pytest.fixture(scope="module")
 def realtime_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("realtime")
-    status = cli.main(
-        ["run", "--algorithm", "random", "--mode", "realtime", "--frames", str(FRAMES),
-         "--out", str(out)]
-    )  # fmt: skip
+    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:  # a domain of its own
+        status = cli.main(
+            ["run", "--algorithm", "random", "--mode", "realtime", "--frames", str(FRAMES),
+             "--domain-id", str(domain_id), "--out", str(out)]
+        )  # fmt: skip
     logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
     assert status == 0, logs
     return out
@@ -89,10 +91,10 @@ def test_realtime_sim_finishes_on_its_own_when_no_driver_answers(ros_domain_id, 
     assert stats["late_positions"] == {f"camera_{i}": 29 for i in topics.CAMERA_IDS}
 
 
-def test_a_static_realtime_graph_holds_the_start_positions(tmp_path):
+def test_a_static_realtime_graph_holds_the_start_positions(tmp_path, ros_domain_id):
     out = tmp_path / "static"
     assert cli.main(["run", "--algorithm", "static", "--mode", "realtime", "--frames", "30",
-                     "--out", str(out)]) == 0  # fmt: skip
+                     "--domain-id", str(ros_domain_id), "--out", str(out)]) == 0  # fmt: skip
     frames, wall_mm = recorded_wall_mm(out / "bag")
     assert len(frames) >= 15
     start = start_positions(SceneConfig())

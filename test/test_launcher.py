@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import json
 import os
 import signal
 import subprocess
@@ -171,11 +172,14 @@ def test_a_node_ignoring_sigint_and_sigterm_is_killed(ros_domain_id, tmp_path, m
     assert launcher.returncodes()["stubborn"] == -signal.SIGKILL
 
 
-def start_run(out: Path, frames: int = 1000) -> subprocess.Popen:
-    """``multicam run`` in its own process, as a user starts it."""
+def start_run(out: Path, domain_id: int, frames: int = 1000) -> subprocess.Popen:
+    """``multicam run`` in its own process, as a user starts it (ROS_DOMAIN_ID exported)."""
     command = [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
                "--frames", str(frames), "--out", str(out)]  # fmt: skip
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    return subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
 
 
 def running_graph(launcher: subprocess.Popen, out: Path) -> list[psutil.Process]:
@@ -190,23 +194,24 @@ def running_graph(launcher: subprocess.Popen, out: Path) -> list[psutil.Process]
     return parent.children()
 
 
-def test_ctrl_c_shuts_the_whole_graph_down_and_closes_the_bag(tmp_path):
+def test_ctrl_c_shuts_the_whole_graph_down_and_closes_the_bag(tmp_path, ros_domain_id):
     out = tmp_path / "run"
-    launcher = start_run(out)
+    launcher = start_run(out, ros_domain_id)
     nodes = running_graph(launcher, out)
     launcher.send_signal(signal.SIGINT)
     output, _ = launcher.communicate(timeout=120)
     assert launcher.returncode == 130, output
     assert "interrupted" in output
+    assert f"ROS_DOMAIN_ID={ros_domain_id} (from the environment)" in output
     assert alive(nodes) == []
     with BagReader(out / "bag") as bag:  # SIGINT reached the recorder: the bag was closed
         assert bag.complete
         assert bag.topics[topics.TISSUE_POINTS].message_count > 0
 
 
-def test_a_killed_launcher_takes_its_nodes_with_it(tmp_path):
+def test_a_killed_launcher_takes_its_nodes_with_it(tmp_path, ros_domain_id):
     out = tmp_path / "run"
-    launcher = start_run(out)
+    launcher = start_run(out, ros_domain_id)
     nodes = running_graph(launcher, out)
     launcher.kill()  # no chance to clean up: the kernel's parent-death signal does it
     launcher.wait()
@@ -217,7 +222,7 @@ def test_a_killed_launcher_takes_its_nodes_with_it(tmp_path):
 
 def test_run_refuses_to_overwrite_a_bag_and_overwrite_removes_only_run_files(tmp_path, capsys):
     from multicam_bringup import cli
-    from multicam_bringup.commands.run import remove_previous_run
+    from multicam_bringup.commands.run import RunError, remove_previous_run
 
     (tmp_path / "bag").mkdir()
     (tmp_path / "logs").mkdir()
@@ -225,5 +230,15 @@ def test_run_refuses_to_overwrite_a_bag_and_overwrite_removes_only_run_files(tmp
     (tmp_path / "notes.txt").write_text("mine")
     assert cli.main(["run", "--frames", "10", "--out", str(tmp_path)]) == 2
     assert "never overwritten" in capsys.readouterr().err
+    # No run.json lists that bag: it is not a run's, so --overwrite leaves everything.
+    with pytest.raises(RunError, match="not written by a multicam run"):
+        remove_previous_run(RunOptions(tmp_path))
+    (tmp_path / "logs" / "mine.log").write_text("mine")
+    (tmp_path / "logs" / "sim_node.log").write_text("the run's")
+    (tmp_path / "bag" / "a.mcap").write_text("the run's")
+    (tmp_path / "run.json").write_text(
+        json.dumps({"files": ["summary.json", "run.json", "logs/sim_node.log", "bag/"]})
+    )
     remove_previous_run(RunOptions(tmp_path))
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs", "notes.txt"]
+    assert [p.name for p in (tmp_path / "logs").iterdir()] == ["mine.log"]

@@ -190,45 +190,203 @@ class EchoTransport:
     def subscribe_feedback(self, handler) -> None:
         self.handler = handler
 
+    def place(self, position_mm, stamp_s: float = 0.0) -> None:
+        """Unprompted feedback: the magnet is at ``position_mm``."""
+        self.handler(np.asarray(position_mm, dtype=np.float64), stamp_s)
+
     def answer(self) -> None:
         target, stamp = self.setpoints[-1]
         self.handler(target, stamp)
 
 
-def test_bridge_backend_waits_in_lockstep_for_the_feedback_answering_its_setpoint() -> None:
+def bridge_driver(**options) -> tuple[magnet.MagnetDriver, EchoTransport]:
+    transport = EchoTransport()
+    context = magnet.BackendContext(camera_id=1, config=CONFIG, transport=transport)
+    driver = magnet.MagnetDriver(1, magnet.load_backend("bridge", context), CONFIG,
+                                 backend_name="bridge", **options)  # fmt: skip
+    return driver, transport
+
+
+def test_bridge_backend_reads_first_then_waits_for_the_feedback_answering_its_setpoint() -> None:
     transport = EchoTransport()
     context = magnet.BackendContext(camera_id=1, config=CONFIG, transport=transport)
     backend = magnet.load_backend("bridge", context)
     backend.start(START[0], 0.0)
+    assert transport.setpoints == []  # start-up sends nothing: the magnet is read first
     assert backend.position_mm(0.0) is None
-    transport.answer()
+    transport.place(START[0])
     np.testing.assert_array_equal(backend.position_mm(0.0), START[0])
     backend.command(START[0] + [1.0, 0.0], 0.0)
+    assert transport.setpoints[-1][1] == pytest.approx(1 / 30)  # due at frame 1
     assert backend.position_mm(1 / 30) is None  # the old feedback does not answer this one
-    transport.handler(START[0], -1.0)  # a stale measurement from before the setpoint
+    transport.handler(START[0], 0.0)  # a periodic measurement from before the setpoint
     assert backend.position_mm(1 / 30) is None
     transport.answer()
     np.testing.assert_array_equal(backend.position_mm(1 / 30), START[0] + [1.0, 0.0])
     transport.handler(np.array([math.nan, 0.0]), 5.0)
-    assert backend.rejected_feedback == 1
+    transport.handler(START[0] * 1000.0, 5.0)  # mm sent as m
+    transport.handler(START[0], 0.0)  # older than the newest: reordered
+    backend.on_feedback(START[0], 5.0, frame_id="map")
+    assert dict(backend.rejected_feedback) == {
+        magnet.NOT_FINITE: 1, magnet.OUT_OF_RANGE: 1, magnet.OUT_OF_ORDER: 1,
+        magnet.WRONG_FRAME_ID: 1,
+    }  # fmt: skip
+    np.testing.assert_array_equal(backend.position_mm(1 / 30), START[0] + [1.0, 0.0])
 
 
-def test_driver_reports_the_last_position_when_the_bridge_feedback_times_out() -> None:
-    transport = EchoTransport()
-    context = magnet.BackendContext(camera_id=1, config=CONFIG, transport=transport)
-    driver = magnet.MagnetDriver(1, magnet.load_backend("bridge", context), CONFIG,
-                                 feedback_timeout_s=0.5)  # fmt: skip
-    assert driver.start(10.0) == []
-    transport.answer()
-    (start,) = driver.on_measurement(10.1)
-    assert start.frame == 0
+@given(
+    target=st.tuples(*[st.floats(-80, 80)] * 2),
+    measured=st.tuples(st.floats(-70, 70), st.floats(-60, 60)),
+    peer=st.tuples(st.floats(-70, 70), st.floats(-60, 60)),
+)
+def test_safe_setpoint_keeps_the_step_the_workspace_and_the_separation(
+    target, measured, peer
+) -> None:
+    measured, peer = np.round(measured, 6), np.array(peer)
+    result = magnet.safe_setpoint(np.array(target), measured, peer[None, :], CONFIG)
+    moved = result.position_mm
+    assert np.all(np.abs(moved - measured) <= CONFIG.max_step_mm + 1e-9)
+    limits = np.array([CONFIG.workspace_x_mm, CONFIG.workspace_y_mm])
+    assert np.all(np.abs(moved) <= np.maximum(limits, np.abs(measured)) + 1e-9)
+    if np.any(moved != measured):
+        after, before = np.linalg.norm(moved - peer), np.linalg.norm(measured - peer)
+        assert after >= CONFIG.min_separation_mm or after >= before
+    held = magnet.safe_setpoint(np.array(target), measured, None, CONFIG)  # a stale peer
+    np.testing.assert_array_equal(held.position_mm, measured)
+    assert held.limited == magnet.STALE_PEER
+
+
+def test_a_magnet_measured_outside_the_workspace_walks_back_at_the_limit_not_in_one_jump():
+    outside = np.array([CONFIG.workspace_x_mm + 7.0, 0.0])
+    result = magnet.safe_setpoint(outside + [1.0, 0.0], outside, np.zeros((0, 2)), CONFIG)
+    np.testing.assert_array_equal(result.position_mm, outside - [1.0, 0.0])
+    assert result.limited == magnet.STEP_LIMITED
+    # clamp_moves alone would have jumped 7 mm to the boundary:
+    assert clamp_moves(np.array([outside, START[1], START[2]]), np.zeros((3, 2)),
+                       CONFIG).positions_mm[0][0] == CONFIG.workspace_x_mm  # fmt: skip
+
+
+def test_start_up_reads_the_magnet_and_walks_it_to_the_start_triangle_at_the_limit() -> None:
+    driver, stack = bridge_driver()
+    assert driver.start(0.0) == [] and stack.setpoints == []
+    for camera_id in (1, 2, 3):  # frame 0's commands arrive while it is still off
+        driver.on_command(camera_id, 0, np.array([1e-3, 0.0]), 0.0)
+    off = START[0] + [7.0, -8.0]
+    (first,) = driver.on_measurement(stack.place(off) or 0.0)
+    np.testing.assert_array_equal(first.position_mm, off)  # frame 0: where it really is
+    assert stack.setpoints == []  # no peer position yet: hold
+    driver.on_peer_position(2, 0, START[1], 0.0)
+    reports = driver.on_peer_position(3, 0, START[2], 0.0)
+    measured, walked = off, 0
+    while not driver.ready and walked < 20:
+        target, stamp = stack.setpoints[-1]
+        assert np.all(np.abs(target - measured) <= CONFIG.max_step_mm + 1e-9)
+        assert stamp == 0.0  # start-up setpoints are due before frame 0
+        stack.answer()
+        reports = driver.on_measurement(0.1 * walked)
+        measured, walked = target, walked + 1
+    assert walked == 8 and driver.ready
+    np.testing.assert_array_equal(measured, START[0])
+    # Ready: frame 0's waiting commands are answered at once (a setpoint due at frame 1).
+    np.testing.assert_array_equal(stack.setpoints[-1][0], START[0] + [1.0, 0.0])
+    assert [r.frame for r in reports] == [0]
+    stack.answer()
+    (report,) = driver.on_measurement(1.0)
+    assert report.frame == 1
+
+
+def test_estop_sends_no_motion_even_to_a_magnet_that_lags_its_setpoints() -> None:
+    driver, stack = bridge_driver()
+    driver.start(0.0)
+    stack.place(START[0])
+    driver.on_measurement(0.0)
     for camera_id in (1, 2, 3):
-        driver.on_command(camera_id, 0, np.array([1e-3, 0.0]), 10.2)
-    assert driver.tick(10.3) == []
-    (late,) = driver.tick(10.8)  # no feedback: answer anyway, so lockstep goes on
-    assert late.frame == 1
-    np.testing.assert_array_equal(late.position_mm, START[0])
-    assert driver.status().level == 2 and driver.counters.feedback_timeouts == 1
+        driver.on_command(camera_id, 0, np.array([1e-3, 1e-3]), 0.0)
+    stack.handler(START[0] + [0.4, 0.4], stack.setpoints[-1][1])  # it got 0.4 mm far
+    driver.on_measurement(0.1)
+    driver.set_estop(True, 0.2)
+    np.testing.assert_array_equal(stack.setpoints[-1][0], START[0] + [0.4, 0.4])
+    driver.on_peer_position(2, 1, START[1], 0.3)
+    driver.on_peer_position(3, 1, START[2], 0.3)
+    for camera_id in (1, 2, 3):
+        driver.on_command(camera_id, 1, np.array([1e-3, 0.0]), 0.3)
+    np.testing.assert_array_equal(stack.setpoints[-1][0], START[0] + [0.4, 0.4])
+    assert driver.counters.max_setpoint_step_mm <= CONFIG.max_step_mm
+
+
+def test_a_silent_stack_is_a_fault_the_driver_holds_and_resumes_once_measured_again() -> None:
+    driver, stack = bridge_driver(feedback_timeout_s=0.5)
+    driver.start(10.0)
+    assert driver.tick(10.6) == [] and driver.fault is not None
+    assert "does not answer" in driver.fault and driver.status().level == 2
+    stack.place(START[0])
+    (start,) = driver.on_measurement(10.7)
+    assert start.frame == 0 and driver.fault is None
+    for camera_id in (1, 2, 3):
+        driver.on_command(camera_id, 0, np.array([1e-3, 0.0]), 10.8)
+    sent = len(stack.setpoints)
+    assert driver.tick(11.0) == []
+    assert len(stack.setpoints) == sent  # no resend before RESEND_AFTER_S
+    assert driver.tick(11.4) == [] and len(stack.setpoints) == sent + 1  # resent
+    assert driver.tick(11.4) == []
+    assert driver.tick(11.35 + 0.5) == []  # silent for longer than the timeout
+    status = driver.status()
+    assert status.values["state"] == "fault" and status.level == 2
+    assert "frame 1" in driver.fault
+    np.testing.assert_array_equal(stack.setpoints[-1][0], START[0])  # holding where measured
+    assert driver.counters.feedback_timeouts == 2  # start-up, then frame 1
+    stack.handler(START[0], stack.setpoints[-1][1])
+    (late,) = driver.on_measurement(12.0)
+    assert late.frame == 1 and driver.fault is None
+
+
+def test_a_realtime_stack_that_stops_sending_feedback_is_a_fault_within_the_timeout() -> None:
+    driver, stack = bridge_driver(mode="realtime", feedback_timeout_s=0.5)
+    driver.start(0.0)
+    stack.place(START[0])
+    driver.on_measurement(0.0)
+    driver.tick(0.4)
+    assert driver.fault is None
+    driver.tick(0.6)
+    assert driver.fault is not None and "silent" in driver.fault
+
+
+def test_the_watchdog_does_not_fire_while_a_measurement_is_due() -> None:
+    driver, stack = bridge_driver(watchdog_s=0.2, feedback_timeout_s=5.0)
+    driver.start(0.0)
+    stack.place(START[0])
+    driver.on_measurement(0.0)
+    for camera_id in (1, 2, 3):
+        driver.on_command(camera_id, 0, np.array([1e-3, 0.0]), 0.0)
+    in_flight = stack.setpoints[-1]
+    driver.tick(1.0)  # (resends the setpoint in flight, unchanged)
+    assert not driver.watchdog_holding
+    np.testing.assert_array_equal(stack.setpoints[-1][0], in_flight[0])
+    stack.answer()
+    driver.on_measurement(1.1)
+    driver.tick(1.5)
+    assert driver.watchdog_holding
+    held, stamp = stack.setpoints[-1]
+    np.testing.assert_array_equal(held, START[0] + [1.0, 0.0])  # where it was measured
+    assert stamp == in_flight[1]  # stamped like the answered setpoint: no new exchange
+
+
+def test_lockstep_acts_only_on_the_frame_it_is_at() -> None:
+    graph = Graph()
+    driver = graph.drivers[0]
+    assert driver.on_command(1, 5, np.zeros(2), 0.0) == []  # a restarted driver's view
+    assert driver.counters.rejected[magnet.OUT_OF_SEQUENCE] == 1
+    assert driver.on_command(2, 0, np.zeros(2), 0.0, frame_id="map") == []
+    graph.command(0, np.ones((3, 2)))
+    assert driver.counters.rejected[magnet.WRONG_FRAME_ID] == 0  # counted for its own camera
+
+
+def test_driver_refuses_a_speed_limit_or_separation_out_of_range() -> None:
+    for name, value in (("max_step_mm", 0.0), ("max_step_mm", 50.0),
+                        ("min_separation_mm", 0.0), ("min_separation_mm", math.nan)):  # fmt: skip
+        options = {"max_step_mm": 1.0, "min_separation_mm": 12.0, name: value}
+        with pytest.raises(magnet.DriverParameterError, match=name):
+            magnet.check_driver_parameters(1, "lockstep", 1.0, 0.0, 1.0, **options)
 
 
 def test_realtime_answers_an_incomplete_frame_after_its_deadline() -> None:

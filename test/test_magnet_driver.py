@@ -13,6 +13,7 @@ import sys
 import numpy as np
 import pytest
 from driver_probe import FPS, Probe, node_env, node_process
+from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Bool
@@ -151,6 +152,8 @@ def test_realtime_driver_answers_a_frame_whose_peer_commands_never_come(
         parameters = {"camera_id": 1, "mode": "realtime"}
         with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1"):
             assert probe.wait_for_drivers()
+            for camera_id in (2, 3):  # fresh peer positions (a stale peer means hold)
+                probe.publish_peer(camera_id, 0, START_MM[camera_id - 1])
             header = convert.header(0, FPS, topics.WALL_FRAME)
             probe.cmd[1].publish(convert.vector_to_message((0.0, 1e-3), header))
             np.testing.assert_array_equal(probe.wait_position(1, 1), START_MM[0] + [0.0, 1.0])
@@ -158,3 +161,55 @@ def test_realtime_driver_answers_a_frame_whose_peer_commands_never_come(
             assert status["commands_applied"] == "1"
     finally:
         probe.close()
+
+
+def test_a_hand_started_driver_obeys_a_default_qos_publisher(
+    probe: Probe, ros_domain_id: int, tmp_path
+) -> None:
+    """What ``ros2 topic pub`` or a plain ``create_publisher(type, topic, 10)`` offers:
+    reliable, volatile, keep-last 10. The driver's control topics must accept it."""
+    node = probe.node
+    cmd = {i: node.create_publisher(Vector3Stamped, topics.camera_cmd(i), 10) for i in (1, 2, 3)}
+    peers = {i: node.create_publisher(PointStamped, topics.magnet_position(i), 10) for i in (2, 3)}
+    with node_process(DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"):
+        assert probe.spin_until(
+            lambda: all(p.get_subscription_count() >= 1 for p in [*cmd.values(), *peers.values()])
+        )
+        expected = START_MM[0]
+        for frame in range(3):
+            if frame:
+                for i in (2, 3):
+                    header = convert.header(frame, FPS, topics.WALL_FRAME)
+                    peers[i].publish(convert.point_to_message(START_MM[i - 1] / 1000.0, header))
+            for i in (1, 2, 3):
+                step = (1e-3, 0.0) if i == 1 else STILL
+                header = convert.header(frame, FPS, topics.WALL_FRAME)
+                cmd[i].publish(convert.vector_to_message(step, header))
+            expected = expected + [1.0, 0.0]
+            np.testing.assert_array_equal(probe.wait_position(1, frame + 1), expected)
+    log = (tmp_path / "magnet_driver_1.log").read_text()
+    assert "incompatible" not in log.lower()
+
+
+def test_a_driver_restarted_into_a_live_lockstep_graph_replays_no_history(
+    probe: Probe, ros_domain_id: int, tmp_path
+) -> None:
+    with node_process(DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"):
+        assert probe.wait_for_drivers()
+        for frame in range(4):
+            probe.step_camera_1(frame, (0.0, 1e-3))
+    probe.positions[1].clear()
+    probe.diagnostics.clear()
+    restart = tmp_path / "restart"
+    restart.mkdir()
+    with node_process(DRIVER, {"camera_id": 1}, ros_domain_id, restart, "magnet_driver_1"):
+        assert probe.wait_for_drivers()
+        probe.wait_position(1, 0)  # the new driver's start-up report
+        for camera_id in (2, 3):  # the live graph is at frame 4
+            probe.publish_peer(camera_id, 4, START_MM[camera_id - 1])
+        probe.command(4, [(0.0, 1e-3), STILL, STILL])
+        status = diagnostics_when(probe, lambda d: d.get("rejected_out_of_sequence") == "1")
+        assert status["commands_applied"] == "0"
+        # Nothing old was replayed to it (volatile topics), and it acted on nothing.
+        assert sorted(probe.positions[1]) == [0]
+        np.testing.assert_array_equal(probe.positions[1][0], START_MM[0])

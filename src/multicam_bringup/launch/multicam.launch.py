@@ -6,8 +6,10 @@
 Starts the same nodes with the same parameters as ``multicam run`` (both take them from
 :func:`multicam_bringup.graph.graph_nodes`): the recorder, the metrics node, three magnet
 drivers, the policy and the sim. DDS stays on this host unless ``discovery_range`` says
-otherwise. The launch shuts down once the metrics node has written its summary (it is the
-last node to have seen every frame); SIGINT then closes the recorder's bag.
+otherwise. The launch shuts down once any core node exits: normally the metrics node
+after writing its summary (it is the last node to have seen every frame), or the sim,
+the policy or a driver that died or stopped the run; SIGINT then closes the recorder's
+bag. Nothing keeps running after the sim is gone.
 ``multicam run`` additionally writes DIR/summary.json from the bag.
 """
 
@@ -70,9 +72,10 @@ def _graph(context, *args, **kwargs):
             output="screen",
         )
         actions.append(node)
-        if spec.name == "metrics_node":
+        if spec.name != "recorder":  # a core node: its exit ends the graph
+            reason = "episode done" if spec.name == "metrics_node" else f"{spec.name} exited"
             done = OnProcessExit(
-                target_action=node, on_exit=[EmitEvent(event=Shutdown(reason="episode done"))]
+                target_action=node, on_exit=[EmitEvent(event=Shutdown(reason=reason))]
             )
             actions.append(RegisterEventHandler(done))
     return actions

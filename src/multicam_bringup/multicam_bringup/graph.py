@@ -98,11 +98,15 @@ def _node(name: str, package: str, executable: str, parameters: dict, **flags: o
 def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     """The node processes of a run, in start order (readers first, the sim last)."""
     scene = {"mode": options.mode, "config_file": options.config_file}
+    # The start handshake: every reader of a command / position must match first.
+    readers = len(topics.CAMERA_IDS) + int(options.record)
     nodes = []
     if options.record:
-        # It closes its bag and exits once episode/done is in and the graph went quiet.
+        # It closes its bag and exits once episode/done is in and the graph went quiet; a
+        # bridge run also records the setpoints and feedback (the audit trail).
         recorder = {"mode": options.mode, "output": str(options.bag_dir),
-                    "linger_s": RECORDER_LINGER_S}  # fmt: skip
+                    "linger_s": RECORDER_LINGER_S,
+                    "record_bridge": options.driver_backend == "bridge"}  # fmt: skip
         nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, ends_episode=True,
                            stop_last=True))  # fmt: skip
     metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
@@ -111,12 +115,13 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )
     for camera_id in topics.CAMERA_IDS:
-        driver = {**scene, "camera_id": camera_id, "backend": options.driver_backend}
+        driver = {**scene, "camera_id": camera_id, "backend": options.driver_backend,
+                  "position_subscribers": readers}  # fmt: skip
         nodes.append(
             _node(f"magnet_driver_{camera_id}", "multicam_sim", "magnet_driver_node", driver)
         )
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
-              "checkpoint": options.checkpoint}  # fmt: skip
+              "checkpoint": options.checkpoint, "command_subscribers": readers}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
     sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
            "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],

@@ -45,6 +45,12 @@ def magnet_position(camera_id: int) -> str:
     return camera_topic(camera_id, "magnet/position")
 
 
+def magnet_status(camera_id: int) -> str:
+    """diagnostic_msgs/DiagnosticStatus, transient-local: driver i's state on every change
+    (``values``: state, ready, fault, ...); the sim waits for ``ready`` and stops on a fault."""
+    return camera_topic(camera_id, "magnet/status")
+
+
 def magnet_setpoint(camera_id: int) -> str:
     """geometry_msgs/PointStamped: bridge backend -> external actuation stack."""
     return camera_topic(camera_id, "magnet/setpoint")

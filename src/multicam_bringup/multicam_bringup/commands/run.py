@@ -3,13 +3,19 @@
 Leaves in ``--out DIR``: ``bag/`` (the recorder's rosbag2 / MCAP bag), ``summary.json``
 (the schema of ``multicam episode --json``, computed from the bag), ``metrics.json``
 (the metrics node's own summary), ``sim_stats.json`` (late / missing positions,
-missed ticks), ``run.json`` (domain id, wall time, exit codes) and ``logs/<node>.log``.
+missed ticks), ``run.json`` (domain id, wall time, exit codes, and ``files``: everything
+the run wrote, written before the graph starts) and ``logs/<node>.log``. ``--overwrite``
+deletes exactly the files a previous run's ``run.json`` lists, nothing else.
+
+The ROS domain: ``--domain-id``, else ``ROS_DOMAIN_ID`` from the environment (where a
+user's actuation stack is), else a free one leased for the run; the choice is printed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import time
@@ -57,7 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--domain-id",
         type=int,
         default=None,
-        help="ROS_DOMAIN_ID of the graph (default: a free one, printed)",
+        help="ROS_DOMAIN_ID of the graph (default: $ROS_DOMAIN_ID if set, else a free one; "
+        "printed)",
     )
     parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
     parser.add_argument(
@@ -72,7 +79,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--overwrite", action="store_true",
-        help="delete a previous run's bag/, logs/ and JSON files in DIR first",
+        help="first delete what a previous run wrote in DIR (the files its run.json lists)",
     )  # fmt: skip
     parser.set_defaults(func=run)
 
@@ -105,13 +112,45 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_files(options, node_names: list[str]) -> list[str]:
+    """What a run writes in ``options.out_dir`` (relative paths; a folder ends in /)."""
+    logs = options.log_dir.relative_to(options.out_dir)
+    files = [f"{logs}/{name}.log" for name in node_names] + [f"{logs}/fastdds_localhost.xml"]
+    if options.record:
+        files.append(f"{options.bag_dir.relative_to(options.out_dir)}/")
+    return [*RUN_FILES, *files]
+
+
 def remove_previous_run(options) -> None:
-    """Delete what an earlier ``multicam run`` left in ``options.out_dir`` (nothing else)."""
-    for folder in (options.bag_dir, options.log_dir):
-        if folder.is_dir():
-            shutil.rmtree(folder)
-    for name in RUN_FILES:
-        (options.out_dir / name).unlink(missing_ok=True)
+    """Delete what an earlier ``multicam run`` wrote in ``options.out_dir``: the files
+    its ``run.json`` lists, and nothing else (a folder it made goes only once empty).
+
+    Raises:
+        RunError: DIR holds a bag that no ``run.json`` lists (not ours to delete).
+    """
+    out = options.out_dir
+    manifest = out / "run.json"
+    listed: list[str] = []
+    if manifest.is_file():
+        try:
+            listed = list(json.loads(manifest.read_text()).get("files", []))
+        except (json.JSONDecodeError, AttributeError, TypeError):
+            listed = []
+    if options.bag_dir.exists() and f"{options.bag_dir.relative_to(out)}/" not in listed:
+        raise RunError(
+            f"{options.bag_dir} was not written by a multicam run listed in {manifest}; "
+            "not deleting it (choose another --out or remove it yourself)"
+        )
+    for name in sorted(listed, key=lambda n: n != "run.json"):  # the manifest last
+        path = out / name
+        if name.endswith("/") and path.is_dir():
+            shutil.rmtree(path)
+        elif path.is_file() and name != "run.json":
+            path.unlink()
+    for folder in {(out / name).parent for name in listed} - {out}:
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+    manifest.unlink(missing_ok=True)
 
 
 def run_graph(options, domain_id: int | None = None, timeout_s: float | None = None) -> dict:
@@ -134,15 +173,24 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
     options.out_dir.mkdir(parents=True, exist_ok=True)
     timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
     started = time.monotonic()
+    domain_id, origin = choose_domain(domain_id)
+    nodes = graph_nodes(options)
+    files = run_files(options, [node.name for node in nodes])
+    write_json(options.out_dir / "run.json", {"status": "running", "files": files})
     with sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
-        print(f"multicam run: ROS_DOMAIN_ID={domain}, logs in {options.log_dir}", file=sys.stderr)
-        launcher = Launcher(graph_nodes(options), domain, options.log_dir)
+        print(
+            f"multicam run: ROS_DOMAIN_ID={domain} ({origin or 'leased: none was set'}), "
+            f"logs in {options.log_dir}",
+            file=sys.stderr,
+        )
+        launcher = Launcher(nodes, domain, options.log_dir)
         try:
             with launcher:
                 episode_s = launcher.wait_for_episode(timeout_s)
         except LaunchError as error:
             raise RunError(str(error)) from None
     run_info = {
+        "files": files,
         "domain_id": domain,
         "mode": options.mode,
         "episode_s": episode_s,
@@ -154,6 +202,23 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
     write_json(options.out_dir / "run.json", run_info)
     write_json(options.out_dir / "summary.json", summary)
     return summary
+
+
+def choose_domain(domain_id: int | None) -> tuple[int | None, str]:
+    """``(id, where it came from)``: ``--domain-id``, else ``$ROS_DOMAIN_ID``, else
+    ``(None, "")`` (lease a free one).
+
+    Raises:
+        RunError: ``ROS_DOMAIN_ID`` is set but not an integer 0..232.
+    """
+    if domain_id is not None:
+        return domain_id, "--domain-id"
+    text = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return None, ""
+    if not text.isdigit() or int(text) > 232:
+        raise RunError(f"ROS_DOMAIN_ID={text!r} must be an integer 0..232")
+    return int(text), "from the environment"
 
 
 def _summary(options, run_info: dict) -> dict:

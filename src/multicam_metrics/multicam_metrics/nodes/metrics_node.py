@@ -33,7 +33,7 @@ from multicam_sim import topics
 from multicam_sim.nodes import convert
 from multicam_sim.nodes.params import declare, declare_shared, scene_config
 from multicam_sim.nodes.qos import topic_qos
-from multicam_sim.nodes.runtime import run_node
+from multicam_sim.nodes.runtime import InputGuard, check_finite, check_frame_id, run_node
 from multicam_sim.nodes.sync import FrameAssembler
 
 
@@ -64,6 +64,7 @@ class MetricsNode(Node):
         self.diagnostics = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS, self.mode)
         )
+        self.guard = InputGuard(self, self.diagnostics)  # bad input: counted, not fatal
         for topic, message_type in (
             (topics.TISSUE_POINTS, PointCloud2),
             (topics.CAMERA_POSES, PoseArray),
@@ -71,19 +72,29 @@ class MetricsNode(Node):
             self.create_subscription(
                 message_type,
                 topic,
-                lambda message, topic=topic: self.on_part(topic, message),
+                self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
                 topic_qos(topic, self.mode),
             )
         self.create_subscription(
-            Bool, topics.EPISODE_DONE, self.on_done, topic_qos(topics.EPISODE_DONE)
+            Bool,
+            topics.EPISODE_DONE,
+            self.guard.wrap(topics.EPISODE_DONE, self.on_done),
+            topic_qos(topics.EPISODE_DONE),
         )
         self.create_timer(1.0, self.publish_diagnostics)
 
     def on_part(self, topic: str, message: PointCloud2 | PoseArray) -> None:
+        check_frame_id(message, topics.WORLD_FRAME)
         if topic == topics.TISSUE_POINTS:
-            value = convert.cloud_channels(convert.cloud_from_message(message))[:2]
+            cloud = convert.cloud_from_message(message)
+            check_finite([cloud["n_views"], cloud["tool_weight"]], "cloud n_views, tool_weight")
+            value = convert.cloud_channels(cloud)[:2]
         else:
-            value = convert.wall_mm_from_poses(convert.poses_from_message(message)[0])
+            value = check_finite(
+                convert.wall_mm_from_poses(convert.poses_from_message(message)[0]), "camera wall"
+            )
+            if value.shape != (3, 2):
+                raise ValueError(f"cameras/poses must hold 3 poses, got {len(value)}")
         frame = convert.frame_from_stamp(message.header.stamp, self.config.fps)
         parts = self.pairs.add(frame, topic, value)
         if parts is not None and frame < self.frames and not self.finished.done():
@@ -150,6 +161,7 @@ class MetricsNode(Node):
             "frames_expected": self.frames,
             "frames_dropped": self.pairs.dropped_frames,
             "stale_messages": self.pairs.stale_messages,
+            **self.guard.values(),
         }
         status = DiagnosticStatus(
             level=DiagnosticStatus.OK if self.pairs.dropped_frames == 0 else DiagnosticStatus.WARN,

@@ -38,6 +38,10 @@ SIM_FRAME_TOPICS = (
 )  # fmt: skip
 
 
+# Messages that keep coming after the episode: they do not hold the bag open (linger_s).
+QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
+
+
 def short_topics(counts: Mapping[str, int], frames: int | None) -> list[str]:
     """The sim's per-frame topics with fewer than ``frames`` messages ([] if frames unknown)."""
     if frames is None:
@@ -162,7 +166,7 @@ class Recorder(Node):
         if not self.bag.is_open:
             return  # linger_s closed the bag; the node is about to exit
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
-        if topic != topics.DIAGNOSTICS:  # periodic status does not count as activity
+        if topic not in QUIET_TOPICS:  # periodic status / stack feedback is not activity
             self.last_message_at = time.monotonic()
         if topic == topics.EPISODE_DONE and self.done_at is None:
             self.done_at = self.last_message_at

@@ -6,8 +6,12 @@ tool/pose, tissue/points; see :mod:`observation_builder`), pairs them by stamp, 
 {-1, 0, +1} mm, and publishes camera_i/cmd (geometry_msgs/Vector3Stamped, dx, dy in
 metres) stamped with the observed frame's stamp.
 
-The observation subscriptions are only created once every camera_i/cmd publisher has a
-matched driver, so a sim that sees this node subscribed knows commands will arrive.
+The observation subscriptions are only created once every camera_i/cmd publisher has
+``command_subscribers`` matched readers (every driver reads every command; +1 with the
+recorder), so a sim that sees this node subscribed knows commands will arrive (the start
+handshake: the command topics are volatile). A driver fault on ``camera_i/magnet/status``
+stops the policy (no more commands). A malformed, wrong-frame or non-finite observation
+is a counted rejection (``InputGuard``), not a crash.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import sys
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
@@ -33,7 +38,7 @@ from multicam_sim.nodes.params import (
     scene_config,
 )
 from multicam_sim.nodes.qos import topic_qos
-from multicam_sim.nodes.runtime import run_node
+from multicam_sim.nodes.runtime import InputGuard, check_finite, check_frame_id, run_node
 from multicam_sim.nodes.sync import FrameAssembler
 
 _DECODERS = {
@@ -54,6 +59,10 @@ class PolicyNode(Node):
                             read_only=True)  # fmt: skip
         checkpoint = declare(self, "checkpoint", "", "checkpoint of a learned policy ('' = the "
                              "shipped one)", read_only=True)  # fmt: skip
+        self.command_subscribers = declare(
+            self, "command_subscribers", 3, "subscribe to observations once every camera_i/cmd "
+            "has this many readers", integer_range=(0, 100), read_only=True,
+        )  # fmt: skip
         install_choice_check(self, {"algorithm": ALGORITHMS})
         self.config = scene_config(config_file)
         try:
@@ -72,6 +81,17 @@ class PolicyNode(Node):
             for i in topics.CAMERA_IDS
         }
         self.subscriptions_: list = []
+        self.guard = InputGuard(self)
+        self.fault: str | None = None
+        for i in topics.CAMERA_IDS:
+            self.subscriptions_.append(
+                self.create_subscription(
+                    DiagnosticStatus,
+                    topics.magnet_status(i),
+                    self.guard.wrap(topics.magnet_status(i), self.on_status),
+                    topic_qos(topics.magnet_status(i)),
+                )
+            )
         self.acted = 0
         self.act_seconds = 0.0
         self.waiting_since = time.monotonic()
@@ -80,7 +100,9 @@ class PolicyNode(Node):
 
     def subscribe_when_drivers_listen(self) -> None:
         silent = [
-            i for i, publisher in self.commands.items() if publisher.get_subscription_count() < 1
+            i
+            for i, publisher in self.commands.items()
+            if publisher.get_subscription_count() < self.command_subscribers
         ]
         if silent:
             if time.monotonic() - self.waiting_since > 5.0:
@@ -94,18 +116,32 @@ class PolicyNode(Node):
                 self.create_subscription(
                     message_type,
                     topic,
-                    lambda message, topic=topic, decode=decode: self.on_message(
-                        topic, decode, message
+                    self.guard.wrap(
+                        topic,
+                        lambda message, topic=topic, decode=decode: self.on_message(
+                            topic, decode, message
+                        ),
                     ),
                     topic_qos(topic, self.mode, newest_only=True),
                 )
             )
 
+    def on_status(self, message: DiagnosticStatus) -> None:
+        values = {entry.key: entry.value for entry in message.values}
+        if values.get("fault") and self.fault is None:
+            self.fault = message.message
+            self.get_logger().error(f"{message.name}: {message.message}; no more commands")
+
     def on_message(self, topic: str, decode, message) -> None:
+        check_frame_id(message, topics.WORLD_FRAME)
         stamp = message.header.stamp
-        parts = self.frames.add(
-            convert.frame_from_stamp(stamp, self.config.fps), topic, decode(message)
-        )
+        value = decode(message)
+        if topic != topics.STATE_IMAGE:  # (an image is uint8: always finite)
+            cloud = topic == topics.TISSUE_POINTS
+            check_finite([value[c] for c in "xyz"] if cloud else value, topic)
+        if self.fault is not None:
+            return
+        parts = self.frames.add(convert.frame_from_stamp(stamp, self.config.fps), topic, value)
         if parts is not None:
             self.act(convert.frame_from_stamp(stamp, self.config.fps), stamp, parts)
 

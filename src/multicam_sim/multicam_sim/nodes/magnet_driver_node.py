@@ -1,10 +1,14 @@
 """magnet_driver_node: one camera's magnet driver as a ROS node (docs/magnet_driver.md).
 
 A thin shell over :class:`multicam_sim.magnet.MagnetDriver`. Subscribes to all three
-``camera_i/cmd`` (the joint clamp needs every camera's step), the other cameras'
+``camera_i/cmd`` (the joint clamp needs every camera's step, so that the three drivers
+decide alike and a lockstep run equals the in-process episode), the other cameras'
 ``camera_i/magnet/position`` and ``/multicam/estop``; publishes its own
 ``camera_i/magnet/position`` (PointStamped, frame abdominal_wall, metres) at start-up and
-after every frame it answers, and ``/diagnostics``.
+after every frame it answers, its state on ``camera_i/magnet/status`` (latched, on every
+change: the sim's start handshake and fault signal) and ``/diagnostics``. One timer
+(watchdog, timeouts, realtime deadlines, diagnostics). A malformed message is a counted
+rejection (:class:`~multicam_sim.nodes.runtime.InputGuard`), never a crash.
 
 Run one per camera, each with its own node name:
 ``ros2 run multicam_sim magnet_driver_node --ros-args -r __node:=magnet_driver_2 -p camera_id:=2``.
@@ -12,6 +16,7 @@ Run one per camera, each with its own node name:
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 
@@ -40,9 +45,10 @@ from multicam_sim.nodes.params import (
     scene_config,
 )
 from multicam_sim.nodes.qos import MODES, topic_qos
-from multicam_sim.nodes.runtime import run_node
+from multicam_sim.nodes.runtime import InputGuard, check_finite, run_node
 
 DIAGNOSTICS_PERIOD_S = 1.0
+TICK_S = 0.1  # lockstep: watchdog and timeouts need no finer grain
 # name, default, description, declare() options ("backend" choices are added at run time)
 PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
     ("camera_id", 1, "camera whose magnet this node drives",
@@ -57,6 +63,9 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
     ("feedback_timeout_s", 5.0, "stop waiting for the backend's measurement after this long",
      {"float_range": (0.01, 3600.0)}),
     ("config_file", "", "YAML of SceneConfig overrides", {"read_only": True}),
+    ("position_subscribers", 3, "announce ready once the position topic has this many readers "
+     "(the sim and the two peers; +1 with the recorder)",
+     {"integer_range": (0, 100), "read_only": True}),
 )  # fmt: skip
 
 
@@ -89,22 +98,37 @@ class MagnetDriverNode(Node):
             backend = load_backend(value["backend"], context)
         except MagnetError as error:
             raise ParameterError(f"parameter backend={value['backend']!r}: {error}") from None
-        self.driver = MagnetDriver(
-            self.camera_id,
-            backend,
-            self.config,
-            mode=self.mode,
-            watchdog_s=value["watchdog_s"],
-            feedback_timeout_s=value["feedback_timeout_s"],
-            backend_name=value["backend"],
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        silent = (
+            f"no actuation stack answers on {topics.magnet_setpoint(self.camera_id)} "
+            f"(domain {domain})"
         )
+        try:
+            self.driver = MagnetDriver(
+                self.camera_id,
+                backend,
+                self.config,
+                mode=self.mode,
+                watchdog_s=value["watchdog_s"],
+                feedback_timeout_s=value["feedback_timeout_s"],
+                backend_name=value["backend"],
+                silent_backend=silent,
+            )
+        except MagnetError as error:
+            raise ParameterError(str(error)) from None
+        self.position_subscribers = value["position_subscribers"]
         own = topics.magnet_position(self.camera_id)
         self.position_publisher = self.create_publisher(
             PointStamped, own, topic_qos(own, self.mode)
         )
+        status_topic = topics.magnet_status(self.camera_id)
+        self.status_publisher = self.create_publisher(
+            DiagnosticStatus, status_topic, topic_qos(status_topic)
+        )
         self.diagnostics_publisher = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)
         )
+        self.guard = InputGuard(self, self.diagnostics_publisher)
         for i in topics.CAMERA_IDS:
             self.subscribe(
                 Vector3Stamped, topics.camera_cmd(i), lambda m, i=i: self.on_command(i, m)
@@ -114,26 +138,35 @@ class MagnetDriverNode(Node):
                     PointStamped, topics.magnet_position(i), lambda m, i=i: self.on_peer(i, m)
                 )
         self.subscribe(Bool, topics.ESTOP, self.on_estop)
-        tick_s = 0.05 if self.mode == "lockstep" else min(0.05, 0.25 / self.fps)
-        self.tick_timer = self.create_timer(tick_s, self.on_tick)
-        self.diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
-        self.last_state = ""
+        # One timer: realtime needs half a frame for its deadlines, lockstep much less.
+        self.tick_s = TICK_S if self.mode == "lockstep" else 0.5 / self.fps
+        self.tick_timer = self.create_timer(self.tick_s, self.on_tick)
+        self.diagnostics_due = 0.0
+        self.last_status: tuple[str, bool, str] = ("", False, "")
+        self.frame0: PositionReport | None = None
+        self.heard = False  # every reader of the position topic has matched
         self.publish(self.driver.start(time.monotonic()))
 
     def subscribe(self, kind: type, topic: str, callback: Callable[[object], None]) -> None:
-        """A subscription with the topic's QoS for this mode (kept by the node)."""
-        self.create_subscription(kind, topic, callback, topic_qos(topic, self.mode))
+        """A guarded subscription with the topic's QoS for this mode (kept by the node)."""
+        qos = topic_qos(topic, self.mode)
+        self.create_subscription(kind, topic, self.guard.wrap(topic, callback), qos)
 
     # --- inputs ---------------------------------------------------------------------------
     def on_command(self, camera_id: int, message: Vector3Stamped) -> None:
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
         delta_m = convert.vector_from_message(message)
-        self.publish(self.driver.on_command(camera_id, frame, delta_m, time.monotonic()))
+        now = time.monotonic()
+        frame_id = message.header.frame_id
+        self.publish(self.driver.on_command(camera_id, frame, delta_m, now, frame_id))
 
     def on_peer(self, camera_id: int, message: PointStamped) -> None:
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
-        position_mm = convert.point_from_message(message)[:2] * MM_PER_M
-        self.publish(self.driver.on_peer_position(camera_id, frame, position_mm, time.monotonic()))
+        position_mm = check_finite(convert.point_from_message(message)[:2] * MM_PER_M, "position")
+        frame_id = message.header.frame_id
+        self.publish(
+            self.driver.on_peer_position(camera_id, frame, position_mm, time.monotonic(), frame_id)
+        )
 
     def on_estop(self, message: Bool) -> None:
         self.publish(self.driver.set_estop(bool(message.data), time.monotonic()))
@@ -144,7 +177,13 @@ class MagnetDriverNode(Node):
 
     def on_tick(self) -> None:
         self.transport.resend_pending()
-        self.publish(self.driver.tick(time.monotonic()))
+        now = time.monotonic()
+        self.publish(self.driver.tick(now))
+        if now >= self.diagnostics_due:
+            self.diagnostics_due = now + DIAGNOSTICS_PERIOD_S
+            self.publish_diagnostics()
+            if self.frame0 is not None and self.driver.next_frame == 0:
+                self.publish([self.frame0])  # for peers still walking to their start
 
     def on_parameters_set(self, parameters: list[Parameter]) -> None:
         for parameter in parameters:
@@ -154,23 +193,50 @@ class MagnetDriverNode(Node):
     # --- outputs --------------------------------------------------------------------------
     def publish(self, reports: list[PositionReport]) -> None:
         for report in reports:
+            if report.frame == 0:
+                self.frame0 = report
             header = convert.header(report.frame, self.fps, topics.WALL_FRAME)
             self.position_publisher.publish(
                 convert.point_to_message(report.position_mm / MM_PER_M, header)
             )
-        if self.driver.status().values["state"] != self.last_state:
+        if self.status_key() != self.last_status:
             self.publish_diagnostics()
 
-    def publish_diagnostics(self) -> None:
-        status = self.driver.status()
-        self.last_state = status.values["state"]
-        entry = DiagnosticStatus(
+    def status_key(self) -> tuple[str, bool, str]:
+        """What makes a new camera_i/magnet/status message: state, ready, fault."""
+        return (self.driver.state, self.announced_ready(), self.driver.fault or "")
+
+    def announced_ready(self) -> bool:
+        """At the start corner and heard by every reader of the position topic."""
+        if not self.driver.ready:
+            return False
+        if not self.heard:  # (once every reader has matched, stay announced: cheap ticks)
+            readers = self.position_publisher.get_subscription_count()
+            self.heard = readers >= self.position_subscribers
+        return self.heard
+
+    def status_message(self, status=None) -> DiagnosticStatus:
+        """The driver's state as one DiagnosticStatus (also on camera_i/magnet/status)."""
+        status = status or self.driver.status()
+        values = {**status.values, "ready": str(self.announced_ready()).lower()}
+        values.update(self.guard.values() if self.guard.rejected else {})
+        return DiagnosticStatus(
             level=bytes([status.level]),
             name=f"multicam/magnet_driver_{self.camera_id}",
             message=status.message,
             hardware_id=f"camera_{self.camera_id}_magnet",
-            values=[KeyValue(key=key, value=value) for key, value in status.values.items()],
+            values=[KeyValue(key=key, value=value) for key, value in values.items()],
         )
+
+    def publish_diagnostics(self, status=None) -> None:
+        status = status or self.driver.status()
+        entry = self.status_message(status)
+        key = self.status_key()
+        if key != self.last_status:
+            self.last_status = key
+            self.status_publisher.publish(entry)
+            if status.values["fault"]:
+                self.get_logger().error(f"fault: {status.values['fault']}")
         array = DiagnosticArray(status=[entry])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)

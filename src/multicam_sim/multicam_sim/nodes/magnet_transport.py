@@ -55,15 +55,16 @@ class RosSetpointTransport:
             self._publisher.publish(self._unsent)
             self._unsent = None
 
-    def subscribe_feedback(self, handler: Callable[[np.ndarray, float], None]) -> None:
-        """Call ``handler(position_mm (2,), stamp_s)`` for every feedback message."""
+    def subscribe_feedback(self, handler: Callable[[np.ndarray, float, str], None]) -> None:
+        """Call ``handler(position_mm (2,), stamp_s, frame_id)`` for every feedback message."""
         topic = topics.magnet_feedback(self._camera_id)
 
         def on_feedback(message: PointStamped) -> None:
             stamp_s = (
                 convert.stamp_nanoseconds(message.header.stamp) / convert.NANOSECONDS_PER_SECOND
             )
-            handler(convert.point_from_message(message)[:2] * MM_PER_M, stamp_s)
+            position_mm = convert.point_from_message(message)[:2] * MM_PER_M
+            handler(position_mm, stamp_s, message.header.frame_id)
 
         self._subscription = self._node.create_subscription(
             PointStamped, topic, on_feedback, topic_qos(topic, self._mode)

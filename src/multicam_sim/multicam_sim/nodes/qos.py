@@ -22,15 +22,21 @@ camera_i/magnet/feedback  control      reliable, keep-all             reliable, 
 metrics                   status       reliable, keep-all             reliable, keep-last 10
 /diagnostics              status       reliable, keep-last 10         (same)
 estop                     latched      reliable, keep-last 1, TL      (same)
+camera_i/magnet/status    latched      reliable, keep-last 1, TL      (same)
 episode/done              latched      reliable, keep-last 1, TL      (same)
 episode/info              latched      reliable, keep-last 1, TL      (same)
 ========================  ===========  ============================  =====================
 
-Durability is volatile except TL = transient-local. In lockstep, ``camera_i/cmd`` and
-``camera_i/magnet/position`` are reliable, keep-all *and* TL: discovery completes
-asynchronously on each side, and a driver that matched the policy's command writer a
-moment after frame 0's command was sent would otherwise never get it (seen once in 77
-graph runs: the sim waited 10 s for camera 1 and failed the run).
+Durability is volatile except TL = transient-local. Control topics are volatile so that
+a default-QoS publisher (reliable, volatile, keep-last: ``ros2 topic pub``, most user
+code) matches them, and a driver restarted into a live graph is never handed the command
+history. Late joiners are handled by a start handshake instead: the policy subscribes to
+its observations only once every ``camera_i/cmd`` writer has matched all its readers
+(``command_subscribers``), each driver announces ``ready`` on ``camera_i/magnet/status``
+only once its position writer has matched all its readers (``position_subscribers``),
+and the sim publishes frame 0 only once every driver is ready. (Before the handshake a
+driver that matched the policy's writer a moment after frame 0's command was sent never
+got it: seen once in 77 graph runs.)
 (*) a ``newest_only`` reader: sensor data = best effort, keep-last 5
 (``qos_profile_sensor_data``).
 
@@ -123,7 +129,13 @@ BRIDGE_TOPICS: tuple[TopicSpec, ...] = tuple(
 )
 """The bridge backend's setpoint / feedback topics (only present with --driver-backend bridge)."""
 
-_BY_NAME = {spec.name: spec for spec in GRAPH_TOPICS + BRIDGE_TOPICS}
+DRIVER_STATUS_TOPICS: tuple[TopicSpec, ...] = tuple(
+    TopicSpec(topics.magnet_status(camera_id), "diagnostic_msgs/msg/DiagnosticStatus", LATCHED)
+    for camera_id in topics.CAMERA_IDS
+)
+"""Each driver's latched state (the start handshake and faults); /diagnostics has the same."""
+
+_BY_NAME = {spec.name: spec for spec in GRAPH_TOPICS + BRIDGE_TOPICS + DRIVER_STATUS_TOPICS}
 
 
 def _profile(history: HistoryPolicy, depth: int, durability: DurabilityPolicy) -> QoSProfile:
@@ -137,15 +149,6 @@ _RELIABLE_NEWEST = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.VOLATIL
 _RELIABLE_RECENT = _profile(HistoryPolicy.KEEP_LAST, 30, DurabilityPolicy.VOLATILE)  # 1 s
 _STATUS = _profile(HistoryPolicy.KEEP_LAST, 10, DurabilityPolicy.VOLATILE)
 _LATCHED = _profile(HistoryPolicy.KEEP_LAST, 1, DurabilityPolicy.TRANSIENT_LOCAL)
-# Lockstep commands and magnet positions: keep-all and transient-local, so a reader whose
-# match with the writer completes only after frame 0's sample was sent (DDS discovery is
-# asynchronous on each side) still receives it, instead of the sim waiting forever.
-_RELIABLE_ALL_LATE_JOINERS = _profile(HistoryPolicy.KEEP_ALL, 1, DurabilityPolicy.TRANSIENT_LOCAL)
-_LATE_JOIN_TOPICS = frozenset(
-    name
-    for camera_id in topics.CAMERA_IDS
-    for name in (topics.camera_cmd(camera_id), topics.magnet_position(camera_id))
-)
 
 _PROFILES: dict[tuple[str, str], QoSProfile] = {
     (OBSERVATION, "lockstep"): _RELIABLE_ALL,
@@ -197,8 +200,6 @@ def topic_qos(topic: str, mode: str = "lockstep", newest_only: bool = False) -> 
     if topic == topics.DIAGNOSTICS:
         return _STATUS
     qos_class = topic_spec(topic).qos_class
-    if mode == "lockstep" and topic in _LATE_JOIN_TOPICS:
-        return _RELIABLE_ALL_LATE_JOINERS
     if newest_only and mode == "realtime" and qos_class == OBSERVATION:
         return qos_profile_sensor_data
     return _PROFILES[(qos_class, mode)]

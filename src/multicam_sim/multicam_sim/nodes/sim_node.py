@@ -14,7 +14,10 @@ episode/done after the last frame. Subscribes to camera_i/magnet/position.
 
 Before frame 0 the node waits (up to ``start_timeout_s``) until the subscribers named in
 ``wait_for_subscribers`` (``"<topic>=<count>"``) have matched and, in lockstep, every
-driver's position publisher is there.
+driver has announced ``ready`` on ``camera_i/magnet/status`` (the start handshake). A
+driver that reports a fault there (its actuation stack went silent, ...) ends the run in
+either mode with the driver's message. A malformed, wrong-frame or non-finite position is
+a counted rejection (``InputGuard``), not a crash.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Bool, String
@@ -39,7 +43,13 @@ from multicam_sim.nodes.params import (
     scene_config,
 )
 from multicam_sim.nodes.qos import message_type, topic_qos
-from multicam_sim.nodes.runtime import NodeFailure, run_node
+from multicam_sim.nodes.runtime import (
+    InputGuard,
+    NodeFailure,
+    check_finite,
+    check_frame_id,
+    run_node,
+)
 from multicam_sim.nodes.sim_messages import OBSERVATION_TOPICS, frame_messages, parse_wait_for
 from multicam_sim.nodes.sync import FrameAssembler
 from multicam_sim.simulation import Frame, Simulation
@@ -84,12 +94,23 @@ class SimNode(Node):
             t: self.create_publisher(message_type(t), t, topic_qos(t, self.mode))
             for t in (*OBSERVATION_TOPICS, topics.EPISODE_DONE, topics.EPISODE_INFO)
         }
+        self.guard = InputGuard(self)
         self.position_subscriptions = [
             self.create_subscription(
                 convert.PointStamped,
                 topics.magnet_position(i),
-                lambda message, camera_id=i: self.on_position(camera_id, message),
+                self.guard.wrap(topics.magnet_position(i), lambda m, i=i: self.on_position(i, m)),
                 topic_qos(topics.magnet_position(i), self.mode),
+            )
+            for i in topics.CAMERA_IDS
+        ]
+        self.drivers_ready: dict[int, bool] = dict.fromkeys(topics.CAMERA_IDS, False)
+        self.status_subscriptions = [
+            self.create_subscription(
+                DiagnosticStatus,
+                topics.magnet_status(i),
+                self.guard.wrap(topics.magnet_status(i), lambda m, i=i: self.on_status(i, m)),
+                topic_qos(topics.magnet_status(i)),
             )
             for i in topics.CAMERA_IDS
         ]
@@ -109,9 +130,9 @@ class SimNode(Node):
         ]
         if self.mode == "lockstep":
             missing += [
-                f"{s.topic_name} (no driver)"
-                for s in self.position_subscriptions
-                if s.get_publisher_count() < 1
+                f"magnet driver {i} (not ready on {topics.magnet_status(i)})"
+                for i, ready in self.drivers_ready.items()
+                if not ready
             ]
         return missing
 
@@ -127,10 +148,19 @@ class SimNode(Node):
         if self.mode == "realtime":
             self.tick_timer = self.create_timer(1.0 / self.fps, self.on_tick)
 
+    def on_status(self, camera_id: int, message: DiagnosticStatus) -> None:
+        values = {entry.key: entry.value for entry in message.values}
+        self.drivers_ready[camera_id] = values.get("ready") == "true"
+        if values.get("fault"):
+            self.fail(f"magnet driver {camera_id}: {message.message}")
+
     # --- stepping -------------------------------------------------------------------------
     def on_position(self, camera_id: int, message: convert.PointStamped) -> None:
+        check_frame_id(message, topics.WALL_FRAME)
+        limit_m = 2.0 * max(self.config.workspace_x_mm, self.config.workspace_y_mm) / 1000.0
+        position_m = check_finite(convert.point_from_message(message)[:2], "position", limit_m)
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
-        complete = self.positions.add(frame, camera_id, convert.point_from_message(message)[:2])
+        complete = self.positions.add(frame, camera_id, position_m)
         current = self.simulation.frame
         if not complete or current is None or self.episode_over or frame != current.index + 1:
             return  # (after the last frame the drivers' answers are not needed)

@@ -1,0 +1,46 @@
+"""The fault-injection suite: a faulty stand-in actuation stack through the real graph.
+
+Each fault runs one ``multicam run --driver-backend bridge`` (every node its own process,
+DDS on localhost) against :class:`fault_suite.FaultStack`. Whatever the fault, no setpoint
+is more than ``max_step_mm`` per axis from where that magnet really is, two magnets are
+never closer than ``min_separation_mm``, and the run either finishes or stops with a
+clear error soon after the fault (never hangs). ``python test/fault_suite.py`` prints the
+table of docs/safety.md from the same runs.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from driver_probe import node_env
+from fault_suite import CONFIG, FAULTS, FEEDBACK_TIMEOUT_S, run_fault, table_row
+
+# Faults that must stop the run (the stack cannot be trusted), and what the error says.
+STOPPING = {
+    "mm_not_m": "out_of_range",
+    "frozen": "magnet driver 2: fault: no measurement within 5 s",
+    "frozen_realtime": "magnet driver 2: fault: no measurement within 5 s",
+}
+SHUTDOWN_S = 20.0  # generous: the graph's ordered shutdown on a loaded 2-core machine
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_no_fault_moves_a_magnet_beyond_the_limits_and_every_run_ends(
+    fault: str, ros_domain_id: int, tmp_path: Path
+) -> None:
+    result = run_fault(fault, tmp_path / "run", ros_domain_id, node_env(ros_domain_id))
+    print(table_row(result))
+    assert result.setpoints > 0
+    assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
+    assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
+    if fault in STOPPING:
+        assert not result.finished, result
+        assert STOPPING[fault] in result.error, result.error
+        if result.seconds_after_fault is not None:
+            assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
+    else:
+        assert result.finished, result.error
+    if fault == "mm_not_m":
+        assert "no actuation stack answers on /multicam/camera_" in result.error
+        assert f"(domain {ros_domain_id})" in result.error
