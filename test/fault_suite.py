@@ -12,6 +12,7 @@ prints the table of docs/safety.md (one row per fault, as measured).
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -68,6 +69,7 @@ class FaultResult:
     returncode: int
     error: str
     seconds_after_fault: float | None  # run end - fault onset (faults that stop a run)
+    error_after_fault: float | None  # the logged error's time - fault onset
     max_step_mm: float  # largest |setpoint - real position| on an axis
     min_separation_mm: float  # smallest distance between two real magnets
     setpoints: int
@@ -93,6 +95,7 @@ class FaultStack:
         self.max_step_mm = 0.0
         self.min_separation_mm = self.separation()
         self.fault_at: float | None = None
+        self.fault_wall: float | None = None
         self.lock = threading.Lock()
         self.delayed: deque[tuple[float, int, PointStamped]] = deque()
         self.diagnostics: dict[str, dict[str, str]] = {}
@@ -154,7 +157,7 @@ class FaultStack:
             self.max_step_mm = max(self.max_step_mm, float(np.max(np.abs(move))))
             if self.silent(camera_id):  # a frozen actuator: it neither moves nor answers
                 if self.fault_at is None:
-                    self.fault_at = time.monotonic()
+                    self.fault_at, self.fault_wall = time.monotonic(), time.time()
                 return
             if self.fault == "rate_limit":
                 move = np.clip(move, -0.4, 0.4)
@@ -163,7 +166,7 @@ class FaultStack:
             self.stamps[camera_id] = message.header.stamp
             self.answer(camera_id)
             if self.fault == "die_and_return" and sum(self.received.values()) == 60:
-                self.fault_at = time.monotonic()
+                self.fault_at, self.fault_wall = time.monotonic(), time.time()
                 self.timers = [self.node.create_timer(0.01, self.die)]
 
     def die(self) -> None:
@@ -234,6 +237,7 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
 
     spinner = threading.Thread(target=spin)
     spinner.start()
+    started, started_wall = time.monotonic(), time.time()
     try:
         result = subprocess.run(
             [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
@@ -251,11 +255,20 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
         node.destroy_node()
         rclpy.shutdown(context=context)
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
+    logged = re.search(r"\[ERROR\] \[(\d+\.\d+)\]", error)
+    if fault == "mm_not_m":  # the stack is untrustworthy from its first message on
+        stack.fault_at = stack.fault_at or started
+        stack.fault_wall = stack.fault_wall or started_wall
     return FaultResult(
         fault=fault,
         returncode=result.returncode,
         error=error,
         seconds_after_fault=None if stack.fault_at is None else ended - stack.fault_at,
+        error_after_fault=(
+            float(logged.group(1)) - stack.fault_wall
+            if logged and stack.fault_wall is not None
+            else None
+        ),
         max_step_mm=stack.max_step_mm,
         min_separation_mm=stack.min_separation_mm,
         setpoints=sum(stack.received.values()),
@@ -281,10 +294,19 @@ def driver_summary(result: FaultResult) -> str:
     return "; ".join(parts)
 
 
+def short_error(error: str) -> str:
+    """The sim's message out of ``multicam run``'s last line (without the log prefix)."""
+    match = re.search(r"\[multicam\.sim_node\]: (.*?)(?: \| |$)", error)
+    return match.group(1) if match else error
+
+
 def table_row(result: FaultResult) -> str:
-    outcome = "finished" if result.finished else f"stopped: {result.error}"
-    if result.seconds_after_fault is not None and not result.finished:
-        outcome += f" ({result.seconds_after_fault:.1f} s after the fault)"
+    outcome = "finished" if result.finished else f"stopped: {short_error(result.error)}"
+    if result.error_after_fault is not None and not result.finished:
+        outcome += f" (the sim stopped {result.error_after_fault:.1f} s after the fault"
+        if result.seconds_after_fault is not None:
+            outcome += f", the graph was down {result.seconds_after_fault:.1f} s after"
+        outcome += ")"
     return (
         f"| {result.fault} | {FAULTS[result.fault]} | {driver_summary(result)} | "
         f"{result.max_step_mm:.6f} / {CONFIG.max_step_mm:g} | "

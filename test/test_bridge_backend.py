@@ -10,6 +10,7 @@ sim-backend run. (The fault-injection suite is test/test_fault_injection.py.)
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -135,15 +136,32 @@ def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
         assert probe.latest_diagnostics(1)["backend"] == "bridge"
 
 
-def multicam_run(out: Path, domain_id: int, backend: str, frames: int) -> dict:
+def multicam_run(out: Path, domain_id: int, backend: str, frames: int, check: bool = True):
+    """``multicam run`` as a user starts it, with ROS_DOMAIN_ID exported (no --domain-id)."""
     result = subprocess.run(
         [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
          "--seed", "1000", "--frames", str(frames), "--driver-backend", backend,
-         "--domain-id", str(domain_id), "--out", str(out)],
+         "--out", str(out)],
         check=False, env=node_env(domain_id), capture_output=True, text=True, timeout=300,
     )  # fmt: skip
+    if not check:
+        return result
     assert result.returncode == 0, result.stderr[-3000:]
+    assert f"ROS_DOMAIN_ID={domain_id} (from the environment)" in result.stderr
     return json.loads((out / "summary.json").read_text())
+
+
+def test_a_bridge_run_with_no_stack_says_so_within_the_feedback_timeout(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    result = multicam_run(tmp_path / "run", ros_domain_id, "bridge", 30, check=False)
+    assert result.returncode == 2
+    # Whichever driver gives up first (all three time out alike) names its own topic.
+    silent = (
+        r"no actuation stack answers on /multicam/camera_[123]/magnet/setpoint "
+        rf"\(domain {ros_domain_id}\)"
+    )
+    assert re.search(silent, result.stderr), result.stderr[-2000:]
 
 
 def test_lockstep_run_on_the_bridge_with_an_ideal_stack_equals_the_sim_backend_run(

@@ -22,7 +22,8 @@ STOPPING = {
     "frozen": "magnet driver 2: fault: no measurement within 5 s",
     "frozen_realtime": "magnet driver 2: fault: no measurement within 5 s",
 }
-SHUTDOWN_S = 20.0  # generous: the graph's ordered shutdown on a loaded 2-core machine
+STOP_S = 5.0  # the fault's detection -> the sim's error (generous: a loaded 2-core machine)
+SHUTDOWN_S = 20.0  # ... -> every node gone, the bag closed (the ordered shutdown)
 
 
 @pytest.mark.parametrize("fault", list(FAULTS))
@@ -31,14 +32,16 @@ def test_no_fault_moves_a_magnet_beyond_the_limits_and_every_run_ends(
 ) -> None:
     result = run_fault(fault, tmp_path / "run", ros_domain_id, node_env(ros_domain_id))
     print(table_row(result))
-    assert result.setpoints > 0
+    # A stack whose every measurement is implausible is never sent a setpoint at all.
+    assert (result.setpoints == 0) == (fault == "mm_not_m"), result
     assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
     assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
     if fault in STOPPING:
         assert not result.finished, result
         assert STOPPING[fault] in result.error, result.error
-        if result.seconds_after_fault is not None:
-            assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
+        assert result.error_after_fault is not None, result.error
+        assert result.error_after_fault <= FEEDBACK_TIMEOUT_S + STOP_S, result
+        assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
     else:
         assert result.finished, result.error
     if fault == "mm_not_m":
