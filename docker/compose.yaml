@@ -55,7 +55,8 @@ services:
               "-r", "__node:=magnet_driver_1",
               "-p", "camera_id:=1",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
-              "-p", "backend:=${MULTICAM_BACKEND:-sim}"]
+              "-p", "backend:=${MULTICAM_BACKEND:-sim}",
+              "-p", "position_subscribers:=4"]
 
   magnet_driver_2:
     <<: *node
@@ -63,7 +64,8 @@ services:
               "-r", "__node:=magnet_driver_2",
               "-p", "camera_id:=2",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
-              "-p", "backend:=${MULTICAM_BACKEND:-sim}"]
+              "-p", "backend:=${MULTICAM_BACKEND:-sim}",
+              "-p", "position_subscribers:=4"]
 
   magnet_driver_3:
     <<: *node
@@ -71,7 +73,8 @@ services:
               "-r", "__node:=magnet_driver_3",
               "-p", "camera_id:=3",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
-              "-p", "backend:=${MULTICAM_BACKEND:-sim}"]
+              "-p", "backend:=${MULTICAM_BACKEND:-sim}",
+              "-p", "position_subscribers:=4"]
 
   policy_node:
     <<: *node
@@ -79,12 +82,15 @@ services:
               "-r", "__node:=policy_node",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "algorithm:=${MULTICAM_ALGORITHM:-static}",
-              "-p", "seed:=${MULTICAM_SEED:-1000}"]
+              "-p", "seed:=${MULTICAM_SEED:-1000}",
+              "-p", "command_subscribers:=4"]
 
   sim:
     <<: *node
     # Started last; frame 0 waits until every reader of an image policy's graph has
-    # matched: the recorder (all six), the metrics node (cloud, poses), the policy (image).
+    # matched: the recorder (all six), the metrics node (cloud, poses), the policy (image),
+    # and every driver is ready (its position topic heard by the sim, its peers and the
+    # recorder: position_subscribers 4; the policy likewise waits for command_subscribers).
     depends_on: [net, recorder, metrics_node, magnet_driver_1, magnet_driver_2,
                  magnet_driver_3, policy_node]
     command: ["ros2", "run", "multicam_sim", "sim_node", "--ros-args",

@@ -208,6 +208,10 @@ class FaultStack:
 
     def periodic(self) -> None:
         with self.lock:
+            if self.fault == "mm_not_m" and self.fault_at is None and all(
+                p.get_subscription_count() > 0 for p in self.publishers.values()
+            ):  # the drivers are up and hear only implausible measurements from now on
+                self.fault_at, self.fault_wall = time.monotonic(), time.time()
             for camera_id in list(self.publishers):
                 if not self.silent(camera_id):
                     self.publishers[camera_id].publish(self.measurement(camera_id))
@@ -237,7 +241,6 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
 
     spinner = threading.Thread(target=spin)
     spinner.start()
-    started, started_wall = time.monotonic(), time.time()
     try:
         result = subprocess.run(
             [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
@@ -256,9 +259,6 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
         rclpy.shutdown(context=context)
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
     logged = re.search(r"\[ERROR\] \[(\d+\.\d+)\]", error)
-    if fault == "mm_not_m":  # the stack is untrustworthy from its first message on
-        stack.fault_at = stack.fault_at or started
-        stack.fault_wall = stack.fault_wall or started_wall
     return FaultResult(
         fault=fault,
         returncode=result.returncode,
