@@ -15,8 +15,12 @@ export ROS_DOMAIN_ID ?= 42
 export PYTHONUNBUFFERED := 1
 
 .PHONY: run test setup build lint bench clean
+# `multicam run` uses ROS_DOMAIN_ID when it is set (a user's actuation stack is there);
+# the default 42 above is this file's, not the user's, so `make run` drops it and the run
+# leases a domain no other run holds (two `make run`s at once never share one).
 run: build
-	$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --overwrite --out runs/default
+	$(if $(filter file,$(origin ROS_DOMAIN_ID)),env -u ROS_DOMAIN_ID) \
+		$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --overwrite --out runs/default
 
 test: build
 	$(BIN)/python -m pytest test
