@@ -19,6 +19,17 @@ CPUS_PER_EPISODE = 1  # an in-process episode
 TASK_LOGS = "ray_logs"
 
 
+def run_leased(run, timeout_s):
+    """One compare run on a Ray worker, on a domain leased there. Never the worker's
+    ``ROS_DOMAIN_ID`` (which ``multicam run`` would honour): runs in parallel on one worker
+    would share it and hear each other."""
+    from multicam_bringup.commands.compare import _run_one
+    from multicam_bringup.launcher import lease_domain_id
+
+    with lease_domain_id() as domain_id:
+        return _run_one(run, domain_id, timeout_s)
+
+
 def compare_on_ray(address: str, todo: list, records: dict, timeout_s, total: int):
     """Run compare's unfinished graph runs as Ray tasks.
 
@@ -29,7 +40,7 @@ def compare_on_ray(address: str, todo: list, records: dict, timeout_s, total: in
     Returns:
         ``(ran_s, failures)``: wall time of each run made now, the error of each failed.
     """
-    from multicam_bringup.commands.compare import SETTINGS_FILE, CompareError, _run_one
+    from multicam_bringup.commands.compare import SETTINGS_FILE, CompareError
 
     ran_s, failures, elsewhere = {}, {}, {}
     if not todo:
@@ -38,8 +49,8 @@ def compare_on_ray(address: str, todo: list, records: dict, timeout_s, total: in
     tasks = [
         Task(
             run.name,
-            _run_one,
-            (run, None, timeout_s),
+            run_leased,
+            (run, timeout_s),
             CPUS_PER_GRAPH_RUN,
             out_dir / TASK_LOGS / f"{run.name}.log",
         )  # fmt: skip
