@@ -133,7 +133,7 @@ class MulticamEnv(gym.Env):
 
     @staticmethod
     def _info(frame: Frame) -> dict[str, Any]:
-        counts = np.bincount(frame.n_views.ravel(), minlength=4)[:4]
+        counts = frame.view_counts
         total = frame.n_views.size
         return {
             "frame": frame.index,

@@ -66,16 +66,34 @@ def extrinsic_reward(
     config: SceneConfig,
 ) -> RewardTerms:
     """r_e of a frame from its state, the previous frame's G channel and gamma."""
-    red = state[..., 0].astype(np.float64)
-    blue = state[..., 2].astype(np.float64)
+    red = state[..., 0].astype(np.int64)
+    blue = state[..., 2].astype(np.int64)
+    kappa_r = config.view_intensity
+    alpha = previous_green.astype(np.int64) * (red >= 2 * kappa_r)
+    sums = (
+        int(np.minimum(red, 2 * kappa_r).sum()),
+        int(np.count_nonzero(red >= kappa_r)),
+        int(alpha.sum()),
+        int((blue * alpha).sum()),
+    )
+    return reward_from_sums(sums, penalty, apply_penalty, config)
+
+
+def reward_from_sums(
+    sums: tuple[int, int, int, int], penalty: float, apply_penalty: bool, config: SceneConfig
+) -> RewardTerms:
+    """r_e from the integer grand sums (F_S(min(R, 2 kr)), beta, F_S(alpha), F_S(B alpha)).
+
+    The sums are exact integers, so r_e does not depend on how (or in which order) they
+    were summed: state.StalenessTracker.advance sums them in its one pass over the grid.
+    """
+    coverage_sum, beta, alpha_sum, tool_sum = (float(v) for v in sums)
     kappa_r = config.view_intensity
     k1, k2, k3 = config.reward_weights
-    coverage = k1 * np.minimum(red, 2 * kappa_r).sum() / (2.0 * config.n_points * kappa_r)
-    alpha = previous_green.astype(np.float64) * (red >= 2 * kappa_r)
-    beta = float(np.count_nonzero(red >= kappa_r))
+    coverage = k1 * coverage_sum / (2.0 * config.n_points * kappa_r)
     if beta > 0:
-        staleness = k2 * alpha.sum() / (255.0 * beta)
-        tool = k3 * (blue * alpha).sum() / (255.0**2 * beta)
+        staleness = k2 * alpha_sum / (255.0 * beta)
+        tool = k3 * tool_sum / (255.0**2 * beta)
     else:
         staleness = tool = 0.0
     total = coverage + staleness + tool - (penalty if apply_penalty else 0.0)

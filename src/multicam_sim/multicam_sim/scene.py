@@ -38,25 +38,61 @@ def _gaussian(x: np.ndarray, y: np.ndarray, cx: float, cy: float, sigma: float) 
 
 
 @njit(cache=True)
-def _surface_kernel(
-    surface, indentation, dimple_x, dimple_y, pitch, points, normals
-):  # pragma: no cover
-    """Heights (surface minus the tool's Gaussian dimple) into points[..., 2], and unit
-    upward normals from central differences (one-sided at the edges, as numpy.gradient)."""
-    rows, cols = surface.shape
+def _height_kernel(
+    organ, breathing_weight, heartbeat_weight, breathing, heartbeat
+):  # pragma: no cover - compiled
+    """organ + breathing * breathing_weight + heartbeat * heartbeat_weight, per point."""
+    rows, cols = organ.shape
+    out = np.empty((rows, cols))
     for r in range(rows):
         for c in range(cols):
-            points[r, c, 2] = surface[r, c] - indentation * dimple_y[r] * dimple_x[c]
+            out[r, c] = (
+                organ[r, c]
+                + breathing * breathing_weight[r, c]
+                + heartbeat * (heartbeat_weight[r, c])
+            )
+    return out
+
+
+@njit(cache=True)
+def _normal_into(normals, r, c, grad_x, grad_y):  # pragma: no cover - compiled
+    inverse_norm = 1.0 / np.sqrt(grad_x * grad_x + grad_y * grad_y + 1.0)
+    normals[r, c, 0] = -grad_x * inverse_norm
+    normals[r, c, 1] = -grad_y * inverse_norm
+    normals[r, c, 2] = inverse_norm
+
+
+@njit(cache=True)
+def _surface_kernel(
+    surface, indentation, dimple_x, dimple_y, pitch, x_cols, y_rows
+):  # pragma: no cover
+    """Tissue points (x, y, surface minus the tool's Gaussian dimple) and unit upward normals
+    from central differences (one-sided at the edges, as numpy.gradient)."""
+    rows, cols = surface.shape
+    points = np.empty((rows, cols, 3))
+    normals = np.empty((rows, cols, 3))
+    height = np.empty((rows, cols))
+    for r in range(rows):
+        for c in range(cols):
+            height[r, c] = surface[r, c] - indentation * dimple_y[r] * dimple_x[c]
+        for c in range(cols):
+            points[r, c, 0] = x_cols[c]
+            points[r, c, 1] = y_rows[r]
+            points[r, c, 2] = height[r, c]
+    across = 2 * pitch  # (c1 - c0) * pitch inside the grid
     for r in range(rows):
         r0, r1 = max(r - 1, 0), min(r + 1, rows - 1)
-        for c in range(cols):
+        down = (r1 - r0) * pitch
+        for c in (0, cols - 1):  # the edge columns, one-sided
             c0, c1 = max(c - 1, 0), min(c + 1, cols - 1)
-            grad_x = (points[r, c1, 2] - points[r, c0, 2]) / ((c1 - c0) * pitch)
-            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / ((r1 - r0) * pitch)
-            inverse_norm = 1.0 / np.sqrt(grad_x * grad_x + grad_y * grad_y + 1.0)
-            normals[r, c, 0] = -grad_x * inverse_norm
-            normals[r, c, 1] = -grad_y * inverse_norm
-            normals[r, c, 2] = inverse_norm
+            grad_x = (height[r, c1] - height[r, c0]) / ((c1 - c0) * pitch)
+            grad_y = (height[r1, c] - height[r0, c]) / down
+            _normal_into(normals, r, c, grad_x, grad_y)
+        for c in range(1, cols - 1):
+            grad_x = (height[r, c + 1] - height[r, c - 1]) / across
+            grad_y = (height[r1, c] - height[r0, c]) / down
+            _normal_into(normals, r, c, grad_x, grad_y)
+    return points, normals
 
 
 def _gaussian_1d(values: np.ndarray, centre: float, sigma: float) -> np.ndarray:
@@ -82,7 +118,7 @@ class Scene:
         cols = (np.arange(c.grid_cols) - (c.grid_cols - 1) / 2.0) * c.pitch_mm
         rows = (np.arange(c.grid_rows) - (c.grid_rows - 1) / 2.0) * c.pitch_mm
         self.x_mm, self.y_mm = np.meshgrid(cols, rows)  # (rows, cols)
-        self._points_template = np.stack([self.x_mm, self.y_mm, np.zeros_like(self.x_mm)], axis=-1)
+        self._x_cols, self._y_rows = self.x_mm[0].copy(), self.y_mm[:, 0].copy()
         half_x, half_y = cols[-1], rows[-1]
 
         # Organ shape: 2-3 smooth bumps.
@@ -146,7 +182,9 @@ class Scene:
         heartbeat = c.heartbeat_amplitude_mm * np.sin(
             2 * np.pi * c.heartbeat_hz * time_s + self.heartbeat_phase
         )
-        return self.organ_mm + breathing * self.breathing_weight + heartbeat * self.heartbeat_weight
+        return _height_kernel(
+            self.organ_mm, self.breathing_weight, self.heartbeat_weight, breathing, heartbeat
+        )
 
     def _frame_index(self, index: int) -> int:
         if not 0 <= index < self.config.frames:
@@ -167,9 +205,9 @@ class Scene:
         dimple_x = _gaussian_1d(self.x_mm[0], tip_x, c.tool_indent_sigma_mm)
         dimple_y = _gaussian_1d(self.y_mm[:, 0], tip_y, c.tool_indent_sigma_mm)
         tip = np.array([tip_x, tip_y, under_tip + clearance])
-        points = self._points_template.copy()
-        normals = np.empty_like(points)
-        _surface_kernel(surface, indentation, dimple_x, dimple_y, c.pitch_mm, points, normals)
+        points, normals = _surface_kernel(
+            surface, indentation, dimple_x, dimple_y, c.pitch_mm, self._x_cols, self._y_rows
+        )
         px, py = self._pivot_xy
         pivot = np.array([px, py, float(wall_height_mm(np.array(px), np.array(py), time_s, c))])
         return TissueFrame(index, time_s, points, normals, tip, pivot, indentation)

@@ -24,9 +24,9 @@ from multicam_sim.observations import (
     motion_observation,
     subgrid_index,
 )
-from multicam_sim.reward import RewardTerms, extrinsic_reward, history_length, jerk_penalty
+from multicam_sim.reward import RewardTerms, history_length, jerk_penalty, reward_from_sums
 from multicam_sim.scene import Scene
-from multicam_sim.state import StalenessTracker, compose_state, red_channel, tool_weight_channel
+from multicam_sim.state import StalenessTracker
 from multicam_sim.visibility import visibility_masks
 
 
@@ -50,6 +50,7 @@ class Frame:
     clamped: np.ndarray  # (3,) bool: this frame's move was clamped
     applied_move_mm: np.ndarray  # (3, 2): the move that led to this frame
     wall_history_mm: np.ndarray  # (7, 3, 2): wall positions of frames t-6..t (start-padded)
+    view_counts: np.ndarray  # (4,) int64: points seen by 0, 1, 2, 3 cameras
 
 
 class Simulation:
@@ -151,12 +152,11 @@ class Simulation:
             config,
             regular_grid=True,
         )
-        n_views = visible.sum(axis=0).astype(np.uint8)
-        green = self._staleness.update(n_views >= 2)
-        blue = tool_weight_channel(tissue.points_mm, tissue.tool_tip_mm, config)
-        state = compose_state(red_channel(n_views, config), green, blue)
+        image = self._staleness.advance(
+            visible, tissue.points_mm, tissue.tool_tip_mm, self._previous_green
+        )
         penalty = jerk_penalty(self._history, config)
-        reward = extrinsic_reward(state, self._previous_green, penalty, self.motion_penalty, config)
+        reward = reward_from_sums(image.reward_sums, penalty, self.motion_penalty, config)
         return Frame(
             index=index,
             time_s=tissue.time_s,
@@ -166,12 +166,13 @@ class Simulation:
             tissue_points_mm=tissue.points_mm,
             tissue_normals=tissue.normals,
             visible=visible,
-            n_views=n_views,
-            state=state,
+            n_views=image.n_views,
+            state=image.state,
             tool_tip_mm=tissue.tool_tip_mm,
             tool_pivot_mm=tissue.tool_pivot_mm,
             reward=reward,
             clamped=clamped,
             applied_move_mm=np.round(wall_mm - previous_wall, 6),
             wall_history_mm=self._history.copy(),
+            view_counts=image.view_counts,
         )

@@ -14,6 +14,8 @@ Channel values are rounded to the nearest integer.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 
@@ -38,12 +40,95 @@ def tool_weight_channel(
 
 
 @njit(cache=True)
+def _tool_weight(dx, dy, dz, two_sigma_sq):  # pragma: no cover - compiled
+    return np.uint8(np.rint(255.0 * np.exp(-(dx * dx + dy * dy + dz * dz) / two_sigma_sq)))
+
+
+@njit(cache=True)
 def _tool_weight_kernel(points, tip, two_sigma_sq):  # pragma: no cover - compiled
     out = np.empty(points.shape[0], dtype=np.uint8)
     for k in range(points.shape[0]):
         dx, dy, dz = points[k, 0] - tip[0], points[k, 1] - tip[1], points[k, 2] - tip[2]
-        out[k] = np.uint8(np.rint(255.0 * np.exp(-(dx * dx + dy * dy + dz * dz) / two_sigma_sq)))
+        out[k] = _tool_weight(dx, dy, dz, two_sigma_sq)
     return out
+
+
+@njit(cache=True)
+def _next_age(age, reconstructable):  # pragma: no cover - compiled
+    """Frames since last reconstructable, one frame on (never-seen stays never-seen)."""
+    if reconstructable:
+        return 0
+    return age + 1 if age != NEVER_SEEN else age
+
+
+@njit(cache=True)
+def _state_kernel(
+    visible, points, tip, two_sigma_sq, view_intensity, frames_since, green_table, previous_green
+):  # pragma: no cover - compiled
+    """One pass over the grid: n_views, staleness ages (in place), the R, G, B state and the
+    integer sums of the reward (SPEC 3) and of the view counts.
+
+    sums = [F_S(min(R, 2 kr)), F_S(F_T(R, kr)), F_S(alpha), F_S(B alpha), #0, #1, #2, #3 views]
+    with alpha = G_{t-1} F_T(R, 2 kr). All are integers, so their order of summation does not
+    change them.
+    """
+    n_cameras, rows, cols = visible.shape
+    n_views = np.empty((rows, cols), dtype=np.uint8)
+    state = np.empty((rows, cols, 3), dtype=np.uint8)
+    counts = np.zeros(4, dtype=np.int64)
+    last_age = green_table.shape[0] - 1
+    # exp(-x) for x >= 7 gives 255 exp(-x) < 0.24, i.e. B = 0: no need to evaluate it.
+    far_sq = 7.0 * two_sigma_sq
+    coverage = seen = alpha_sum = tool_sum = 0
+    for r in range(rows):
+        for c in range(cols):
+            views = 0
+            for k in range(n_cameras):
+                views += visible[k, r, c]
+            n_views[r, c] = views
+            if views < 4:
+                counts[views] += 1
+            age = _next_age(frames_since[r, c], views >= 2)
+            frames_since[r, c] = age
+            red = min(255, view_intensity * views)
+            dx, dy = points[r, c, 0] - tip[0], points[r, c, 1] - tip[1]
+            dz = points[r, c, 2] - tip[2]
+            blue = 0
+            if dx * dx + dy * dy + dz * dz < far_sq:
+                blue = _tool_weight(dx, dy, dz, two_sigma_sq)
+            state[r, c, 0] = red
+            state[r, c, 1] = green_table[min(age, last_age)]
+            state[r, c, 2] = blue
+            coverage += min(red, 2 * view_intensity)
+            if red >= view_intensity:
+                seen += 1
+            if red >= 2 * view_intensity:
+                alpha = np.int64(previous_green[r, c])
+                alpha_sum += alpha
+                tool_sum += np.int64(blue) * alpha
+    sums = np.empty(8, dtype=np.int64)
+    sums[0], sums[1], sums[2], sums[3] = coverage, seen, alpha_sum, tool_sum
+    sums[4:] = counts
+    return n_views, state, sums
+
+
+@dataclass(frozen=True)
+class FrameState:
+    """A frame's n_views (rows, cols) uint8, state (rows, cols, 3) uint8 and its sums."""
+
+    n_views: np.ndarray
+    state: np.ndarray
+    sums: np.ndarray  # see _state_kernel
+
+    @property
+    def view_counts(self) -> np.ndarray:
+        """(4,) int64: points seen by 0, 1, 2, 3 cameras."""
+        return self.sums[4:8].copy()
+
+    @property
+    def reward_sums(self) -> tuple[int, int, int, int]:
+        """F_S(min(R, 2 kr)), beta, F_S(alpha), F_S(B alpha) (see reward.reward_from_sums)."""
+        return tuple(int(v) for v in self.sums[:4])
 
 
 class StalenessTracker:
@@ -64,6 +149,30 @@ class StalenessTracker:
         self.frames_since[seen] += 1
         self.frames_since[reconstructable] = 0
         return self.green()
+
+    def advance(
+        self,
+        visible: np.ndarray,
+        points_mm: np.ndarray,
+        tool_tip_mm: np.ndarray,
+        previous_green: np.ndarray,
+    ) -> FrameState:
+        """One frame from the cameras' visibility masks (n_cameras, rows, cols): the ages
+        advance as :meth:`update` does, and the frame's n_views, R, G, B state and reward sums
+        come out of one pass (equal to red_channel, green, tool_weight_channel, compose_state
+        and reward.extrinsic_reward's sums)."""
+        config = self.config
+        n_views, state, sums = _state_kernel(
+            np.ascontiguousarray(visible, dtype=np.bool_),
+            np.ascontiguousarray(points_mm, dtype=np.float64),
+            np.ascontiguousarray(tool_tip_mm, dtype=np.float64),
+            2.0 * config.tool_weight_sigma_mm**2,
+            int(config.view_intensity),
+            self.frames_since,
+            self._green_table,
+            previous_green,
+        )
+        return FrameState(n_views, state, sums)
 
     def green(self) -> np.ndarray:
         ages = np.minimum(self.frames_since, len(self._green_table) - 1)

@@ -15,6 +15,8 @@ Point p is visible from camera i when all four hold:
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numba import njit
 
@@ -40,11 +42,9 @@ def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _segment_distance(p0, p1, q0, q1) -> float:  # pragma: no cover - compiled
-    """Shortest distance between segments p0 -> p1 and q0 -> q1 (clamped closest points)."""
-    d1x, d1y, d1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    d2x, d2y, d2z = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
-    rx, ry, rz = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
+def _segment_distance(d1x, d1y, d1z, rx, ry, rz, d2x, d2y, d2z) -> float:  # pragma: no cover
+    """Shortest distance between segments p0 -> p0 + d1 and q0 -> q0 + d2 (clamped closest
+    points), given r = p0 - q0."""
     a = d1x * d1x + d1y * d1y + d1z * d1z
     b = d1x * d2x + d1y * d2y + d1z * d2z
     c = d2x * d2x + d2y * d2y + d2z * d2z
@@ -67,10 +67,32 @@ def _segment_distance(p0, p1, q0, q1) -> float:  # pragma: no cover - compiled
     return np.sqrt(x * x + y * y + z * z)
 
 
+# The tool test skips the exact segment distance where a lower bound already exceeds the
+# radius by this relative and absolute margin (mm), far above any rounding of either.
+_CULL_MARGIN = 1e-7
+# A depth-buffer bin index from products with reciprocals is off the one from the divisions
+# by at most ~1e-15 x bins; within this distance of a bin edge the divisions decide.
+_BIN_EDGE = 1e-6
+
+
 @njit(cache=True)
-def _visibility_kernel(
+def _bin(numerator, depth, inverse_depth, extent, bin_rad, inverse_bin, bins):  # pragma: no cover
+    """min(max(int((numerator / depth + extent) / bin_rad), 0), bins - 1), with products by
+    reciprocals where they give the same integer (away from a bin edge)."""
+    q = (numerator * inverse_depth + extent) * inverse_bin
+    if abs(q - np.rint(q)) < _BIN_EDGE:
+        q = (numerator / depth + extent) / bin_rad
+    return min(max(int(q), 0), bins - 1)
+
+
+@njit(cache=True)
+def _window_visibility(
     points,
     normals,
+    r0,
+    r1,
+    c0,
+    c1,
     camera,
     axis,
     first,
@@ -85,46 +107,230 @@ def _visibility_kernel(
     pivot,
     tip,
     tool_radius,
+    key,
+    nearest_sq,
+    out,
 ):  # pragma: no cover - compiled
-    """Visibility of flat points (N, 3); the two passes of the module docstring."""
-    n = points.shape[0]
-    distance = np.empty(n)
-    key = np.full(n, -1, dtype=np.int64)
-    nearest = np.full(bins * bins, np.inf)
-    for k in range(n):
-        ox = points[k, 0] - camera[0]
-        oy = points[k, 1] - camera[1]
-        oz = points[k, 2] - camera[2]
-        depth = ox * axis[0] + oy * axis[1] + oz * axis[2]
-        if depth < depth_min or depth > depth_max:
+    """Visibility of the grid window [r0, r1) x [c0, c1) of points (rows, cols, 3) from one
+    camera into out (rows, cols): the two passes of the module docstring. key (>= window
+    size) and nearest_sq (bins * bins) are scratch.
+
+    The depth buffer keeps squared distances (the square root is monotonic, so the nearest
+    is the same). The tool test is exact (the segment distance), but it is skipped where the
+    distance between the *lines* through the two segments, a lower bound of theirs, already
+    clears the radius: |d1 . m| / (|d1| |d2|) with m = (camera - pivot) x (tip - pivot).
+    """
+    width = c1 - c0
+    nearest_sq[:] = np.inf
+    inverse_bin = 1.0 / bin_rad
+    cos_sq = cos_half * cos_half
+    cx, cy, cz = camera[0], camera[1], camera[2]
+    for r in range(r0, r1):
+        row = (r - r0) * width - c0
+        for col in range(c0, c1):
+            key[row + col] = -1
+            ox = points[r, col, 0] - cx
+            oy = points[r, col, 1] - cy
+            oz = points[r, col, 2] - cz
+            depth = ox * axis[0] + oy * axis[1] + oz * axis[2]
+            if depth < depth_min or depth > depth_max:
+                continue
+            dist_sq = ox * ox + oy * oy + oz * oz
+            if depth * depth < cos_sq * dist_sq:
+                continue
+            inverse_depth = 1.0 / depth
+            bu = _bin(
+                ox * first[0] + oy * first[1] + oz * first[2],
+                depth,
+                inverse_depth,
+                extent,
+                bin_rad,
+                inverse_bin,
+                bins,
+            )
+            bw = _bin(
+                ox * second[0] + oy * second[1] + oz * second[2],
+                depth,
+                inverse_depth,
+                extent,
+                bin_rad,
+                inverse_bin,
+                bins,
+            )
+            cell = bu * bins + bw
+            key[row + col] = cell
+            if dist_sq < nearest_sq[cell]:
+                nearest_sq[cell] = dist_sq
+    rx, ry, rz = cx - pivot[0], cy - pivot[1], cz - pivot[2]
+    d2x, d2y, d2z = tip[0] - pivot[0], tip[1] - pivot[1], tip[2] - pivot[2]
+    mx, my, mz = ry * d2z - rz * d2y, rz * d2x - rx * d2z, rx * d2y - ry * d2x
+    safe = tool_radius * (1.0 + _CULL_MARGIN) + _CULL_MARGIN
+    bound_sq = safe * safe * (d2x * d2x + d2y * d2y + d2z * d2z)
+    for r in range(r0, r1):
+        row = (r - r0) * width - c0
+        for col in range(c0, c1):
+            cell = key[row + col]
+            if cell < 0:
+                continue
+            px, py, pz = points[r, col, 0], points[r, col, 1], points[r, col, 2]
+            d1x, d1y, d1z = px - cx, py - cy, pz - cz
+            dist_sq = d1x * d1x + d1y * d1y + d1z * d1z
+            if np.sqrt(dist_sq) > np.sqrt(nearest_sq[cell]) + tolerance:
+                continue
+            facing = (
+                normals[r, col, 0] * (cx - px)
+                + normals[r, col, 1] * (cy - py)
+                + normals[r, col, 2] * (cz - pz)
+            )
+            if facing <= 0.0:
+                continue
+            lever = d1x * mx + d1y * my + d1z * mz
+            if lever * lever <= bound_sq * dist_sq:
+                gap = _segment_distance(d1x, d1y, d1z, rx, ry, rz, d2x, d2y, d2z)
+                if gap < tool_radius:
+                    continue
+            out[r, col] = True
+
+
+@njit(cache=True)
+def _footprint_window(
+    points, camera, axis, lowest, half_angle_rad, pitch
+):  # pragma: no cover - compiled
+    """Rows [r0, r1) and columns [c0, c1) of a regular tissue grid the camera's cone can
+    reach.
+
+    The cone's lines of sight lean at most (axis tilt + half angle) from the vertical, so
+    down to the lowest tissue point they stay within a horizontal radius of the camera.
+    """
+    rows, cols = points.shape[0], points.shape[1]
+    tilt = np.arccos(min(max(-axis[2], -1.0), 1.0))
+    lean = tilt + half_angle_rad
+    if lean >= np.deg2rad(89.0):
+        return 0, rows, 0, cols
+    reach = max(camera[2] - lowest, 0.0) * np.tan(lean) + pitch
+    x_cols, y_rows = points[0, :, 0], points[:, 0, 1]
+    return (
+        np.searchsorted(y_rows, camera[1] - reach, side="left"),
+        np.searchsorted(y_rows, camera[1] + reach, side="right"),
+        np.searchsorted(x_cols, camera[0] - reach, side="left"),
+        np.searchsorted(x_cols, camera[0] + reach, side="right"),
+    )
+
+
+@njit(cache=True)
+def _masks_kernel(
+    points,
+    normals,
+    cameras,
+    axes,
+    firsts,
+    seconds,
+    windowed,
+    half_angle_rad,
+    pitch,
+    cos_half,
+    depth_min,
+    depth_max,
+    bin_rad,
+    extent,
+    bins,
+    tolerance,
+    pivot,
+    tip,
+    tool_radius,
+):  # pragma: no cover - compiled
+    """(n_cameras, rows, cols) visibility of a grid of points, camera after camera."""
+    rows, cols = points.shape[0], points.shape[1]
+    masks = np.zeros((cameras.shape[0], rows, cols), dtype=np.bool_)
+    key = np.empty(rows * cols, dtype=np.int32)
+    nearest_sq = np.empty(bins * bins)
+    lowest = np.inf
+    if windowed:
+        for r in range(rows):
+            for c in range(cols):
+                lowest = min(lowest, points[r, c, 2])
+    for k in range(cameras.shape[0]):
+        r0, r1, c0, c1 = 0, rows, 0, cols
+        if windowed:
+            r0, r1, c0, c1 = _footprint_window(
+                points, cameras[k], axes[k], lowest, half_angle_rad, pitch
+            )
+        if r1 <= r0 or c1 <= c0:
             continue
-        dist_sq = ox * ox + oy * oy + oz * oz
-        if depth * depth < cos_half * cos_half * dist_sq:
-            continue
-        dist = np.sqrt(dist_sq)
-        u = (ox * first[0] + oy * first[1] + oz * first[2]) / depth
-        w = (ox * second[0] + oy * second[1] + oz * second[2]) / depth
-        bu = min(max(int((u + extent) / bin_rad), 0), bins - 1)
-        bw = min(max(int((w + extent) / bin_rad), 0), bins - 1)
-        key[k] = bu * bins + bw
-        distance[k] = dist
-        if dist < nearest[key[k]]:
-            nearest[key[k]] = dist
-    visible = np.zeros(n, dtype=np.bool_)
-    for k in range(n):
-        if key[k] < 0:
-            continue
-        facing = (
-            normals[k, 0] * (camera[0] - points[k, 0])
-            + normals[k, 1] * (camera[1] - points[k, 1])
-            + normals[k, 2] * (camera[2] - points[k, 2])
+        _window_visibility(
+            points,
+            normals,
+            r0,
+            r1,
+            c0,
+            c1,
+            cameras[k],
+            axes[k],
+            firsts[k],
+            seconds[k],
+            cos_half,
+            depth_min,
+            depth_max,
+            bin_rad,
+            extent,
+            bins,
+            tolerance,
+            pivot,
+            tip,
+            tool_radius,
+            key,
+            nearest_sq,
+            masks[k],
         )
-        if facing <= 0.0 or distance[k] > nearest[key[k]] + tolerance:
-            continue
-        if _segment_distance(camera, points[k], pivot, tip) < tool_radius:
-            continue
-        visible[k] = True
-    return visible
+    return masks
+
+
+@lru_cache(maxsize=16)
+def _cone_constants(config: SceneConfig) -> tuple[float, float, float, int]:
+    """Half angle (rad), its cosine, the depth buffer's half extent and bins per axis."""
+    extent = np.tan(np.deg2rad(config.fov_half_angle_deg)) * 1.001
+    bins = int(np.ceil(2 * extent / config.occlusion_bin_rad)) + 1
+    cos_half = float(np.cos(np.deg2rad(config.fov_half_angle_deg)))
+    return float(np.deg2rad(config.fov_half_angle_deg)), cos_half, float(extent), bins
+
+
+def _grid_masks(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cameras: np.ndarray,
+    axes: np.ndarray,
+    tool_pivot: np.ndarray,
+    tool_tip: np.ndarray,
+    config: SceneConfig,
+    windowed: bool,
+) -> np.ndarray:
+    as_float = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    cameras, axes = as_float(cameras).reshape(-1, 3), as_float(axes).reshape(-1, 3)
+    bases = [_perpendicular_basis(axis) for axis in axes]
+    firsts = np.array([first for first, _ in bases]).reshape(-1, 3)
+    seconds = np.array([second for _, second in bases]).reshape(-1, 3)
+    half_angle, cos_half, extent, bins = _cone_constants(config)
+    return _masks_kernel(
+        as_float(points),
+        as_float(normals),
+        cameras,
+        axes,
+        firsts,
+        seconds,
+        windowed,
+        half_angle,
+        config.pitch_mm,
+        cos_half,
+        config.depth_min_mm,
+        config.depth_max_mm,
+        config.occlusion_bin_rad,
+        extent,
+        bins,
+        config.occlusion_tolerance_mm,
+        as_float(tool_pivot),
+        as_float(tool_tip),
+        config.tool_radius_mm,
+    )
 
 
 def camera_visibility(
@@ -137,54 +343,18 @@ def camera_visibility(
     config: SceneConfig,
 ) -> np.ndarray:
     """Boolean (N,) visibility of flat points (N, 3) with normals (N, 3) from one camera."""
-    first, second = _perpendicular_basis(np.asarray(axis, dtype=np.float64))
-    extent = np.tan(np.deg2rad(config.fov_half_angle_deg)) * 1.001
-    bins = int(np.ceil(2 * extent / config.occlusion_bin_rad)) + 1
-    as_float = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-    return _visibility_kernel(
-        as_float(points),
-        as_float(normals),
-        as_float(camera),
-        as_float(axis),
-        first,
-        second,
-        float(np.cos(np.deg2rad(config.fov_half_angle_deg))),
-        config.depth_min_mm,
-        config.depth_max_mm,
-        config.occlusion_bin_rad,
-        float(extent),
-        bins,
-        config.occlusion_tolerance_mm,
-        as_float(tool_pivot),
-        as_float(tool_tip),
-        config.tool_radius_mm,
+    n = len(points)
+    masks = _grid_masks(
+        np.reshape(points, (1, n, 3)),
+        np.reshape(normals, (1, n, 3)),
+        camera,
+        axis,
+        tool_pivot,
+        tool_tip,
+        config,
+        windowed=False,
     )
-
-
-def _footprint_window(
-    points_mm: np.ndarray, camera: np.ndarray, axis: np.ndarray, config: SceneConfig
-) -> tuple[slice, slice]:
-    """Rows and columns of a regular tissue grid that the camera's cone can reach.
-
-    The cone's lines of sight lean at most (axis tilt + half angle) from the vertical, so
-    down to the lowest tissue point they stay within a horizontal radius of the camera.
-    """
-    x_cols, y_rows = points_mm[0, :, 0], points_mm[:, 0, 1]
-    tilt = np.arccos(np.clip(-axis[2], -1.0, 1.0))
-    lean = tilt + np.deg2rad(config.fov_half_angle_deg)
-    if lean >= np.deg2rad(89.0):
-        return slice(None), slice(None)
-    drop = camera[2] - float(points_mm[..., 2].min())
-    reach = max(drop, 0.0) * np.tan(lean) + config.pitch_mm
-    cols = slice(
-        int(np.searchsorted(x_cols, camera[0] - reach, side="left")),
-        int(np.searchsorted(x_cols, camera[0] + reach, side="right")),
-    )
-    rows = slice(
-        int(np.searchsorted(y_rows, camera[1] - reach, side="left")),
-        int(np.searchsorted(y_rows, camera[1] + reach, side="right")),
-    )
-    return rows, cols
+    return masks[0, 0]
 
 
 def _is_regular_grid(points_mm: np.ndarray) -> bool:
@@ -215,29 +385,15 @@ def visibility_masks(
     unless ``regular_grid`` says so) each camera only examines the window of the grid
     its cone can reach; the result is the same as examining every point.
     """
-    shape = points_mm.shape[:2]
     if regular_grid is None:
         regular_grid = _is_regular_grid(points_mm)
-    points_mm = np.ascontiguousarray(points_mm, dtype=np.float64)
-    normals = np.ascontiguousarray(normals, dtype=np.float64)
-    masks = np.zeros((len(camera_positions_mm), *shape), dtype=bool)
-    for k, (camera, axis) in enumerate(zip(camera_positions_mm, camera_axes, strict=True)):
-        if regular_grid:
-            rows, cols = _footprint_window(points_mm, camera, axis, config)
-        else:
-            rows, cols = slice(None), slice(None)
-        window_points = points_mm[rows, cols]
-        if window_points.size == 0:
-            continue
-        window_shape = window_points.shape[:2]
-        seen = camera_visibility(
-            window_points.reshape(-1, 3),
-            normals[rows, cols].reshape(-1, 3),
-            camera,
-            axis,
-            tool_pivot_mm,
-            tool_tip_mm,
-            config,
-        )
-        masks[k, rows, cols] = seen.reshape(window_shape)
-    return masks
+    return _grid_masks(
+        points_mm,
+        normals,
+        camera_positions_mm,
+        camera_axes,
+        tool_pivot_mm,
+        tool_tip_mm,
+        config,
+        windowed=bool(regular_grid),
+    )
