@@ -10,11 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from multicam_sim.config import SceneConfig
 
 N_CAMERAS = 3
 POSITION_QUANTUM_MM = 1e-6  # 1 nm: positions live on this grid (exact mm <-> m round trip)
+_PER_MM = 1e6  # 1 / POSITION_QUANTUM_MM, exactly (numpy.round(x, 6) multiplies by it)
 
 
 def quantise_mm(positions_mm: np.ndarray) -> np.ndarray:
@@ -83,25 +85,53 @@ def clamp_moves(old_mm: np.ndarray, delta_mm: np.ndarray, config: SceneConfig) -
     positions and all three commands are needed, so each magnet driver can evaluate this
     on its own and the three agree.
     """
-    old = np.asarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
-    delta = np.asarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
-    limits = np.array([config.workspace_x_mm, config.workspace_y_mm])
-    wanted = old + delta
-    proposal = quantise_mm(np.clip(wanted, -limits, limits))
-    clamped = np.any(np.abs(proposal - wanted) > 1e-9, axis=1)
-    moves = np.any(proposal != old, axis=1)
+    old = np.ascontiguousarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
+    delta = np.ascontiguousarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
+    positions, clamped = _clamp_kernel(
+        old, delta, config.workspace_x_mm, config.workspace_y_mm, config.min_separation_mm**2
+    )
+    return MoveResult(positions_mm=positions, clamped=clamped)
+
+
+@njit(cache=True)
+def _quantised(value):  # pragma: no cover - compiled
+    """One coordinate as quantise_mm gives it: numpy.round(value, 6) + 0.0 (that is
+    rint(value * 1e6) / 1e6, and -0.0 made 0.0)."""
+    return np.rint(value * _PER_MM) / _PER_MM + 0.0
+
+
+@njit(cache=True)
+def _clamp_kernel(old, delta, limit_x, limit_y, min_sq):  # pragma: no cover - compiled
+    """clamp_moves on (n, 2) arrays: the new positions and which cameras were clamped."""
+    n = old.shape[0]
+    proposal = np.empty((n, 2))
+    clamped = np.zeros(n, dtype=np.bool_)
+    moves = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        for axis in range(2):
+            limit = limit_x if axis == 0 else limit_y
+            wanted = old[i, axis] + delta[i, axis]
+            proposal[i, axis] = _quantised(np.minimum(np.maximum(wanted, -limit), limit))
+            if abs(proposal[i, axis] - wanted) > 1e-9:
+                clamped[i] = True
+            if proposal[i, axis] != old[i, axis]:
+                moves[i] = True
     new = proposal.copy()
-    min_sq = config.min_separation_mm**2
-    for i in range(N_CAMERAS):
+    for i in range(n):
         if not moves[i]:
             continue
-        for j in range(N_CAMERAS):
+        for j in range(n):
             if j == i:
                 continue
-            too_close_old = np.sum((proposal[i] - old[j]) ** 2) < min_sq
-            too_close_new = np.sum((proposal[i] - proposal[j]) ** 2) < min_sq
+            to_old_x, to_old_y = proposal[i, 0] - old[j, 0], proposal[i, 1] - old[j, 1]
+            to_new_x, to_new_y = proposal[i, 0] - proposal[j, 0], proposal[i, 1] - proposal[j, 1]
+            too_close_old = to_old_x * to_old_x + to_old_y * to_old_y < min_sq
+            too_close_new = to_new_x * to_new_x + to_new_y * to_new_y < min_sq
             if too_close_old or too_close_new:
-                new[i] = old[i]
+                new[i, 0], new[i, 1] = old[i, 0], old[i, 1]
                 clamped[i] = True
                 break
-    return MoveResult(positions_mm=quantise_mm(new), clamped=clamped)
+    for i in range(n):
+        for axis in range(2):
+            new[i, axis] = _quantised(new[i, axis])
+    return new, clamped

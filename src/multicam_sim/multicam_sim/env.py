@@ -114,9 +114,11 @@ class MulticamEnv(gym.Env):
         if self.simulation is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action)
-        if action.shape != (6,) or not self.action_space.contains(action.astype(np.int64)):
+        index = action.astype(np.int64)
+        # What action_space.contains checks, without its per-call overhead.
+        if action.shape != (6,) or not ((index >= 0) & (index <= 2)).all():
             raise ValueError(f"action must be 6 integers in {{0, 1, 2}}, got {action.tolist()}")
-        frame = self.simulation.step(action.astype(np.int64) - 1)
+        frame = self.simulation.step(index - 1)
         truncated = frame.index >= self.frames - 1
         observation = self.simulation.observation(self.kind, frame)
         return observation, frame.reward.total, False, truncated, self._info(frame)

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from multicam_sim.config import SceneConfig
 
@@ -52,10 +53,33 @@ def jerk_penalty(wall_history_mm: np.ndarray, config: SceneConfig) -> float:
     needed = history_length(config)
     if history.shape[0] < needed:
         raise ValueError(f"jerk penalty needs {needed} positions, got {history.shape[0]}")
-    recent = history[-needed:]
-    jerk = recent[3:] - 3 * recent[2:-1] + 3 * recent[1:-2] - recent[:-3]  # (window, n, 2)
-    smoothed = jerk.mean(axis=0)  # (n, 2)
-    return float(np.linalg.norm(smoothed, axis=1).sum() / (3.0 * config.motion_penalty_scale))
+    recent = np.ascontiguousarray(history[-needed:])
+    return float(_jerk_kernel(recent) / (3.0 * config.motion_penalty_scale))
+
+
+@njit(cache=True)
+def _jerk_kernel(recent):  # pragma: no cover - compiled
+    """sum_i || mean_k jerk_ik || over (window + 3, n, 2) positions, the third differences
+    jerk = x[k+3] - 3 x[k+2] + 3 x[k+1] - x[k] taken and summed in numpy's order (the mean
+    along the window adds one frame after the other)."""
+    window, n = recent.shape[0] - 3, recent.shape[1]
+    total = 0.0
+    for i in range(n):
+        squares = 0.0
+        for axis in range(2):
+            smoothed = 0.0
+            for k in range(window):
+                jerk = (
+                    recent[k + 3, i, axis]
+                    - 3 * recent[k + 2, i, axis]
+                    + 3 * recent[k + 1, i, axis]
+                    - recent[k, i, axis]
+                )
+                smoothed = jerk if k == 0 else smoothed + jerk
+            smoothed = smoothed / window
+            squares = smoothed * smoothed if axis == 0 else squares + smoothed * smoothed
+        total += np.sqrt(squares)
+    return total
 
 
 def extrinsic_reward(

@@ -38,18 +38,23 @@ def _gaussian(x: np.ndarray, y: np.ndarray, cx: float, cy: float, sigma: float) 
 
 
 @njit(cache=True)
+def _height(
+    organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c
+):  # pragma: no cover
+    """The tissue height without the tool's dimple at grid point (r, c)."""
+    return organ[r, c] + breathing * breathing_weight[r, c] + heartbeat * heartbeat_weight[r, c]
+
+
+@njit(cache=True)
 def _height_kernel(
     organ, breathing_weight, heartbeat_weight, breathing, heartbeat
 ):  # pragma: no cover - compiled
-    """organ + breathing * breathing_weight + heartbeat * heartbeat_weight, per point."""
     rows, cols = organ.shape
     out = np.empty((rows, cols))
     for r in range(rows):
         for c in range(cols):
-            out[r, c] = (
-                organ[r, c]
-                + breathing * breathing_weight[r, c]
-                + heartbeat * (heartbeat_weight[r, c])
+            out[r, c] = _height(
+                organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c
             )
     return out
 
@@ -64,33 +69,41 @@ def _normal_into(normals, r, c, grad_x, grad_y):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _surface_kernel(
-    surface, indentation, dimple_x, dimple_y, pitch, x_cols, y_rows
-):  # pragma: no cover
-    """Tissue points (x, y, surface minus the tool's Gaussian dimple) and unit upward normals
+    organ,
+    breathing_weight,
+    heartbeat_weight,
+    breathing,
+    heartbeat,
+    indentation,
+    dimple_x,
+    dimple_y,
+    pitch,
+    x_cols,
+    y_rows,
+):  # pragma: no cover - compiled
+    """Tissue points (x, y, height minus the tool's Gaussian dimple) and unit upward normals
     from central differences (one-sided at the edges, as numpy.gradient)."""
-    rows, cols = surface.shape
+    rows, cols = organ.shape
     points = np.empty((rows, cols, 3))
     normals = np.empty((rows, cols, 3))
-    height = np.empty((rows, cols))
     for r in range(rows):
         for c in range(cols):
-            height[r, c] = surface[r, c] - indentation * dimple_y[r] * dimple_x[c]
-        for c in range(cols):
+            surface = _height(organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c)
             points[r, c, 0] = x_cols[c]
             points[r, c, 1] = y_rows[r]
-            points[r, c, 2] = height[r, c]
+            points[r, c, 2] = surface - indentation * dimple_y[r] * dimple_x[c]
     across = 2 * pitch  # (c1 - c0) * pitch inside the grid
     for r in range(rows):
         r0, r1 = max(r - 1, 0), min(r + 1, rows - 1)
         down = (r1 - r0) * pitch
         for c in (0, cols - 1):  # the edge columns, one-sided
             c0, c1 = max(c - 1, 0), min(c + 1, cols - 1)
-            grad_x = (height[r, c1] - height[r, c0]) / ((c1 - c0) * pitch)
-            grad_y = (height[r1, c] - height[r0, c]) / down
+            grad_x = (points[r, c1, 2] - points[r, c0, 2]) / ((c1 - c0) * pitch)
+            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / down
             _normal_into(normals, r, c, grad_x, grad_y)
         for c in range(1, cols - 1):
-            grad_x = (height[r, c + 1] - height[r, c - 1]) / across
-            grad_y = (height[r1, c] - height[r0, c]) / down
+            grad_x = (points[r, c + 1, 2] - points[r, c - 1, 2]) / across
+            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / down
             _normal_into(normals, r, c, grad_x, grad_y)
     return points, normals
 
@@ -175,15 +188,22 @@ class Scene:
         self._pivot_xy = (px, py)
 
     # ------------------------------------------------------------------------------------
-    def _surface_mm(self, time_s: float) -> np.ndarray:
-        """Tissue height without the tool's dimple."""
+    def _surface_terms(self, time_s: float) -> tuple[float, float]:
+        """The breathing and heartbeat amplitudes (mm) at time_s."""
         c = self.config
         breathing = c.breathing_amplitude_mm * np.sin(2 * np.pi * c.breathing_hz * time_s)
         heartbeat = c.heartbeat_amplitude_mm * np.sin(
             2 * np.pi * c.heartbeat_hz * time_s + self.heartbeat_phase
         )
+        return breathing, heartbeat
+
+    def _surface_mm(self, time_s: float) -> np.ndarray:
+        """Tissue height without the tool's dimple."""
         return _height_kernel(
-            self.organ_mm, self.breathing_weight, self.heartbeat_weight, breathing, heartbeat
+            self.organ_mm,
+            self.breathing_weight,
+            self.heartbeat_weight,
+            *self._surface_terms(time_s),
         )
 
     def _frame_index(self, index: int) -> int:
@@ -196,29 +216,43 @@ class Scene:
         c = self.config
         index = self._frame_index(index)
         time_s = index / c.fps
-        surface = self._surface_mm(time_s)
+        terms = self._surface_terms(time_s)
         tip_x, tip_y = self.tip_x_mm[index], self.tip_y_mm[index]
-        # Surface height under the tip (bilinear in the grid).
-        under_tip = self._interpolate(surface, tip_x, tip_y)
+        # Surface height under the tip (bilinear in the grid cell around it).
+        r0, c0, fr, fc = self._cell(tip_x, tip_y)
+        cell = (slice(r0, r0 + 2), slice(c0, c0 + 2))
+        corners = _height_kernel(
+            self.organ_mm[cell], self.breathing_weight[cell], self.heartbeat_weight[cell], *terms
+        )
+        top = corners[0, 0] * (1 - fc) + corners[0, 1] * fc
+        bottom = corners[1, 0] * (1 - fc) + corners[1, 1] * fc
+        under_tip = float(top * (1 - fr) + bottom * fr)
         clearance = self.hover_mm[index] - self.press_mm[index]
         indentation = max(0.0, -clearance)
-        dimple_x = _gaussian_1d(self.x_mm[0], tip_x, c.tool_indent_sigma_mm)
-        dimple_y = _gaussian_1d(self.y_mm[:, 0], tip_y, c.tool_indent_sigma_mm)
+        dimple_x = _gaussian_1d(self._x_cols, tip_x, c.tool_indent_sigma_mm)
+        dimple_y = _gaussian_1d(self._y_rows, tip_y, c.tool_indent_sigma_mm)
         tip = np.array([tip_x, tip_y, under_tip + clearance])
         points, normals = _surface_kernel(
-            surface, indentation, dimple_x, dimple_y, c.pitch_mm, self._x_cols, self._y_rows
+            self.organ_mm,
+            self.breathing_weight,
+            self.heartbeat_weight,
+            *terms,
+            indentation,
+            dimple_x,
+            dimple_y,
+            c.pitch_mm,
+            self._x_cols,
+            self._y_rows,
         )
         px, py = self._pivot_xy
         pivot = np.array([px, py, float(wall_height_mm(np.array(px), np.array(py), time_s, c))])
         return TissueFrame(index, time_s, points, normals, tip, pivot, indentation)
 
-    def _interpolate(self, field: np.ndarray, x_mm: float, y_mm: float) -> float:
+    def _cell(self, x_mm: float, y_mm: float) -> tuple[int, int, float, float]:
+        """Grid cell (r0, c0) whose corners enclose (x, y), and the fractions into it."""
         c = self.config
         col = (x_mm - self.x_mm[0, 0]) / c.pitch_mm
         row = (y_mm - self.y_mm[0, 0]) / c.pitch_mm
         c0 = int(np.clip(np.floor(col), 0, c.grid_cols - 2))
         r0 = int(np.clip(np.floor(row), 0, c.grid_rows - 2))
-        fc, fr = col - c0, row - r0
-        top = field[r0, c0] * (1 - fc) + field[r0, c0 + 1] * fc
-        bottom = field[r0 + 1, c0] * (1 - fc) + field[r0 + 1, c0 + 1] * fc
-        return float(top * (1 - fr) + bottom * fr)
+        return r0, c0, row - r0, col - c0
