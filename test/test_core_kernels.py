@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from multicam_sim.cameras import clamp_moves, quantise_mm
+from multicam_sim.cameras import camera_poses, clamp_moves, quantise_mm
 from multicam_sim.config import SceneConfig
 from multicam_sim.reward import history_length, jerk_penalty
 from multicam_sim.visibility import _bin
@@ -94,3 +94,27 @@ def test_depth_buffer_bin_equals_the_divisions_also_at_bin_edges():
         q = (n * (1.0 / d) + extent) * (1.0 / bin_rad)
         near_edge += abs(q - np.rint(q)) < 1e-6
     assert near_edge > 10000  # the division path was taken
+
+
+def numpy_camera_poses(wall_mm, time_s, config):
+    """cameras.camera_poses as it was at a5a3dd1."""
+    x, y = wall_mm[:, 0], wall_mm[:, 1]
+    breathing = config.wall_breathing_mm * np.sin(2.0 * np.pi * config.breathing_hz * time_s)
+    z = config.wall_height_mm - (x**2 + y**2) / (2.0 * config.wall_radius_mm) + breathing
+    positions = np.stack([x, y, z], axis=1)
+    axes = -np.stack(
+        [x / config.wall_radius_mm, y / config.wall_radius_mm, np.ones_like(x)], axis=1
+    )
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    return positions, axes
+
+
+def test_camera_poses_equal_the_numpy_version():
+    rng = np.random.default_rng(3)
+    for _ in range(3000):
+        wall = quantise_mm(rng.uniform(-60.0, 60.0, (3, 2)))
+        time_s = rng.integers(0, 1000) / CONFIG.fps
+        positions, axes = camera_poses(wall, time_s, CONFIG)
+        old_positions, old_axes = numpy_camera_poses(wall, time_s, CONFIG)
+        assert positions.tobytes() == old_positions.tobytes(), wall
+        assert axes.tobytes() == old_axes.tobytes(), wall

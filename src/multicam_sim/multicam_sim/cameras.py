@@ -31,11 +31,16 @@ def start_positions(config: SceneConfig) -> np.ndarray:
     return quantise_mm(np.stack([radius * np.cos(angles), radius * np.sin(angles)], axis=1))
 
 
+def wall_breathing_mm(time_s: float, config: SceneConfig) -> float:
+    """b(t) = A sin(2 pi f_b t), the wall's breathing offset."""
+    return config.wall_breathing_mm * np.sin(2.0 * np.pi * config.breathing_hz * time_s)
+
+
 def wall_height_mm(
     x_mm: np.ndarray, y_mm: np.ndarray, time_s: float, config: SceneConfig
 ) -> np.ndarray:
     """z_w(x, y, t) = H - (x^2 + y^2) / (2 R_w) + b(t), b(t) = A sin(2 pi f_b t)."""
-    breathing = config.wall_breathing_mm * np.sin(2.0 * np.pi * config.breathing_hz * time_s)
+    breathing = wall_breathing_mm(time_s, config)
     return config.wall_height_mm - (x_mm**2 + y_mm**2) / (2.0 * config.wall_radius_mm) + breathing
 
 
@@ -43,13 +48,29 @@ def camera_poses(
     wall_mm: np.ndarray, time_s: float, config: SceneConfig
 ) -> tuple[np.ndarray, np.ndarray]:
     """3D positions (3, 3) and unit optical axes (3, 3) (inward wall normals) at time_s."""
-    x, y = wall_mm[:, 0], wall_mm[:, 1]
-    positions = np.stack([x, y, wall_height_mm(x, y, time_s, config)], axis=1)
-    # The wall's upward normal is (x/R, y/R, 1); the camera looks the other way.
-    axes = -np.stack(
-        [x / config.wall_radius_mm, y / config.wall_radius_mm, np.ones_like(x)], axis=1
+    return _poses_kernel(
+        np.ascontiguousarray(wall_mm, dtype=np.float64),
+        config.wall_height_mm,
+        2.0 * config.wall_radius_mm,
+        config.wall_radius_mm,
+        wall_breathing_mm(time_s, config),
     )
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+
+
+@njit(cache=True)
+def _poses_kernel(wall, height, two_radius, radius, breathing):  # pragma: no cover - compiled
+    """wall_height_mm per camera, and the wall's upward normal (x/R, y/R, 1) turned inward
+    and normalised (as numpy.linalg.norm sums the squares: in order)."""
+    n = wall.shape[0]
+    positions = np.empty((n, 3))
+    axes = np.empty((n, 3))
+    for i in range(n):
+        x, y = wall[i, 0], wall[i, 1]
+        positions[i, 0], positions[i, 1] = x, y
+        positions[i, 2] = height - (x * x + y * y) / two_radius + breathing
+        ax, ay, az = -(x / radius), -(y / radius), -1.0
+        norm = np.sqrt(ax * ax + ay * ay + az * az)
+        axes[i, 0], axes[i, 1], axes[i, 2] = ax / norm, ay / norm, az / norm
     return positions, axes
 
 
