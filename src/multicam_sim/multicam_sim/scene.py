@@ -84,8 +84,10 @@ def _surface_kernel(
     """Tissue points (x, y, height minus the tool's Gaussian dimple) and unit upward normals
     from central differences (one-sided at the edges, as numpy.gradient)."""
     rows, cols = organ.shape
-    points = np.empty((rows, cols, 3))
-    normals = np.empty((rows, cols, 3))
+    # One block for both: freeing 2 x 460 kB at once made glibc return it to the OS (and
+    # page-fault it in again) every frame; one 920 kB block raises its trim threshold.
+    block = np.empty((2, rows, cols, 3))
+    points, normals = block[0], block[1]
     for r in range(rows):
         for c in range(cols):
             surface = _height(organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c)
