@@ -80,9 +80,33 @@ def _bin(numerator, depth, inverse_depth, extent, bin_rad, inverse_bin, bins):  
     """min(max(int((numerator / depth + extent) / bin_rad), 0), bins - 1), with products by
     reciprocals where they give the same integer (away from a bin edge)."""
     q = (numerator * inverse_depth + extent) * inverse_bin
+    return _bin_of(q, numerator, depth, extent, bin_rad, bins)
+
+
+@njit(cache=True)
+def _bin_of(q, numerator, depth, extent, bin_rad, bins):  # pragma: no cover - compiled
+    """The bin of _bin from its fast quotient q, dividing where q is close to a bin edge."""
     if abs(q - np.rint(q)) < _BIN_EDGE:
         q = (numerator / depth + extent) / bin_rad
     return min(max(int(q), 0), bins - 1)
+
+
+@njit(cache=True, error_model="numpy")
+def _row_geometry(
+    ox, oy, oz, n, axis, first, second, extent, inverse_bin, depth, dist_sq, qu, qw
+):  # pragma: no cover - compiled
+    """Depth, squared distance and the fast bin quotients (see _bin) of n offsets from the
+    camera; branch-free, so that the compiler vectorises it (a zero depth gives inf here,
+    and the caller raises as a division would)."""
+    for i in range(n):
+        d = ox[i] * axis[0] + oy[i] * axis[1] + oz[i] * axis[2]
+        depth[i] = d
+        dist_sq[i] = ox[i] * ox[i] + oy[i] * oy[i] + oz[i] * oz[i]
+        inverse_depth = 1.0 / d
+        u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
+        w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
+        qu[i] = (u * inverse_depth + extent) * inverse_bin
+        qw[i] = (w * inverse_depth + extent) * inverse_bin
 
 
 @njit(cache=True)
@@ -125,42 +149,32 @@ def _window_visibility(
     inverse_bin = 1.0 / bin_rad
     cos_sq = cos_half * cos_half
     cx, cy, cz = camera[0], camera[1], camera[2]
+    ox, oy, oz = np.empty(width), np.empty(width), np.empty(width)
+    depth, dist_sq, qu, qw = np.empty(width), np.empty(width), np.empty(width), np.empty(width)
     for r in range(r0, r1):
-        row = (r - r0) * width - c0
-        for col in range(c0, c1):
-            key[row + col] = -1
-            ox = points[r, col, 0] - cx
-            oy = points[r, col, 1] - cy
-            oz = points[r, col, 2] - cz
-            depth = ox * axis[0] + oy * axis[1] + oz * axis[2]
-            if depth < depth_min or depth > depth_max:
+        row = (r - r0) * width
+        for i in range(width):
+            ox[i] = points[r, c0 + i, 0] - cx
+            oy[i] = points[r, c0 + i, 1] - cy
+            oz[i] = points[r, c0 + i, 2] - cz
+        _row_geometry(
+            ox, oy, oz, width, axis, first, second, extent, inverse_bin, depth, dist_sq, qu, qw
+        )
+        for i in range(width):
+            key[row + i] = -1
+            d = depth[i]
+            if d < depth_min or d > depth_max or d * d < cos_sq * dist_sq[i]:
                 continue
-            dist_sq = ox * ox + oy * oy + oz * oz
-            if depth * depth < cos_sq * dist_sq:
-                continue
-            inverse_depth = 1.0 / depth
-            bu = _bin(
-                ox * first[0] + oy * first[1] + oz * first[2],
-                depth,
-                inverse_depth,
-                extent,
-                bin_rad,
-                inverse_bin,
-                bins,
+            if d == 0.0:
+                raise ZeroDivisionError("a tissue point lies at the camera")
+            u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
+            w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
+            cell = _bin_of(qu[i], u, d, extent, bin_rad, bins) * bins + _bin_of(
+                qw[i], w, d, extent, bin_rad, bins
             )
-            bw = _bin(
-                ox * second[0] + oy * second[1] + oz * second[2],
-                depth,
-                inverse_depth,
-                extent,
-                bin_rad,
-                inverse_bin,
-                bins,
-            )
-            cell = bu * bins + bw
-            key[row + col] = cell
-            if dist_sq < nearest_sq[cell]:
-                nearest_sq[cell] = dist_sq
+            key[row + i] = cell
+            if dist_sq[i] < nearest_sq[cell]:
+                nearest_sq[cell] = dist_sq[i]
     rx, ry, rz = cx - pivot[0], cy - pivot[1], cz - pivot[2]
     d2x, d2y, d2z = tip[0] - pivot[0], tip[1] - pivot[1], tip[2] - pivot[2]
     mx, my, mz = ry * d2z - rz * d2y, rz * d2x - rx * d2z, rx * d2y - ry * d2x
