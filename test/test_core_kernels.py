@@ -10,6 +10,7 @@ import pytest
 from multicam_sim.cameras import camera_poses, clamp_moves, quantise_mm
 from multicam_sim.config import SceneConfig
 from multicam_sim.reward import history_length, jerk_penalty
+from multicam_sim.state import StalenessTracker, tool_weight_channel
 from multicam_sim.visibility import _bin
 
 CONFIG = SceneConfig()
@@ -118,3 +119,27 @@ def test_camera_poses_equal_the_numpy_version():
         old_positions, old_axes = numpy_camera_poses(wall, time_s, CONFIG)
         assert positions.tobytes() == old_positions.tobytes(), wall
         assert axes.tobytes() == old_axes.tobytes(), wall
+
+
+def test_tool_weight_of_the_state_pass_equals_exp_at_every_rounding_edge():
+    """B from the state pass's table equals round(255 exp(-d^2 / 2 sigma^2)) evaluated
+    directly, also for distances on the edges where B steps (255 exp(-x) = k + 1/2)."""
+    rng = np.random.default_rng(4)
+    two_sigma_sq = 2.0 * CONFIG.tool_weight_sigma_mm**2
+    edges = -np.log((np.arange(255) + 0.5) / 255.0) * two_sigma_sq  # d^2 at each step
+    d_sq = np.concatenate(
+        [
+            np.repeat(edges, 40) * (1.0 + rng.normal(0.0, 1e-12, 255 * 40)),
+            rng.uniform(0.0, 1600.0, 60000),
+        ]
+    )
+    d_sq = d_sq[: (len(d_sq) // 160) * 160]
+    direction = rng.normal(size=(len(d_sq), 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    tip = np.array([1.0, -2.0, 3.0])
+    points = (tip + direction * np.sqrt(d_sq)[:, None]).reshape(-1, 160, 3)
+    tracker = StalenessTracker(points.shape[:2], CONFIG)
+    visible = np.zeros((3, *points.shape[:2]), dtype=bool)
+    previous_green = np.zeros(points.shape[:2], dtype=np.uint8)
+    blue = tracker.advance(visible, points, tip, previous_green).state[..., 2]
+    np.testing.assert_array_equal(blue, tool_weight_channel(points, tip, CONFIG))

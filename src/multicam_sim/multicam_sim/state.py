@@ -15,6 +15,7 @@ Channel values are rounded to the nearest integer.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -44,6 +45,33 @@ def _tool_weight(dx, dy, dz, two_sigma_sq):  # pragma: no cover - compiled
     return np.uint8(np.rint(255.0 * np.exp(-(dx * dx + dy * dy + dz * dz) / two_sigma_sq)))
 
 
+# B is 0 from x = d^2 / (2 sigma_b^2) = 7 on (255 exp(-7) < 0.24); below, a table of
+# _WEIGHT_CELLS cells in x holds B where it is one integer over the whole cell (checked
+# with exp itself, with a margin), and -1 where a rounding edge falls in it.
+_FAR = 7.0
+_WEIGHT_CELLS = 16384
+
+
+@njit(cache=True)
+def _weight_table():  # pragma: no cover - compiled
+    table = np.empty(_WEIGHT_CELLS, dtype=np.int16)
+    scale = _WEIGHT_CELLS / _FAR
+    for i in range(_WEIGHT_CELLS):
+        low, high = max((i - 0.01) / scale, 0.0), (i + 1.01) / scale
+        # 255 exp(-x) over the cell lies between these (exp is monotonic to within an ulp),
+        # and rint is monotonic: one integer at both ends is the integer of the whole cell.
+        largest = np.rint(255.0 * np.exp(-low) * (1.0 + 1e-9))
+        smallest = np.rint(255.0 * np.exp(-high) * (1.0 - 1e-9))
+        table[i] = np.int16(largest) if largest == smallest else -1
+    return table
+
+
+@lru_cache(maxsize=1)
+def weight_table() -> np.ndarray:
+    """The tool-weight table of _state_kernel (built once per process, ~1 ms)."""
+    return _weight_table()
+
+
 @njit(cache=True)
 def _tool_weight_kernel(points, tip, two_sigma_sq):  # pragma: no cover - compiled
     out = np.empty(points.shape[0], dtype=np.uint8)
@@ -63,7 +91,15 @@ def _next_age(age, reconstructable):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _state_kernel(
-    visible, points, tip, two_sigma_sq, view_intensity, frames_since, green_table, previous_green
+    visible,
+    points,
+    tip,
+    two_sigma_sq,
+    view_intensity,
+    frames_since,
+    green_table,
+    previous_green,
+    weight_table,
 ):  # pragma: no cover - compiled
     """One pass over the grid: n_views, staleness ages (in place), the R, G, B state and the
     integer sums of the reward (SPEC 3) and of the view counts.
@@ -78,7 +114,8 @@ def _state_kernel(
     counts = np.zeros(4, dtype=np.int64)
     last_age = green_table.shape[0] - 1
     # exp(-x) for x >= 7 gives 255 exp(-x) < 0.24, i.e. B = 0: no need to evaluate it.
-    far_sq = 7.0 * two_sigma_sq
+    far_sq = _FAR * two_sigma_sq
+    scale = _WEIGHT_CELLS / _FAR
     coverage = seen = alpha_sum = tool_sum = 0
     for r in range(rows):
         for c in range(cols):
@@ -94,8 +131,12 @@ def _state_kernel(
             dx, dy = points[r, c, 0] - tip[0], points[r, c, 1] - tip[1]
             dz = points[r, c, 2] - tip[2]
             blue = 0
-            if dx * dx + dy * dy + dz * dz < far_sq:
-                blue = _tool_weight(dx, dy, dz, two_sigma_sq)
+            dist_sq = dx * dx + dy * dy + dz * dz
+            if dist_sq < far_sq:
+                # exp's argument is -(dist_sq) / two_sigma_sq: its cell in the table
+                blue = weight_table[min(int(-(-dist_sq / two_sigma_sq) * scale), _WEIGHT_CELLS - 1)]
+                if blue < 0:
+                    blue = _tool_weight(dx, dy, dz, two_sigma_sq)
             state[r, c, 0] = red
             state[r, c, 1] = green_table[min(age, last_age)]
             state[r, c, 2] = blue
@@ -171,6 +212,7 @@ class StalenessTracker:
             self.frames_since,
             self._green_table,
             previous_green,
+            weight_table(),
         )
         return FrameState(n_views, state, sums)
 
