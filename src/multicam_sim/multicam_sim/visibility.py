@@ -111,39 +111,20 @@ def _row_geometry(
 
 @njit(cache=True)
 def _window_visibility(
-    points,
-    normals,
-    r0,
-    r1,
-    c0,
-    c1,
-    camera,
-    axis,
-    first,
-    second,
-    cos_half,
-    depth_min,
-    depth_max,
-    bin_rad,
-    extent,
-    bins,
-    tolerance,
-    pivot,
-    tip,
-    tool_radius,
-    key,
-    nearest_sq,
-    out,
+    points, normals, r0, r1, c0, c1, camera, axis, first, second, cone, tool, key, nearest_sq, out
 ):  # pragma: no cover - compiled
     """Visibility of the grid window [r0, r1) x [c0, c1) of points (rows, cols, 3) from one
-    camera into out (rows, cols): the two passes of the module docstring. key (>= window
-    size) and nearest_sq (bins * bins) are scratch.
+    camera into out (rows, cols): the two passes of the module docstring. cone is
+    (cos_half, depth_min, depth_max, bin_rad, extent, bins, tolerance), tool (pivot, tip,
+    radius); key (>= window size) and nearest_sq (bins * bins) are scratch.
 
     The depth buffer keeps squared distances (the square root is monotonic, so the nearest
     is the same). The tool test is exact (the segment distance), but it is skipped where the
     distance between the *lines* through the two segments, a lower bound of theirs, already
     clears the radius: |d1 . m| / (|d1| |d2|) with m = (camera - pivot) x (tip - pivot).
     """
+    cos_half, depth_min, depth_max, bin_rad, extent, bins, tolerance = cone
+    pivot, tip, tool_radius = tool
     width = c1 - c0
     nearest_sq[:] = np.inf
     inverse_bin = 1.0 / bin_rad
@@ -233,30 +214,13 @@ def _footprint_window(
 
 @njit(cache=True)
 def _masks_kernel(
-    points,
-    normals,
-    cameras,
-    axes,
-    firsts,
-    seconds,
-    windowed,
-    half_angle_rad,
-    pitch,
-    cos_half,
-    depth_min,
-    depth_max,
-    bin_rad,
-    extent,
-    bins,
-    tolerance,
-    pivot,
-    tip,
-    tool_radius,
+    points, normals, cameras, axes, firsts, seconds, windowed, half_angle_rad, pitch, cone, tool
 ):  # pragma: no cover - compiled
     """(n_cameras, rows, cols) visibility of a grid of points, camera after camera."""
     rows, cols = points.shape[0], points.shape[1]
     masks = np.zeros((cameras.shape[0], rows, cols), dtype=np.bool_)
     key = np.empty(rows * cols, dtype=np.int32)
+    bins = cone[5]
     nearest_sq = np.empty(bins * bins)
     lowest = np.inf
     if windowed:
@@ -272,30 +236,9 @@ def _masks_kernel(
         if r1 <= r0 or c1 <= c0:
             continue
         _window_visibility(
-            points,
-            normals,
-            r0,
-            r1,
-            c0,
-            c1,
-            cameras[k],
-            axes[k],
-            firsts[k],
-            seconds[k],
-            cos_half,
-            depth_min,
-            depth_max,
-            bin_rad,
-            extent,
-            bins,
-            tolerance,
-            pivot,
-            tip,
-            tool_radius,
-            key,
-            nearest_sq,
-            masks[k],
-        )
+            points, normals, r0, r1, c0, c1, cameras[k], axes[k], firsts[k], seconds[k], cone,
+            tool, key, nearest_sq, masks[k],
+        )  # fmt: skip
     return masks
 
 
@@ -324,6 +267,16 @@ def _grid_masks(
     firsts = np.array([first for first, _ in bases]).reshape(-1, 3)
     seconds = np.array([second for _, second in bases]).reshape(-1, 3)
     half_angle, cos_half, extent, bins = _cone_constants(config)
+    cone = (
+        cos_half,
+        float(config.depth_min_mm),
+        float(config.depth_max_mm),
+        float(config.occlusion_bin_rad),
+        extent,
+        bins,
+        float(config.occlusion_tolerance_mm),
+    )
+    tool = (as_float(tool_pivot), as_float(tool_tip), float(config.tool_radius_mm))
     return _masks_kernel(
         as_float(points),
         as_float(normals),
@@ -333,17 +286,9 @@ def _grid_masks(
         seconds,
         windowed,
         half_angle,
-        config.pitch_mm,
-        cos_half,
-        config.depth_min_mm,
-        config.depth_max_mm,
-        config.occlusion_bin_rad,
-        extent,
-        bins,
-        config.occlusion_tolerance_mm,
-        as_float(tool_pivot),
-        as_float(tool_tip),
-        config.tool_radius_mm,
+        float(config.pitch_mm),
+        cone,
+        tool,
     )
 
 
