@@ -11,6 +11,7 @@ Grid cell (r, c) — row along y, column along x — is tissue point and state p
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -255,6 +256,6 @@ class Scene:
         c = self.config
         col = (x_mm - self.x_mm[0, 0]) / c.pitch_mm
         row = (y_mm - self.y_mm[0, 0]) / c.pitch_mm
-        c0 = int(np.clip(np.floor(col), 0, c.grid_cols - 2))
-        r0 = int(np.clip(np.floor(row), 0, c.grid_rows - 2))
+        c0 = min(max(math.floor(col), 0), c.grid_cols - 2)  # as int(np.clip(np.floor(col), ...))
+        r0 = min(max(math.floor(row), 0), c.grid_rows - 2)
         return r0, c0, row - r0, col - c0

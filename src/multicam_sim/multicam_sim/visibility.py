@@ -15,8 +15,6 @@ Point p is visible from camera i when all four hold:
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 from numba import njit
 
@@ -242,13 +240,23 @@ def _masks_kernel(
     return masks
 
 
-@lru_cache(maxsize=16)
 def _cone_constants(config: SceneConfig) -> tuple[float, float, float, int]:
     """Half angle (rad), its cosine, the depth buffer's half extent and bins per axis."""
+    # Looked up by identity: hashing the whole (frozen) config every frame costs more.
+    known = _CONE_CONSTANTS.get(id(config))
+    if known is not None and known[0] is config:
+        return known[1]
     extent = np.tan(np.deg2rad(config.fov_half_angle_deg)) * 1.001
     bins = int(np.ceil(2 * extent / config.occlusion_bin_rad)) + 1
     cos_half = float(np.cos(np.deg2rad(config.fov_half_angle_deg)))
-    return float(np.deg2rad(config.fov_half_angle_deg)), cos_half, float(extent), bins
+    constants = float(np.deg2rad(config.fov_half_angle_deg)), cos_half, float(extent), bins
+    if len(_CONE_CONSTANTS) >= 16:
+        _CONE_CONSTANTS.clear()
+    _CONE_CONSTANTS[id(config)] = (config, constants)
+    return constants
+
+
+_CONE_CONSTANTS: dict[int, tuple[SceneConfig, tuple[float, float, float, int]]] = {}
 
 
 def _grid_masks(
