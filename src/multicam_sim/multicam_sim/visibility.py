@@ -91,11 +91,13 @@ def _bin_of(q, numerator, depth, extent, bin_rad, bins):  # pragma: no cover - c
 
 @njit(cache=True, error_model="numpy")
 def _row_geometry(
-    ox, oy, oz, n, axis, first, second, extent, inverse_bin, depth, dist_sq, qu, qw
+    ox, oy, oz, n, axis, first, second, extent, inverse_bin, bins, depth, dist_sq, cell, edge
 ):  # pragma: no cover - compiled
-    """Depth, squared distance and the fast bin quotients (see _bin) of n offsets from the
-    camera; branch-free, so that the compiler vectorises it (a zero depth gives inf here,
-    and the caller raises as a division would)."""
+    """Depth, squared distance and the depth-buffer cell from the fast bin quotients (see
+    _bin) of n offsets from the camera, and whether a quotient is close to a bin edge (then
+    the caller divides); branch-free, so that the compiler vectorises it (a zero depth
+    gives inf here, and the caller raises as a division would)."""
+    top = bins - 0.5  # clipping q first keeps the int conversion defined; same bins
     for i in range(n):
         d = ox[i] * axis[0] + oy[i] * axis[1] + oz[i] * axis[2]
         depth[i] = d
@@ -103,8 +105,12 @@ def _row_geometry(
         inverse_depth = 1.0 / d
         u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
         w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
-        qu[i] = (u * inverse_depth + extent) * inverse_bin
-        qw[i] = (w * inverse_depth + extent) * inverse_bin
+        qu = (u * inverse_depth + extent) * inverse_bin
+        qw = (w * inverse_depth + extent) * inverse_bin
+        edge[i] = (abs(qu - np.rint(qu)) < _BIN_EDGE) | (abs(qw - np.rint(qw)) < _BIN_EDGE)
+        bu = np.int32(min(max(qu, 0.0), top))
+        bw = np.int32(min(max(qw, 0.0), top))
+        cell[i] = bu * np.int32(bins) + bw
 
 
 @njit(cache=True)
@@ -129,7 +135,8 @@ def _window_visibility(
     cos_sq = cos_half * cos_half
     cx, cy, cz = camera[0], camera[1], camera[2]
     ox, oy, oz = np.empty(width), np.empty(width), np.empty(width)
-    depth, dist_sq, qu, qw = np.empty(width), np.empty(width), np.empty(width), np.empty(width)
+    depth, dist_sq = np.empty(width), np.empty(width)
+    cells, edge = np.empty(width, dtype=np.int32), np.empty(width, dtype=np.bool_)
     for r in range(r0, r1):
         row = (r - r0) * width
         for i in range(width):
@@ -137,8 +144,9 @@ def _window_visibility(
             oy[i] = points[r, c0 + i, 1] - cy
             oz[i] = points[r, c0 + i, 2] - cz
         _row_geometry(
-            ox, oy, oz, width, axis, first, second, extent, inverse_bin, depth, dist_sq, qu, qw
-        )
+            ox, oy, oz, width, axis, first, second, extent, inverse_bin, bins,
+            depth, dist_sq, cells, edge,
+        )  # fmt: skip
         for i in range(width):
             key[row + i] = -1
             d = depth[i]
@@ -146,11 +154,13 @@ def _window_visibility(
                 continue
             if d == 0.0:
                 raise ZeroDivisionError("a tissue point lies at the camera")
-            u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
-            w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
-            cell = _bin_of(qu[i], u, d, extent, bin_rad, bins) * bins + _bin_of(
-                qw[i], w, d, extent, bin_rad, bins
-            )
+            cell = cells[i]
+            if edge[i]:
+                u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
+                w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
+                cell = _bin(u, d, 1.0 / d, extent, bin_rad, inverse_bin, bins) * bins + _bin(
+                    w, d, 1.0 / d, extent, bin_rad, inverse_bin, bins
+                )
             key[row + i] = cell
             if dist_sq[i] < nearest_sq[cell]:
                 nearest_sq[cell] = dist_sq[i]
