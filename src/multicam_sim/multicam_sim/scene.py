@@ -68,6 +68,20 @@ def _normal_into(normals, r, c, grad_x, grad_y):  # pragma: no cover - compiled
     normals[r, c, 2] = inverse_norm
 
 
+@njit(cache=True, error_model="numpy")
+def _row_normals(height, across, down, gx, gy, nx, ny, nz):  # pragma: no cover - compiled
+    """_normal_into for the inner columns of one row from its neighbour rows' heights
+    (height[0], height[2]); branch-free so that it vectorises (across, down > 0 here)."""
+    for c in range(1, height.shape[1] - 1):
+        gx[c] = (height[1, c + 1] - height[1, c - 1]) / across
+        gy[c] = (height[2, c] - height[0, c]) / down
+    for c in range(1, height.shape[1] - 1):
+        inverse_norm = 1.0 / np.sqrt(gx[c] * gx[c] + gy[c] * gy[c] + 1.0)
+        nx[c] = -gx[c] * inverse_norm
+        ny[c] = -gy[c] * inverse_norm
+        nz[c] = inverse_norm
+
+
 @njit(cache=True)
 def _surface_kernel(
     organ,
@@ -96,6 +110,9 @@ def _surface_kernel(
             points[r, c, 1] = y_rows[r]
             points[r, c, 2] = surface - indentation * dimple_y[r] * dimple_x[c]
     across = 2 * pitch  # (c1 - c0) * pitch inside the grid
+    height = np.empty((3, cols))  # rows r - 1, r, r + 1 (one-sided at the edges)
+    gx, gy = np.empty(cols), np.empty(cols)
+    nx, ny, nz = np.empty(cols), np.empty(cols), np.empty(cols)
     for r in range(rows):
         r0, r1 = max(r - 1, 0), min(r + 1, rows - 1)
         down = (r1 - r0) * pitch
@@ -104,10 +121,14 @@ def _surface_kernel(
             grad_x = (points[r, c1, 2] - points[r, c0, 2]) / ((c1 - c0) * pitch)
             grad_y = (points[r1, c, 2] - points[r0, c, 2]) / down
             _normal_into(normals, r, c, grad_x, grad_y)
+        if cols < 3:
+            continue
+        for c in range(cols):
+            height[0, c], height[1, c] = points[r0, c, 2], points[r, c, 2]
+            height[2, c] = points[r1, c, 2]
+        _row_normals(height, across, down, gx, gy, nx, ny, nz)
         for c in range(1, cols - 1):
-            grad_x = (points[r, c + 1, 2] - points[r, c - 1, 2]) / across
-            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / down
-            _normal_into(normals, r, c, grad_x, grad_y)
+            normals[r, c, 0], normals[r, c, 1], normals[r, c, 2] = nx[c], ny[c], nz[c]
     return points, normals
 
 
