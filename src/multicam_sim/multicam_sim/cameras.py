@@ -7,10 +7,10 @@ still ride the breathing wall.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from multicam_sim.config import SceneConfig
 
@@ -47,31 +47,22 @@ def wall_height_mm(
 def camera_poses(
     wall_mm: np.ndarray, time_s: float, config: SceneConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """3D positions (3, 3) and unit optical axes (3, 3) (inward wall normals) at time_s."""
-    return _poses_kernel(
-        np.ascontiguousarray(wall_mm, dtype=np.float64),
-        config.wall_height_mm,
-        2.0 * config.wall_radius_mm,
-        config.wall_radius_mm,
-        wall_breathing_mm(time_s, config),
-    )
+    """3D positions (3, 3) and unit optical axes (3, 3) (inward wall normals) at time_s.
 
-
-@njit(cache=True)
-def _poses_kernel(wall, height, two_radius, radius, breathing):  # pragma: no cover - compiled
-    """wall_height_mm per camera, and the wall's upward normal (x/R, y/R, 1) turned inward
-    and normalised (as numpy.linalg.norm sums the squares: in order)."""
-    n = wall.shape[0]
-    positions = np.empty((n, 3))
-    axes = np.empty((n, 3))
-    for i in range(n):
-        x, y = wall[i, 0], wall[i, 1]
-        positions[i, 0], positions[i, 1] = x, y
-        positions[i, 2] = height - (x * x + y * y) / two_radius + breathing
+    Plain float arithmetic in numpy's order (x**2 is x * x, the norm sums the squares in
+    order): for three cameras that is several times cheaper than numpy's calls.
+    """
+    breathing = float(wall_breathing_mm(time_s, config))
+    height, radius = config.wall_height_mm, config.wall_radius_mm
+    two_radius = 2.0 * radius
+    positions, axes = [], []
+    for x, y in np.asarray(wall_mm, dtype=np.float64).tolist():
+        positions.append((x, y, height - (x * x + y * y) / two_radius + breathing))
+        # The wall's upward normal is (x/R, y/R, 1); the camera looks the other way.
         ax, ay, az = -(x / radius), -(y / radius), -1.0
-        norm = np.sqrt(ax * ax + ay * ay + az * az)
-        axes[i, 0], axes[i, 1], axes[i, 2] = ax / norm, ay / norm, az / norm
-    return positions, axes
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        axes.append((ax / norm, ay / norm, az / norm))
+    return np.array(positions), np.array(axes)
 
 
 @dataclass(frozen=True)
@@ -106,53 +97,51 @@ def clamp_moves(old_mm: np.ndarray, delta_mm: np.ndarray, config: SceneConfig) -
     positions and all three commands are needed, so each magnet driver can evaluate this
     on its own and the three agree.
     """
-    old = np.ascontiguousarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
-    delta = np.ascontiguousarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
-    positions, clamped = _clamp_kernel(
-        old, delta, config.workspace_x_mm, config.workspace_y_mm, config.min_separation_mm**2
-    )
-    return MoveResult(positions_mm=positions, clamped=clamped)
-
-
-@njit(cache=True)
-def _quantised(value):  # pragma: no cover - compiled
-    """One coordinate as quantise_mm gives it: numpy.round(value, 6) + 0.0 (that is
-    rint(value * 1e6) / 1e6, and -0.0 made 0.0)."""
-    return np.rint(value * _PER_MM) / _PER_MM + 0.0
-
-
-@njit(cache=True)
-def _clamp_kernel(old, delta, limit_x, limit_y, min_sq):  # pragma: no cover - compiled
-    """clamp_moves on (n, 2) arrays: the new positions and which cameras were clamped."""
-    n = old.shape[0]
-    proposal = np.empty((n, 2))
-    clamped = np.zeros(n, dtype=np.bool_)
-    moves = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        for axis in range(2):
-            limit = limit_x if axis == 0 else limit_y
-            wanted = old[i, axis] + delta[i, axis]
-            proposal[i, axis] = _quantised(np.minimum(np.maximum(wanted, -limit), limit))
-            if abs(proposal[i, axis] - wanted) > 1e-9:
-                clamped[i] = True
-            if proposal[i, axis] != old[i, axis]:
-                moves[i] = True
-    new = proposal.copy()
-    for i in range(n):
-        if not moves[i]:
+    old = np.asarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2).tolist()
+    delta = np.asarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2).tolist()
+    limits = (config.workspace_x_mm, config.workspace_y_mm)
+    # Plain floats, the same operations as numpy's clip, round(x, 6) and sums of squares:
+    # for three cameras several times cheaper than numpy's calls (and the magnet drivers
+    # need no compiler).
+    wanted = [
+        [o + d for o, d in zip(row, step, strict=True)]
+        for row, step in zip(old, delta, strict=True)
+    ]
+    proposal = [
+        [_quantised(min(max(w, -limit), limit)) for w, limit in zip(row, limits, strict=True)]
+        for row in wanted
+    ]
+    clamped = [
+        any(abs(p - w) > 1e-9 for p, w in zip(prop, want, strict=True))
+        for prop, want in zip(proposal, wanted, strict=True)
+    ]
+    new = [list(row) for row in proposal]
+    min_sq = config.min_separation_mm**2
+    for i in range(N_CAMERAS):
+        if proposal[i] == old[i]:  # does not move
             continue
-        for j in range(n):
+        for j in range(N_CAMERAS):
             if j == i:
                 continue
-            to_old_x, to_old_y = proposal[i, 0] - old[j, 0], proposal[i, 1] - old[j, 1]
-            to_new_x, to_new_y = proposal[i, 0] - proposal[j, 0], proposal[i, 1] - proposal[j, 1]
-            too_close_old = to_old_x * to_old_x + to_old_y * to_old_y < min_sq
-            too_close_new = to_new_x * to_new_x + to_new_y * to_new_y < min_sq
+            too_close_old = _distance_sq(proposal[i], old[j]) < min_sq
+            too_close_new = _distance_sq(proposal[i], proposal[j]) < min_sq
             if too_close_old or too_close_new:
-                new[i, 0], new[i, 1] = old[i, 0], old[i, 1]
+                new[i] = list(old[i])
                 clamped[i] = True
                 break
-    for i in range(n):
-        for axis in range(2):
-            new[i, axis] = _quantised(new[i, axis])
-    return new, clamped
+    positions = np.array([[_quantised(v) for v in row] for row in new])
+    return MoveResult(positions_mm=positions, clamped=np.array(clamped))
+
+
+def _quantised(value: float) -> float:
+    """One coordinate as quantise_mm gives it: numpy.round(value, 6) + 0.0, that is
+    rint(value * 1e6) / 1e6 (round() rounds half to even, as rint), -0.0 made 0.0."""
+    scaled = value * _PER_MM
+    if not math.isfinite(scaled):
+        return scaled / _PER_MM + 0.0  # rint keeps inf and nan
+    return round(scaled) / _PER_MM + 0.0
+
+
+def _distance_sq(a: list[float], b: list[float]) -> float:
+    dx, dy = a[0] - b[0], a[1] - b[1]
+    return dx * dx + dy * dy

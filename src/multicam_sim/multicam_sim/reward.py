@@ -18,10 +18,10 @@ vector, subtracted as a penalty.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from multicam_sim.config import SceneConfig
 
@@ -53,33 +53,26 @@ def jerk_penalty(wall_history_mm: np.ndarray, config: SceneConfig) -> float:
     needed = history_length(config)
     if history.shape[0] < needed:
         raise ValueError(f"jerk penalty needs {needed} positions, got {history.shape[0]}")
-    recent = np.ascontiguousarray(history[-needed:])
-    return float(_jerk_kernel(recent) / (3.0 * config.motion_penalty_scale))
-
-
-@njit(cache=True)
-def _jerk_kernel(recent):  # pragma: no cover - compiled
-    """sum_i || mean_k jerk_ik || over (window + 3, n, 2) positions, the third differences
-    jerk = x[k+3] - 3 x[k+2] + 3 x[k+1] - x[k] taken and summed in numpy's order (the mean
-    along the window adds one frame after the other)."""
-    window, n = recent.shape[0] - 3, recent.shape[1]
-    total = 0.0
-    for i in range(n):
+    recent = history[-needed:].tolist()
+    # Plain floats in numpy's order of operations (the mean along the window adds one
+    # frame after the other, the norm and the sum go in order): cheaper than numpy's calls.
+    window, total = needed - 3, 0.0
+    for i in range(history.shape[1]):
         squares = 0.0
         for axis in range(2):
             smoothed = 0.0
             for k in range(window):
                 jerk = (
-                    recent[k + 3, i, axis]
-                    - 3 * recent[k + 2, i, axis]
-                    + 3 * recent[k + 1, i, axis]
-                    - recent[k, i, axis]
+                    recent[k + 3][i][axis]
+                    - 3 * recent[k + 2][i][axis]
+                    + 3 * recent[k + 1][i][axis]
+                    - recent[k][i][axis]
                 )
                 smoothed = jerk if k == 0 else smoothed + jerk
             smoothed = smoothed / window
             squares = smoothed * smoothed if axis == 0 else squares + smoothed * smoothed
-        total += np.sqrt(squares)
-    return total
+        total += math.sqrt(squares)
+    return float(total / (3.0 * config.motion_penalty_scale))
 
 
 def extrinsic_reward(
