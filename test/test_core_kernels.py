@@ -1,6 +1,6 @@
 """Issue 13's rewrites (numba kernels, plain-float code) against the numpy code they
-replaced, on random inputs: equal to the last bit (the magnet drivers and the sim must keep agreeing, and the jerk
-reward of the shipped checkpoints must not move)."""
+replaced, on random inputs: equal to the last bit (the magnet drivers and the sim must
+keep agreeing, and the jerk reward of the shipped checkpoints must not move)."""
 
 from __future__ import annotations
 
