@@ -115,7 +115,9 @@ def _state_kernel(
     last_age = green_table.shape[0] - 1
     # exp(-x) for x >= 7 gives 255 exp(-x) < 0.24, i.e. B = 0: no need to evaluate it.
     far_sq = _FAR * two_sigma_sq
-    scale = _WEIGHT_CELLS / _FAR
+    # The cell from a product, not exp's division: the two differ by ~1e-11 cells, well
+    # inside the 0.01-cell margin each table entry was checked with.
+    scale = _WEIGHT_CELLS / _FAR / two_sigma_sq
     coverage = seen = alpha_sum = tool_sum = 0
     for r in range(rows):
         for c in range(cols):
@@ -134,7 +136,7 @@ def _state_kernel(
             dist_sq = dx * dx + dy * dy + dz * dz
             if dist_sq < far_sq:
                 # exp's argument is -(dist_sq) / two_sigma_sq: its cell in the table
-                blue = weight_table[min(int(-(-dist_sq / two_sigma_sq) * scale), _WEIGHT_CELLS - 1)]
+                blue = weight_table[min(int(dist_sq * scale), _WEIGHT_CELLS - 1)]
                 if blue < 0:
                     blue = _tool_weight(dx, dy, dz, two_sigma_sq)
             state[r, c, 0] = red

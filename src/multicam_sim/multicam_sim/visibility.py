@@ -164,6 +164,9 @@ def _window_visibility(
             key[row + i] = cell
             if dist_sq[i] < nearest_sq[cell]:
                 nearest_sq[cell] = dist_sq[i]
+    nearest = nearest_sq  # from here on the distances themselves (sqrt of the minimum)
+    for cell in range(nearest.shape[0]):
+        nearest[cell] = np.sqrt(nearest_sq[cell])
     rx, ry, rz = cx - pivot[0], cy - pivot[1], cz - pivot[2]
     d2x, d2y, d2z = tip[0] - pivot[0], tip[1] - pivot[1], tip[2] - pivot[2]
     mx, my, mz = ry * d2z - rz * d2y, rz * d2x - rx * d2z, rx * d2y - ry * d2x
@@ -178,7 +181,7 @@ def _window_visibility(
             px, py, pz = points[r, col, 0], points[r, col, 1], points[r, col, 2]
             d1x, d1y, d1z = px - cx, py - cy, pz - cz
             dist_sq = d1x * d1x + d1y * d1y + d1z * d1z
-            if np.sqrt(dist_sq) > np.sqrt(nearest_sq[cell]) + tolerance:
+            if np.sqrt(dist_sq) > nearest[cell] + tolerance:
                 continue
             facing = (
                 normals[r, col, 0] * (cx - px)
