@@ -99,37 +99,32 @@ def clamp_moves(old_mm: np.ndarray, delta_mm: np.ndarray, config: SceneConfig) -
     """
     old = np.asarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2).tolist()
     delta = np.asarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2).tolist()
-    limits = (config.workspace_x_mm, config.workspace_y_mm)
+    limit_x, limit_y = config.workspace_x_mm, config.workspace_y_mm
     # Plain floats, the same operations as numpy's clip, round(x, 6) and sums of squares:
     # for three cameras several times cheaper than numpy's calls (and the magnet drivers
     # need no compiler).
-    wanted = [
-        [o + d for o, d in zip(row, step, strict=True)]
-        for row, step in zip(old, delta, strict=True)
-    ]
-    proposal = [
-        [_quantised(min(max(w, -limit), limit)) for w, limit in zip(row, limits, strict=True)]
-        for row in wanted
-    ]
-    clamped = [
-        any(abs(p - w) > 1e-9 for p, w in zip(prop, want, strict=True))
-        for prop, want in zip(proposal, wanted, strict=True)
-    ]
-    new = [list(row) for row in proposal]
+    proposal, clamped = [], []
+    for (old_x, old_y), (step_x, step_y) in zip(old, delta, strict=True):
+        wanted_x, wanted_y = old_x + step_x, old_y + step_y
+        x = _quantised(min(max(wanted_x, -limit_x), limit_x))
+        y = _quantised(min(max(wanted_y, -limit_y), limit_y))
+        proposal.append((x, y))
+        clamped.append(abs(x - wanted_x) > 1e-9 or abs(y - wanted_y) > 1e-9)
+    new = list(proposal)
     min_sq = config.min_separation_mm**2
-    for i in range(N_CAMERAS):
-        if proposal[i] == old[i]:  # does not move
+    for i, (x, y) in enumerate(proposal):
+        if x == old[i][0] and y == old[i][1]:  # does not move
             continue
         for j in range(N_CAMERAS):
             if j == i:
                 continue
-            too_close_old = _distance_sq(proposal[i], old[j]) < min_sq
-            too_close_new = _distance_sq(proposal[i], proposal[j]) < min_sq
+            too_close_old = _distance_sq(x, y, *old[j]) < min_sq
+            too_close_new = _distance_sq(x, y, *proposal[j]) < min_sq
             if too_close_old or too_close_new:
-                new[i] = list(old[i])
+                new[i] = old[i]
                 clamped[i] = True
                 break
-    positions = np.array([[_quantised(v) for v in row] for row in new])
+    positions = np.array([(_quantised(x), _quantised(y)) for x, y in new])
     return MoveResult(positions_mm=positions, clamped=np.array(clamped))
 
 
@@ -142,6 +137,6 @@ def _quantised(value: float) -> float:
     return round(scaled) / _PER_MM + 0.0
 
 
-def _distance_sq(a: list[float], b: list[float]) -> float:
-    dx, dy = a[0] - b[0], a[1] - b[1]
+def _distance_sq(ax: float, ay: float, bx: float, by: float) -> float:
+    dx, dy = ax - bx, ay - by
     return dx * dx + dy * dy
