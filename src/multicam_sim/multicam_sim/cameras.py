@@ -7,6 +7,7 @@ still ride the breathing wall.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ from multicam_sim.config import SceneConfig
 
 N_CAMERAS = 3
 POSITION_QUANTUM_MM = 1e-6  # 1 nm: positions live on this grid (exact mm <-> m round trip)
+_PER_MM = 1e6  # 1 / POSITION_QUANTUM_MM, exactly (numpy.round(x, 6) multiplies by it)
 
 
 def quantise_mm(positions_mm: np.ndarray) -> np.ndarray:
@@ -29,26 +31,38 @@ def start_positions(config: SceneConfig) -> np.ndarray:
     return quantise_mm(np.stack([radius * np.cos(angles), radius * np.sin(angles)], axis=1))
 
 
+def wall_breathing_mm(time_s: float, config: SceneConfig) -> float:
+    """b(t) = A sin(2 pi f_b t), the wall's breathing offset."""
+    return config.wall_breathing_mm * np.sin(2.0 * np.pi * config.breathing_hz * time_s)
+
+
 def wall_height_mm(
     x_mm: np.ndarray, y_mm: np.ndarray, time_s: float, config: SceneConfig
 ) -> np.ndarray:
     """z_w(x, y, t) = H - (x^2 + y^2) / (2 R_w) + b(t), b(t) = A sin(2 pi f_b t)."""
-    breathing = config.wall_breathing_mm * np.sin(2.0 * np.pi * config.breathing_hz * time_s)
+    breathing = wall_breathing_mm(time_s, config)
     return config.wall_height_mm - (x_mm**2 + y_mm**2) / (2.0 * config.wall_radius_mm) + breathing
 
 
 def camera_poses(
     wall_mm: np.ndarray, time_s: float, config: SceneConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """3D positions (3, 3) and unit optical axes (3, 3) (inward wall normals) at time_s."""
-    x, y = wall_mm[:, 0], wall_mm[:, 1]
-    positions = np.stack([x, y, wall_height_mm(x, y, time_s, config)], axis=1)
-    # The wall's upward normal is (x/R, y/R, 1); the camera looks the other way.
-    axes = -np.stack(
-        [x / config.wall_radius_mm, y / config.wall_radius_mm, np.ones_like(x)], axis=1
-    )
-    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    return positions, axes
+    """3D positions (3, 3) and unit optical axes (3, 3) (inward wall normals) at time_s.
+
+    Plain float arithmetic in numpy's order (x**2 is x * x, the norm sums the squares in
+    order): for three cameras that is several times cheaper than numpy's calls.
+    """
+    breathing = float(wall_breathing_mm(time_s, config))
+    height, radius = config.wall_height_mm, config.wall_radius_mm
+    two_radius = 2.0 * radius
+    positions, axes = [], []
+    for x, y in np.asarray(wall_mm, dtype=np.float64).tolist():
+        positions.append((x, y, height - (x * x + y * y) / two_radius + breathing))
+        # The wall's upward normal is (x/R, y/R, 1); the camera looks the other way.
+        ax, ay, az = -(x / radius), -(y / radius), -1.0
+        norm = math.sqrt(ax * ax + ay * ay + az * az)
+        axes.append((ax / norm, ay / norm, az / norm))
+    return np.array(positions), np.array(axes)
 
 
 @dataclass(frozen=True)
@@ -83,25 +97,46 @@ def clamp_moves(old_mm: np.ndarray, delta_mm: np.ndarray, config: SceneConfig) -
     positions and all three commands are needed, so each magnet driver can evaluate this
     on its own and the three agree.
     """
-    old = np.asarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
-    delta = np.asarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2)
-    limits = np.array([config.workspace_x_mm, config.workspace_y_mm])
-    wanted = old + delta
-    proposal = quantise_mm(np.clip(wanted, -limits, limits))
-    clamped = np.any(np.abs(proposal - wanted) > 1e-9, axis=1)
-    moves = np.any(proposal != old, axis=1)
-    new = proposal.copy()
+    old = np.asarray(old_mm, dtype=np.float64).reshape(N_CAMERAS, 2).tolist()
+    delta = np.asarray(delta_mm, dtype=np.float64).reshape(N_CAMERAS, 2).tolist()
+    limit_x, limit_y = config.workspace_x_mm, config.workspace_y_mm
+    # Plain floats, the same operations as numpy's clip, round(x, 6) and sums of squares:
+    # for three cameras several times cheaper than numpy's calls (and the magnet drivers
+    # need no compiler).
+    proposal, clamped = [], []
+    for (old_x, old_y), (step_x, step_y) in zip(old, delta, strict=True):
+        wanted_x, wanted_y = old_x + step_x, old_y + step_y
+        x = _quantised(min(max(wanted_x, -limit_x), limit_x))
+        y = _quantised(min(max(wanted_y, -limit_y), limit_y))
+        proposal.append((x, y))
+        clamped.append(abs(x - wanted_x) > 1e-9 or abs(y - wanted_y) > 1e-9)
+    new = list(proposal)
     min_sq = config.min_separation_mm**2
-    for i in range(N_CAMERAS):
-        if not moves[i]:
+    for i, (x, y) in enumerate(proposal):
+        if x == old[i][0] and y == old[i][1]:  # does not move
             continue
         for j in range(N_CAMERAS):
             if j == i:
                 continue
-            too_close_old = np.sum((proposal[i] - old[j]) ** 2) < min_sq
-            too_close_new = np.sum((proposal[i] - proposal[j]) ** 2) < min_sq
+            too_close_old = _distance_sq(x, y, *old[j]) < min_sq
+            too_close_new = _distance_sq(x, y, *proposal[j]) < min_sq
             if too_close_old or too_close_new:
                 new[i] = old[i]
                 clamped[i] = True
                 break
-    return MoveResult(positions_mm=quantise_mm(new), clamped=clamped)
+    positions = np.array([(_quantised(x), _quantised(y)) for x, y in new])
+    return MoveResult(positions_mm=positions, clamped=np.array(clamped))
+
+
+def _quantised(value: float) -> float:
+    """One coordinate as quantise_mm gives it: numpy.round(value, 6) + 0.0, that is
+    rint(value * 1e6) / 1e6 (round() rounds half to even, as rint), -0.0 made 0.0."""
+    scaled = value * _PER_MM
+    if not math.isfinite(scaled):
+        return scaled / _PER_MM + 0.0  # rint keeps inf and nan
+    return round(scaled) / _PER_MM + 0.0
+
+
+def _distance_sq(ax: float, ay: float, bx: float, by: float) -> float:
+    dx, dy = ax - bx, ay - by
+    return dx * dx + dy * dy

@@ -18,6 +18,7 @@ vector, subtracted as a penalty.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,10 +53,26 @@ def jerk_penalty(wall_history_mm: np.ndarray, config: SceneConfig) -> float:
     needed = history_length(config)
     if history.shape[0] < needed:
         raise ValueError(f"jerk penalty needs {needed} positions, got {history.shape[0]}")
-    recent = history[-needed:]
-    jerk = recent[3:] - 3 * recent[2:-1] + 3 * recent[1:-2] - recent[:-3]  # (window, n, 2)
-    smoothed = jerk.mean(axis=0)  # (n, 2)
-    return float(np.linalg.norm(smoothed, axis=1).sum() / (3.0 * config.motion_penalty_scale))
+    recent = history[-needed:].tolist()
+    # Plain floats in numpy's order of operations (the mean along the window adds one
+    # frame after the other, the norm and the sum go in order): cheaper than numpy's calls.
+    window, total = needed - 3, 0.0
+    for i in range(history.shape[1]):
+        squares = 0.0
+        for axis in range(2):
+            smoothed = 0.0
+            for k in range(window):
+                jerk = (
+                    recent[k + 3][i][axis]
+                    - 3 * recent[k + 2][i][axis]
+                    + 3 * recent[k + 1][i][axis]
+                    - recent[k][i][axis]
+                )
+                smoothed = jerk if k == 0 else smoothed + jerk
+            smoothed = smoothed / window
+            squares = smoothed * smoothed if axis == 0 else squares + smoothed * smoothed
+        total += math.sqrt(squares)
+    return float(total / (3.0 * config.motion_penalty_scale))
 
 
 def extrinsic_reward(
@@ -66,16 +83,34 @@ def extrinsic_reward(
     config: SceneConfig,
 ) -> RewardTerms:
     """r_e of a frame from its state, the previous frame's G channel and gamma."""
-    red = state[..., 0].astype(np.float64)
-    blue = state[..., 2].astype(np.float64)
+    red = state[..., 0].astype(np.int64)
+    blue = state[..., 2].astype(np.int64)
+    kappa_r = config.view_intensity
+    alpha = previous_green.astype(np.int64) * (red >= 2 * kappa_r)
+    sums = (
+        int(np.minimum(red, 2 * kappa_r).sum()),
+        int(np.count_nonzero(red >= kappa_r)),
+        int(alpha.sum()),
+        int((blue * alpha).sum()),
+    )
+    return reward_from_sums(sums, penalty, apply_penalty, config)
+
+
+def reward_from_sums(
+    sums: tuple[int, int, int, int], penalty: float, apply_penalty: bool, config: SceneConfig
+) -> RewardTerms:
+    """r_e from the integer grand sums (F_S(min(R, 2 kr)), beta, F_S(alpha), F_S(B alpha)).
+
+    The sums are exact integers, so r_e does not depend on how (or in which order) they
+    were summed: state.StalenessTracker.advance sums them in its one pass over the grid.
+    """
+    coverage_sum, beta, alpha_sum, tool_sum = (float(v) for v in sums)
     kappa_r = config.view_intensity
     k1, k2, k3 = config.reward_weights
-    coverage = k1 * np.minimum(red, 2 * kappa_r).sum() / (2.0 * config.n_points * kappa_r)
-    alpha = previous_green.astype(np.float64) * (red >= 2 * kappa_r)
-    beta = float(np.count_nonzero(red >= kappa_r))
+    coverage = k1 * coverage_sum / (2.0 * config.n_points * kappa_r)
     if beta > 0:
-        staleness = k2 * alpha.sum() / (255.0 * beta)
-        tool = k3 * (blue * alpha).sum() / (255.0**2 * beta)
+        staleness = k2 * alpha_sum / (255.0 * beta)
+        tool = k3 * tool_sum / (255.0**2 * beta)
     else:
         staleness = tool = 0.0
     total = coverage + staleness + tool - (penalty if apply_penalty else 0.0)

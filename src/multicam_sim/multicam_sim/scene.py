@@ -19,6 +19,7 @@ exactly what they were before the continuation existed.
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,25 +47,97 @@ def _gaussian(x: np.ndarray, y: np.ndarray, cx: float, cy: float, sigma: float) 
 
 
 @njit(cache=True)
-def _surface_kernel(
-    surface, indentation, dimple_x, dimple_y, pitch, points, normals
+def _height(
+    organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c
 ):  # pragma: no cover
-    """Heights (surface minus the tool's Gaussian dimple) into points[..., 2], and unit
-    upward normals from central differences (one-sided at the edges, as numpy.gradient)."""
-    rows, cols = surface.shape
+    """The tissue height without the tool's dimple at grid point (r, c)."""
+    return organ[r, c] + breathing * breathing_weight[r, c] + heartbeat * heartbeat_weight[r, c]
+
+
+@njit(cache=True)
+def _height_kernel(
+    organ, breathing_weight, heartbeat_weight, breathing, heartbeat
+):  # pragma: no cover - compiled
+    rows, cols = organ.shape
+    out = np.empty((rows, cols))
     for r in range(rows):
         for c in range(cols):
-            points[r, c, 2] = surface[r, c] - indentation * dimple_y[r] * dimple_x[c]
+            out[r, c] = _height(
+                organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c
+            )
+    return out
+
+
+@njit(cache=True)
+def _normal_into(normals, r, c, grad_x, grad_y):  # pragma: no cover - compiled
+    inverse_norm = 1.0 / np.sqrt(grad_x * grad_x + grad_y * grad_y + 1.0)
+    normals[r, c, 0] = -grad_x * inverse_norm
+    normals[r, c, 1] = -grad_y * inverse_norm
+    normals[r, c, 2] = inverse_norm
+
+
+@njit(cache=True, error_model="numpy")
+def _row_normals(height, across, down, gx, gy, nx, ny, nz):  # pragma: no cover - compiled
+    """_normal_into for the inner columns of one row from its neighbour rows' heights
+    (height[0], height[2]); branch-free so that it vectorises (across, down > 0 here)."""
+    for c in range(1, height.shape[1] - 1):
+        gx[c] = (height[1, c + 1] - height[1, c - 1]) / across
+        gy[c] = (height[2, c] - height[0, c]) / down
+    for c in range(1, height.shape[1] - 1):
+        inverse_norm = 1.0 / np.sqrt(gx[c] * gx[c] + gy[c] * gy[c] + 1.0)
+        nx[c] = -gx[c] * inverse_norm
+        ny[c] = -gy[c] * inverse_norm
+        nz[c] = inverse_norm
+
+
+@njit(cache=True)
+def _surface_kernel(
+    organ,
+    breathing_weight,
+    heartbeat_weight,
+    breathing,
+    heartbeat,
+    indentation,
+    dimple_x,
+    dimple_y,
+    pitch,
+    x_cols,
+    y_rows,
+):  # pragma: no cover - compiled
+    """Tissue points (x, y, height minus the tool's Gaussian dimple) and unit upward normals
+    from central differences (one-sided at the edges, as numpy.gradient)."""
+    rows, cols = organ.shape
+    # One block for both: freeing 2 x 460 kB at once made glibc return it to the OS (and
+    # page-fault it in again) every frame; one 920 kB block raises its trim threshold.
+    block = np.empty((2, rows, cols, 3))
+    points, normals = block[0], block[1]
+    for r in range(rows):
+        for c in range(cols):
+            surface = _height(organ, breathing_weight, heartbeat_weight, breathing, heartbeat, r, c)
+            points[r, c, 0] = x_cols[c]
+            points[r, c, 1] = y_rows[r]
+            points[r, c, 2] = surface - indentation * dimple_y[r] * dimple_x[c]
+    across = 2 * pitch  # (c1 - c0) * pitch inside the grid
+    height = np.empty((3, cols))  # rows r - 1, r, r + 1 (one-sided at the edges)
+    gx, gy = np.empty(cols), np.empty(cols)
+    nx, ny, nz = np.empty(cols), np.empty(cols), np.empty(cols)
     for r in range(rows):
         r0, r1 = max(r - 1, 0), min(r + 1, rows - 1)
-        for c in range(cols):
+        down = (r1 - r0) * pitch
+        for c in (0, cols - 1):  # the edge columns, one-sided
             c0, c1 = max(c - 1, 0), min(c + 1, cols - 1)
             grad_x = (points[r, c1, 2] - points[r, c0, 2]) / ((c1 - c0) * pitch)
-            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / ((r1 - r0) * pitch)
-            inverse_norm = 1.0 / np.sqrt(grad_x * grad_x + grad_y * grad_y + 1.0)
-            normals[r, c, 0] = -grad_x * inverse_norm
-            normals[r, c, 1] = -grad_y * inverse_norm
-            normals[r, c, 2] = inverse_norm
+            grad_y = (points[r1, c, 2] - points[r0, c, 2]) / down
+            _normal_into(normals, r, c, grad_x, grad_y)
+        if cols < 3:
+            continue
+        for c in range(cols):
+            height[0, c], height[1, c] = points[r0, c, 2], points[r, c, 2]
+            height[2, c] = points[r1, c, 2]
+        _row_normals(height, across, down, gx, gy, nx, ny, nz)
+        for c in range(1, cols - 1):
+            normals[r, c, 0], normals[r, c, 1], normals[r, c, 2] = nx[c], ny[c], nz[c]
+    return points, normals
 
 
 def _gaussian_1d(values: np.ndarray, centre: float, sigma: float) -> np.ndarray:
@@ -90,7 +163,7 @@ class Scene:
         cols = (np.arange(c.grid_cols) - (c.grid_cols - 1) / 2.0) * c.pitch_mm
         rows = (np.arange(c.grid_rows) - (c.grid_rows - 1) / 2.0) * c.pitch_mm
         self.x_mm, self.y_mm = np.meshgrid(cols, rows)  # (rows, cols)
-        self._points_template = np.stack([self.x_mm, self.y_mm, np.zeros_like(self.x_mm)], axis=-1)
+        self._x_cols, self._y_rows = self.x_mm[0].copy(), self.y_mm[:, 0].copy()
         half_x, half_y = cols[-1], rows[-1]
 
         # Organ shape: 2-3 smooth bumps.
@@ -154,14 +227,23 @@ class Scene:
         self._y_waves = (y_freqs, y_phases)
 
     # ------------------------------------------------------------------------------------
-    def _surface_mm(self, time_s: float) -> np.ndarray:
-        """Tissue height without the tool's dimple."""
+    def _surface_terms(self, time_s: float) -> tuple[float, float]:
+        """The breathing and heartbeat amplitudes (mm) at time_s."""
         c = self.config
         breathing = c.breathing_amplitude_mm * np.sin(2 * np.pi * c.breathing_hz * time_s)
         heartbeat = c.heartbeat_amplitude_mm * np.sin(
             2 * np.pi * c.heartbeat_hz * time_s + self.heartbeat_phase
         )
-        return self.organ_mm + breathing * self.breathing_weight + heartbeat * self.heartbeat_weight
+        return breathing, heartbeat
+
+    def _surface_mm(self, time_s: float) -> np.ndarray:
+        """Tissue height without the tool's dimple."""
+        return _height_kernel(
+            self.organ_mm,
+            self.breathing_weight,
+            self.heartbeat_weight,
+            *self._surface_terms(time_s),
+        )
 
     def _tool_path(self, index: int) -> tuple[float, float, float, float]:
         """Tool tip x, y, hover height and palpation press (mm) at frame ``index``."""
@@ -214,29 +296,43 @@ class Scene:
         if index < 0:
             raise IndexError(f"frame {index} is before the sequence's start")
         time_s = index / c.fps
-        surface = self._surface_mm(time_s)
+        terms = self._surface_terms(time_s)
         tip_x, tip_y, hover, press = self._tool_path(index)
-        # Surface height under the tip (bilinear in the grid).
-        under_tip = self._interpolate(surface, tip_x, tip_y)
+        # Surface height under the tip (bilinear in the grid cell around it).
+        r0, c0, fr, fc = self._cell(tip_x, tip_y)
+        cell = (slice(r0, r0 + 2), slice(c0, c0 + 2))
+        corners = _height_kernel(
+            self.organ_mm[cell], self.breathing_weight[cell], self.heartbeat_weight[cell], *terms
+        )
+        top = corners[0, 0] * (1 - fc) + corners[0, 1] * fc
+        bottom = corners[1, 0] * (1 - fc) + corners[1, 1] * fc
+        under_tip = float(top * (1 - fr) + bottom * fr)
         clearance = hover - press
         indentation = max(0.0, -clearance)
-        dimple_x = _gaussian_1d(self.x_mm[0], tip_x, c.tool_indent_sigma_mm)
-        dimple_y = _gaussian_1d(self.y_mm[:, 0], tip_y, c.tool_indent_sigma_mm)
+        dimple_x = _gaussian_1d(self._x_cols, tip_x, c.tool_indent_sigma_mm)
+        dimple_y = _gaussian_1d(self._y_rows, tip_y, c.tool_indent_sigma_mm)
         tip = np.array([tip_x, tip_y, under_tip + clearance])
-        points = self._points_template.copy()
-        normals = np.empty_like(points)
-        _surface_kernel(surface, indentation, dimple_x, dimple_y, c.pitch_mm, points, normals)
+        points, normals = _surface_kernel(
+            self.organ_mm,
+            self.breathing_weight,
+            self.heartbeat_weight,
+            *terms,
+            indentation,
+            dimple_x,
+            dimple_y,
+            c.pitch_mm,
+            self._x_cols,
+            self._y_rows,
+        )
         px, py = self._pivot_xy
         pivot = np.array([px, py, float(wall_height_mm(np.array(px), np.array(py), time_s, c))])
         return TissueFrame(index, time_s, points, normals, tip, pivot, indentation)
 
-    def _interpolate(self, field: np.ndarray, x_mm: float, y_mm: float) -> float:
+    def _cell(self, x_mm: float, y_mm: float) -> tuple[int, int, float, float]:
+        """Grid cell (r0, c0) whose corners enclose (x, y), and the fractions into it."""
         c = self.config
         col = (x_mm - self.x_mm[0, 0]) / c.pitch_mm
         row = (y_mm - self.y_mm[0, 0]) / c.pitch_mm
-        c0 = int(np.clip(np.floor(col), 0, c.grid_cols - 2))
-        r0 = int(np.clip(np.floor(row), 0, c.grid_rows - 2))
-        fc, fr = col - c0, row - r0
-        top = field[r0, c0] * (1 - fc) + field[r0, c0 + 1] * fc
-        bottom = field[r0 + 1, c0] * (1 - fc) + field[r0 + 1, c0 + 1] * fc
-        return float(top * (1 - fr) + bottom * fr)
+        c0 = min(max(math.floor(col), 0), c.grid_cols - 2)  # as int(np.clip(np.floor(col), ...))
+        r0 = min(max(math.floor(row), 0), c.grid_rows - 2)
+        return r0, c0, row - r0, col - c0

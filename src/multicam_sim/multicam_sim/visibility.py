@@ -40,11 +40,9 @@ def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def _segment_distance(p0, p1, q0, q1) -> float:  # pragma: no cover - compiled
-    """Shortest distance between segments p0 -> p1 and q0 -> q1 (clamped closest points)."""
-    d1x, d1y, d1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    d2x, d2y, d2z = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
-    rx, ry, rz = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
+def _segment_distance(d1x, d1y, d1z, rx, ry, rz, d2x, d2y, d2z) -> float:  # pragma: no cover
+    """Shortest distance between segments p0 -> p0 + d1 and q0 -> q0 + d2 (clamped closest
+    points), given r = p0 - q0."""
     a = d1x * d1x + d1y * d1y + d1z * d1z
     b = d1x * d2x + d1y * d2y + d1z * d2z
     c = d2x * d2x + d2y * d2y + d2z * d2z
@@ -67,64 +65,252 @@ def _segment_distance(p0, p1, q0, q1) -> float:  # pragma: no cover - compiled
     return np.sqrt(x * x + y * y + z * z)
 
 
+# The tool test skips the exact segment distance where a lower bound already exceeds the
+# radius by this relative and absolute margin (mm), far above any rounding of either.
+_CULL_MARGIN = 1e-7
+# A depth-buffer bin index from products with reciprocals is off the one from the divisions
+# by at most ~1e-15 x bins; within this distance of a bin edge the divisions decide.
+_BIN_EDGE = 1e-6
+
+
 @njit(cache=True)
-def _visibility_kernel(
-    points,
-    normals,
-    camera,
-    axis,
-    first,
-    second,
-    cos_half,
-    depth_min,
-    depth_max,
-    bin_rad,
-    extent,
-    bins,
-    tolerance,
-    pivot,
-    tip,
-    tool_radius,
+def _bin(numerator, depth, inverse_depth, extent, bin_rad, inverse_bin, bins):  # pragma: no cover
+    """min(max(int((numerator / depth + extent) / bin_rad), 0), bins - 1), with products by
+    reciprocals where they give the same integer (away from a bin edge)."""
+    q = (numerator * inverse_depth + extent) * inverse_bin
+    return _bin_of(q, numerator, depth, extent, bin_rad, bins)
+
+
+@njit(cache=True)
+def _bin_of(q, numerator, depth, extent, bin_rad, bins):  # pragma: no cover - compiled
+    """The bin of _bin from its fast quotient q, dividing where q is close to a bin edge."""
+    if abs(q - np.rint(q)) < _BIN_EDGE:
+        q = (numerator / depth + extent) / bin_rad
+    return min(max(int(q), 0), bins - 1)
+
+
+@njit(cache=True, error_model="numpy")
+def _row_geometry(
+    ox, oy, oz, n, axis, first, second, extent, inverse_bin, bins, depth, dist_sq, cell, edge
 ):  # pragma: no cover - compiled
-    """Visibility of flat points (N, 3); the two passes of the module docstring."""
-    n = points.shape[0]
-    distance = np.empty(n)
-    key = np.full(n, -1, dtype=np.int64)
-    nearest = np.full(bins * bins, np.inf)
-    for k in range(n):
-        ox = points[k, 0] - camera[0]
-        oy = points[k, 1] - camera[1]
-        oz = points[k, 2] - camera[2]
-        depth = ox * axis[0] + oy * axis[1] + oz * axis[2]
-        if depth < depth_min or depth > depth_max:
+    """Depth, squared distance and the depth-buffer cell from the fast bin quotients (see
+    _bin) of n offsets from the camera, and whether a quotient is close to a bin edge (then
+    the caller divides); branch-free, so that the compiler vectorises it (a zero depth
+    gives inf here, and the caller raises as a division would)."""
+    top = bins - 0.5  # clipping q first keeps the int conversion defined; same bins
+    for i in range(n):
+        d = ox[i] * axis[0] + oy[i] * axis[1] + oz[i] * axis[2]
+        depth[i] = d
+        dist_sq[i] = ox[i] * ox[i] + oy[i] * oy[i] + oz[i] * oz[i]
+        inverse_depth = 1.0 / d
+        u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
+        w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
+        qu = (u * inverse_depth + extent) * inverse_bin
+        qw = (w * inverse_depth + extent) * inverse_bin
+        edge[i] = (abs(qu - np.rint(qu)) < _BIN_EDGE) | (abs(qw - np.rint(qw)) < _BIN_EDGE)
+        bu = np.int32(min(max(qu, 0.0), top))
+        bw = np.int32(min(max(qw, 0.0), top))
+        cell[i] = bu * np.int32(bins) + bw
+
+
+@njit(cache=True)
+def _window_visibility(
+    points, normals, r0, r1, c0, c1, camera, axis, first, second, cone, tool, key, nearest_sq, out
+):  # pragma: no cover - compiled
+    """Visibility of the grid window [r0, r1) x [c0, c1) of points (rows, cols, 3) from one
+    camera into out (rows, cols): the two passes of the module docstring. cone is
+    (cos_half, depth_min, depth_max, bin_rad, extent, bins, tolerance), tool (pivot, tip,
+    radius); key (>= window size) and nearest_sq (bins * bins) are scratch.
+
+    The depth buffer keeps squared distances (the square root is monotonic, so the nearest
+    is the same). The tool test is exact (the segment distance), but it is skipped where the
+    distance between the *lines* through the two segments, a lower bound of theirs, already
+    clears the radius: |d1 . m| / (|d1| |d2|) with m = (camera - pivot) x (tip - pivot).
+    """
+    cos_half, depth_min, depth_max, bin_rad, extent, bins, tolerance = cone
+    pivot, tip, tool_radius = tool
+    width = c1 - c0
+    nearest_sq[:] = np.inf
+    inverse_bin = 1.0 / bin_rad
+    cos_sq = cos_half * cos_half
+    cx, cy, cz = camera[0], camera[1], camera[2]
+    ox, oy, oz = np.empty(width), np.empty(width), np.empty(width)
+    depth, dist_sq = np.empty(width), np.empty(width)
+    cells, edge = np.empty(width, dtype=np.int32), np.empty(width, dtype=np.bool_)
+    for r in range(r0, r1):
+        row = (r - r0) * width
+        for i in range(width):
+            ox[i] = points[r, c0 + i, 0] - cx
+            oy[i] = points[r, c0 + i, 1] - cy
+            oz[i] = points[r, c0 + i, 2] - cz
+        _row_geometry(
+            ox, oy, oz, width, axis, first, second, extent, inverse_bin, bins,
+            depth, dist_sq, cells, edge,
+        )  # fmt: skip
+        for i in range(width):
+            key[row + i] = -1
+            d = depth[i]
+            if d < depth_min or d > depth_max or d * d < cos_sq * dist_sq[i]:
+                continue
+            if d == 0.0:
+                raise ZeroDivisionError("a tissue point lies at the camera")
+            cell = cells[i]
+            if edge[i]:
+                u = ox[i] * first[0] + oy[i] * first[1] + oz[i] * first[2]
+                w = ox[i] * second[0] + oy[i] * second[1] + oz[i] * second[2]
+                cell = _bin(u, d, 1.0 / d, extent, bin_rad, inverse_bin, bins) * bins + _bin(
+                    w, d, 1.0 / d, extent, bin_rad, inverse_bin, bins
+                )
+            key[row + i] = cell
+            if dist_sq[i] < nearest_sq[cell]:
+                nearest_sq[cell] = dist_sq[i]
+    nearest = nearest_sq  # from here on the distances themselves (sqrt of the minimum)
+    for cell in range(nearest.shape[0]):
+        nearest[cell] = np.sqrt(nearest_sq[cell])
+    rx, ry, rz = cx - pivot[0], cy - pivot[1], cz - pivot[2]
+    d2x, d2y, d2z = tip[0] - pivot[0], tip[1] - pivot[1], tip[2] - pivot[2]
+    mx, my, mz = ry * d2z - rz * d2y, rz * d2x - rx * d2z, rx * d2y - ry * d2x
+    safe = tool_radius * (1.0 + _CULL_MARGIN) + _CULL_MARGIN
+    bound_sq = safe * safe * (d2x * d2x + d2y * d2y + d2z * d2z)
+    for r in range(r0, r1):
+        row = (r - r0) * width - c0
+        for col in range(c0, c1):
+            cell = key[row + col]
+            if cell < 0:
+                continue
+            px, py, pz = points[r, col, 0], points[r, col, 1], points[r, col, 2]
+            d1x, d1y, d1z = px - cx, py - cy, pz - cz
+            dist_sq = d1x * d1x + d1y * d1y + d1z * d1z
+            if np.sqrt(dist_sq) > nearest[cell] + tolerance:
+                continue
+            facing = (
+                normals[r, col, 0] * (cx - px)
+                + normals[r, col, 1] * (cy - py)
+                + normals[r, col, 2] * (cz - pz)
+            )
+            if facing <= 0.0:
+                continue
+            lever = d1x * mx + d1y * my + d1z * mz
+            if lever * lever <= bound_sq * dist_sq:
+                gap = _segment_distance(d1x, d1y, d1z, rx, ry, rz, d2x, d2y, d2z)
+                if gap < tool_radius:
+                    continue
+            out[r, col] = True
+
+
+@njit(cache=True)
+def _footprint_window(
+    points, camera, axis, lowest, half_angle_rad, pitch
+):  # pragma: no cover - compiled
+    """Rows [r0, r1) and columns [c0, c1) of a regular tissue grid the camera's cone can
+    reach.
+
+    The cone's lines of sight lean at most (axis tilt + half angle) from the vertical, so
+    down to the lowest tissue point they stay within a horizontal radius of the camera.
+    """
+    rows, cols = points.shape[0], points.shape[1]
+    tilt = np.arccos(min(max(-axis[2], -1.0), 1.0))
+    lean = tilt + half_angle_rad
+    if lean >= np.deg2rad(89.0):
+        return 0, rows, 0, cols
+    reach = max(camera[2] - lowest, 0.0) * np.tan(lean) + pitch
+    x_cols, y_rows = points[0, :, 0], points[:, 0, 1]
+    return (
+        np.searchsorted(y_rows, camera[1] - reach, side="left"),
+        np.searchsorted(y_rows, camera[1] + reach, side="right"),
+        np.searchsorted(x_cols, camera[0] - reach, side="left"),
+        np.searchsorted(x_cols, camera[0] + reach, side="right"),
+    )
+
+
+@njit(cache=True)
+def _masks_kernel(
+    points, normals, cameras, axes, firsts, seconds, windowed, half_angle_rad, pitch, cone, tool
+):  # pragma: no cover - compiled
+    """(n_cameras, rows, cols) visibility of a grid of points, camera after camera."""
+    rows, cols = points.shape[0], points.shape[1]
+    masks = np.zeros((cameras.shape[0], rows, cols), dtype=np.bool_)
+    key = np.empty(rows * cols, dtype=np.int32)
+    bins = cone[5]
+    nearest_sq = np.empty(bins * bins)
+    lowest = np.inf
+    if windowed:
+        for r in range(rows):
+            for c in range(cols):
+                lowest = min(lowest, points[r, c, 2])
+    for k in range(cameras.shape[0]):
+        r0, r1, c0, c1 = 0, rows, 0, cols
+        if windowed:
+            r0, r1, c0, c1 = _footprint_window(
+                points, cameras[k], axes[k], lowest, half_angle_rad, pitch
+            )
+        if r1 <= r0 or c1 <= c0:
             continue
-        dist_sq = ox * ox + oy * oy + oz * oz
-        if depth * depth < cos_half * cos_half * dist_sq:
-            continue
-        dist = np.sqrt(dist_sq)
-        u = (ox * first[0] + oy * first[1] + oz * first[2]) / depth
-        w = (ox * second[0] + oy * second[1] + oz * second[2]) / depth
-        bu = min(max(int((u + extent) / bin_rad), 0), bins - 1)
-        bw = min(max(int((w + extent) / bin_rad), 0), bins - 1)
-        key[k] = bu * bins + bw
-        distance[k] = dist
-        if dist < nearest[key[k]]:
-            nearest[key[k]] = dist
-    visible = np.zeros(n, dtype=np.bool_)
-    for k in range(n):
-        if key[k] < 0:
-            continue
-        facing = (
-            normals[k, 0] * (camera[0] - points[k, 0])
-            + normals[k, 1] * (camera[1] - points[k, 1])
-            + normals[k, 2] * (camera[2] - points[k, 2])
-        )
-        if facing <= 0.0 or distance[k] > nearest[key[k]] + tolerance:
-            continue
-        if _segment_distance(camera, points[k], pivot, tip) < tool_radius:
-            continue
-        visible[k] = True
-    return visible
+        _window_visibility(
+            points, normals, r0, r1, c0, c1, cameras[k], axes[k], firsts[k], seconds[k], cone,
+            tool, key, nearest_sq, masks[k],
+        )  # fmt: skip
+    return masks
+
+
+def _cone_constants(config: SceneConfig) -> tuple[float, float, float, int]:
+    """Half angle (rad), its cosine, the depth buffer's half extent and bins per axis."""
+    # Looked up by identity: hashing the whole (frozen) config every frame costs more.
+    known = _CONE_CONSTANTS.get(id(config))
+    if known is not None and known[0] is config:
+        return known[1]
+    extent = np.tan(np.deg2rad(config.fov_half_angle_deg)) * 1.001
+    bins = int(np.ceil(2 * extent / config.occlusion_bin_rad)) + 1
+    cos_half = float(np.cos(np.deg2rad(config.fov_half_angle_deg)))
+    constants = float(np.deg2rad(config.fov_half_angle_deg)), cos_half, float(extent), bins
+    if len(_CONE_CONSTANTS) >= 16:
+        _CONE_CONSTANTS.clear()
+    _CONE_CONSTANTS[id(config)] = (config, constants)
+    return constants
+
+
+_CONE_CONSTANTS: dict[int, tuple[SceneConfig, tuple[float, float, float, int]]] = {}
+
+
+def _grid_masks(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cameras: np.ndarray,
+    axes: np.ndarray,
+    tool_pivot: np.ndarray,
+    tool_tip: np.ndarray,
+    config: SceneConfig,
+    windowed: bool,
+) -> np.ndarray:
+    as_float = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    cameras, axes = as_float(cameras).reshape(-1, 3), as_float(axes).reshape(-1, 3)
+    bases = [_perpendicular_basis(axis) for axis in axes]
+    firsts = np.array([first for first, _ in bases]).reshape(-1, 3)
+    seconds = np.array([second for _, second in bases]).reshape(-1, 3)
+    half_angle, cos_half, extent, bins = _cone_constants(config)
+    cone = (
+        cos_half,
+        float(config.depth_min_mm),
+        float(config.depth_max_mm),
+        float(config.occlusion_bin_rad),
+        extent,
+        bins,
+        float(config.occlusion_tolerance_mm),
+    )
+    tool = (as_float(tool_pivot), as_float(tool_tip), float(config.tool_radius_mm))
+    return _masks_kernel(
+        as_float(points),
+        as_float(normals),
+        cameras,
+        axes,
+        firsts,
+        seconds,
+        windowed,
+        half_angle,
+        float(config.pitch_mm),
+        cone,
+        tool,
+    )
 
 
 def camera_visibility(
@@ -137,54 +323,18 @@ def camera_visibility(
     config: SceneConfig,
 ) -> np.ndarray:
     """Boolean (N,) visibility of flat points (N, 3) with normals (N, 3) from one camera."""
-    first, second = _perpendicular_basis(np.asarray(axis, dtype=np.float64))
-    extent = np.tan(np.deg2rad(config.fov_half_angle_deg)) * 1.001
-    bins = int(np.ceil(2 * extent / config.occlusion_bin_rad)) + 1
-    as_float = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-    return _visibility_kernel(
-        as_float(points),
-        as_float(normals),
-        as_float(camera),
-        as_float(axis),
-        first,
-        second,
-        float(np.cos(np.deg2rad(config.fov_half_angle_deg))),
-        config.depth_min_mm,
-        config.depth_max_mm,
-        config.occlusion_bin_rad,
-        float(extent),
-        bins,
-        config.occlusion_tolerance_mm,
-        as_float(tool_pivot),
-        as_float(tool_tip),
-        config.tool_radius_mm,
+    n = len(points)
+    masks = _grid_masks(
+        np.reshape(points, (1, n, 3)),
+        np.reshape(normals, (1, n, 3)),
+        camera,
+        axis,
+        tool_pivot,
+        tool_tip,
+        config,
+        windowed=False,
     )
-
-
-def _footprint_window(
-    points_mm: np.ndarray, camera: np.ndarray, axis: np.ndarray, config: SceneConfig
-) -> tuple[slice, slice]:
-    """Rows and columns of a regular tissue grid that the camera's cone can reach.
-
-    The cone's lines of sight lean at most (axis tilt + half angle) from the vertical, so
-    down to the lowest tissue point they stay within a horizontal radius of the camera.
-    """
-    x_cols, y_rows = points_mm[0, :, 0], points_mm[:, 0, 1]
-    tilt = np.arccos(np.clip(-axis[2], -1.0, 1.0))
-    lean = tilt + np.deg2rad(config.fov_half_angle_deg)
-    if lean >= np.deg2rad(89.0):
-        return slice(None), slice(None)
-    drop = camera[2] - float(points_mm[..., 2].min())
-    reach = max(drop, 0.0) * np.tan(lean) + config.pitch_mm
-    cols = slice(
-        int(np.searchsorted(x_cols, camera[0] - reach, side="left")),
-        int(np.searchsorted(x_cols, camera[0] + reach, side="right")),
-    )
-    rows = slice(
-        int(np.searchsorted(y_rows, camera[1] - reach, side="left")),
-        int(np.searchsorted(y_rows, camera[1] + reach, side="right")),
-    )
-    return rows, cols
+    return masks[0, 0]
 
 
 def _is_regular_grid(points_mm: np.ndarray) -> bool:
@@ -215,29 +365,15 @@ def visibility_masks(
     unless ``regular_grid`` says so) each camera only examines the window of the grid
     its cone can reach; the result is the same as examining every point.
     """
-    shape = points_mm.shape[:2]
     if regular_grid is None:
         regular_grid = _is_regular_grid(points_mm)
-    points_mm = np.ascontiguousarray(points_mm, dtype=np.float64)
-    normals = np.ascontiguousarray(normals, dtype=np.float64)
-    masks = np.zeros((len(camera_positions_mm), *shape), dtype=bool)
-    for k, (camera, axis) in enumerate(zip(camera_positions_mm, camera_axes, strict=True)):
-        if regular_grid:
-            rows, cols = _footprint_window(points_mm, camera, axis, config)
-        else:
-            rows, cols = slice(None), slice(None)
-        window_points = points_mm[rows, cols]
-        if window_points.size == 0:
-            continue
-        window_shape = window_points.shape[:2]
-        seen = camera_visibility(
-            window_points.reshape(-1, 3),
-            normals[rows, cols].reshape(-1, 3),
-            camera,
-            axis,
-            tool_pivot_mm,
-            tool_tip_mm,
-            config,
-        )
-        masks[k, rows, cols] = seen.reshape(window_shape)
-    return masks
+    return _grid_masks(
+        points_mm,
+        normals,
+        camera_positions_mm,
+        camera_axes,
+        tool_pivot_mm,
+        tool_tip_mm,
+        config,
+        windowed=bool(regular_grid),
+    )
