@@ -29,6 +29,7 @@ services:
       context: ..
       dockerfile: docker/Dockerfile
     ipc: shareable
+    shm_size: 2gb  # Docker's default 64 MB /dev/shm is less than one 128 MB DDS segment
     environment: *environment
     command: ["sleep", "infinity"]
 

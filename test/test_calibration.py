@@ -45,4 +45,4 @@ def test_episode_command_reports_a_clear_error_for_a_bad_frame_count(tmp_path):
         text=True,
     )
     assert result.returncode == 2
-    assert "frames must be in" in result.stderr and "Traceback" not in result.stderr
+    assert "frames must be >= 1" in result.stderr and "Traceback" not in result.stderr
