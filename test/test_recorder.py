@@ -252,6 +252,8 @@ def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() 
     counts[topics.CAMERA_POSES] = 25
     short = short_topics(counts, 60)
     assert short == [topics.CAMERA_POSES]
+    counts[topics.METRICS] = 59  # a lagging metrics node: waited for while it publishes
+    assert short_topics(counts, 60, (topics.METRICS,)) == [topics.CAMERA_POSES, topics.METRICS]
     assert not recording_finished(False, 100.0, 1.0, 10.0, [])  # no episode/done yet
     assert recording_finished(True, 1.5, 1.0, 10.0, [])
     assert not recording_finished(True, 1.5, 1.0, 10.0, short)  # frames still due

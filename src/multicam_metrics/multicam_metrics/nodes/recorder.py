@@ -43,11 +43,14 @@ SIM_FRAME_TOPICS = (
 QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
 
 
-def short_topics(counts: Mapping[str, int], frames: int | None) -> list[str]:
-    """The sim's per-frame topics with fewer than ``frames`` messages ([] if frames unknown)."""
+def short_topics(
+    counts: Mapping[str, int], frames: int | None, also: tuple[str, ...] = ()
+) -> list[str]:
+    """The sim's per-frame topics (and ``also``) with fewer than ``frames`` messages ([] if
+    frames is unknown)."""
     if frames is None:
         return []
-    return [topic for topic in SIM_FRAME_TOPICS if counts.get(topic, 0) < frames]
+    return [topic for topic in SIM_FRAME_TOPICS + also if counts.get(topic, 0) < frames]
 
 
 def recording_finished(
@@ -198,7 +201,10 @@ class Recorder(Node):
             return
         self.bag.flush()
         idle_s = time.monotonic() - self.last_message_at
-        short = short_topics(self.bag.counts, self.frames)
+        # A metrics node publishes one message a frame too, and may lag the sim by seconds
+        # on a loaded machine: wait for those as well while it is there.
+        metrics = (topics.METRICS,) if self.count_publishers(topics.METRICS) else ()
+        short = short_topics(self.bag.counts, self.frames, metrics)
         done = self.done_at is not None
         if recording_finished(done, idle_s, self.linger_s, self.drain_timeout_s, short):
             if short:
