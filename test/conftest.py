@@ -35,3 +35,16 @@ def ros_domain_id() -> Iterator[int]:
     """A fresh ROS_DOMAIN_ID for processes a test starts (pass it in their env)."""
     with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:
         yield domain_id
+
+
+@pytest.fixture(scope="session")
+def graph_run_120(tmp_path_factory: pytest.TempPathFactory):
+    """A real 120-frame random run through the graph (``multicam run``): its out folder."""
+    from multicam_bringup import cli
+
+    out = tmp_path_factory.mktemp("graph_run_120")
+    status = cli.main(["run", "--algorithm", "random", "--seed", "1000", "--frames", "120",
+                       "--out", str(out)])  # fmt: skip
+    logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
+    assert status == 0, logs
+    return out

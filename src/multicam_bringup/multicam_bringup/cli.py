@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("episode", "run", "evaluate", "train", "select", "compare", "sweep")
+COMMANDS = ("episode", "run", "evaluate", "bag", "train", "select", "compare", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
+from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import breakup_chunk
 from rosbags.interfaces import (
@@ -300,6 +302,9 @@ class BagReader:
         complete: False if the bag was not closed (read up to its last complete chunk).
         warnings: what was odd about the bag (e.g. "bag was not closed ...").
         topics: name -> :class:`TopicInfo`.
+        start_ns, end_ns: receive time of the first and (closed: just after) the last
+            message, 0 if there is none.
+        mcap_files: the bag's .mcap files.
 
     Raises:
         BagNotFoundError: no bag at ``path``.
@@ -311,6 +316,9 @@ class BagReader:
         self.warnings: list[str] = []
         self.topics: dict[str, TopicInfo] = {}
         self.complete = False
+        self.start_ns = 0
+        self.end_ns = 0
+        self.mcap_files: list[Path] = []
         self._reader: Reader | None = None
         self._partial: _PartialMcap | None = None
 
@@ -333,8 +341,20 @@ class BagReader:
             self._reader.close()
             self._reader = None
 
+    @property
+    def message_count(self) -> int:
+        """Messages in the bag (a torn bag: in its complete chunks)."""
+        return sum(info.message_count for info in self.topics.values())
+
     def messages(self, topic_names: Sequence[str] | None = None) -> Iterator[BagMessage]:
         """Every message (of ``topic_names`` if given), deserialised, in file order."""
+        for topic, type_name, timestamp, raw in self.raw_messages(topic_names):
+            yield self._decode(topic, type_name, timestamp, raw)
+
+    def raw_messages(
+        self, topic_names: Sequence[str] | None = None
+    ) -> Iterator[tuple[str, str, int, bytes]]:
+        """``(topic, type, receive time ns, CDR bytes)`` of every message, as recorded."""
         wanted = None if topic_names is None else set(topic_names)
         if self._reader is not None:
             connections = [
@@ -342,12 +362,11 @@ class BagReader:
             ]
             try:
                 for connection, timestamp, raw in self._reader.messages(connections=connections):
-                    yield self._decode(connection.topic, connection.msgtype, timestamp, raw)
+                    yield connection.topic, connection.msgtype, int(timestamp), bytes(raw)
             except ReaderError as error:
                 raise BagCorruptError(self.path, f"unreadable message: {error}") from error
         elif self._partial is not None:
-            for topic, type_name, timestamp, raw in self._partial.messages(wanted):
-                yield self._decode(topic, type_name, timestamp, raw)
+            yield from self._partial.messages(wanted)
 
     # ---- internals ---------------------------------------------------------------------
     def _open_closed_bag(self) -> None:
@@ -357,6 +376,9 @@ class BagReader:
         except (ReaderError, OSError, KeyError, ValueError) as error:
             raise BagCorruptError(self.path, f"not a readable rosbag2 bag: {error}") from error
         self.complete = True
+        self.mcap_files = sorted(self.path.glob("*.mcap"))
+        if self._reader.message_count:
+            self.start_ns, self.end_ns = self._reader.start_time, self._reader.end_time
         for connection in self._reader.connections:
             info = self.topics.get(connection.topic)
             count = connection.msgcount + (info.message_count if info else 0)
@@ -374,6 +396,8 @@ class BagReader:
         self._partial = _PartialMcap(files[0])
         self.topics = self._partial.scan()
         self.complete = False
+        self.mcap_files = files
+        self.start_ns, self.end_ns = self._partial.first_log_ns, self._partial.last_log_ns
         self.warnings.append(
             f"{NOT_CLOSED}: {self.path} has no metadata.yaml; read {self._partial.message_count} "
             f"messages in {self._partial.chunk_count} complete chunks, "
@@ -392,6 +416,56 @@ class BagReader:
         return BagMessage(topic, type_name, int(timestamp), message)
 
 
+@dataclass(frozen=True)
+class McapLayout:
+    """How an .mcap file is laid out: what ``ros2 bag`` and Foxglove need to open it.
+
+    Attributes:
+        chunks: complete chunks in the file.
+        compressions: the chunks' compression (``zstd``, ``none``, ...).
+        schema_encodings: the schemas' encodings (``ros2msg`` for ROS 2 types).
+        indexed: the file ends in a summary with chunk indexes (written at close); a
+            file without one is read record by record.
+    """
+
+    chunks: int
+    compressions: tuple[str, ...]
+    schema_encodings: tuple[str, ...]
+    indexed: bool
+
+
+def mcap_layout(path: Path | str) -> McapLayout:
+    """The :class:`McapLayout` of one .mcap file, from its summary or, if it has none
+    (left by a crash), from its complete chunks.
+
+    Raises:
+        BagCorruptError: not an MCAP file, or an unreadable chunk.
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as stream:
+            summary = make_reader(stream).get_summary()
+    except (McapError, ValueError, EOFError, struct.error, IndexError):
+        summary = None  # no summary (torn): read it record by record below
+    except OSError as error:
+        raise BagCorruptError(path, f"cannot read: {error}") from error
+    if summary is not None and summary.chunk_indexes:
+        return McapLayout(
+            chunks=len(summary.chunk_indexes),
+            compressions=tuple(sorted({c.compression or "none" for c in summary.chunk_indexes})),
+            schema_encodings=tuple(sorted({s.encoding for s in summary.schemas.values()})),
+            indexed=True,
+        )
+    partial = _PartialMcap(path)
+    partial.scan()
+    return McapLayout(
+        chunks=partial.chunk_count,
+        compressions=tuple(sorted(partial.chunk_compressions)),
+        schema_encodings=tuple(sorted({s.encoding for s in partial.schemas.values()})),
+        indexed=False,
+    )
+
+
 class _PartialMcap:
     """An MCAP file without summary: read record by record, complete chunks only."""
 
@@ -400,6 +474,9 @@ class _PartialMcap:
         self.message_count = 0
         self.chunk_count = 0
         self.trailing_bytes = 0
+        self.first_log_ns = 0
+        self.last_log_ns = 0
+        self.chunk_compressions: set[str] = set()
         self._chunk_offsets: list[tuple[int, int]] = []
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
@@ -425,6 +502,7 @@ class _PartialMcap:
                         if isinstance(record, Message):
                             counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
                             self.message_count += 1
+                            self._note_log_time(record.log_time)
                     self._chunk_offsets.append((offset + RECORD_HEADER_BYTES, length))
                     self.chunk_count += 1
                 offset = end
@@ -437,6 +515,17 @@ class _PartialMcap:
                 channel.topic, type_name, counts.get(channel_id, 0), _channel_qos(channel)
             )
         return topics
+
+    @property
+    def schemas(self) -> dict[int, Schema]:
+        """Schema id -> schema, of the chunks read so far."""
+        return self._schemas
+
+    def _note_log_time(self, log_ns: int) -> None:
+        if self.message_count == 1:
+            self.first_log_ns = self.last_log_ns = log_ns
+        self.first_log_ns = min(self.first_log_ns, log_ns)
+        self.last_log_ns = max(self.last_log_ns, log_ns)
 
     def messages(self, wanted: set[str] | None) -> Iterator[tuple[str, str, int, bytes]]:
         """(topic, type, log time, CDR bytes) of every message in the complete chunks."""
@@ -460,6 +549,7 @@ class _PartialMcap:
         try:
             chunk = Chunk.read(ReadDataStream(_Bytes(body)))
             records = breakup_chunk(chunk, validate_crc=True)
+            self.chunk_compressions.add(chunk.compression or "none")
         except (McapError, ValueError, EOFError, IndexError) as error:
             raise BagCorruptError(
                 self.path, f"chunk at byte {offset} is unreadable: {error}"
@@ -563,7 +653,7 @@ def read_run(bag_dir: Path | str) -> RunRecord:
             raise BagMissingTopicError(
                 bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})"
             )
-        info, warnings = _episode_info(bag)
+        info, warnings = episode_info(bag)
         fps = float(info.get("fps") or info.get("config", {}).get("fps") or 30.0)
         frames = _FrameTables(fps)
         for item in bag.messages([name for name in _RUN_TOPICS if name in bag.topics]):
@@ -584,7 +674,12 @@ _RUN_TOPICS = (
 )
 
 
-def _episode_info(bag: BagReader) -> tuple[dict[str, Any], list[str]]:
+def episode_info(bag: BagReader) -> tuple[dict[str, Any], list[str]]:
+    """The bag's ``/multicam/episode/info`` JSON ({} and a warning if absent).
+
+    Raises:
+        BagCorruptError: the message is not a JSON object.
+    """
     if topics.EPISODE_INFO not in bag.topics:
         return {}, [f"no {topics.EPISODE_INFO} in the bag: algorithm and seed unknown"]
     for item in bag.messages([topics.EPISODE_INFO]):
@@ -602,7 +697,27 @@ def _episode_info(bag: BagReader) -> tuple[dict[str, Any], list[str]]:
 
 def _stamp_frame(header: Any, fps: float) -> int:
     nanoseconds = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-    return round(nanoseconds * fps / 1_000_000_000)
+    return stamp_frame(nanoseconds, fps)
+
+
+def stamp_frame(stamp_ns: int, fps: float) -> int:
+    """The frame whose header stamp (sim time, ns) is ``stamp_ns``: frame = stamp x fps."""
+    return round(stamp_ns * fps / 1_000_000_000)
+
+
+def header_stamp_ns(topic: str, raw: bytes) -> int:
+    """The header stamp (ns) of a serialised message that starts with a std_msgs/Header.
+
+    Read from the CDR bytes (4 bytes encapsulation, then int32 sec, uint32 nanosec), so
+    a 460 kB cloud need not be decoded to learn its frame.
+
+    Raises:
+        ValueError: too short, or not CDR (the message names the topic).
+    """
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise ValueError(f"{topic}: not a CDR message with a header ({len(raw)} bytes)")
+    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 def _cloud_fields(message: Any) -> np.ndarray:
