@@ -1,0 +1,136 @@
+"""Replaying a bag in time: which messages, when, and the clock (``multicam bag play``).
+
+No rclpy: :func:`pace` is handed a ``publish`` callable (the player node's, and the
+Foxglove view's) and publishes every message of a bag at the wall time its recorded
+receive time falls due, scaled by ``rate``, starting ``start_offset_s`` into the bag.
+With a clock rate it also calls ``publish_clock`` with the playback time (the recorded
+receive time now being played) at that rate, for ``use_sim_time`` nodes.
+Docs: docs/recording.md.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+
+from multicam_metrics.bagio import TopicInfo
+from multicam_sim import topics
+
+RawMessage = tuple[str, str, int, bytes]  # topic, type, receive time ns, CDR bytes
+
+
+class PlaybackError(ValueError):
+    """A bad play option (the message names it) or a topic the bag does not hold."""
+
+
+@dataclass(frozen=True)
+class PlayOptions:
+    """How to play a bag.
+
+    Attributes:
+        rate: speed factor on the recorded receive times (2: twice as fast).
+        topics: play only these topics (None: all).
+        start_offset_s: skip the first this many seconds of the bag.
+        loop: play again from the start when the end is reached.
+        clock_hz: publish ``/clock`` with the playback time at this rate (None: not).
+    """
+
+    rate: float = 1.0
+    topics: tuple[str, ...] | None = None
+    start_offset_s: float = 0.0
+    loop: bool = False
+    clock_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise PlaybackError(f"rate={self.rate!r} must be a number > 0")
+        if not (math.isfinite(self.start_offset_s) and self.start_offset_s >= 0):
+            raise PlaybackError(f"start_offset_s={self.start_offset_s!r} must be >= 0")
+        if self.clock_hz is not None and not (
+            math.isfinite(self.clock_hz) and 0 < self.clock_hz <= 10_000
+        ):
+            raise PlaybackError(f"clock_hz={self.clock_hz!r} must be in (0, 10000]")
+
+
+def played_topics(bag_topics: Mapping[str, TopicInfo], options: PlayOptions) -> list[str]:
+    """The topics to publish, in the bag's order.
+
+    With ``clock_hz`` the bag's own ``/clock`` is left out: the player's clock replaces it
+    (two clocks on one topic would jump between time bases).
+
+    Raises:
+        PlaybackError: a requested topic is not in the bag (names it and the bag's topics).
+    """
+    if options.topics is not None:
+        unknown = [name for name in options.topics if name not in bag_topics]
+        if unknown:
+            raise PlaybackError(
+                f"not in the bag: {', '.join(unknown)} (it has {', '.join(bag_topics)})"
+            )
+    chosen = [name for name in bag_topics if options.topics is None or name in options.topics]
+    if options.clock_hz is not None:
+        chosen = [name for name in chosen if name != topics.CLOCK]
+    return chosen
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """Recorded receive time <-> wall time of one pass over the bag.
+
+    ``first_ns`` (the bag's start plus the start offset) is played at ``wall_start_s``;
+    later receive times follow at ``1 / rate`` of their recorded spacing.
+    """
+
+    first_ns: int
+    wall_start_s: float
+    rate: float
+
+    def due_s(self, log_ns: int) -> float:
+        """The wall time at which a message received at ``log_ns`` is published."""
+        return self.wall_start_s + (log_ns - self.first_ns) / 1e9 / self.rate
+
+    def bag_time_ns(self, wall_s: float) -> int:
+        """The recorded time being played at wall time ``wall_s``."""
+        return self.first_ns + round((wall_s - self.wall_start_s) * self.rate * 1e9)
+
+
+def pace(
+    messages: Iterable[RawMessage],
+    timeline: Timeline,
+    publish: Callable[[str, str, bytes], None],
+    *,
+    clock_hz: float | None = None,
+    publish_clock: Callable[[int], None] | None = None,
+    now: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> int:
+    """Publish each message (receive time >= ``timeline.first_ns``) when it falls due.
+
+    Between messages, with ``clock_hz``, ``publish_clock(bag time ns)`` is called every
+    ``1 / clock_hz`` s of wall time, starting at ``timeline.wall_start_s``. A slow
+    ``publish`` (back-pressure from a reliable reader) delays what follows, never drops it.
+
+    Returns:
+        The number of messages published.
+    """
+    period = None if clock_hz is None or publish_clock is None else 1.0 / clock_hz
+    next_tick = timeline.wall_start_s if period is not None else math.inf
+    count = 0
+    for topic, type_name, log_ns, data in messages:
+        if log_ns < timeline.first_ns:
+            continue
+        due = timeline.due_s(log_ns)
+        while True:
+            current = now()
+            if next_tick <= min(due, current):
+                publish_clock(timeline.bag_time_ns(next_tick))
+                next_tick += period * (math.floor((current - next_tick) / period) + 1)
+                continue  # ticks missed while a publish blocked are skipped, not bunched
+            if current >= due:
+                break
+            sleep(min(due, next_tick) - current)
+        publish(topic, type_name, data)
+        count += 1
+    return count

@@ -1,0 +1,222 @@
+"""`multicam bag play` over real DDS: an outside node with default QoS gets what was recorded.
+
+The bag is a real 120-frame graph run; the player is the real command in its own process
+group (as a terminal starts it); the outside node is a plain rclpy node in this process.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from driver_probe import node_env
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import PointCloud2
+
+from multicam_bringup.cli import main
+from multicam_metrics import bagio
+from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
+from multicam_metrics.playback import PlaybackError, PlayOptions, Timeline, pace, played_topics
+from multicam_sim import topics
+
+
+def play_command(bag: Path, *arguments: str) -> list[str]:
+    return [sys.executable, "-m", "multicam_bringup.cli", "bag", "play", str(bag), *arguments]
+
+
+def start_player(bag: Path, domain_id: int, log: Path, *arguments: str) -> subprocess.Popen:
+    """The player as a terminal starts it: its own process group, SIGINT at its default."""
+    with log.open("w") as handle:
+        return subprocess.Popen(
+            play_command(bag, *arguments), env=node_env(domain_id), stdout=handle,
+            stderr=subprocess.STDOUT, start_new_session=True,
+        )  # fmt: skip
+
+
+class Outside:
+    """A plain node with default QoS (reliable, keep-last 10, volatile) on its own domain."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node("outside", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.stamps: list[int] = []
+        self.raw: list[bytes] = []
+        self.clock_ns: list[int] = []
+        self.node.create_subscription(PointCloud2, topics.TISSUE_POINTS, self.on_cloud, 10)
+        self.node.create_subscription(
+            PointCloud2, topics.TISSUE_POINTS, self.raw.append, 10, raw=True
+        )
+        self.node.create_subscription(Clock, topics.CLOCK, self.on_clock, 10)
+
+    def on_cloud(self, message: PointCloud2) -> None:
+        self.stamps.append(message.header.stamp.sec * 10**9 + message.header.stamp.nanosec)
+
+    def on_clock(self, message: Clock) -> None:
+        self.clock_ns.append(message.clock.sec * 10**9 + message.clock.nanosec)
+
+    def spin_until(self, condition, timeout_s: float = 120.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not condition():
+            self.executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def outside(ros_domain_id: int):
+    node = Outside(ros_domain_id)
+    yield node
+    node.close()
+
+
+def recorded(bag: Path, topic: str) -> list[tuple[int, bytes]]:
+    """(receive time, bytes) of every recorded message of ``topic``."""
+    with bagio.BagReader(bag) as reader:
+        return [(log_ns, raw) for _, _, log_ns, raw in reader.raw_messages([topic])]
+
+
+def test_an_outside_node_with_default_qos_receives_every_recorded_cloud_as_recorded(
+    graph_run_120, outside, ros_domain_id, tmp_path
+):
+    bag = graph_run_120 / "bag"
+    clouds = recorded(bag, topics.TISSUE_POINTS)
+    assert len(clouds) == 120
+    player = start_player(bag, ros_domain_id, tmp_path / "play.log",
+                          "--wait-for", topics.TISSUE_POINTS)  # fmt: skip
+    try:
+        got_all = outside.spin_until(lambda: len(outside.stamps) >= 120 and len(outside.raw) >= 120)
+        assert player.wait(timeout=120) == 0, (tmp_path / "play.log").read_text()[-2000:]
+    finally:
+        if player.poll() is None:
+            player.kill()
+    assert got_all, (len(outside.stamps), (tmp_path / "play.log").read_text()[-2000:])
+    outside.executor.spin_once(timeout_sec=0.5)  # nothing more than the 120 comes
+    expected_stamps = [bagio.header_stamp_ns(topics.TISSUE_POINTS, raw) for _, raw in clouds]
+    assert outside.stamps == expected_stamps == [round(f * 1e9 / 30) for f in range(120)]
+    assert outside.raw == [raw for _, raw in clouds]  # the recorded bytes, not re-serialised
+    assert "played" in (tmp_path / "play.log").read_text()
+
+
+def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
+    graph_run_120, outside, ros_domain_id, tmp_path
+):
+    bag = graph_run_120 / "bag"
+    clouds = recorded(bag, topics.TISSUE_POINTS)
+    with bagio.BagReader(bag) as reader:
+        start_ns, end_ns = reader.start_ns, reader.end_ns
+    offset_s = (clouds[60][0] - start_ns) / 1e9  # start at the 61st cloud's receive time
+    first_ns = start_ns + round(offset_s * 1e9)
+    expected = [raw for log_ns, raw in clouds if log_ns >= first_ns]
+    assert 0 < len(expected) < 120
+    player = start_player(
+        bag, ros_domain_id, tmp_path / "play.log", "--clock", "50", "--rate", "2",
+        "--start-offset", repr(offset_s), "--topics", topics.TISSUE_POINTS, topics.CLOCK,
+        "--wait-for", topics.TISSUE_POINTS,
+    )  # fmt: skip
+    try:
+        assert outside.spin_until(lambda: len(outside.raw) >= len(expected))
+        assert player.wait(timeout=120) == 0, (tmp_path / "play.log").read_text()[-2000:]
+    finally:
+        if player.poll() is None:
+            player.kill()
+    outside.executor.spin_once(timeout_sec=0.5)
+    assert outside.raw == expected
+    # /clock is the player's (recorded receive time being played), not the bag's sim time.
+    assert len(outside.clock_ns) >= 2
+    assert outside.clock_ns == sorted(outside.clock_ns)
+    assert all(first_ns <= t <= end_ns for t in outside.clock_ns)
+
+
+def test_ctrl_c_stops_a_looping_player_cleanly(graph_run_120, ros_domain_id, tmp_path):
+    log = tmp_path / "play.log"
+    player = start_player(graph_run_120 / "bag", ros_domain_id, log, "--loop", "--rate", "20")
+    try:
+        deadline = time.monotonic() + 120
+        while "pass 2" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert "pass 2" in log.read_text(), log.read_text()[-2000:]
+        os.killpg(player.pid, signal.SIGINT)  # what Ctrl-C in the terminal sends
+        assert player.wait(timeout=60) == 130
+    finally:
+        if player.poll() is None:
+            player.kill()
+    text = log.read_text()
+    assert "stopped by Ctrl-C after" in text and "player shut down" in text
+    assert "Traceback" not in text
+
+
+def test_bad_play_options_name_the_value_and_exit_2(graph_run_120, capsys):
+    bag = str(graph_run_120 / "bag")
+    assert main(["bag", "play", bag, "--topics", "/nope"]) == 2
+    assert "not in the bag: /nope" in capsys.readouterr().err
+    assert main(["bag", "play", bag, "--rate", "0"]) == 2
+    assert "rate=0.0 must be a number > 0" in capsys.readouterr().err
+    assert main(["bag", "play", bag, "--wait-for", f"{topics.TISSUE_POINTS}=x"]) == 2
+    assert "expected TOPIC or TOPIC=N" in capsys.readouterr().err
+
+
+def test_pace_publishes_at_the_recorded_spacing_over_rate_with_clock_ticks():
+    wall = [100.0]
+    published: list[tuple[float, str]] = []
+    ticks: list[tuple[float, int]] = []
+
+    def sleep(seconds: float) -> None:
+        assert seconds > 0
+        wall[0] += seconds
+
+    messages = [("/a", "t", 10**9 + k * 250_000_000, b"%d" % k) for k in range(5)]
+    timeline = Timeline(first_ns=10**9 + 250_000_000, wall_start_s=100.0, rate=2.0)
+    count = pace(
+        messages, timeline, lambda topic, _, data: published.append((wall[0], data)),
+        clock_hz=10.0, publish_clock=lambda ns: ticks.append((wall[0], ns)),
+        now=lambda: wall[0], sleep=sleep,
+    )  # fmt: skip
+    assert count == 4  # the first message is before the start offset
+    assert [data for _, data in published] == [b"1", b"2", b"3", b"4"]
+    assert [t for t, _ in published] == pytest.approx([100.0, 100.125, 100.25, 100.375])
+    assert [t for t, _ in ticks] == pytest.approx([100.0, 100.1, 100.2, 100.3])
+    assert [ns for _, ns in ticks] == [1_250_000_000, 1_450_000_000, 1_650_000_000, 1_850_000_000]
+
+
+def test_played_topics_and_options_are_checked():
+    bag_topics = {name: None for name in (topics.TISSUE_POINTS, topics.CLOCK, topics.REWARD)}
+    assert played_topics(bag_topics, PlayOptions()) == list(bag_topics)
+    assert played_topics(bag_topics, PlayOptions(clock_hz=40.0)) == [
+        topics.TISSUE_POINTS, topics.REWARD
+    ]  # fmt: skip
+    assert played_topics(bag_topics, PlayOptions(topics=(topics.REWARD,))) == [topics.REWARD]
+    with pytest.raises(PlaybackError, match="/x"):
+        played_topics(bag_topics, PlayOptions(topics=("/x",)))
+    for bad in ({"rate": -1.0}, {"start_offset_s": float("nan")}, {"clock_hz": 0.0}):
+        with pytest.raises(PlaybackError):
+            PlayOptions(**bad)
+
+
+def test_recorded_qos_is_what_the_player_offers():
+    keep_all = bagio.make_qos("reliable", "volatile", "keep_all", 1)
+    latched = bagio.make_qos("reliable", "transient_local", "keep_last", 1)
+    profile = rclpy_qos([keep_all])
+    assert (profile.reliability, profile.durability, profile.history) == (
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_ALL
+    )  # fmt: skip
+    profile = rclpy_qos([latched])
+    assert (profile.durability, profile.depth) == (DurabilityPolicy.TRANSIENT_LOCAL, 1)
+    assert rclpy_qos([]) == DEFAULT_QOS == QoSProfile(depth=10)
+    assert rclpy_qos([keep_all, latched]) == DEFAULT_QOS  # publishers disagreed
