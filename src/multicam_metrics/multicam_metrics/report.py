@@ -404,6 +404,35 @@ def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
     return [markdown_path, csv_path, json_path]
 
 
+def per_frame_path(out_dir: str | Path, run: RunResult) -> Path:
+    """``out_dir/per_frame/<algorithm>_<seed>.csv`` of one run (label with ``/`` -> ``_``)."""
+    return Path(out_dir) / "per_frame" / f"{run.label.replace('/', '_')}.csv"
+
+
+def write_per_frame(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
+    """Write every run's per-frame metrics: ``frame`` and :data:`METRIC_NAMES` columns,
+    one row a frame, values as ``repr`` (they read back exactly).
+
+    Returns:
+        The paths written (see :func:`per_frame_path`).
+
+    Raises:
+        OSError: when the files cannot be written.
+    """
+    written = []
+    for run in evaluation.runs:
+        path = per_frame_path(out_dir, run)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        values = run.series.per_frame()
+        with path.open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["frame", *METRIC_NAMES])
+            for frame in range(len(values[METRIC_NAMES[0]])):
+                writer.writerow([frame, *(repr(float(values[n][frame])) for n in METRIC_NAMES)])
+        written.append(path)
+    return written
+
+
 def table_document(evaluation: Evaluation, rows: list[dict]) -> dict:
     """The ``table.json`` document: the rows, comfort thresholds, every run's summary.
 

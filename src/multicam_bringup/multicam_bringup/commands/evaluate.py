@@ -2,7 +2,8 @@
 
 Reads each bag with :func:`multicam_metrics.bagio.read_run`, recomputes every metric from
 the recorded clouds and positions, and writes ``DIR/table.md``, ``table.csv``,
-``table.json`` and ``DIR/figures/*.png``. A bad bag, threshold or output directory is
+``table.json``, ``DIR/figures/*.png`` and, with ``--per-frame``, every metric frame by
+frame in ``DIR/per_frame/*.csv``. A bad bag, threshold or output directory is
 reported in one line on stderr with exit code 2, never a traceback.
 """
 
@@ -54,6 +55,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "default: the q3d run's mean when one is given, else each run's own mean",
     )
     parser.add_argument("--no-figures", action="store_true", help="write the tables only")
+    parser.add_argument(
+        "--per-frame", action="store_true",
+        help="also write DIR/per_frame/<algorithm>_<seed>.csv: every metric, frame by frame",
+    )  # fmt: skip
     parser.set_defaults(func=run)
 
 
@@ -76,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
             records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]
         )
         written = report.write_tables(evaluation, args.out)
+        if args.per_frame:
+            written += report.write_per_frame(evaluation, args.out)
         if not args.no_figures:
             written += figures.write_figures(evaluation, args.out / "figures")
     except (bagio.BagError, errors.MetricsError, OSError) as error:
