@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = {
     "multicam_sim": ["sim_node", "magnet_driver_node"],
     "multicam_policy": ["policy_node"],
-    "multicam_metrics": ["metrics_node", "recorder"],
+    "multicam_metrics": ["metrics_node", "recorder", "live_view"],
     "multicam_bringup": ["multicam"],
 }
 

@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "metrics_node = multicam_metrics.nodes.metrics_node:main",
             "recorder = multicam_metrics.nodes.recorder:main",
+            "live_view = multicam_metrics.nodes.live_view:main",
         ],
     },
 )

@@ -36,6 +36,7 @@ ARGUMENTS = {
     "config_file": ("", "YAML file of SceneConfig overrides"),
     "out": ("runs/launch", "output folder: bag/, metrics.json, sim_stats.json"),
     "record": ("true", "start the recorder"),
+    "foxglove": ("", "port of a Foxglove live view on 127.0.0.1 ('' = none)"),
     "discovery_range": ("LOCALHOST", "ROS_AUTOMATIC_DISCOVERY_RANGE of every node"),
 }
 
@@ -57,6 +58,7 @@ def _graph(context, *args, **kwargs):
         checkpoint=value("checkpoint"),
         config_file=value("config_file"),
         record=value("record").lower() in ("1", "true", "yes"),
+        foxglove_port=int(value("foxglove")) if value("foxglove") else None,
     )
     options.out_dir.mkdir(parents=True, exist_ok=True)
     actions = []

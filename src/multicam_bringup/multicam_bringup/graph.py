@@ -43,6 +43,7 @@ class RunOptions:
     checkpoint: str = ""
     config_file: str = ""
     record: bool = True
+    foxglove_port: int | None = None  # a live view node on ws://127.0.0.1:PORT
 
     def __post_init__(self) -> None:
         checks = (
@@ -55,6 +56,11 @@ class RunOptions:
             ),
             ("seed", 0 <= self.seed < 2**31, "an integer in [0, 2^31)"),
             ("frames", 2 <= self.frames <= 10_000_000, "an integer in [2, 10^7]"),
+            (
+                "foxglove_port",
+                self.foxglove_port is None or 1 <= self.foxglove_port <= 65535,
+                "a TCP port in [1, 65535]",
+            ),
         )
         for name, ok, expected in checks:
             if not ok:
@@ -118,6 +124,9 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
               "checkpoint": options.checkpoint}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
+    if options.foxglove_port is not None:
+        view = {"mode": options.mode, "port": options.foxglove_port}
+        nodes.append(_node("live_view", "multicam_metrics", "live_view", view))
     sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
            "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
            "stats_path": str(options.sim_stats_path)}  # fmt: skip

@@ -17,6 +17,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from multicam_bringup.commands.common import add_foxglove_argument
+
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
 
@@ -73,10 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--wait-timeout", type=float, default=60.0, metavar="S",
         help="give up waiting for --wait-for subscribers after S seconds (default: %(default)s)",
     )  # fmt: skip
-    play.add_argument(
-        "--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
-        help="also stream what is played to Foxglove on ws://127.0.0.1:PORT (default 8765)",
-    )  # fmt: skip
+    add_foxglove_argument(play, "what is played")
     play.set_defaults(func=run_play)
 
 

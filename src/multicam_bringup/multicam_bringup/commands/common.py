@@ -10,6 +10,7 @@ from pathlib import Path
 from multicam_policy.algorithms import ALGORITHMS
 
 TEST_SEED = 1000
+FOXGLOVE_PORT = 8765  # multicam_metrics.foxglove_view.DEFAULT_PORT (not imported: it is slow)
 
 
 def add_episode_arguments(
@@ -39,6 +40,14 @@ def add_episode_arguments(
         default=None,
         help="policy checkpoint for a learned algorithm (default: the shipped one)",
     )
+
+
+def add_foxglove_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    """--foxglove [PORT]: stream ``what`` to Foxglove on ws://127.0.0.1:PORT."""
+    parser.add_argument(
+        "--foxglove", type=int, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+        help=f"stream {what} to Foxglove on ws://127.0.0.1:PORT (default {FOXGLOVE_PORT})",
+    )  # fmt: skip
 
 
 def add_seeds_argument(parser: argparse.ArgumentParser) -> None:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from multicam_bringup.commands.common import (
     add_episode_arguments,
+    add_foxglove_argument,
     summary_table,
     write_json,
 )
@@ -70,6 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (its bag/ must not exist)"
     )
+    add_foxglove_argument(parser, "the running graph's topics (a live view node)")
     parser.add_argument(
         "--overwrite", action="store_true",
         help="delete a previous run's bag/, logs/ and JSON files in DIR first",
@@ -90,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
             driver_backend=args.driver_backend,
             checkpoint=args.checkpoint or "",
             config_file=str(Path(args.config).resolve()) if args.config else "",
+            foxglove_port=args.foxglove,
         )
         if args.overwrite:
             remove_previous_run(options)
@@ -136,6 +139,9 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
     started = time.monotonic()
     with sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
         print(f"multicam run: ROS_DOMAIN_ID={domain}, logs in {options.log_dir}", file=sys.stderr)
+        if options.foxglove_port is not None:
+            print(f"multicam run: Foxglove view on ws://127.0.0.1:{options.foxglove_port}",
+                  file=sys.stderr)  # fmt: skip
         launcher = Launcher(graph_nodes(options), domain, options.log_dir)
         try:
             with launcher:

@@ -1,0 +1,74 @@
+"""live_view: the running graph in Foxglove (``multicam run --foxglove [PORT]``).
+
+Subscribes to every graph topic (``multicam_sim.nodes.qos.GRAPH_TOPICS``) serialised
+(``raw=True``) and hands the bytes to a :class:`multicam_metrics.foxglove_view.FoxgloveView`
+on ws://127.0.0.1:PORT. A viewer must never slow the graph: per-frame and status topics
+are read best effort (a best-effort reader puts no back-pressure on a reliable writer,
+and a late frame is worth nothing to a viewer once the next exists); the latched topics
+(episode/info, estop, episode/done) are read with their transient-local profile so a
+view that starts late still shows them.
+
+``ros2 run multicam_metrics live_view --ros-args -p port:=8765``
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+
+from multicam_metrics.foxglove_view import DEFAULT_PORT, FoxgloveError, FoxgloveView
+from multicam_metrics.nodes.recorder import message_class
+from multicam_sim import topics
+from multicam_sim.nodes.params import ParameterError, declare, install_choice_check
+from multicam_sim.nodes.qos import GRAPH_TOPICS, MODES, topic_qos
+from multicam_sim.nodes.runtime import run_node
+
+
+def viewer_qos(topic: str, mode: str) -> QoSProfile:
+    """What the view reads ``topic`` with: its own profile if latched, else best effort."""
+    profile = topic_qos(topic, mode)
+    if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL and profile.depth == 1:
+        return profile
+    return qos_profile_sensor_data
+
+
+class LiveView(Node):
+    """Every graph topic, serialised, to Foxglove."""
+
+    def __init__(self) -> None:
+        super().__init__("live_view", namespace=topics.NAMESPACE)
+        port = declare(self, "port", DEFAULT_PORT, "Foxglove WebSocket port on 127.0.0.1",
+                       integer_range=(1, 65535), read_only=True)  # fmt: skip
+        mode = declare(self, "mode", "lockstep", "the graph's mode (chooses the QoS)",
+                       choices=MODES, read_only=True)  # fmt: skip
+        install_choice_check(self, {"mode": MODES})
+        try:
+            self.view = FoxgloveView(port)
+        except FoxgloveError as error:
+            raise ParameterError(f"parameter port={port}: {error}") from None
+        for spec in GRAPH_TOPICS:
+            profile = viewer_qos(spec.name, mode)
+            latched = profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            self.create_subscription(
+                message_class(spec.type_name),
+                spec.name,
+                lambda data, spec=spec, latched=latched: self.view.log(
+                    spec.name, spec.type_name, data, latched
+                ),
+                profile,
+                raw=True,
+            )
+        self.get_logger().info(f"Foxglove view of {len(GRAPH_TOPICS)} topics on {self.view.url}")
+
+    def destroy_node(self) -> None:
+        self.view.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run multicam_metrics live_view``."""
+    return run_node(LiveView, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
