@@ -1,9 +1,10 @@
 """The Foxglove live view: a WebSocket client against `multicam run --foxglove` and
 `multicam bag play --foxglove`, the shipped layout, and recorded MCAPs as a Foxglove source.
 
-The client speaks the Foxglove WebSocket protocol as the Foxglove app does (subprotocol
-``foxglove.sdk.v1``, the one foxglove-sdk's server accepts): it reads the server's channel
-advertisements, subscribes to every channel, and decodes the binary message frames.
+The client (:class:`multicam_metrics.foxglove_client.FoxgloveClient`) speaks the Foxglove
+WebSocket protocol as the Foxglove app does (subprotocol ``foxglove.sdk.v1``, the one
+foxglove-sdk's server accepts): it reads the server's channel advertisements, subscribes
+to every channel, and keeps the binary message frames.
 """
 
 from __future__ import annotations
@@ -12,24 +13,20 @@ import json
 import os
 import signal
 import socket
-import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 from driver_probe import node_env
 from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_typestore
-from websockets.exceptions import WebSocketException
-from websockets.sync.client import connect
 
 from multicam_bringup.commands.common import FOXGLOVE_PORT
 from multicam_metrics import bagio
+from multicam_metrics.foxglove_client import FoxgloveClient
 from multicam_metrics.foxglove_view import (
     DEFAULT_PORT,
-    SUBPROTOCOL,
     layout,
     layout_json,
     ros2msg_schema,
@@ -44,74 +41,12 @@ WINDOW_S = 5.0
 # Every graph topic that carries something in a normal run (nobody presses the e-stop,
 # episode/done comes at the end).
 FLOWING = {spec.name for spec in GRAPH_TOPICS} - {topics.ESTOP, topics.EPISODE_DONE}
-MESSAGE_DATA = 0x01  # binary opcode of a message frame: u32 subscription, u64 time, payload
 
 
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
-
-
-class FoxgloveClient:
-    """Subscribes to every advertised channel; counts and keeps messages per topic."""
-
-    def __init__(self, port: int, timeout_s: float = 120.0, process=None) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                self.ws = connect(
-                    f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5
-                )
-                break
-            except (OSError, WebSocketException):
-                if time.monotonic() > deadline or (process and process.poll() is not None):
-                    raise
-                time.sleep(0.2)
-        self.channels: dict[int, dict] = {}  # channel id -> advertisement
-        self.subscriptions: dict[int, int] = {}  # subscription id -> channel id
-        self.first: dict[str, float] = {}  # topic -> monotonic time of its first message
-        self.messages: dict[str, list[bytes]] = {}
-        self.server_info: dict = {}
-
-    def pump(self, until: float) -> None:
-        while (left := until - time.monotonic()) > 0:
-            try:
-                frame = self.ws.recv(timeout=min(left, 0.5))
-            except TimeoutError:
-                continue
-            if isinstance(frame, str):
-                self._on_text(json.loads(frame))
-            elif frame[0] == MESSAGE_DATA:
-                subscription, _log_time = struct.unpack_from("<IQ", frame, 1)
-                topic = self.channels[self.subscriptions[subscription]]["topic"]
-                self.first.setdefault(topic, time.monotonic())
-                self.messages.setdefault(topic, []).append(bytes(frame[13:]))
-
-    def pump_until(self, condition, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while not condition() and time.monotonic() < deadline:
-            self.pump(min(deadline, time.monotonic() + 0.2))
-        return condition()
-
-    def _on_text(self, message: dict) -> None:
-        if message["op"] == "serverInfo":
-            self.server_info = message
-        elif message["op"] == "advertise":
-            new = []
-            for channel in message["channels"]:
-                self.channels[channel["id"]] = channel
-                subscription = len(self.subscriptions) + 1
-                self.subscriptions[subscription] = channel["id"]
-                new.append({"id": subscription, "channelId": channel["id"]})
-            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-
-    @property
-    def advertised(self) -> dict[str, dict]:
-        return {channel["topic"]: channel for channel in self.channels.values()}
-
-    def close(self) -> None:
-        self.ws.close()
 
 
 def start(command: list[str], domain_id: int, log: Path) -> subprocess.Popen:
@@ -149,9 +84,13 @@ def test_run_with_foxglove_streams_every_graph_topic_within_5_s_of_the_first_fra
                 ros_domain_id, log)  # fmt: skip
     client = None
     try:
-        client = FoxgloveClient(port, process=run)
-        assert client.pump_until(lambda: client.first, 180), log.read_text()[-3000:]
-        first_frame = min(client.first.values())
+        client = FoxgloveClient(port, gave_up=lambda: run.poll() is not None)
+        # The first frame: the sim's first tissue cloud (the drivers' start positions
+        # and the episode info may come seconds earlier, while the sim starts up).
+        assert client.pump_until(lambda: topics.TISSUE_POINTS in client.first, 180), (
+            log.read_text()[-3000:]
+        )
+        first_frame = client.first[topics.TISSUE_POINTS]
         client.pump(first_frame + WINDOW_S)
     finally:
         if client is not None:
@@ -190,7 +129,7 @@ def test_bag_play_with_foxglove_streams_the_recorded_bytes(graph_run_120, ros_do
                    ros_domain_id, log)  # fmt: skip
     client = None
     try:
-        client = FoxgloveClient(port, process=player)
+        client = FoxgloveClient(port, gave_up=lambda: player.poll() is not None)
         wanted = {topics.TISSUE_POINTS, topics.CAMERA_POSES, topics.EPISODE_INFO}
         assert client.pump_until(lambda: wanted <= set(client.messages), 120), log.read_text()[
             -3000:
