@@ -10,7 +10,7 @@ counts them. Docs: docs/recording.md.
 from __future__ import annotations
 
 import datetime
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -92,8 +92,13 @@ class BagSummary:
         }
 
 
-def describe_bag(path: Path | str) -> BagSummary:
+def describe_bag(path: Path | str, progress: Callable[[int], Any] | None = None) -> BagSummary:
     """Describe the bag at ``path`` (a rosbag2 directory), closed or torn.
+
+    Args:
+        progress: ``progress(total)`` -> a tqdm-like bar (``update``, ``close``) over the
+            cloud and pose messages read to count the frames (the slow part: every
+            chunk is decompressed).
 
     Raises:
         BagNotFoundError, BagCorruptError: see :class:`bagio.BagReader`.
@@ -103,7 +108,14 @@ def describe_bag(path: Path | str) -> BagSummary:
         fps = float(episode.get("fps") or episode.get("config", {}).get("fps") or DEFAULT_FPS)
         frames = None
         if all(name in bag.topics for name in bagio.REQUIRED_TOPICS):
-            frames = leading_frames(bag.raw_messages(bagio.REQUIRED_TOPICS), fps)
+            total = sum(bag.topics[name].message_count for name in bagio.REQUIRED_TOPICS)
+            bar = progress(total) if progress else None
+            messages = bag.raw_messages(bagio.REQUIRED_TOPICS)
+            try:
+                frames = leading_frames(_counted(messages, bar), fps)
+            finally:
+                if bar is not None:
+                    bar.close()
         return BagSummary(
             path=bag.path,
             files=tuple((f.name, f.stat().st_size) for f in bag.mcap_files),
@@ -116,6 +128,13 @@ def describe_bag(path: Path | str) -> BagSummary:
             episode=episode,
             frames_readable=frames,
         )
+
+
+def _counted(messages: Iterable[Any], bar: Any) -> Iterator[Any]:
+    for message in messages:
+        if bar is not None:
+            bar.update(1)
+        yield message
 
 
 def leading_frames(messages: Iterable[tuple[str, str, int, bytes]], fps: float) -> int:

@@ -81,11 +81,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_info(args: argparse.Namespace) -> int:
     """``multicam bag info``."""
+    from tqdm import tqdm
+
     from multicam_metrics import bagio
     from multicam_metrics.baginfo import describe_bag, format_summary
 
+    def progress(total: int) -> tqdm:
+        return tqdm(total=total, desc="counting frames", unit="msg", file=sys.stderr, leave=False)
+
     try:
-        summary = describe_bag(args.bag)
+        summary = describe_bag(args.bag, progress=progress)
     except (bagio.BagError, ValueError) as error:
         print(f"multicam bag info: error: {error}", file=sys.stderr)
         return EXIT_ERROR
