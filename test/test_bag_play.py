@@ -7,6 +7,7 @@ group (as a terminal starts it); the outside node is a plain rclpy node in this 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
@@ -220,3 +222,36 @@ def test_recorded_qos_is_what_the_player_offers():
     assert (profile.durability, profile.depth) == (DurabilityPolicy.TRANSIENT_LOCAL, 1)
     assert rclpy_qos([]) == DEFAULT_QOS == QoSProfile(depth=10)
     assert rclpy_qos([keep_all, latched]) == DEFAULT_QOS  # publishers disagreed
+
+
+def test_a_torn_bag_plays_what_can_be_read(graph_run_120, outside, ros_domain_id, tmp_path):
+    torn = tmp_path / "torn"
+    shutil.copytree(graph_run_120 / "bag", torn)
+    (torn / "metadata.yaml").unlink()  # what a SIGKILLed recorder leaves
+    mcap = torn / "bag.mcap"
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    readable = recorded(torn, topics.TISSUE_POINTS)
+    assert 0 < len(readable) < 120
+    player = start_player(torn, ros_domain_id, tmp_path / "play.log", "--rate", "4",
+                          "--wait-for", topics.TISSUE_POINTS)  # fmt: skip
+    try:
+        assert outside.spin_until(lambda: len(outside.raw) >= len(readable))
+        assert player.wait(timeout=120) == 0, (tmp_path / "play.log").read_text()[-2000:]
+    finally:
+        if player.poll() is None:
+            player.kill()
+    assert outside.raw == [raw for _, raw in readable]
+
+
+def test_a_type_not_installed_here_is_named(tmp_path, capsys):
+    store = get_typestore(Stores.ROS2_JAZZY)
+    message = store.types["tf2_msgs/msg/TFMessage"](transforms=[])
+    with bagio.BagWriter(tmp_path / "tf") as bag:
+        bag.add_topic("/tf", "tf2_msgs/msg/TFMessage")
+        bag.write("/tf", 1, bytes(store.serialize_cdr(message, "tf2_msgs/msg/TFMessage")))
+    assert main(["bag", "info", str(tmp_path / "tf")]) == 0
+    assert "tf2_msgs/msg/TFMessage" in capsys.readouterr().out
+    assert main(["bag", "play", str(tmp_path / "tf")]) == 2
+    error = capsys.readouterr().err
+    assert "/tf: message type 'tf2_msgs/msg/TFMessage' is not installed here" in error
+    assert "Traceback" not in error

@@ -39,13 +39,18 @@ class FoxgloveError(RuntimeError):
     """The view cannot start (SDK missing, port taken) or a type has no schema."""
 
 
+def has_schema(type_name: str) -> bool:
+    """Whether :func:`ros2msg_schema` knows ``type_name``."""
+    return type_name in _TYPESTORE.types
+
+
 def ros2msg_schema(type_name: str) -> str:
     """The ``ros2msg`` text of ``pkg/msg/Name`` with its dependencies (as MCAP stores it).
 
     Raises:
         FoxgloveError: a type the ROS 2 Jazzy type store does not know.
     """
-    if type_name not in _TYPESTORE.types:
+    if not has_schema(type_name):
         raise FoxgloveError(f"no ros2msg schema for unknown type {type_name!r}")
     return _TYPESTORE.generate_msgdef(type_name, ros_version=2)[0]
 

@@ -27,7 +27,7 @@ from rosbags.interfaces import Qos
 from rosgraph_msgs.msg import Clock
 
 from multicam_metrics.bagio import BagReader, TopicInfo
-from multicam_metrics.foxglove_view import FoxgloveView
+from multicam_metrics.foxglove_view import FoxgloveView, has_schema
 from multicam_metrics.nodes.recorder import message_class
 from multicam_metrics.playback import (
     PlaybackError,
@@ -85,7 +85,14 @@ class Player(Node):
         for name in played:
             info = bag_topics[name]
             profile = DEFAULT_QOS if default_qos else rclpy_qos(info.offered_qos)
-            self.outputs[name] = self.create_publisher(message_class(info.type_name), name, profile)
+            try:
+                kind = message_class(info.type_name)
+            except (ImportError, AttributeError, ValueError):
+                raise PlaybackError(
+                    f"{name}: message type {info.type_name!r} is not installed here "
+                    "(leave the topic out with --topics)"
+                ) from None
+            self.outputs[name] = self.create_publisher(kind, name, profile)
         self.clock = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS) if clock else None
 
     def publish(self, topic: str, type_name: str, data: bytes) -> None:
@@ -163,14 +170,19 @@ def play_bag(
                 default_qos=default_qos,
                 clock=options.clock_hz is not None,
             )
+            streamed = set()
             if foxglove_port is not None:
                 view = FoxgloveView(foxglove_port)
                 say(f"Foxglove view on {view.url}")
+                streamed = {t for t in played if has_schema(bag.topics[t].type_name)}
+                if len(streamed) < len(played):
+                    left_out = ", ".join(t for t in played if t not in streamed)
+                    say(f"not streamed to Foxglove (no ros2msg schema): {left_out}")
             _wait_for_subscribers(node, wait_for or {}, wait_timeout_s)
 
             def publish(topic: str, type_name: str, data: bytes) -> None:
                 node.publish(topic, type_name, data)
-                if view is not None:
+                if topic in streamed:
                     view.log(topic, type_name, data, latched=topic in latched)
                 result.messages += 1
                 if bar is not None:
