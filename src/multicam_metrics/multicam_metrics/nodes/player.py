@@ -136,8 +136,8 @@ def play_bag(
 
     Args:
         wait_for: topic -> matched subscribers to wait for before the first message.
-        progress: ``progress(total, description)`` -> a tqdm-like bar (``update``, context
-            manager) for each pass.
+        progress: ``progress(total, description)`` -> a tqdm-like bar (``update``,
+            ``close``) for each pass.
         say: one-line status messages (the URL of the Foxglove view, ...).
         result: filled in as it goes (so a caller still has the counts after Ctrl-C).
 
