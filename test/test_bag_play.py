@@ -81,6 +81,25 @@ class Outside:
         rclpy.shutdown(context=self.context)
 
 
+def play_to(
+    outside: Outside, clouds: int, bag: Path, domain_id: int, log: Path, *arguments: str
+) -> None:
+    """Play ``bag`` until ``outside`` has ``clouds`` clouds (raw and decoded); the player
+    must then end by itself with status 0."""
+    # two subscriptions of the outside node (decoded and raw) read the cloud
+    player = start_player(bag, domain_id, log, *arguments, f"--wait-for={topics.TISSUE_POINTS}=2")
+    try:
+        got = outside.spin_until(
+            lambda: len(outside.stamps) >= clouds and len(outside.raw) >= clouds
+        )
+        assert got, (len(outside.stamps), len(outside.raw), log.read_text()[-2000:])
+        assert player.wait(timeout=120) == 0, log.read_text()[-2000:]
+    finally:
+        if player.poll() is None:
+            player.kill()
+    outside.executor.spin_once(timeout_sec=0.5)  # nothing more comes
+
+
 @pytest.fixture
 def outside(ros_domain_id: int):
     node = Outside(ros_domain_id)
@@ -100,16 +119,7 @@ def test_an_outside_node_with_default_qos_receives_every_recorded_cloud_as_recor
     bag = graph_run_120 / "bag"
     clouds = recorded(bag, topics.TISSUE_POINTS)
     assert len(clouds) == 120
-    player = start_player(bag, ros_domain_id, tmp_path / "play.log",
-                          "--wait-for", topics.TISSUE_POINTS)  # fmt: skip
-    try:
-        got_all = outside.spin_until(lambda: len(outside.stamps) >= 120 and len(outside.raw) >= 120)
-        assert player.wait(timeout=120) == 0, (tmp_path / "play.log").read_text()[-2000:]
-    finally:
-        if player.poll() is None:
-            player.kill()
-    assert got_all, (len(outside.stamps), (tmp_path / "play.log").read_text()[-2000:])
-    outside.executor.spin_once(timeout_sec=0.5)  # nothing more than the 120 comes
+    play_to(outside, 120, bag, ros_domain_id, tmp_path / "play.log")
     expected_stamps = [bagio.header_stamp_ns(topics.TISSUE_POINTS, raw) for _, raw in clouds]
     assert outside.stamps == expected_stamps == [round(f * 1e9 / 30) for f in range(120)]
     assert outside.raw == [raw for _, raw in clouds]  # the recorded bytes, not re-serialised
@@ -127,18 +137,11 @@ def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
     first_ns = start_ns + round(offset_s * 1e9)
     expected = [raw for log_ns, raw in clouds if log_ns >= first_ns]
     assert 0 < len(expected) < 120
-    player = start_player(
-        bag, ros_domain_id, tmp_path / "play.log", "--clock", "50", "--rate", "2",
-        "--start-offset", repr(offset_s), "--topics", topics.TISSUE_POINTS, topics.CLOCK,
-        "--wait-for", topics.TISSUE_POINTS,
+    play_to(
+        outside, len(expected), bag, ros_domain_id, tmp_path / "play.log", "--clock", "50",
+        "--rate", "2", "--start-offset", repr(offset_s),
+        "--topics", topics.TISSUE_POINTS, topics.CLOCK,
     )  # fmt: skip
-    try:
-        assert outside.spin_until(lambda: len(outside.raw) >= len(expected))
-        assert player.wait(timeout=120) == 0, (tmp_path / "play.log").read_text()[-2000:]
-    finally:
-        if player.poll() is None:
-            player.kill()
-    outside.executor.spin_once(timeout_sec=0.5)
     assert outside.raw == expected
     # /clock is the player's (recorded receive time being played), not the bag's sim time.
     assert len(outside.clock_ns) >= 2
@@ -232,14 +235,7 @@ def test_a_torn_bag_plays_what_can_be_read(graph_run_120, outside, ros_domain_id
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     readable = recorded(torn, topics.TISSUE_POINTS)
     assert 0 < len(readable) < 120
-    player = start_player(torn, ros_domain_id, tmp_path / "play.log", "--rate", "4",
-                          "--wait-for", topics.TISSUE_POINTS)  # fmt: skip
-    try:
-        assert outside.spin_until(lambda: len(outside.raw) >= len(readable))
-        assert player.wait(timeout=120) == 0, (tmp_path / "play.log").read_text()[-2000:]
-    finally:
-        if player.poll() is None:
-            player.kill()
+    play_to(outside, len(readable), torn, ros_domain_id, tmp_path / "play.log", "--rate", "4")
     assert outside.raw == [raw for _, raw in readable]
 
 
