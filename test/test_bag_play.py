@@ -46,9 +46,9 @@ def start_player(bag: Path, domain_id: int, log: Path, *arguments: str) -> subpr
 
 
 class Outside:
-    """A plain node with default QoS (reliable, keep-last 10, volatile) on its own domain."""
+    """A plain node with default QoS (reliable, keep-last ``depth`` = 10, volatile)."""
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, depth: int = 10) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node("outside", context=self.context)
@@ -57,9 +57,9 @@ class Outside:
         self.stamps: list[int] = []
         self.raw: list[bytes] = []
         self.clock_ns: list[int] = []
-        self.node.create_subscription(PointCloud2, topics.TISSUE_POINTS, self.on_cloud, 10)
+        self.node.create_subscription(PointCloud2, topics.TISSUE_POINTS, self.on_cloud, depth)
         self.node.create_subscription(
-            PointCloud2, topics.TISSUE_POINTS, self.raw.append, 10, raw=True
+            PointCloud2, topics.TISSUE_POINTS, self.raw.append, depth, raw=True
         )
         self.node.create_subscription(Clock, topics.CLOCK, self.on_clock, 10)
 
@@ -107,6 +107,15 @@ def outside(ros_domain_id: int):
     node.close()
 
 
+@pytest.fixture
+def deep_outside(ros_domain_id: int):
+    """Keep-last 200: a replay faster than recorded never overruns this reader's history
+    (a keep-last 10 reader on a loaded machine can lose the oldest, as it would live)."""
+    node = Outside(ros_domain_id, depth=200)
+    yield node
+    node.close()
+
+
 def recorded(bag: Path, topic: str) -> list[tuple[int, bytes]]:
     """(receive time, bytes) of every recorded message of ``topic``."""
     with bagio.BagReader(bag) as reader:
@@ -127,8 +136,9 @@ def test_an_outside_node_with_default_qos_receives_every_recorded_cloud_as_recor
 
 
 def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
-    graph_run_120, outside, ros_domain_id, tmp_path
+    graph_run_120, deep_outside, ros_domain_id, tmp_path
 ):
+    outside = deep_outside
     bag = graph_run_120 / "bag"
     clouds = recorded(bag, topics.TISSUE_POINTS)
     with bagio.BagReader(bag) as reader:
@@ -227,7 +237,8 @@ def test_recorded_qos_is_what_the_player_offers():
     assert rclpy_qos([keep_all, latched]) == DEFAULT_QOS  # publishers disagreed
 
 
-def test_a_torn_bag_plays_what_can_be_read(graph_run_120, outside, ros_domain_id, tmp_path):
+def test_a_torn_bag_plays_what_can_be_read(graph_run_120, deep_outside, ros_domain_id, tmp_path):
+    outside = deep_outside
     torn = tmp_path / "torn"
     shutil.copytree(graph_run_120 / "bag", torn)
     (torn / "metadata.yaml").unlink()  # what a SIGKILLed recorder leaves

@@ -208,9 +208,12 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 
 def test_the_live_view_joins_the_graph_only_with_a_port(tmp_path):
-    from multicam_bringup.graph import GraphOptionsError, RunOptions, graph_nodes
+    from multicam_bringup.graph import GraphOptionsError, RunOptions, graph_nodes, subscriber_counts
 
     assert "live_view" not in [n.name for n in graph_nodes(RunOptions(tmp_path))]
+    plain = subscriber_counts(RunOptions(tmp_path))
+    watched = subscriber_counts(RunOptions(tmp_path, foxglove_port=9000))
+    assert watched == {topic: count + 1 for topic, count in plain.items()}  # frame 0 too
     nodes = {n.name: n for n in graph_nodes(RunOptions(tmp_path, foxglove_port=9000))}
     view = nodes["live_view"]
     assert dict(view.parameters) == {"mode": "lockstep", "port": 9000}

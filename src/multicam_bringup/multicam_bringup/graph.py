@@ -4,9 +4,9 @@ Both starters use it, so they start the same graph: our launcher (``multicam run
 ``launch/multicam.launch.py`` under a full ROS install.
 
 The sim waits before frame 0 until every observation topic has as many matched
-subscribers as this graph has readers of it (the recorder reads them all, the metrics
-node the cloud and the poses, the policy what its algorithm observes), so no reader
-misses frame 0.
+subscribers as this graph has readers of it (the recorder and the live view read them
+all, the metrics node the cloud and the poses, the policy what its algorithm observes),
+so no reader misses frame 0.
 """
 
 from __future__ import annotations
@@ -89,7 +89,9 @@ class RunOptions:
 
 def subscriber_counts(options: RunOptions) -> dict[str, int]:
     """Matched subscribers each observation topic of the sim gets in this graph."""
-    counts = dict.fromkeys(OBSERVATION_TOPICS, 1 if options.record else 0)
+    # The recorder and, with --foxglove, the live view read every observation.
+    readers = int(options.record) + int(options.foxglove_port is not None)
+    counts = dict.fromkeys(OBSERVATION_TOPICS, readers)
     for topic in (topics.TISSUE_POINTS, topics.CAMERA_POSES):  # the metrics node
         counts[topic] += 1
     for topic in NEEDED_TOPICS[OBSERVATION_KIND[options.algorithm]]:  # the policy
