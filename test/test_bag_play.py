@@ -150,7 +150,7 @@ def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
     play_to(
         outside, len(expected), bag, ros_domain_id, tmp_path / "play.log", "--clock", "50",
         "--rate", "2", "--start-offset", repr(offset_s),
-        "--topics", topics.TISSUE_POINTS, topics.CLOCK,
+        "--topics", topics.TISSUE_POINTS, topics.CLOCK, "--wait-for", topics.CLOCK,
     )  # fmt: skip
     assert outside.raw == expected
     # /clock is the player's (recorded receive time being played), not the bag's sim time.

@@ -106,7 +106,8 @@ class Player(Node):
         """``topic (have/want)`` for each topic in ``wanted`` short of subscribers."""
         short = []
         for topic, count in wanted.items():
-            have = self.outputs[topic].get_subscription_count()
+            publisher = self.clock if topic == topics.CLOCK and self.clock else self.outputs[topic]
+            have = publisher.get_subscription_count()
             if have < count:
                 short.append(f"{topic} ({have}/{count} subscribers)")
         return short
@@ -149,7 +150,8 @@ def play_bag(
     result = result if result is not None else PlayResult()
     with BagReader(bag_path) as bag:
         played = played_topics(bag.topics, options)
-        unknown = [name for name in (wait_for or {}) if name not in played]
+        published = [*played, *([topics.CLOCK] if options.clock_hz is not None else [])]
+        unknown = [name for name in (wait_for or {}) if name not in published]
         if unknown:
             raise PlaybackError(f"--wait-for {', '.join(unknown)}: not a played topic")
         latched = {
