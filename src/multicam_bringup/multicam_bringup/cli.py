@@ -10,7 +10,8 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ("episode", "run", "evaluate", "train", "select", "compare", "sweep", "train-sweep")
+COMMANDS = ("episode", "run", "evaluate", "bag", "train", "select", "compare", "sweep",
+            "train-sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,9 +4,9 @@ Both starters use it, so they start the same graph: our launcher (``multicam run
 ``launch/multicam.launch.py`` under a full ROS install.
 
 The sim waits before frame 0 until every observation topic has as many matched
-subscribers as this graph has readers of it (the recorder reads them all, the metrics
-node the cloud and the poses, the policy what its algorithm observes), so no reader
-misses frame 0.
+subscribers as this graph has readers of it (the recorder and the live view read them
+all, the metrics node the cloud and the poses, the policy what its algorithm observes),
+so no reader misses frame 0.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ class RunOptions:
     config_file: str = ""
     record: bool = True
     compose: bool = False  # the sim, the drivers and the policy in one process
+    foxglove_port: int | None = None  # a live view node on ws://127.0.0.1:PORT
 
     @property
     def until_stopped(self) -> bool:
@@ -60,6 +61,8 @@ class RunOptions:
             ("seed", 0 <= self.seed < 2**31, "an integer in [0, 2^31)"),
             ("frames", self.frames == 0 or 2 <= self.frames <= 10_000_000,
              "an integer in [2, 10^7], or 0 (realtime: until Ctrl-C / SIGTERM)"),
+            ("foxglove_port", self.foxglove_port is None or 1 <= self.foxglove_port <= 65535,
+             "a TCP port in [1, 65535]"),
         )  # fmt: skip
         for name, ok, expected in checks:
             if not ok:
@@ -90,7 +93,9 @@ class RunOptions:
 
 def subscriber_counts(options: RunOptions) -> dict[str, int]:
     """Matched subscribers each observation topic of the sim gets in this graph."""
-    counts = dict.fromkeys(OBSERVATION_TOPICS, 1 if options.record else 0)
+    # The recorder and, with --foxglove, the live view read every observation.
+    readers = int(options.record) + int(options.foxglove_port is not None)
+    counts = dict.fromkeys(OBSERVATION_TOPICS, readers)
     for topic in (topics.TISSUE_POINTS, topics.CAMERA_POSES):  # the metrics node
         counts[topic] += 1
     for topic in NEEDED_TOPICS[OBSERVATION_KIND[options.algorithm]]:  # the policy
@@ -134,6 +139,9 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
               "checkpoint": options.checkpoint, "command_subscribers": readers}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
+    if options.foxglove_port is not None:
+        view = {"mode": options.mode, "port": options.foxglove_port}
+        nodes.append(_node("live_view", "multicam_metrics", "live_view", view))
     if options.compose:
         return compose_core(nodes)
     return nodes

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from multicam_bringup.commands.common import (
     add_episode_arguments,
+    add_foxglove_argument,
     summary_table,
     write_json,
 )
@@ -84,6 +85,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--out", required=True, metavar="DIR", help="output folder (its bag/ must not exist)"
     )
+    add_foxglove_argument(parser, "the running graph's topics (a live view node)")
     parser.add_argument(
         "--overwrite", action="store_true",
         help="first delete what a previous run wrote in DIR (the files its run.json lists)",
@@ -105,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
             checkpoint=args.checkpoint or "",
             config_file=str(Path(args.config).resolve()) if args.config else "",
             compose=args.compose,
+            foxglove_port=args.foxglove,
         )
         if args.overwrite:
             remove_previous_run(options)
@@ -200,6 +203,9 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
         )
         if options.until_stopped:
             print("multicam run: running until Ctrl-C / SIGTERM", file=sys.stderr)
+        if options.foxglove_port is not None:
+            print(f"multicam run: Foxglove view on ws://127.0.0.1:{options.foxglove_port}",
+                  file=sys.stderr)  # fmt: skip
         launcher = Launcher(nodes, domain, options.log_dir)
         try:
             with launcher:
