@@ -221,6 +221,6 @@ def test_the_live_view_joins_the_graph_only_with_a_port(tmp_path):
         f'"{view.executable} = {view.module}:main"'
         in (ROOT / "src" / view.package / "setup.py").read_text()
     )
-    assert list(nodes)[-1] == "sim_node" and not view.ends_episode
+    assert list(nodes)[0] == "sim_node" and not view.ends_episode  # the sim starts first
     with pytest.raises(GraphOptionsError, match="foxglove_port=70000"):
         RunOptions(tmp_path, foxglove_port=70000)

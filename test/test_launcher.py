@@ -95,6 +95,20 @@ def test_fast_dds_profile_keeps_udp_on_loopback_unless_the_user_brings_one(tmp_p
     assert theirs["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"
 
 
+def test_only_the_writers_of_clouds_get_the_large_shared_memory_segment(tmp_path):
+    from multicam_bringup.launcher import LARGE_SEGMENT_MB, SMALL_SEGMENT_MB, fastdds_profile
+
+    namespace = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    for megabytes in (SMALL_SEGMENT_MB, LARGE_SEGMENT_MB):
+        profile = ElementTree.fromstring(fastdds_profile(megabytes))
+        size = int(profile.find(".//dds:segment_size", namespace).text)
+        assert size == megabytes * 1024 * 1024
+    for compose in (False, True):
+        nodes = graph_nodes(RunOptions(tmp_path, compose=compose))
+        large = {node.name for node in nodes if node.shm_segment_mb == LARGE_SEGMENT_MB}
+        assert large == {"core" if compose else "sim_node"}
+
+
 def test_domain_leases_held_at_the_same_time_are_distinct():
     with lease_domain_id() as first, lease_domain_id() as second, lease_domain_id() as third:
         assert len({first, second, third}) == 3

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from multicam_bringup.launcher import NodeSpec
+from multicam_bringup.launcher import LARGE_SEGMENT_MB, NodeSpec
 from multicam_policy.nodes.observation_builder import NEEDED_TOPICS
 from multicam_sim import topics
 from multicam_sim.names import ALGORITHMS, MODES, OBSERVATION_KIND
@@ -116,7 +116,8 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
            "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
            "stats_path": str(options.sim_stats_path)}  # fmt: skip
-    nodes = [_node("sim_node", "multicam_sim", "sim_node", sim, ends_episode=True)]
+    nodes = [_node("sim_node", "multicam_sim", "sim_node", sim, ends_episode=True,
+                   shm_segment_mb=LARGE_SEGMENT_MB)]  # fmt: skip
     if options.record:
         # It closes its bag and exits once episode/done is in and the graph went quiet; a
         # bridge run also records the setpoints and feedback (the audit trail).
@@ -155,5 +156,6 @@ def compose_core(nodes: list[NodeSpec]) -> list[NodeSpec]:
     the recorder and the metrics node, off that loop, stay processes of their own."""
     members = tuple(node for node in nodes if node.name in COMPOSED)
     core = NodeSpec("core", "multicam_bringup", "container", "multicam_bringup.container",
-                    ends_episode=True, members=members)  # fmt: skip
+                    ends_episode=True, members=members,
+                    shm_segment_mb=LARGE_SEGMENT_MB)  # fmt: skip
     return [core, *(node for node in nodes if node.name not in COMPOSED)]

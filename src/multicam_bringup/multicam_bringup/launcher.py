@@ -50,6 +50,10 @@ class DomainsExhaustedError(LaunchError):
     """Every ROS domain id in :data:`DOMAIN_IDS` is held by another run."""
 
 
+SMALL_SEGMENT_MB = 16  # a process's Fast DDS shared-memory segment (see FASTDDS_PROFILE)
+LARGE_SEGMENT_MB = 128  # ... of a process that writes tissue clouds
+
+
 @dataclass(frozen=True)
 class NodeSpec:
     """One node process.
@@ -65,6 +69,8 @@ class NodeSpec:
             on its own (the recorder closes its bag once the graph is quiet).
         members: a container (:mod:`multicam_bringup.container`): these nodes, each with
             its own name and parameters, in this one process (``multicam run --compose``).
+        shm_segment_mb: the Fast DDS shared-memory segment of the process (a writer of
+            clouds needs :data:`LARGE_SEGMENT_MB`).
     """
 
     name: str
@@ -76,6 +82,7 @@ class NodeSpec:
     stop_last: bool = False
     exit_grace_s: float = 0.0
     members: tuple[NodeSpec, ...] = ()
+    shm_segment_mb: int = SMALL_SEGMENT_MB
 
     def ros_args(self) -> list[str]:
         """``--ros-args -r __node:=NAME -p key:=value ...`` of this node."""
@@ -101,23 +108,24 @@ def encode_parameter(value: Any) -> str:
 
 
 # Fast DDS on this host only: UDP on the loopback interface, and a shared-memory segment
-# large enough for the 460 kB tissue cloud. With the default 512 kB segment the cloud
-# travels as UDP fragments, and one lost fragment stalls a reliable topic until the next
-# heartbeat (3 s). A writer's segment holds every sample its readers have not taken yet:
-# 128 MB is ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
-# behind a fast lockstep sim; at 16 MB (~34 clouds) a composed sim outran a loaded metrics
-# node and 98 clouds never reached it (docs/performance.md); Docker needs --shm-size.
-# Each participant announces itself 30 times 50 ms apart when it starts (Fast DDS: 5
-# times, 100 ms apart), so seven processes starting together find each other in well
-# under a second instead of waiting for the 3 s periodic announcement (start-up:
-# docs/performance.md). Used unless the user names a profile of their own.
-FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+# for each process's samples. With the default 512 kB segment the 460 kB cloud travels as
+# UDP fragments, and one lost fragment stalls a reliable topic until the next heartbeat
+# (3 s). A writer's segment holds every sample its readers have not taken yet, and Fast
+# DDS touches all of it: the writers of clouds (the sim, the composed core, bag play) get
+# 128 MB, ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
+# behind a fast lockstep sim (at 16 MB, ~34 clouds, a composed sim outran a loaded metrics
+# node and 98 clouds never reached it); every other node, whose messages are small, 16 MB
+# (docs/performance.md; Docker needs --shm-size). Each participant announces itself 30
+# times 50 ms apart when it starts (Fast DDS: 5 times, 100 ms apart), so seven processes
+# starting together find each other in well under a second instead of waiting for the
+# 3 s periodic announcement. Used unless the user names a profile of their own.
+_PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
     <transport_descriptor>
       <transport_id>multicam_shm</transport_id>
       <type>SHM</type>
-      <segment_size>134217728</segment_size>
+      <segment_size>{segment_bytes}</segment_size>
     </transport_descriptor>
     <transport_descriptor>
       <transport_id>multicam_loopback</transport_id>
@@ -144,6 +152,20 @@ FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
   </participant>
 </profiles>
 """
+
+
+def fastdds_profile(segment_mb: int = LARGE_SEGMENT_MB) -> str:
+    """The localhost Fast DDS profile with a shared-memory segment of ``segment_mb`` MB."""
+    return _PROFILE_TEMPLATE.format(segment_bytes=segment_mb * 1024 * 1024)
+
+
+def profile_file_name(segment_mb: int) -> str:
+    """Where the launcher writes the profile of a segment size in a run's log folder."""
+    return "fastdds_localhost.xml" if segment_mb == SMALL_SEGMENT_MB else (
+        f"fastdds_localhost_{segment_mb}mb.xml")  # fmt: skip
+
+
+FASTDDS_PROFILE = fastdds_profile(LARGE_SEGMENT_MB)
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
@@ -220,14 +242,16 @@ class Launcher:
     def start(self) -> None:
         """Start every node process (output to ``log_dir/<name>.log``)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        profile = self.log_dir / "fastdds_localhost.xml"
-        profile.write_text(FASTDDS_PROFILE)
-        env = graph_environment(self.domain_id, profile=profile)
+        environments = {}
+        for segment_mb in sorted({node.shm_segment_mb for node in self.nodes}):
+            profile = self.log_dir / profile_file_name(segment_mb)
+            profile.write_text(fastdds_profile(segment_mb))
+            environments[segment_mb] = graph_environment(self.domain_id, profile=profile)
         for node in self.nodes:
             with open(self.log_dir / f"{node.name}.log", "wb") as log:
                 self.processes[node.name] = subprocess.Popen(
                     node.command(),
-                    env=env,
+                    env=environments[node.shm_segment_mb],
                     stdin=subprocess.DEVNULL,
                     stdout=log,
                     stderr=subprocess.STDOUT,

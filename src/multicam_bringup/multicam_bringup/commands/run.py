@@ -128,7 +128,10 @@ def run(args: argparse.Namespace) -> int:
 def run_files(options, node_names: list[str]) -> list[str]:
     """What a run writes in ``options.out_dir`` (relative paths; a folder ends in /)."""
     logs = options.log_dir.relative_to(options.out_dir)
-    files = [f"{logs}/{name}.log" for name in node_names] + [f"{logs}/fastdds_localhost.xml"]
+    from multicam_bringup.launcher import LARGE_SEGMENT_MB, SMALL_SEGMENT_MB, profile_file_name
+
+    profiles = [profile_file_name(mb) for mb in (SMALL_SEGMENT_MB, LARGE_SEGMENT_MB)]
+    files = [f"{logs}/{name}.log" for name in node_names] + [f"{logs}/{p}" for p in profiles]
     if options.record:
         files.append(f"{options.bag_dir.relative_to(options.out_dir)}/")
     return [*RUN_FILES, *files]

@@ -6,12 +6,18 @@ on ws://127.0.0.1:PORT. A viewer must never slow the graph: per-frame and status
 are read best effort (a best-effort reader puts no back-pressure on a reliable writer,
 and a late frame is worth nothing to a viewer once the next exists); the latched topics
 (episode/info, estop, episode/done) are read with their transient-local profile so a
-view that starts late still shows them.
+view that starts late still shows them. Each per-frame topic is forwarded at most
+``max_rate_hz`` times a second (30: the realtime rate): a lockstep graph runs at 100+
+frames/s, and 460 kB clouds at that rate fill a WebSocket client's backlog until the SDK
+drops messages, so a client saw no state image at all within 5 s.
 
 ``ros2 run multicam_metrics live_view --ros-args -p port:=8765``
 """
 
 from __future__ import annotations
+
+import time
+from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
@@ -35,10 +41,14 @@ def viewer_qos(topic: str, mode: str) -> QoSProfile:
 class LiveView(Node):
     """Every graph topic, serialised, to Foxglove."""
 
-    def __init__(self) -> None:
-        super().__init__("live_view", namespace=topics.NAMESPACE)
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("live_view", namespace=topics.NAMESPACE, **node_options)
         port = declare(self, "port", DEFAULT_PORT, "Foxglove WebSocket port on 127.0.0.1",
                        integer_range=(1, 65535), read_only=True)  # fmt: skip
+        max_rate_hz = declare(self, "max_rate_hz", 30.0, "forward each per-frame topic at most "
+                              "this often", float_range=(0.1, 1000.0), read_only=True)  # fmt: skip
+        self.min_interval_s = 1.0 / max_rate_hz
+        self.forwarded_at: dict[str, float] = {}
         mode = declare(self, "mode", "lockstep", "the graph's mode (chooses the QoS)",
                        choices=MODES, read_only=True)  # fmt: skip
         install_choice_check(self, {"mode": MODES})
@@ -52,13 +62,19 @@ class LiveView(Node):
             self.create_subscription(
                 message_class(spec.type_name),
                 spec.name,
-                lambda data, spec=spec, latched=latched: self.view.log(
-                    spec.name, spec.type_name, data, latched
-                ),
+                lambda data, spec=spec, latched=latched: self.forward(spec, data, latched),
                 profile,
                 raw=True,
             )
         self.get_logger().info(f"Foxglove view of {len(GRAPH_TOPICS)} topics on {self.view.url}")
+
+    def forward(self, spec, data: bytes, latched: bool) -> None:
+        now = time.monotonic()
+        if not latched:
+            if now - self.forwarded_at.get(spec.name, -1e9) < self.min_interval_s:
+                return  # a newer frame will come; the viewer needs no more than its rate
+            self.forwarded_at[spec.name] = now
+        self.view.log(spec.name, spec.type_name, data, latched)
 
     def destroy_node(self) -> None:
         self.view.close()
