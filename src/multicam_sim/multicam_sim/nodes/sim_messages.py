@@ -14,8 +14,6 @@ from multicam_sim.nodes.params import ParameterError
 from multicam_sim.reward import REWARD_TERMS
 from multicam_sim.simulation import Frame
 
-OBSERVATION_TOPICS = topics.OBSERVATION_TOPICS
-
 
 def parse_wait_for(entries: list[str]) -> dict[str, int]:
     """``["state/image=2", "/clock=1"]`` -> ``{"/multicam/state/image": 2, "/clock": 1}``."""
@@ -23,7 +21,7 @@ def parse_wait_for(entries: list[str]) -> dict[str, int]:
     for entry in entries:
         name, _, count = entry.partition("=")
         topic = name if name.startswith("/") else f"{topics.NAMESPACE}/{name}"
-        if topic not in OBSERVATION_TOPICS or not count.isdigit():
+        if topic not in topics.OBSERVATION_TOPICS or not count.isdigit():
             raise ParameterError(
                 f"wait_for_subscribers entry {entry!r} must be '<sim topic>=<count>'"
             )

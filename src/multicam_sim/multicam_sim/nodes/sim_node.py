@@ -51,7 +51,7 @@ from multicam_sim.nodes.runtime import (
     check_frame_id,
     run_node,
 )
-from multicam_sim.nodes.sim_messages import OBSERVATION_TOPICS, frame_messages, parse_wait_for
+from multicam_sim.nodes.sim_messages import frame_messages, parse_wait_for
 from multicam_sim.nodes.sync import FrameAssembler
 from multicam_sim.simulation import Frame, Simulation
 from multicam_sim.timing import LatencyHistogram
@@ -98,7 +98,7 @@ class SimNode(Node):
         self.waiting_since = time.monotonic()
         self.outputs = {
             t: self.create_publisher(message_type(t), t, topic_qos(t, self.mode))
-            for t in (*OBSERVATION_TOPICS, topics.EPISODE_DONE, topics.EPISODE_INFO)
+            for t in (*topics.OBSERVATION_TOPICS, topics.EPISODE_DONE, topics.EPISODE_INFO)
         }
         self.guard = InputGuard(self)
         self.position_subscriptions = [
