@@ -248,12 +248,18 @@ def test_bag_left_by_sigkill_is_read_up_to_its_last_chunk_and_flagged_not_closed
 
 def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() -> None:
     counts = dict.fromkeys(SIM_FRAME_TOPICS, 60)
+    for camera_id in topics.CAMERA_IDS:  # no command from the last frame
+        counts |= {topics.camera_cmd(camera_id): 59, topics.magnet_position(camera_id): 60}
     assert short_topics(counts, 60) == [] and short_topics(counts, None) == []
     counts[topics.CAMERA_POSES] = 25
     short = short_topics(counts, 60)
     assert short == [topics.CAMERA_POSES]
     counts[topics.METRICS] = 59  # a lagging metrics node: waited for while it publishes
     assert short_topics(counts, 60, (topics.METRICS,)) == [topics.CAMERA_POSES, topics.METRICS]
+    counts[topics.CAMERA_POSES] = 60
+    counts[topics.camera_cmd(2)] = 51  # commands still on their way (a lost sample repaired)
+    counts[topics.magnet_position(3)] = 59
+    assert short_topics(counts, 60) == [topics.camera_cmd(2), topics.magnet_position(3)]
     assert not recording_finished(False, 100.0, 1.0, 10.0, [])  # no episode/done yet
     assert recording_finished(True, 1.5, 1.0, 10.0, [])
     assert not recording_finished(True, 1.5, 1.0, 10.0, short)  # frames still due

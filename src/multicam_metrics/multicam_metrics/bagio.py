@@ -797,15 +797,18 @@ class _FrameTables:
         frames = range(count)
         shape = next(iter(self.n_views.values())).shape if self.n_views else (0, 0)
 
-        def stack(table: dict[int, np.ndarray], fill: np.ndarray, what: str) -> np.ndarray:
-            absent = [t for t in frames if t not in table]
+        def stack(
+            table: dict[int, np.ndarray], fill: np.ndarray, what: str, due: int = count
+        ) -> np.ndarray:
+            absent = [t for t in range(due) if t not in table]
             if table and absent:
                 warnings.append(f"{what}: {len(absent)} of {count} frames missing (filled)")
             elif not table and count:
                 warnings.append(f"{what}: not recorded (filled)")
             return np.stack([table.get(t, fill) for t in frames]) if count else fill[np.newaxis][:0]
 
-        actions = stack(self.actions, np.zeros(6), "actions")
+        # No command is sent from the last frame: only the frames before it are due.
+        actions = stack(self.actions, np.zeros(6), "actions", due=max(count - 1, 0))
         if count:
             actions[-1] = 0.0  # no action is taken from the last frame (EpisodeRecord's rule)
         return RunRecord(

@@ -38,6 +38,17 @@ SIM_FRAME_TOPICS = (
     topics.REWARD, topics.CLOCK,
 )  # fmt: skip
 
+# Lockstep control traffic, as (topic, how many fewer than `frames` it holds at least): the
+# policy commands every frame but the last, and each driver reports a position for every
+# frame (the sim cannot advance without them). A sample lost on the way to the recorder
+# alone is repaired only at the writer's next heartbeat, seconds later on a loaded machine,
+# so these are waited for as well (CI once lost 8 frames of commands closing early).
+CONTROL_FRAME_TOPICS = tuple(
+    (topic, offset)
+    for camera_id in topics.CAMERA_IDS
+    for topic, offset in ((topics.camera_cmd(camera_id), 1), (topics.magnet_position(camera_id), 0))
+)
+
 
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).
 QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
@@ -46,11 +57,14 @@ QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOP
 def short_topics(
     counts: Mapping[str, int], frames: int | None, also: tuple[str, ...] = ()
 ) -> list[str]:
-    """The sim's per-frame topics (and ``also``) with fewer than ``frames`` messages ([] if
-    frames is unknown)."""
+    """The per-frame topics of a lockstep run (the sim's, ``also``, and the commands and
+    positions of :data:`CONTROL_FRAME_TOPICS`) holding fewer messages than the episode of
+    ``frames`` sends ([] if frames is unknown)."""
     if frames is None:
         return []
-    return [topic for topic in SIM_FRAME_TOPICS + also if counts.get(topic, 0) < frames]
+    due = [(topic, frames) for topic in SIM_FRAME_TOPICS + also]
+    due += [(topic, frames - offset) for topic, offset in CONTROL_FRAME_TOPICS]
+    return [topic for topic, count in due if counts.get(topic, 0) < count]
 
 
 def recording_finished(
