@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from multicam_common import topics
 from multicam_metrics import bagio
-from multicam_sim import topics
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types

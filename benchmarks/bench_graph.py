@@ -33,8 +33,8 @@ import numpy as np
 
 from multicam_bringup.graph import RunOptions, graph_nodes
 from multicam_bringup.launcher import Launcher, lease_domain_id
+from multicam_common import topics
 from multicam_metrics.bagio import BagReader
-from multicam_sim import topics
 
 
 def proc_status_mb(pid: int, key: str) -> float | None:

@@ -30,9 +30,9 @@ from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import Image, JointState, PointCloud2  # noqa: E402
 from websockets.exceptions import ConnectionClosed  # noqa: E402
 
+from multicam_common import topics  # noqa: E402
+from multicam_common.ros import convert  # noqa: E402
 from multicam_metrics.foxglove_client import FoxgloveClient  # noqa: E402
-from multicam_sim import topics  # noqa: E402
-from multicam_sim.nodes import convert  # noqa: E402
 
 FPS = 30.0
 

@@ -43,7 +43,7 @@ WORKDIR /opt/multicam/ros2_ws
 RUN . /opt/ros/jazzy/setup.sh \
     && colcon --log-level error build --base-paths ../src \
     && pip install --no-cache-dir --no-deps --no-build-isolation \
-        ../src/multicam_sim ../src/multicam_policy ../src/multicam_metrics ../src/multicam_bringup
+        ../src/multicam_common ../src/multicam_sim ../src/multicam_policy ../src/multicam_metrics ../src/multicam_bringup
 
 COPY docker/entrypoint.sh /opt/multicam/entrypoint.sh
 RUN useradd --uid 10001 --create-home --shell /bin/bash multicam \

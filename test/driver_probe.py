@@ -25,11 +25,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Bool
 
-from multicam_sim import topics
+from multicam_common import topics
+from multicam_common.ros import convert
+from multicam_common.ros.qos import topic_qos
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.qos import topic_qos
 
 FPS = SceneConfig().fps
 START_MM = start_positions(SceneConfig())

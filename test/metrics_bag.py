@@ -17,11 +17,11 @@ from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import String
 
+from multicam_common import topics
+from multicam_common.ros import convert
 from multicam_metrics.bagio import BagWriter
 from multicam_metrics.online import OnlineMetrics
-from multicam_sim import topics
 from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
 from multicam_sim.nodes.sim_node import frame_messages
 from multicam_sim.simulation import Simulation
 

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import torch
 
+from multicam_common.errors import ObservationError
+from multicam_common.names import TEST_SEED
 from multicam_policy.a3c import (
     EnvStream,
     SharedAdam,
@@ -19,15 +21,9 @@ from multicam_policy.a3c import (
 )
 from multicam_policy.algorithms.learned import LearnedPolicy
 from multicam_policy.checkpoint import load_checkpoint
-from multicam_policy.config import TEST_SEED, TrainingConfigError, default_config
+from multicam_policy.config import TrainingConfigError, default_config
 from multicam_policy.icm import CuriosityAgent, CuriosityModule
-from multicam_policy.models import (
-    AXES,
-    CHOICES,
-    ObservationError,
-    observation_layout,
-    observation_to_tensors,
-)
+from multicam_policy.models import AXES, CHOICES, observation_layout, observation_to_tensors
 from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
 from multicam_policy.train import train
 

@@ -16,6 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 EXECUTABLES = {
+    "multicam_common": [],  # the shared names and node plumbing: a library, no executable
     "multicam_sim": ["sim_node", "magnet_driver_node"],
     "multicam_policy": ["policy_node"],
     "multicam_metrics": ["metrics_node", "recorder", "live_view"],

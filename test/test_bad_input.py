@@ -24,9 +24,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 
-from multicam_sim import topics
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.qos import topic_qos
+from multicam_common import topics
+from multicam_common.ros import convert
+from multicam_common.ros.qos import topic_qos
 
 
 class Feeder:

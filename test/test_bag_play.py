@@ -26,10 +26,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
 from multicam_bringup.cli import main
+from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
 from multicam_metrics.playback import PlaybackError, PlayOptions, Timeline, pace, played_topics
-from multicam_sim import topics
 
 
 def play_command(bag: Path, *arguments: str) -> list[str]:

@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
+from multicam_common import topics
 from multicam_metrics import bagio
-from multicam_sim import topics
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types

@@ -8,7 +8,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from multicam_sim.cameras import clamp_moves, quantise_mm, start_positions
+from multicam_common.units import quantise_mm
+from multicam_sim.cameras import clamp_moves, start_positions
 from multicam_sim.config import SceneConfig
 from multicam_sim.simulation import Simulation
 

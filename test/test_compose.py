@@ -38,7 +38,7 @@ def test_a_composed_graph_is_one_core_process_beside_the_recorder_and_metrics(tm
 def test_the_container_finds_each_module_s_node_class_and_refuses_bad_members():
     assert node_class("multicam_sim.nodes.sim_node") is SimNode
     with pytest.raises(ContainerError, match="0 node classes"):
-        node_class("multicam_sim.topics")
+        node_class("multicam_common.topics")
     with pytest.raises(ContainerError, match="JSON list"):
         makers('[{"module": "multicam_sim.nodes.sim_node"}]')
     with pytest.raises(ContainerError, match="at least one"):

@@ -50,13 +50,13 @@ def test_round_trip_through_a_dict_keeps_every_value():
 
 def test_exponent_numbers_are_numbers_in_overrides_and_config_files(tmp_path):
     from multicam_bringup.commands.train import parse_overrides
-    from multicam_sim.nodes.params import scene_config
+    from multicam_sim.config import scene_config_file
 
     parsed = parse_overrides(["learning_rate=3e-4", "w=[1E-1, 0.25]", "n=20", "flag=true"])
     assert parsed == {"learning_rate": 0.0003, "w": [0.1, 0.25], "n": 20, "flag": True}
     path = tmp_path / "scene.yaml"
     path.write_text("motion_penalty_scale: 5e-1\n")
-    assert scene_config(str(path)).motion_penalty_scale == 0.5
+    assert scene_config_file(str(path)).motion_penalty_scale == 0.5
 
 
 def test_the_hyperparameter_table_in_the_training_docs_matches_the_defaults():

@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from multicam_sim.cameras import camera_poses, clamp_moves, quantise_mm
+from multicam_common.units import quantise_mm
+from multicam_sim.cameras import camera_poses, clamp_moves
 from multicam_sim.config import SceneConfig
 from multicam_sim.reward import history_length, jerk_penalty
 from multicam_sim.state import StalenessTracker, tool_weight_channel

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from multicam_sim.env import ALGORITHMS, MulticamEnv
+from multicam_common.names import ALGORITHMS
+from multicam_sim.env import MulticamEnv
 
 
 @pytest.mark.parametrize("algorithm", ["c1", "jerk", "q3d"])

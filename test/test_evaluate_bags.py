@@ -12,10 +12,10 @@ import pytest
 from metrics_bag import write_run_bag
 
 from multicam_bringup.cli import main
+from multicam_common import topics
 from multicam_metrics.bagio import BagMissingTopicError, read_run
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.summary import run_series, summarise
-from multicam_sim import topics
 
 FRAMES = 70  # > 60: M_S has full windows
 

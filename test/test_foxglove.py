@@ -23,6 +23,8 @@ from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_bringup.commands.common import FOXGLOVE_PORT
+from multicam_common import topics
+from multicam_common.ros.qos import GRAPH_TOPICS
 from multicam_metrics import bagio
 from multicam_metrics.foxglove_client import FoxgloveClient
 from multicam_metrics.foxglove_view import (
@@ -32,8 +34,6 @@ from multicam_metrics.foxglove_view import (
     ros2msg_schema,
 )
 from multicam_metrics.online import METRIC_NAMES
-from multicam_sim import topics
-from multicam_sim.nodes.qos import GRAPH_TOPICS
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE = get_typestore(Stores.ROS2_JAZZY)

@@ -15,12 +15,12 @@ from conftest import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
+from multicam_common import topics
+from multicam_common.ros.qos import GRAPH_TOPICS
 from multicam_metrics.bagio import BagReader, read_run
 from multicam_metrics.summary import run_series
 from multicam_policy.algorithms import make_policy
-from multicam_sim import topics
 from multicam_sim.episode import run_episode
-from multicam_sim.nodes.qos import GRAPH_TOPICS
 
 FRAMES = 200
 PER_FRAME_TOPICS = (

@@ -12,15 +12,15 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image, PointCloud2, PointField
 
+from multicam_common import topics
+from multicam_common.names import OBSERVATION_KINDS
+from multicam_common.ros import convert
+from multicam_common.ros.qos import GRAPH_TOPICS, QosError, message_type, topic_qos
+from multicam_common.sync import FrameAssembler
+from multicam_common.units import quantise_mm
 from multicam_policy.nodes.observation_builder import NEEDED_TOPICS, ObservationBuilder
-from multicam_sim import topics
-from multicam_sim.cameras import quantise_mm
 from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.qos import GRAPH_TOPICS, QosError, message_type, topic_qos
 from multicam_sim.nodes.sim_messages import frame_messages
-from multicam_sim.nodes.sync import FrameAssembler
-from multicam_sim.observations import OBSERVATION_KINDS
 from multicam_sim.simulation import Simulation
 
 FPS = 30.0

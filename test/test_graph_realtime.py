@@ -10,11 +10,11 @@ from conftest import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
+from multicam_common import topics
+from multicam_common.ros import convert
 from multicam_metrics.bagio import BagReader
-from multicam_sim import topics
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
 
 FRAMES = 90
 

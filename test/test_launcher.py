@@ -26,8 +26,8 @@ from multicam_bringup.launcher import (
     graph_environment,
     lease_domain_id,
 )
+from multicam_common import topics
 from multicam_metrics.bagio import BagReader
-from multicam_sim import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 WAITING_SIM = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",

@@ -15,12 +15,12 @@ import pytest
 from metrics_records import make_record
 
 from multicam_bringup import cli
+from multicam_common import topics
 from multicam_metrics.bagio import BagReader, read_run
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.online import OnlineMetrics
 from multicam_metrics.summary import SeriesRecorder, summarise
 from multicam_policy.algorithms import make_policy
-from multicam_sim import topics
 from multicam_sim.config import SceneConfig
 from multicam_sim.episode import run_episode
 from multicam_sim.scene import Scene

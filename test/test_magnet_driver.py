@@ -18,10 +18,10 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Bool
 
-from multicam_sim import topics
+from multicam_common import topics
+from multicam_common.ros import convert
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 START_MM = start_positions(SceneConfig())

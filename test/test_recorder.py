@@ -26,6 +26,11 @@ from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool, String
 
+from multicam_common import topics
+from multicam_common.names import REWARD_TERMS
+from multicam_common.ros import convert
+from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
+from multicam_common.units import quantise_mm
 from multicam_metrics import bagio
 from multicam_metrics.nodes.recorder import (
     SIM_FRAME_TOPICS,
@@ -33,12 +38,8 @@ from multicam_metrics.nodes.recorder import (
     recording_finished,
     short_topics,
 )
-from multicam_sim import topics
-from multicam_sim.cameras import quantise_mm, start_positions
+from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.qos import GRAPH_TOPICS, topic_qos
-from multicam_sim.reward import REWARD_TERMS
 
 RECORDER = "multicam_metrics.nodes.recorder"
 FRAMES = 8
@@ -270,8 +271,8 @@ def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() 
 def test_recorder_subscribes_keep_last_topics_deep_enough_not_to_lose_realtime_commands():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy
 
+    from multicam_common.ros.qos import topic_qos
     from multicam_metrics.nodes.recorder import RECORDING_DEPTH, recording_qos
-    from multicam_sim.nodes.qos import topic_qos
 
     command = topic_qos(topics.camera_cmd(1), "realtime")  # offered keep-last 1
     deep = recording_qos(command)

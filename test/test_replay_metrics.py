@@ -24,9 +24,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from multicam_bringup.cli import main
+from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.online import METRIC_NAMES
-from multicam_sim import topics
 
 FRAMES = 120
 NEEDED = (topics.TISSUE_POINTS, topics.CAMERA_POSES)

@@ -5,6 +5,7 @@
   <description>The multicam command line, launcher and launch files.</description>
   <maintainer email="multicam@example.org">multicam developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>multicam_common</exec_depend>
   <exec_depend>multicam_sim</exec_depend>
   <exec_depend>multicam_policy</exec_depend>
   <exec_depend>multicam_metrics</exec_depend>

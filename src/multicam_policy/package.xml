@@ -5,6 +5,7 @@
   <description>Camera-movement algorithms (static, random, A3C+ICM learners) and the policy node.</description>
   <maintainer email="multicam@example.org">multicam developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>multicam_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>multicam_sim</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -5,6 +5,7 @@
   <description>Simulated abdomen (tissue, wall, tool, three magnetically anchored cameras), its ROS nodes and magnet drivers.</description>
   <maintainer email="multicam@example.org">multicam developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>multicam_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

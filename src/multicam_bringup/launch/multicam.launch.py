@@ -45,7 +45,7 @@ ARGUMENTS = {
 
 def _graph(context, *args, **kwargs):
     from multicam_bringup.graph import RunOptions, graph_nodes
-    from multicam_sim import topics
+    from multicam_common import topics
 
     def value(name: str) -> str:
         return LaunchConfiguration(name).perform(context)

@@ -9,7 +9,7 @@ process of its own: the same topics and QoS over DDS, the same results. What cha
 cost: messages between members stay in one process, and one thread runs them all, so the
 lockstep frame (sim -> policy -> drivers -> sim) crosses no process boundary
 (docs/performance.md). The container exits once every member with work that ends (the sim)
-has finished, with :func:`multicam_sim.nodes.runtime.run_nodes`'s exit statuses.
+has finished, with :func:`multicam_common.ros.runtime.run_nodes`'s exit statuses.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import json
 import sys
 from collections.abc import Callable
 
-from multicam_sim.nodes.runtime import EXIT_BAD_PARAMETER, run_nodes
+from multicam_common.ros.runtime import EXIT_BAD_PARAMETER, run_nodes
 
 
 class ContainerError(ValueError):

@@ -15,10 +15,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from multicam_bringup.launcher import LARGE_SEGMENT_MB, NodeSpec
+from multicam_common import topics
+from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND
+from multicam_common.topics import OBSERVATION_TOPICS
 from multicam_policy.nodes.observation_builder import NEEDED_TOPICS
-from multicam_sim import topics
-from multicam_sim.names import ALGORITHMS, MODES, OBSERVATION_KIND
-from multicam_sim.topics import OBSERVATION_TOPICS
 
 DRIVER_BACKENDS = ("sim", "bridge")
 RECORDER_LINGER_S = 1.0

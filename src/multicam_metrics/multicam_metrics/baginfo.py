@@ -17,9 +17,9 @@ from typing import Any
 
 from rosbags.interfaces import Qos
 
+from multicam_common.units import DEFAULT_FPS
 from multicam_metrics import bagio
 
-DEFAULT_FPS = 30.0
 _INFINITE_SEC = 0x7FFFFFFF  # rosbag2 writes "infinite" durations as (2^31 - 1) s
 
 

@@ -53,7 +53,9 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
 
-from multicam_sim import topics
+from multicam_common import topics
+from multicam_common.names import REWARD_TERMS
+from multicam_common.units import DEFAULT_FPS, MM_PER_M
 
 ROSBAG2_VERSION = 9  # the format ROS 2 Jazzy's ros2 bag writes
 CHUNK_BYTES = 256 * 1024
@@ -62,8 +64,6 @@ COMPRESSIONS = ("none", "zstd")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 RECORD_HEADER_BYTES = 9  # opcode (1) + length (8)
 NOT_CLOSED = "bag was not closed"
-REWARD_NAMES = ("coverage", "staleness", "tool", "jerk_penalty", "total")
-MM_PER_M = 1000.0
 _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -654,7 +654,7 @@ def read_run(bag_dir: Path | str) -> RunRecord:
                 bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})"
             )
         info, warnings = episode_info(bag)
-        fps = float(info.get("fps") or info.get("config", {}).get("fps") or 30.0)
+        fps = float(info.get("fps") or info.get("config", {}).get("fps") or DEFAULT_FPS)
         frames = _FrameTables(fps)
         for item in bag.messages([name for name in _RUN_TOPICS if name in bag.topics]):
             frames.add(item.topic, item.message)
@@ -764,10 +764,10 @@ class _FrameTables:
             self.tool_tip_mm[frame] = np.round(np.array([p.x, p.y, p.z]) * MM_PER_M, 6) + 0.0
         elif topic == topics.REWARD:
             values = dict(zip(message.name, message.position, strict=False))
-            missing = [name for name in REWARD_NAMES if name not in values]
+            missing = [name for name in REWARD_TERMS if name not in values]
             if missing:
                 self.problems.append(f"reward of frame {frame} lacks {missing}")
-            self.reward[frame] = np.array([values.get(name, np.nan) for name in REWARD_NAMES])
+            self.reward[frame] = np.array([values.get(name, np.nan) for name in REWARD_TERMS])
         elif topic == topics.METRICS:
             self.metrics[frame] = {
                 str(n): float(v) for n, v in zip(message.name, message.position, strict=False)
@@ -817,7 +817,7 @@ class _FrameTables:
             tool_weight=stack(self.tool_weight, np.zeros(shape, np.uint8), "tool_weight"),
             camera_wall_mm=stack(self.wall_mm, np.zeros((3, 2)), "camera poses"),
             actions=actions,
-            reward=stack(self.reward, np.full(len(REWARD_NAMES), np.nan), "reward"),
+            reward=stack(self.reward, np.full(len(REWARD_TERMS), np.nan), "reward"),
             tool_tip_mm=stack(self.tool_tip_mm, np.full(3, np.nan), "tool pose"),
             metrics_online=[self.metrics.get(t, {}) for t in frames] if self.metrics else [],
             algorithm=str(info.get("algorithm", "unknown")),

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from multicam_common.units import DEFAULT_FPS
 from multicam_metrics.errors import MetricsError
 
 ACCUMULATION_FRAMES = 5
@@ -30,7 +31,6 @@ SPARC_WINDOW_S = 2.0
 SPARC_MAX_CUTOFF_RAD_S = 40.0 * math.pi
 SPARC_AMPLITUDE_THRESHOLD = 0.05
 SPARC_PADDING_LEVEL = 4
-FPS = 30.0
 CAMERAS = 3
 
 
@@ -38,7 +38,7 @@ CAMERAS = 3
 class MetricsConfig:
     """Every tunable number of the metrics; ``MetricsConfig(**overrides)`` validates."""
 
-    fps: float = FPS
+    fps: float = DEFAULT_FPS
     accumulation_frames: int = ACCUMULATION_FRAMES
     reconstructable_views: int = RECONSTRUCTABLE_VIEWS
     sparc_window_s: float = SPARC_WINDOW_S

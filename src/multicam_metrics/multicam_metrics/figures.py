@@ -24,13 +24,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 
+from multicam_common.names import REWARD_TOTAL_COLUMN
+from multicam_common.units import DEFAULT_FPS
 from multicam_metrics.comfort import comfortable, preferred_view
 from multicam_metrics.report import Evaluation, RunResult
 
 CAMERA_COLOURS = ("#08306b", "#2171b5", "#6baed6")  # three shades of blue, as the paper
 ACTION_AXES = ("dx1", "dy1", "dx2", "dy2", "dx3", "dy3")
-REWARD_TOTAL_COLUMN = 4  # reward columns: coverage, staleness, tool, jerk_penalty, total
-DEFAULT_DT_S = 1.0 / 30.0
 
 
 def _new_figure(columns: int, rows: int, width: float = 3.2, height: float = 2.4) -> Figure:
@@ -46,7 +46,7 @@ def _save(figure: Figure, path: Path) -> Path:
 
 
 def _dt_s(run: RunResult) -> float:
-    return float(getattr(run.record, "dt_s", None) or DEFAULT_DT_S)
+    return float(getattr(run.record, "dt_s", None) or 1.0 / DEFAULT_FPS)
 
 
 def _time_s(run: RunResult) -> np.ndarray:

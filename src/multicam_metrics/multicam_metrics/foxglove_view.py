@@ -25,8 +25,8 @@ from typing import Any, Self
 
 from rosbags.typesys import Stores, get_typestore
 
+from multicam_common import topics
 from multicam_metrics.online import METRIC_NAMES
-from multicam_sim import topics
 
 HOST = "127.0.0.1"
 DEFAULT_PORT = 8765

@@ -15,8 +15,8 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
+from multicam_common import topics
 from multicam_metrics.bagio import TopicInfo
-from multicam_sim import topics
 
 RawMessage = tuple[str, str, int, bytes]  # topic, type, receive time ns, CDR bytes
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multicam_common.units import MM_PER_M
 from multicam_metrics.comfort import comfort
 from multicam_metrics.config import CAMERAS, JERK_WINDOW_SAMPLES, MetricsConfig
 from multicam_metrics.errors import MetricsError
@@ -111,7 +112,7 @@ def run_series(record: object, config: MetricsConfig | None = None) -> RunSeries
         )
     dt_s = record_dt_s(record, config)
     jerk, arc = motion_series(
-        camera_wall_mm / 1000.0,
+        camera_wall_mm / MM_PER_M,
         dt_s,
         config.sparc_window_s,
         max_cutoff_rad_s=config.sparc_max_cutoff_rad_s,

@@ -26,7 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from multicam_policy.config import PENALISED_ALGORITHM, TEST_SEED, TrainingConfig
+from multicam_common.names import TEST_SEED
+from multicam_policy.config import PENALISED_ALGORITHM, TrainingConfig
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import (
     ObservationLayout,

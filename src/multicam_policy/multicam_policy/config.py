@@ -26,13 +26,10 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-LEARNED_ALGORITHMS = ("q3d", "c1", "c2", "c3", "jerk")
+from multicam_common.names import LEARNED_ALGORITHMS
 
 # The one algorithm whose reward has the motion penalty (SPEC 3), and so kappa_m.
 PENALISED_ALGORITHM = "jerk"
-
-# The test sequence (SPEC preamble): training must never see it.
-TEST_SEED = 1000
 
 
 class TrainingConfigError(ValueError):

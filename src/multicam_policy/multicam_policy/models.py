@@ -24,6 +24,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from multicam_common.errors import ObservationError
+from multicam_common.names import OBSERVATION_KIND
 from multicam_policy.config import TrainingConfig, TrainingConfigError, check_algorithm
 
 AXES = 6
@@ -32,18 +34,7 @@ IMAGE_SHAPE = (120, 160, 3)
 MOTION_SHAPE = (6, 6)
 KEYPOINTS = 90
 
-OBSERVATION_KINDS = {
-    "q3d": "keypoints",
-    "c1": "image_r",
-    "c2": "image_rg",
-    "c3": "image_rgb",
-    "jerk": "image_motion",
-}
 _CHANNELS = {"image_r": (0,), "image_rg": (0, 1), "image_rgb": (0, 1, 2)}
-
-
-class ObservationError(ValueError):
-    """An observation does not have the shape or type an algorithm's layout expects."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +67,7 @@ class ObservationLayout:
 
 def observation_layout(algorithm: str) -> ObservationLayout:
     """The observation layout of a learned algorithm (docs/architecture.md, env)."""
-    kind = OBSERVATION_KINDS[check_algorithm(algorithm)]
+    kind = OBSERVATION_KIND[check_algorithm(algorithm)]
     if kind == "keypoints":
         return ObservationLayout(algorithm, kind, None, (), None, KEYPOINTS)
     image_kind = "image_rgb" if kind == "image_motion" else kind

@@ -33,6 +33,7 @@ import torch
 import torch.multiprocessing as mp
 from tqdm import tqdm
 
+from multicam_common.signals import sigterm_as_interrupt
 from multicam_policy.a3c import (
     EnvFactory,
     SharedAdam,
@@ -51,7 +52,6 @@ from multicam_policy.checkpoint import (
 from multicam_policy.config import TrainingConfig, default_config
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
-from multicam_sim.signals import sigterm_as_interrupt
 
 LOG_COLUMNS = (
     "frames",

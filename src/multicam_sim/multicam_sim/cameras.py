@@ -12,16 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multicam_common.units import quantise_mm
 from multicam_sim.config import SceneConfig
 
 N_CAMERAS = 3
 POSITION_QUANTUM_MM = 1e-6  # 1 nm: positions live on this grid (exact mm <-> m round trip)
 _PER_MM = 1e6  # 1 / POSITION_QUANTUM_MM, exactly (numpy.round(x, 6) multiplies by it)
-
-
-def quantise_mm(positions_mm: np.ndarray) -> np.ndarray:
-    """Round wall positions to the 1 nm grid, so that mm -> m -> mm through ROS is exact."""
-    return np.round(np.asarray(positions_mm, dtype=np.float64), 6) + 0.0
 
 
 def start_positions(config: SceneConfig) -> np.ndarray:

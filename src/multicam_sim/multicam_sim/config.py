@@ -26,10 +26,16 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any
 
+import yaml
 
-class ConfigError(ValueError):
+from multicam_common.errors import ParameterError, StartupError
+from multicam_common.units import DEFAULT_FPS
+
+
+class ConfigError(StartupError):
     """A configuration value is missing, of the wrong type or out of range."""
 
     def __init__(self, name: str, value: Any, reason: str) -> None:
@@ -54,7 +60,7 @@ class SceneConfig:
     """Scene, state and reward parameters (mm, frames; see docs/spec.md)."""
 
     # --- timing --------------------------------------------------------------------------
-    fps: float = 30.0
+    fps: float = DEFAULT_FPS
     frames: int = 1000
 
     # --- tissue patch (SPEC 1) -------------------------------------------------------------
@@ -293,3 +299,27 @@ def yaml_numbers(value: Any) -> Any:
     if isinstance(value, dict):
         return {key: yaml_numbers(item) for key, item in value.items()}
     return value
+
+
+def scene_config_file(path: str) -> SceneConfig:
+    """The scene config from a YAML file of overrides ('' = defaults): a node's
+    ``config_file`` parameter.
+
+    Raises:
+        ParameterError: the file is missing or is not a mapping.
+        ConfigError: a value in it is invalid.
+    """
+    overrides: dict[str, Any] = {}
+    if path:
+        try:
+            loaded = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError) as error:
+            raise ParameterError(
+                f"parameter config_file={path!r}: cannot read it ({error})"
+            ) from None
+        if not isinstance(loaded, dict | None):
+            raise ParameterError(
+                f"parameter config_file={path!r}: must hold a mapping of overrides"
+            )
+        overrides = yaml_numbers(loaded or {})
+    return SceneConfig.from_dict(overrides)

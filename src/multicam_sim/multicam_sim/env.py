@@ -8,8 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from multicam_common.names import ALGORITHMS, OBSERVATION_KIND
 from multicam_sim.config import SceneConfig
-from multicam_sim.names import ALGORITHMS, OBSERVATION_KIND
 from multicam_sim.observations import KEYPOINT_SIZE, MOTION_HISTORY
 from multicam_sim.simulation import Frame, Simulation
 

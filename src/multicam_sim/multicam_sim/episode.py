@@ -11,8 +11,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from multicam_common.names import REWARD_TERMS
 from multicam_sim.config import SceneConfig
-from multicam_sim.reward import REWARD_TERMS
 from multicam_sim.simulation import Simulation
 
 

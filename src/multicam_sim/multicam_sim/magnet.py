@@ -48,13 +48,13 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from multicam_sim import topics
-from multicam_sim.cameras import N_CAMERAS, clamp_moves, quantise_mm, start_positions
+from multicam_common import topics
+from multicam_common.names import MODES
+from multicam_common.units import MM_PER_M, quantise_mm
+from multicam_sim.cameras import N_CAMERAS, clamp_moves, start_positions
 from multicam_sim.config import SceneConfig
-from multicam_sim.names import MODES
 
 ENTRY_POINT_GROUP = "multicam.magnet_backends"
-MM_PER_M = 1000.0
 
 # Reasons a command is rejected; each is counted in the driver's diagnostics.
 NOT_FINITE = "not_finite"  # NaN or infinite component

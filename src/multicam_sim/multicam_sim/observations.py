@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import numpy as np
 
-OBSERVATION_KINDS = ("image_r", "image_rg", "image_rgb", "image_motion", "keypoints")
 MOTION_HISTORY = 6
 SUBGRID = 5
 KEYPOINT_SIZE = (3 + 2 + SUBGRID * SUBGRID) * 3

@@ -23,9 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multicam_common.names import REWARD_TERMS
 from multicam_sim.config import SceneConfig
-
-REWARD_TERMS = ("coverage", "staleness", "tool", "jerk_penalty", "total")
 
 
 @dataclass(frozen=True)

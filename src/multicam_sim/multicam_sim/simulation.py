@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multicam_common.units import MM_PER_M
 from multicam_sim.cameras import (
     action_to_delta_mm,
     camera_poses,
@@ -115,10 +116,10 @@ class Simulation:
         if kind == "keypoints":
             rows, cols = self._subgrid
             return keypoint_observation(
-                frame.camera_position_mm / 1000.0,
-                frame.tool_tip_mm / 1000.0,
-                frame.tool_pivot_mm / 1000.0,
-                (frame.tissue_points_mm[rows, cols] / 1000.0).astype(np.float32),
+                frame.camera_position_mm / MM_PER_M,
+                frame.tool_tip_mm / MM_PER_M,
+                frame.tool_pivot_mm / MM_PER_M,
+                (frame.tissue_points_mm[rows, cols] / MM_PER_M).astype(np.float32),
             )
         if kind == "image_motion":
             return {

@@ -7,9 +7,8 @@ import hashlib
 import json
 from pathlib import Path
 
-from multicam_policy.algorithms import ALGORITHMS
+from multicam_common.names import ALGORITHMS, TEST_SEED
 
-TEST_SEED = 1000
 FOXGLOVE_PORT = 8765  # multicam_metrics.foxglove_view.DEFAULT_PORT (not imported: it is slow)
 
 

@@ -51,9 +51,8 @@ from multicam_bringup.distributed import (
     import_ray,
 )
 from multicam_bringup.graph import GraphOptionsError, RunOptions
-from multicam_policy.algorithms import ALGORITHMS
-from multicam_policy.algorithms.registry import LEARNED
-from multicam_sim.signals import sigterm_as_interrupt
+from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS
+from multicam_common.signals import sigterm_as_interrupt
 
 SETTINGS_FILE = "compare.json"
 EXIT_INTERRUPTED = 130
@@ -132,11 +131,11 @@ def load_scene_config(config_file: str, frames: int):
         CompareError: the YAML cannot be read or holds a bad value, or ``frames`` is longer
             than the sequence.
     """
-    from multicam_sim.config import ConfigError
-    from multicam_sim.nodes.params import ParameterError, scene_config
+    from multicam_common.errors import ParameterError
+    from multicam_sim.config import ConfigError, scene_config_file
 
     try:
-        config = scene_config(config_file)
+        config = scene_config_file(config_file)
     except (ParameterError, ConfigError) as error:
         raise CompareError(f"--config: {error}") from None
     if frames > config.frames:
@@ -158,7 +157,7 @@ def resolve_checkpoints(
         MissingCheckpointError: a file does not exist (all missing ones are named).
         CompareError: a file is not a checkpoint of its algorithm or of this scene.
     """
-    learned = [algorithm for algorithm in algorithms if algorithm in LEARNED]
+    learned = [algorithm for algorithm in algorithms if algorithm in LEARNED_ALGORITHMS]
     if not learned:
         return {}
     from multicam_policy.checkpoint import (

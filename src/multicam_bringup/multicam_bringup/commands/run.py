@@ -28,7 +28,7 @@ from multicam_bringup.commands.common import (
     summary_table,
     write_json,
 )
-from multicam_sim.signals import sigterm_as_interrupt
+from multicam_common.signals import sigterm_as_interrupt
 
 SUMMARY_KEYS = ("visual", "motion", "comfort")
 RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json")

@@ -27,9 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from multicam_bringup.commands.common import sha256_file, write_json
-from multicam_bringup.commands.train import LEARNED
 from multicam_bringup.distributed import add_ray_argument
-from multicam_sim.reward import REWARD_TERMS
+from multicam_common.names import LEARNED_ALGORITHMS, REWARD_TERMS, REWARD_TOTAL_COLUMN
 
 SELECTION_SEEDS = (2003, 2004, 902)
 TABLE_SEEDS = range(1000, 1011)
@@ -38,7 +37,7 @@ TABLE_SEEDS = range(1000, 1011)
 PATH_COLUMNS = ("path_mm_camera1", "path_mm_camera2", "path_mm_camera3")
 LATE_PATH_COLUMNS = tuple(f"late_{name}" for name in PATH_COLUMNS)  # after frame 200
 COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS, *LATE_PATH_COLUMNS)
-R_E = REWARD_TERMS.index("total")
+R_E = REWARD_TOTAL_COLUMN
 RULES = ("r_e", "smooth")
 MAX_JERK_FRACTION = 0.4
 MIN_PATH_MM = 20.0
@@ -224,7 +223,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "Give the shipped checkpoint as a candidate to compare against it.",
     )
     parser.add_argument(
-        "algorithm", choices=LEARNED, metavar="ALGO", help="one of " + ", ".join(LEARNED)
+        "algorithm",
+        choices=LEARNED_ALGORITHMS,
+        metavar="ALGO",
+        help="one of " + ", ".join(LEARNED_ALGORITHMS),
     )
     parser.add_argument(
         "checkpoints", nargs="+", metavar="CKPT",

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-LEARNED = ("q3d", "c1", "c2", "c3", "jerk")
+from multicam_common.names import LEARNED_ALGORITHMS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -19,7 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "OUT/ALGO_curve.png; Ctrl-C stops cleanly and leaves a usable checkpoint.",
     )
     parser.add_argument(
-        "algorithm", choices=LEARNED, metavar="ALGO", help="one of " + ", ".join(LEARNED)
+        "algorithm",
+        choices=LEARNED_ALGORITHMS,
+        metavar="ALGO",
+        help="one of " + ", ".join(LEARNED_ALGORITHMS),
     )
     parser.add_argument(
         "--workers",

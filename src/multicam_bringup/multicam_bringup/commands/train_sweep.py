@@ -30,7 +30,7 @@ from pathlib import Path
 
 from multicam_bringup.commands.common import sha256_file, write_json
 from multicam_bringup.commands.select import SELECTION_SEEDS, add_rule_arguments
-from multicam_bringup.commands.train import LEARNED, parse_overrides
+from multicam_bringup.commands.train import parse_overrides
 from multicam_bringup.distributed import (
     RayConnectError,
     RayUnavailableError,
@@ -38,6 +38,7 @@ from multicam_bringup.distributed import (
     add_ray_argument,
     import_ray,
 )
+from multicam_common.names import LEARNED_ALGORITHMS
 
 SETTINGS_FILE = "train_sweep.json"
 EXIT_ERROR, EXIT_NONE_ELIGIBLE, EXIT_INTERRUPTED = 2, 1, 130
@@ -54,7 +55,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[0],
     )
     parser.add_argument(
-        "algorithm", choices=LEARNED, metavar="ALGO", help="one of " + ", ".join(LEARNED)
+        "algorithm",
+        choices=LEARNED_ALGORITHMS,
+        metavar="ALGO",
+        help="one of " + ", ".join(LEARNED_ALGORITHMS),
     )
     parser.add_argument(
         "--scene", action="append", default=[], metavar="NAME=V1,V2,...",

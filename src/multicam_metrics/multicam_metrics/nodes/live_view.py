@@ -1,6 +1,6 @@
 """live_view: the running graph in Foxglove (``multicam run --foxglove [PORT]``).
 
-Subscribes to every graph topic (``multicam_sim.nodes.qos.GRAPH_TOPICS``) serialised
+Subscribes to every graph topic (``multicam_common.ros.qos.GRAPH_TOPICS``) serialised
 (``raw=True``) and hands the bytes to a :class:`multicam_metrics.foxglove_view.FoxgloveView`
 on ws://127.0.0.1:PORT. A viewer must never slow the graph: per-frame and status topics
 are read best effort (a best-effort reader puts no back-pressure on a reliable writer,
@@ -22,12 +22,13 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.ros.params import declare, declare_shared
+from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
+from multicam_common.ros.runtime import run_node
 from multicam_metrics.foxglove_view import DEFAULT_PORT, FoxgloveError, FoxgloveView
 from multicam_metrics.nodes.recorder import message_class
-from multicam_sim import topics
-from multicam_sim.nodes.params import ParameterError, declare, install_choice_check
-from multicam_sim.nodes.qos import GRAPH_TOPICS, MODES, topic_qos
-from multicam_sim.nodes.runtime import run_node
 
 
 def viewer_qos(topic: str, mode: str) -> QoSProfile:
@@ -49,9 +50,7 @@ class LiveView(Node):
                               "this often", float_range=(0.1, 1000.0), read_only=True)  # fmt: skip
         self.min_interval_s = 1.0 / max_rate_hz
         self.forwarded_at: dict[str, float] = {}
-        mode = declare(self, "mode", "lockstep", "the graph's mode (chooses the QoS)",
-                       choices=MODES, read_only=True)  # fmt: skip
-        install_choice_check(self, {"mode": MODES})
+        (mode,) = declare_shared(self, "mode")  # it chooses the QoS
         try:
             self.view = FoxgloveView(port)
         except FoxgloveError as error:

@@ -26,15 +26,17 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool
 
+from multicam_common import topics
+from multicam_common.ros import convert
+from multicam_common.ros.params import declare, declare_shared
+from multicam_common.ros.qos import topic_qos
+from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.sync import FrameAssembler
+from multicam_common.units import MM_PER_M
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.online import OnlineMetrics
 from multicam_metrics.summary import SeriesRecorder
-from multicam_sim import topics
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.params import declare, declare_shared, scene_config
-from multicam_sim.nodes.qos import topic_qos
-from multicam_sim.nodes.runtime import InputGuard, check_finite, check_frame_id, run_node
-from multicam_sim.nodes.sync import FrameAssembler
+from multicam_sim.config import scene_config_file
 
 
 class MetricsNode(Node):
@@ -50,7 +52,7 @@ class MetricsNode(Node):
                                       "written", read_only=True)  # fmt: skip
         declare(self, "drain_s", 1.0, "realtime: wait this long after episode/done for late frames",
                 float_range=(0.0, 60.0))  # fmt: skip
-        fps = scene_config(config_file).fps
+        fps = scene_config_file(config_file).fps
         self.config = MetricsConfig(fps=fps)
         self.online = OnlineMetrics(self.config)
         self.finished = Future()
@@ -104,7 +106,7 @@ class MetricsNode(Node):
     def add_frame(
         self, header, n_views: np.ndarray, tool_weight: np.ndarray, wall_mm: np.ndarray
     ) -> None:
-        values = self.online.update(n_views, tool_weight, wall_mm / 1000.0)
+        values = self.online.update(n_views, tool_weight, wall_mm / MM_PER_M)
         self.series.add(values, wall_mm)
         self.publisher.publish(convert.named_values_to_message(values, header))
         if self.received == self.frames:

@@ -26,6 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos
 from rosgraph_msgs.msg import Clock
 
+from multicam_common import topics
 from multicam_metrics.bagio import BagReader, TopicInfo
 from multicam_metrics.foxglove_view import FoxgloveView, has_schema
 from multicam_metrics.nodes.recorder import message_class
@@ -36,7 +37,6 @@ from multicam_metrics.playback import (
     pace,
     played_topics,
 )
-from multicam_sim import topics
 
 DEFAULT_QOS = QoSProfile(depth=10)  # reliable, keep-last 10, volatile: what `ros2 topic` uses
 CLOCK_QOS = QoSProfile(depth=1)

@@ -1,6 +1,6 @@
 """recorder: every graph topic into a rosbag2 MCAP bag (docs/recording.md).
 
-Subscribes to every topic of ``multicam_sim.nodes.qos.GRAPH_TOPICS`` (and, with
+Subscribes to every topic of ``multicam_common.ros.qos.GRAPH_TOPICS`` (and, with
 ``record_bridge``, the bridge setpoint / feedback topics) with the same QoS as their
 publishers, takes the messages serialised (``raw=True``: the CDR bytes as they came off
 the wire, never decoded) and writes them through :class:`multicam_metrics.bagio.BagWriter`
@@ -25,11 +25,12 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
 
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.ros.params import declare, declare_shared, install_choice_check
+from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
+from multicam_common.ros.runtime import run_node
 from multicam_metrics.bagio import COMPRESSIONS, BagError, BagWriter, make_qos
-from multicam_sim import topics
-from multicam_sim.nodes.params import ParameterError, declare, install_choice_check
-from multicam_sim.nodes.qos import BRIDGE_TOPICS, GRAPH_TOPICS, MODES, topic_qos
-from multicam_sim.nodes.runtime import run_node
 
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
@@ -121,14 +122,7 @@ class Recorder(Node):
         output = declare(
             self, "output", "", "bag directory to create (must not exist)", read_only=True
         )
-        mode = declare(
-            self,
-            "mode",
-            "lockstep",
-            "the graph's mode (chooses the QoS)",
-            choices=MODES,
-            read_only=True,
-        )
+        (mode,) = declare_shared(self, "mode")  # it chooses the QoS
         record_bridge = declare(
             self, "record_bridge", False, "also record magnet setpoints / feedback", read_only=True
         )
@@ -165,7 +159,7 @@ class Recorder(Node):
             float_range=(0.0, 600.0),
             read_only=True,
         )
-        install_choice_check(self, {"mode": MODES, "compression": COMPRESSIONS})
+        install_choice_check(self, {"compression": COMPRESSIONS})
         if not output:
             raise ParameterError("parameter output: the bag directory is required")
         try:

@@ -21,7 +21,7 @@ from multicam_policy.checkpoint import (
     load_checkpoint,
     shipped_checkpoint_path,
 )
-from multicam_policy.config import LEARNED_ALGORITHMS, check_algorithm
+from multicam_policy.config import check_algorithm
 from multicam_policy.models import (
     actions_to_moves,
     observation_layout,
@@ -103,4 +103,4 @@ def load_policy(
     return LearnedPolicy(algorithm, seed, checkpoint=checkpoint, config=config)
 
 
-__all__ = ["LEARNED_ALGORITHMS", "LearnedPolicy", "load_policy"]
+__all__ = ["LearnedPolicy", "load_policy"]

@@ -6,12 +6,11 @@ from a checkpoint: the shipped one by default).
 
 from __future__ import annotations
 
+from multicam_common.names import ALGORITHMS, BASELINE_ALGORITHMS, LEARNED_ALGORITHMS
 from multicam_policy.algorithms.baselines import RandomPolicy, StaticPolicy
 from multicam_sim.config import SceneConfig
 
-BASELINES = {"static": StaticPolicy, "random": RandomPolicy}
-LEARNED = ("q3d", "c1", "c2", "c3", "jerk")
-ALGORITHMS = tuple(BASELINES) + LEARNED
+BASELINES = dict(zip(BASELINE_ALGORITHMS, (StaticPolicy, RandomPolicy), strict=True))
 
 
 class UnknownAlgorithmError(ValueError):
@@ -29,7 +28,7 @@ def make_policy(
         if checkpoint:
             raise ValueError(f"algorithm {algorithm!r} does not take a checkpoint")
         return BASELINES[algorithm](seed)
-    if algorithm in LEARNED:
+    if algorithm in LEARNED_ALGORITHMS:
         from multicam_policy.algorithms.learned import load_policy
 
         return load_policy(algorithm, seed, checkpoint=checkpoint, config=config)

@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from multicam_sim import topics
+from multicam_common import topics
+from multicam_common.errors import ObservationError
+from multicam_common.names import OBSERVATION_KINDS
+from multicam_common.units import MM_PER_M
 from multicam_sim.cameras import wall_height_mm
 from multicam_sim.config import SceneConfig
 from multicam_sim.observations import (
-    OBSERVATION_KINDS,
     image_observation,
     keypoint_observation,
     motion_observation,
@@ -43,15 +45,11 @@ NEEDED_TOPICS = {
 }
 
 
-class ObservationError(ValueError):
-    """The observation kind is unknown or a frame lacks what the kind needs."""
-
-
 class ObservationBuilder:
     """Builds the observation of ``kind`` frame by frame.
 
     Args:
-        kind: one of :data:`multicam_sim.observations.OBSERVATION_KINDS`.
+        kind: one of :data:`multicam_common.names.OBSERVATION_KINDS`.
         config: the scene config (grid size, pivot, wall, frame rate).
     """
 
@@ -75,7 +73,7 @@ class ObservationBuilder:
         px, py = self.config.tool_pivot_mm
         time_s = frame / self.config.fps
         z = float(wall_height_mm(np.array(px), np.array(py), time_s, self.config))
-        return np.array([px, py, z]) / 1000.0
+        return np.array([px, py, z]) / MM_PER_M
 
     def build(
         self,

@@ -26,21 +26,19 @@ from geometry_msgs.msg import PoseArray, PoseStamped, Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image, PointCloud2
 
-from multicam_policy.algorithms import ALGORITHMS, make_policy
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.names import ALGORITHMS
+from multicam_common.ros import convert
+from multicam_common.ros.params import declare, declare_shared, install_choice_check
+from multicam_common.ros.qos import topic_qos
+from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.sync import FrameAssembler
+from multicam_common.units import MM_PER_M
+from multicam_policy.algorithms import make_policy
 from multicam_policy.nodes.observation_builder import ObservationBuilder
-from multicam_sim import topics
 from multicam_sim.cameras import action_to_delta_mm
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.params import (
-    ParameterError,
-    declare,
-    declare_shared,
-    install_choice_check,
-    scene_config,
-)
-from multicam_sim.nodes.qos import topic_qos
-from multicam_sim.nodes.runtime import InputGuard, check_finite, check_frame_id, run_node
-from multicam_sim.nodes.sync import FrameAssembler
+from multicam_sim.config import scene_config_file
 
 _DECODERS = {
     topics.STATE_IMAGE: (Image, convert.image_from_message),
@@ -66,7 +64,7 @@ class PolicyNode(Node):
             "has this many readers", integer_range=(0, 100), read_only=True,
         )  # fmt: skip
         install_choice_check(self, {"algorithm": ALGORITHMS})
-        self.config = scene_config(config_file)
+        self.config = scene_config_file(config_file)
         try:
             self.policy = make_policy(algorithm, seed, checkpoint or None, config=self.config)
         except (ValueError, OSError) as error:  # a bad checkpoint, or one for another algorithm
@@ -164,7 +162,7 @@ class PolicyNode(Node):
         action = self.policy.act(observation)
         self.act_seconds += time.perf_counter() - started
         self.acted += 1
-        delta_m = action_to_delta_mm(action, self.config) / 1000.0
+        delta_m = action_to_delta_mm(action, self.config) / MM_PER_M
         for index, camera_id in enumerate(topics.CAMERA_IDS):
             header = convert.Header(stamp=stamp, frame_id=topics.WALL_FRAME)
             self.commands[camera_id].publish(convert.vector_to_message(delta_m[index], header))

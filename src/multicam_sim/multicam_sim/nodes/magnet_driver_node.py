@@ -8,7 +8,7 @@ decide alike and a lockstep run equals the in-process episode), the other camera
 after every frame it answers, its state on ``camera_i/magnet/status`` (latched, on every
 change: the sim's start handshake and fault signal) and ``/diagnostics``. One timer
 (watchdog, timeouts, realtime deadlines, diagnostics). A malformed message is a counted
-rejection (:class:`~multicam_sim.nodes.runtime.InputGuard`), never a crash.
+rejection (:class:`~multicam_common.ros.runtime.InputGuard`), never a crash.
 
 Run one per camera, each with its own node name:
 ``ros2 run multicam_sim magnet_driver_node --ros-args -r __node:=magnet_driver_2 -p camera_id:=2``.
@@ -27,9 +27,15 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool
 
-from multicam_sim import topics
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.ros import convert
+from multicam_common.ros.params import declare, declare_shared, install_choice_check
+from multicam_common.ros.qos import topic_qos
+from multicam_common.ros.runtime import InputGuard, check_finite, run_node
+from multicam_common.units import MM_PER_M
+from multicam_sim.config import scene_config_file
 from multicam_sim.magnet import (
-    MM_PER_M,
     BackendContext,
     MagnetDriver,
     MagnetError,
@@ -37,16 +43,7 @@ from multicam_sim.magnet import (
     available_backends,
     load_backend,
 )
-from multicam_sim.nodes import convert
 from multicam_sim.nodes.magnet_transport import RosSetpointTransport
-from multicam_sim.nodes.params import (
-    ParameterError,
-    declare,
-    install_choice_check,
-    scene_config,
-)
-from multicam_sim.nodes.qos import MODES, topic_qos
-from multicam_sim.nodes.runtime import InputGuard, check_finite, run_node
 
 DIAGNOSTICS_PERIOD_S = 1.0
 TICK_S = 0.1  # lockstep: watchdog and timeouts need no finer grain
@@ -56,14 +53,12 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
      {"integer_range": (1, len(topics.CAMERA_IDS)), "read_only": True}),
     ("backend", "sim", "magnet backend (entry point group multicam.magnet_backends)",
      {"read_only": True}),
-    ("mode", "lockstep", "lockstep or realtime", {"choices": MODES, "read_only": True}),
     ("watchdog_s", 1.0, "hold position after this long without a command",
      {"float_range": (0.01, 3600.0)}),
     ("lag_time_constant_s", 0.0, "sim backend: first-order lag (0 = ideal)",
      {"float_range": (0.0, 10.0), "read_only": True}),
     ("feedback_timeout_s", 5.0, "stop waiting for the backend's measurement after this long",
      {"float_range": (0.01, 3600.0)}),
-    ("config_file", "", "YAML of SceneConfig overrides", {"read_only": True}),
     ("position_subscribers", 3, "announce ready once the position topic has this many readers "
      "(the sim and the two peers; +1 with the recorder)",
      {"integer_range": (0, 100), "read_only": True}),
@@ -77,15 +72,16 @@ class MagnetDriverNode(Node):
         # node_options: rclpy Node keywords (a container passes each node its own cli_args).
         super().__init__("magnet_driver", namespace=topics.NAMESPACE, **node_options)
         backends = available_backends()
-        choices = {"backend": backends, "mode": MODES}
+        choices = {"backend": backends}
         value = {
             name: declare(self, name, default, text, **{"choices": choices.get(name), **options})
             for name, default, text, options in PARAMETERS
         }
         install_choice_check(self, choices)
         self.add_post_set_parameters_callback(self.on_parameters_set)
-        self.camera_id, self.mode = value["camera_id"], value["mode"]
-        self.config = scene_config(value["config_file"])
+        self.mode, config_file = declare_shared(self, "mode", "config_file")
+        self.camera_id = value["camera_id"]
+        self.config = scene_config_file(config_file)
         self.fps = self.config.fps
         self.transport = RosSetpointTransport(self, self.camera_id, self.mode)
         context = BackendContext(

@@ -17,10 +17,10 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from std_msgs.msg import Header
 
-from multicam_sim import topics
-from multicam_sim.magnet import MM_PER_M
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.qos import topic_qos
+from multicam_common import topics
+from multicam_common.ros import convert
+from multicam_common.ros.qos import topic_qos
+from multicam_common.units import MM_PER_M
 
 
 class RosSetpointTransport:

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 from rosgraph_msgs.msg import Clock
 
-from multicam_sim import topics
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.params import ParameterError
-from multicam_sim.reward import REWARD_TERMS
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.names import REWARD_TERMS
+from multicam_common.ros import convert
+from multicam_common.units import MM_PER_M
 from multicam_sim.simulation import Frame
 
 
@@ -39,9 +40,9 @@ def frame_messages(frame: Frame, fps: float) -> dict[str, object]:
     return {
         topics.STATE_IMAGE: convert.image_to_message(frame.state, world),
         topics.CAMERA_POSES: convert.poses_to_message(
-            frame.camera_position_mm / 1000.0, frame.camera_axis, world
+            frame.camera_position_mm / MM_PER_M, frame.camera_axis, world
         ),
-        topics.TOOL_POSE: convert.pose_to_message(frame.tool_tip_mm / 1000.0, shaft, world),
+        topics.TOOL_POSE: convert.pose_to_message(frame.tool_tip_mm / MM_PER_M, shaft, world),
         topics.REWARD: convert.named_values_to_message(reward, world),
         topics.CLOCK: Clock(clock=world.stamp),
         topics.TISSUE_POINTS: convert.cloud_to_message(cloud, world),

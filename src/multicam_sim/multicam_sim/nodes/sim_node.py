@@ -33,26 +33,23 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Bool, String
 
-from multicam_sim import topics
-from multicam_sim.env import ALGORITHMS
-from multicam_sim.nodes import convert
-from multicam_sim.nodes.params import (
-    ParameterError,
-    declare,
-    declare_shared,
-    install_choice_check,
-    scene_config,
-)
-from multicam_sim.nodes.qos import message_type, topic_qos
-from multicam_sim.nodes.runtime import (
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.names import ALGORITHMS
+from multicam_common.ros import convert
+from multicam_common.ros.params import declare, declare_shared, install_choice_check
+from multicam_common.ros.qos import message_type, topic_qos
+from multicam_common.ros.runtime import (
     InputGuard,
     NodeFailure,
     check_finite,
     check_frame_id,
     run_node,
 )
+from multicam_common.sync import FrameAssembler
+from multicam_common.units import MM_PER_M
+from multicam_sim.config import scene_config_file
 from multicam_sim.nodes.sim_messages import frame_messages, parse_wait_for
-from multicam_sim.nodes.sync import FrameAssembler
 from multicam_sim.simulation import Frame, Simulation
 from multicam_sim.timing import LatencyHistogram
 
@@ -78,7 +75,7 @@ class SimNode(Node):
         install_choice_check(self, {"algorithm": ALGORITHMS})
         self.wait_for = parse_wait_for([entry for entry in wait_for if entry])
         # Any length: past config.frames the scene goes on (multicam_sim.scene).
-        self.config = scene_config(config_file)
+        self.config = scene_config_file(config_file)
         if self.frames == 0 and self.mode != "realtime":
             raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
         self.fps = self.config.fps
@@ -167,7 +164,7 @@ class SimNode(Node):
     # --- stepping -------------------------------------------------------------------------
     def on_position(self, camera_id: int, message: convert.PointStamped) -> None:
         check_frame_id(message, topics.WALL_FRAME)
-        limit_m = 2.0 * max(self.config.workspace_x_mm, self.config.workspace_y_mm) / 1000.0
+        limit_m = 2.0 * max(self.config.workspace_x_mm, self.config.workspace_y_mm) / MM_PER_M
         position_m = check_finite(convert.point_from_message(message)[:2], "position", limit_m)
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
         complete = self.positions.add(frame, camera_id, position_m)
@@ -193,11 +190,11 @@ class SimNode(Node):
         wall_mm = current.camera_wall_mm
         newest = [self.positions.latest.get(i) for i in topics.CAMERA_IDS]
         self.step(
-            [wall_mm[k] / 1000.0 if item is None else item[1] for k, item in enumerate(newest)]
+            [wall_mm[k] / MM_PER_M if item is None else item[1] for k, item in enumerate(newest)]
         )
 
     def step(self, positions_m: list[np.ndarray]) -> None:
-        positions_mm = np.asarray(positions_m, dtype=np.float64) * 1000.0
+        positions_mm = np.asarray(positions_m, dtype=np.float64) * MM_PER_M
         self.waiting_since = time.monotonic()
         self.publish(self.simulation.step_to(positions_mm))
 

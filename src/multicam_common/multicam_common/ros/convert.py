@@ -43,10 +43,8 @@ from geometry_msgs.msg import (
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 from std_msgs.msg import Header
 
-from multicam_sim import topics
-from multicam_sim.cameras import quantise_mm
-
-NANOSECONDS_PER_SECOND = 1_000_000_000
+from multicam_common import topics
+from multicam_common.units import MM_PER_M, NANOSECONDS_PER_SECOND, quantise_mm
 
 CLOUD_DTYPE = np.dtype([(name, np.float32) for name in topics.TISSUE_FIELDS])
 """The tissue cloud's point layout: six float32 fields, 24 bytes a point."""
@@ -349,7 +347,7 @@ def tissue_cloud(points_mm: np.ndarray, n_views: np.ndarray, state: np.ndarray) 
     """
     state = np.asarray(state)
     return make_cloud(
-        (np.asarray(points_mm) / 1000.0).astype(np.float32),
+        (np.asarray(points_mm) / MM_PER_M).astype(np.float32),
         n_views,
         state[..., 2].astype(np.float32) / np.float32(255.0),
         state[..., 1].astype(np.float32) / np.float32(255.0),
@@ -366,4 +364,4 @@ def cloud_channels(cloud: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def wall_mm_from_poses(positions_m: np.ndarray) -> np.ndarray:
     """(N, 2) wall coordinates in mm from camera positions (N, 3) in metres (x, y exact)."""
-    return quantise_mm(np.asarray(positions_m, dtype=np.float64)[:, :2] * 1000.0)
+    return quantise_mm(np.asarray(positions_m, dtype=np.float64)[:, :2] * MM_PER_M)

@@ -74,8 +74,8 @@ from rclpy.qos import (
     qos_profile_sensor_data,
 )
 
-from multicam_sim import topics
-from multicam_sim.names import MODES
+from multicam_common import topics
+from multicam_common.names import MODES
 
 OBSERVATION = "observation"
 CONTROL = "control"

@@ -3,7 +3,7 @@
 A node may finish on its own (the sim after the last frame, the metrics node once it has
 written its summary) by completing its ``finished`` future; it then waits until every
 reliable reader has acknowledged what it published, so nothing is lost by exiting.
-Otherwise it spins until SIGINT / SIGTERM. A :class:`~multicam_sim.nodes.params.ParameterError`
+Otherwise it spins until SIGINT / SIGTERM. A :class:`~multicam_common.errors.ParameterError`
 or another named start-up error is printed as one line and the process exits with status 2.
 
 The executor is rclpy's ``EventsExecutor`` (docs/performance.md: it cuts the graph's CPU per
@@ -37,14 +37,13 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
-from multicam_sim.config import ConfigError
-from multicam_sim.nodes.params import ParameterError
+from multicam_common.errors import ParameterError, StartupError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_PARAMETER = 2
 ACK_TIMEOUT = Duration(seconds=5.0)
-STARTUP_ERRORS: tuple[type[Exception], ...] = (ParameterError, ConfigError)
+STARTUP_ERRORS: tuple[type[Exception], ...] = (StartupError,)  # ParameterError, ConfigError
 EXECUTORS = ("events", "single")
 SPIN_PERIOD_S = 0.25  # spin_once's wait when nothing happens (a bound, not a poll rate)
 
@@ -152,8 +151,8 @@ class InputGuard:
         if not self.rejected:
             return
         if self._publisher is None:
-            from multicam_sim import topics
-            from multicam_sim.nodes.qos import topic_qos
+            from multicam_common import topics
+            from multicam_common.ros.qos import topic_qos
 
             self._publisher = self.node.create_publisher(
                 DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)

@@ -12,10 +12,8 @@ raises :class:`ParameterError`, and the node exits with that message.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-import yaml
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -26,12 +24,10 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from multicam_sim.config import SceneConfig, yaml_numbers
-from multicam_sim.nodes.qos import MODES
+from multicam_common.errors import ParameterError
+from multicam_common.names import MODES
 
-
-class ParameterError(ValueError):
-    """A node parameter has a value outside its declared range or choices."""
+__all__ = ["ParameterError", "declare", "declare_shared", "install_choice_check"]
 
 
 def declare(
@@ -102,29 +98,6 @@ def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(check)
-
-
-def scene_config(path: str) -> SceneConfig:
-    """The scene config from a YAML file of overrides ('' = defaults).
-
-    Raises:
-        ParameterError: the file is missing or is not a mapping.
-        multicam_sim.config.ConfigError: a value in it is invalid.
-    """
-    overrides: dict[str, Any] = {}
-    if path:
-        try:
-            loaded = yaml.safe_load(Path(path).read_text())
-        except (OSError, yaml.YAMLError) as error:
-            raise ParameterError(
-                f"parameter config_file={path!r}: cannot read it ({error})"
-            ) from None
-        if not isinstance(loaded, dict | None):
-            raise ParameterError(
-                f"parameter config_file={path!r}: must hold a mapping of overrides"
-            )
-        overrides = yaml_numbers(loaded or {})
-    return SceneConfig.from_dict(overrides)
 
 
 # The parameters several nodes share, declared the same way everywhere.

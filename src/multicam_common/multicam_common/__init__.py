@@ -1,0 +1,7 @@
+"""multicam_common: what every multicam package shares (docs/architecture.md).
+
+``names``, ``units`` and ``topics`` (the shared names), ``record`` (the one run record),
+``errors``, ``messages`` (decoding a message of rclpy or of rosbags), ``sync`` (frames by
+stamp); ``ros/`` is the node plumbing that needs rclpy (parameters, QoS, runtime,
+message building). Nothing here imports another multicam package.
+"""

@@ -1,0 +1,21 @@
+"""ament_python package (built by colcon in ros2_ws, installed editable in .venv)."""
+
+from setuptools import find_packages, setup
+
+package_name = "multicam_common"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="multicam developers",
+    maintainer_email="multicam@example.org",
+    description=open("package.xml").read().split("<description>")[1].split("</description>")[0],
+    license="Apache-2.0",
+)
