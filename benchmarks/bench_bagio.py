@@ -88,7 +88,7 @@ def main() -> None:
         started = time.perf_counter()
         record = bagio.read_run(closed)
         seconds = time.perf_counter() - started
-        print(f"read_run closed: {record.n_frames / seconds:6.0f} frames/s")
+        print(f"read_run closed: {record.frames_present / seconds:6.0f} frames/s")
         torn = Path(tmp) / "torn"
         torn.mkdir()
         data = (closed / "bag_none.mcap").read_bytes()
@@ -96,8 +96,8 @@ def main() -> None:
         started = time.perf_counter()
         record = bagio.read_run(torn)
         seconds = time.perf_counter() - started
-        print(f"read_run torn (90% of the file): {record.n_frames} of {args.frames} frames, "
-              f"{record.n_frames / seconds:6.0f} frames/s")  # fmt: skip
+        print(f"read_run torn (90% of the file): {record.frames_present} of {args.frames} frames, "
+              f"{record.frames_present / seconds:6.0f} frames/s")  # fmt: skip
         shutil.rmtree(torn)
 
 

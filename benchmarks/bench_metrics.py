@@ -8,26 +8,33 @@ from __future__ import annotations
 
 import argparse
 import time
-from types import SimpleNamespace
 
 import numpy as np
 
+from multicam_common.names import REWARD_TERMS
+from multicam_common.record import RunRecord
+from multicam_common.units import DEFAULT_FPS, MM_PER_M
 from multicam_metrics.online import OnlineMetrics
 from multicam_metrics.summary import run_series, summarise
 
 START_MM = np.array([[0.0, 15.0], [-13.0, -7.5], [13.0, -7.5]])
 
 
-def random_run(frames: int, seed: int = 0) -> SimpleNamespace:
+def random_run(frames: int, seed: int = 0) -> RunRecord:
     """A 1000-frame-like run: random views, tool weights and +-1 mm camera steps."""
     rng = np.random.default_rng(seed)
     steps_mm = rng.integers(-1, 2, (frames, 3, 2)).astype(float)
     steps_mm[0] = 0.0
-    return SimpleNamespace(
+    return RunRecord(
+        algorithm="random",
+        seed=seed,
         n_views=rng.integers(0, 4, (frames, 120, 160), dtype=np.uint8),
         tool_weight=rng.integers(0, 256, (frames, 120, 160), dtype=np.uint8),
         camera_wall_mm=START_MM + np.cumsum(steps_mm, axis=0),
-        dt_s=1.0 / 30.0,
+        dt_s=1.0 / DEFAULT_FPS,
+        actions=np.zeros((frames, 6)),
+        reward=np.zeros((frames, len(REWARD_TERMS))),
+        tool_tip_mm=np.zeros((frames, 3)),
     )
 
 
@@ -41,7 +48,7 @@ def main() -> None:
     online = OnlineMetrics()
     costs_s = np.empty(args.frames)
     for frame in range(args.frames):
-        positions_m = run.camera_wall_mm[frame] / 1000.0
+        positions_m = run.camera_wall_mm[frame] / MM_PER_M
         start = time.perf_counter()
         online.update(run.n_views[frame], run.tool_weight[frame], positions_m)
         costs_s[frame] = time.perf_counter() - start

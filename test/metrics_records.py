@@ -1,10 +1,10 @@
-"""Record-like runs for the metrics tests: the attributes a RunRecord / EpisodeRecord has."""
+"""Synthetic runs for the metrics tests, as the RunRecord an episode or a bag gives."""
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
+
+from multicam_common.record import RunRecord
 
 START_MM = np.array([[0.0, 15.0], [-13.0, -7.5], [13.0, -7.5]])
 
@@ -15,14 +15,14 @@ def make_record(
     frames: int = 90,
     step_probability: float = 1.0,
     grid: tuple[int, int] = (120, 160),
-) -> SimpleNamespace:
+) -> RunRecord:
     """A run whose cameras take random +-1 mm steps with ``step_probability`` per axis."""
     rng = np.random.default_rng(seed)
     actions = rng.integers(-1, 2, (frames, 6)) * (rng.random((frames, 6)) < step_probability)
     actions[-1] = 0  # the action taken from the last frame is never applied
     steps_mm = np.vstack([np.zeros((1, 6)), actions[:-1]]).reshape(frames, 3, 2)
     reward = rng.random((frames, 5))
-    return SimpleNamespace(
+    return RunRecord(
         algorithm=algorithm,
         seed=seed,
         n_views=rng.integers(0, 4, (frames, *grid), dtype=np.uint8),

@@ -112,7 +112,7 @@ def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readabl
     text = info_text(bag, capsys)
     assert "not closed" in text and "warning: bag was not closed" in text
     assert "no summary" in text
-    readable = bagio.read_run(bag).n_frames
+    readable = bagio.read_run(bag).frames_present
     assert 30 <= readable < 1000
     assert f"{readable} of 1000 readable" in text
     summary = describe_bag(bag)

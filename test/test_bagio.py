@@ -92,7 +92,7 @@ def closed_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_closed_bag_reads_back_every_frame_losslessly(closed_bag: Path) -> None:
     record = bagio.read_run(closed_bag)
-    assert record.complete and record.n_frames == FRAMES
+    assert record.complete and record.frames_present == FRAMES
     np.testing.assert_array_equal(record.tool_weight, [tool_weight(f) for f in range(FRAMES)])
     np.testing.assert_array_equal(record.n_views[:, 0, 0], [f % 4 for f in range(FRAMES)])
     np.testing.assert_array_equal(record.camera_wall_mm[2, :, 0], [2.0, 3.0, 4.0])
@@ -137,8 +137,8 @@ def test_a_torn_mcap_reads_a_prefix_of_the_frames_and_says_it_was_not_closed(
         return  # cut before the first chunk holding the cloud and poses
     assert not record.complete
     assert any(w.startswith(bagio.NOT_CLOSED) for w in record.warnings)
-    assert record.n_frames <= FRAMES
-    expected = [tool_weight(f) for f in range(record.n_frames)]
+    assert record.frames_present <= FRAMES
+    expected = [tool_weight(f) for f in range(record.frames_present)]
     np.testing.assert_array_equal(record.tool_weight, np.reshape(expected, (-1, 120, 160)))
 
 
@@ -179,5 +179,5 @@ def test_a_bag_without_episode_info_is_read_with_a_warning(tmp_path: Path) -> No
         bag.write(topics.TISSUE_POINTS, 1, cloud_bytes(0, tool_weight(0)))
         bag.write(topics.CAMERA_POSES, 1, poses_bytes(0))
     record = bagio.read_run(path)
-    assert record.algorithm == "unknown" and record.n_frames == 1
+    assert record.algorithm == "unknown" and record.frames_present == 1
     assert any(topics.EPISODE_INFO in w for w in record.warnings)

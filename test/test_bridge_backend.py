@@ -202,7 +202,7 @@ def test_lockstep_run_on_the_bridge_with_an_ideal_stack_equals_the_sim_backend_r
         for i in topics.CAMERA_IDS:
             for topic in (topics.magnet_setpoint(i), topics.magnet_feedback(i)):
                 assert bag.topics[topic].message_count >= frames - 1, topic
-    assert bridge_run.n_frames == sim_run.n_frames == frames
+    assert bridge_run.frames_present == sim_run.frames_present == frames
     np.testing.assert_array_equal(bridge_run.camera_wall_mm, sim_run.camera_wall_mm)
     np.testing.assert_array_equal(bridge_run.actions, sim_run.actions)
     np.testing.assert_array_equal(bridge_run.n_views, sim_run.n_views)

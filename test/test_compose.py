@@ -57,7 +57,7 @@ def test_a_composed_lockstep_run_equals_the_in_process_episode(tmp_path):
     assert set(logs) == {"core.log", "recorder.log", "metrics_node.log"}
     record = run_episode(make_policy("random", 1000), 1000, FRAMES)
     bag = read_run(out / "bag")
-    assert bag.complete and bag.n_frames == FRAMES
+    assert bag.complete and bag.frames_present == FRAMES
     np.testing.assert_array_equal(bag.camera_wall_mm, record.camera_wall_mm)
     np.testing.assert_array_equal(bag.n_views, record.n_views)
     np.testing.assert_array_equal(bag.reward, record.reward)

@@ -135,7 +135,7 @@ def test_the_compose_graph_runs_an_episode_and_records_it(ros_domain_id: int, tm
                 os.killpg(process.pid, 2)
                 process.wait(timeout=20)
     record = bagio.read_run(tmp_path / "c" / "bag")
-    assert record.complete and record.n_frames == 30 and record.algorithm == "random"
+    assert record.complete and record.frames_present == 30 and record.algorithm == "random"
     assert json.loads((tmp_path / "c" / "sim_stats.json").read_text())["frames"] == 30
     assert (tmp_path / "c" / "metrics.json").exists()
 

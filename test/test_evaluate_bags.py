@@ -27,7 +27,7 @@ def run_bag(tmp_path_factory):
 
 def test_offline_metrics_equal_the_online_ones_recorded_in_the_bag(run_bag):
     record = read_run(run_bag)
-    assert record.complete and record.n_frames == FRAMES
+    assert record.complete and record.frames_present == FRAMES
     assert len(record.metrics_online) == FRAMES
     offline = run_series(record).per_frame()
     for frame, online in enumerate(record.metrics_online):
@@ -62,7 +62,7 @@ def test_a_bag_left_unclosed_and_truncated_is_read_and_flagged_partial(run_bag, 
     mcap = next(broken.glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size * 2 // 3])
     record = read_run(broken)
-    assert not record.complete and 0 < record.n_frames < FRAMES
+    assert not record.complete and 0 < record.frames_present < FRAMES
     out = tmp_path / "evaluation"
     assert main(["evaluate", str(broken), "--out", str(out), "--no-figures"]) == 0
     captured = capsys.readouterr()

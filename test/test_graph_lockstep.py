@@ -66,7 +66,7 @@ def test_lockstep_bag_holds_the_in_process_frames_bit_for_bit(runs):
     algorithm, out, record = runs
     bag = read_run(out / "bag")
     assert bag.complete and bag.warnings == []
-    assert (bag.algorithm, bag.seed, bag.n_frames) == (algorithm, 1000, FRAMES)
+    assert (bag.algorithm, bag.seed, bag.frames_present) == (algorithm, 1000, FRAMES)
     np.testing.assert_array_equal(bag.camera_wall_mm, record.camera_wall_mm)
     np.testing.assert_array_equal(bag.n_views, record.n_views)
     np.testing.assert_array_equal(bag.tool_weight, record.tool_weight)

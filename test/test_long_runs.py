@@ -67,7 +67,7 @@ def test_frames_past_the_sequence_are_a_function_of_the_index_alone():
 def test_an_in_process_episode_runs_past_the_sequence():
     config = SceneConfig(frames=40)
     record = run_episode(make_policy("random", 1000), 1000, 90, config=config)
-    assert record.frames == 90
+    assert record.frames_present == record.frames_requested == 90
     assert np.abs(np.diff(record.camera_wall_mm[40:], axis=0)).sum() > 0
 
 
@@ -128,7 +128,7 @@ def test_lockstep_graph_past_the_sequence_equals_the_in_process_episode(tmp_path
     assert status == 0, [p.read_text()[-400:] for p in (out / "logs").glob("*.log")]
     bag = read_run(out / "bag")
     record = run_episode(make_policy("random", 1000), 1000, 70, config=SceneConfig(frames=40))
-    assert bag.complete and bag.n_frames == 70
+    assert bag.complete and bag.frames_present == 70
     np.testing.assert_array_equal(bag.camera_wall_mm, record.camera_wall_mm)
     np.testing.assert_array_equal(bag.n_views, record.n_views)
     np.testing.assert_array_equal(bag.reward, record.reward)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 from metrics_records import make_record
 
+from multicam_common.record import RunRecord
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.online import METRIC_NAMES, OnlineMetrics
@@ -16,7 +15,7 @@ from multicam_metrics.summary import run_series, summarise
 FRAMES = 90
 
 
-def random_record(seed: int, frames: int = FRAMES) -> SimpleNamespace:
+def random_record(seed: int, frames: int = FRAMES) -> RunRecord:
     return make_record("random", seed, frames)
 
 
@@ -97,8 +96,8 @@ def test_summary_of_a_static_run_scores_zero_motion():
 
 def test_a_malformed_record_names_the_problem():
     record = random_record(6, frames=5)
-    del record.tool_weight
-    with pytest.raises(MetricsError, match="tool_weight"):
+    record.tool_weight = record.tool_weight[:3]
+    with pytest.raises(MetricsError, match=r"tool_weight \(3, "):
         summarise(record)
     record = random_record(6, frames=5)
     record.n_views = record.n_views[:4]

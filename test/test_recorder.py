@@ -28,6 +28,7 @@ from std_msgs.msg import Bool, String
 
 from multicam_common import topics
 from multicam_common.names import REWARD_TERMS
+from multicam_common.record import RunRecord
 from multicam_common.ros import convert
 from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
 from multicam_common.units import quantise_mm
@@ -169,9 +170,9 @@ def wait_until_flushed(bag_dir: Path, timeout_s: float = 60.0) -> dict[str, int]
     return counts
 
 
-def assert_run_matches_what_was_published(record: bagio.RunRecord) -> None:
+def assert_run_matches_what_was_published(record: RunRecord) -> None:
     contents = [frame_content(frame) for frame in range(FRAMES)]
-    assert record.n_frames == FRAMES
+    assert record.frames_present == FRAMES
     np.testing.assert_array_equal(record.n_views, [c["n_views"] for c in contents])
     # The cloud carries B / 255 as float32; the reader gets the uint8 B channel back exactly.
     np.testing.assert_array_equal(record.tool_weight, [c["state"][..., 2] for c in contents])
@@ -184,7 +185,7 @@ def assert_run_matches_what_was_published(record: bagio.RunRecord) -> None:
     assert [list(m.values()) for m in record.metrics_online] == [
         list(c["metrics"]) for c in contents
     ]
-    assert (record.algorithm, record.seed, record.frames) == ("random", 1234, FRAMES)
+    assert (record.algorithm, record.seed, record.frames_requested) == ("random", 1234, FRAMES)
     assert record.dt_s == pytest.approx(1.0 / FPS)
 
 

@@ -147,9 +147,11 @@ def test_every_figure_is_written_and_not_blank(evaluation, tmp_path):
         assert float(np.std(image[..., :3])) > 0.01, f"{path.name} is blank"
 
 
-def test_figures_of_records_without_actions_or_reward_still_render(tmp_path):
-    record = make_record("c2", 1, 70)
-    del record.actions, record.reward, record.tool_tip_mm
+def test_figures_of_a_bag_without_commands_reward_or_tool_pose_still_render(tmp_path):
+    record = make_record("c2", 1, 70)  # filled as read_run fills what a bag lacks
+    record.actions = np.zeros_like(record.actions)
+    record.reward = np.full_like(record.reward, np.nan)
+    record.tool_tip_mm = np.full_like(record.tool_tip_mm, np.nan)
     paths = write_figures(evaluate_records([record]), tmp_path)
     assert all(path.stat().st_size > 1000 for path in paths)
 

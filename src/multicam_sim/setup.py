@@ -24,8 +24,8 @@ setup(
             "magnet_driver_node = multicam_sim.nodes.magnet_driver_node:main",
         ],
         "multicam.magnet_backends": [
-            "sim = multicam_sim.magnet:SimBackend",
-            "bridge = multicam_sim.magnet:BridgeBackend",
+            "sim = multicam_sim.magnet.backends:SimBackend",
+            "bridge = multicam_sim.magnet.backends:BridgeBackend",
         ],
     },
 )

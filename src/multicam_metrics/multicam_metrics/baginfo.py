@@ -17,7 +17,8 @@ from typing import Any
 
 from rosbags.interfaces import Qos
 
-from multicam_common.units import DEFAULT_FPS
+from multicam_common.messages import frame_from_nanoseconds
+from multicam_common.units import DEFAULT_FPS, NANOSECONDS_PER_SECOND
 from multicam_metrics import bagio
 
 _INFINITE_SEC = 0x7FFFFFFF  # rosbag2 writes "infinite" durations as (2^31 - 1) s
@@ -142,7 +143,7 @@ def leading_frames(messages: Iterable[tuple[str, str, int, bytes]], fps: float) 
     frames: dict[str, set[int]] = {}
     for topic, _, _, raw in messages:
         frames.setdefault(topic, set()).add(
-            bagio.stamp_frame(bagio.header_stamp_ns(topic, raw), fps)
+            frame_from_nanoseconds(bagio.header_stamp_ns(topic, raw), fps)
         )
     if not frames:
         return 0
@@ -168,7 +169,7 @@ def format_qos(qos: Qos) -> str:
 
 def format_time(nanoseconds: int) -> str:
     """``2026-12-16 17:26:09.930305137 UTC (1797441969.930305137)``."""
-    seconds, rest = divmod(nanoseconds, 1_000_000_000)
+    seconds, rest = divmod(nanoseconds, NANOSECONDS_PER_SECOND)
     when = datetime.datetime.fromtimestamp(seconds, datetime.UTC).strftime("%Y-%m-%d %H:%M:%S")
     return f"{when}.{rest:09d} UTC ({seconds}.{rest:09d})"
 

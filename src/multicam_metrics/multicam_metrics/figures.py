@@ -25,7 +25,6 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 
 from multicam_common.names import REWARD_TOTAL_COLUMN
-from multicam_common.units import DEFAULT_FPS
 from multicam_metrics.comfort import comfortable, preferred_view
 from multicam_metrics.report import Evaluation, RunResult
 
@@ -46,7 +45,7 @@ def _save(figure: Figure, path: Path) -> Path:
 
 
 def _dt_s(run: RunResult) -> float:
-    return float(getattr(run.record, "dt_s", None) or 1.0 / DEFAULT_FPS)
+    return float(run.record.dt_s)
 
 
 def _time_s(run: RunResult) -> np.ndarray:
@@ -65,7 +64,7 @@ def trajectories(evaluation: Evaluation, path: Path) -> Path:
     for column, run in enumerate(runs):
         time_s = _time_s(run)
         wall_mm = np.asarray(run.record.camera_wall_mm, dtype=float)
-        tool_tip_mm = getattr(run.record, "tool_tip_mm", None)
+        tool_tip_mm = np.asarray(run.record.tool_tip_mm, dtype=float)
         for row, axis_name in enumerate("xy"):
             axes = grid[row, column]
             for camera in range(wall_mm.shape[1]):
@@ -75,9 +74,7 @@ def trajectories(evaluation: Evaluation, path: Path) -> Path:
                     color=CAMERA_COLOURS[camera],
                     label=f"camera {camera + 1}",
                 )
-            if tool_tip_mm is not None:
-                tip_mm = np.asarray(tool_tip_mm)[:, row]
-                axes.plot(time_s, tip_mm, "--", color="0.5", lw=0.8, label="tool tip")
+            axes.plot(time_s, tool_tip_mm[:, row], "--", color="0.5", lw=0.8, label="tool tip")
             axes.set_ylabel(f"{axis_name} [mm]")
             if row == 0:
                 axes.set_title(run.label, fontsize=9)
@@ -164,11 +161,7 @@ def actions(evaluation: Evaluation, path: Path) -> Path:
     image = None
     for row, run in enumerate(runs):
         axes = grid[row, 0]
-        chosen = getattr(run.record, "actions", None)
-        if chosen is None:
-            _no_data(axes, "actions")
-            continue
-        chosen = np.asarray(chosen, dtype=float)
+        chosen = np.asarray(run.record.actions, dtype=float)
         image = axes.imshow(
             chosen.T,
             aspect="auto",
@@ -193,10 +186,10 @@ def rewards(evaluation: Evaluation, path: Path) -> Path:
     axes = figure.subplots()
     plotted = 0
     for run in evaluation.runs:
-        reward = getattr(run.record, "reward", None)
-        if reward is None:
+        total = np.asarray(run.record.reward)[:, REWARD_TOTAL_COLUMN]
+        if not np.isfinite(total).any():  # a bag without the reward topic
             continue
-        axes.plot(_time_s(run), np.asarray(reward)[:, REWARD_TOTAL_COLUMN], lw=0.8, label=run.label)
+        axes.plot(_time_s(run), total, lw=0.8, label=run.label)
         plotted += 1
     if plotted:
         axes.legend(fontsize=7)

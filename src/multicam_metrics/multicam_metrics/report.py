@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multicam_common.record import RunRecord
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.online import METRIC_NAMES
@@ -81,7 +82,7 @@ class RunResult:
     source: str
     algorithm: str
     seed: int | None
-    record: object
+    record: RunRecord
     series: RunSeries
     summary: dict
     partial: bool = False
@@ -146,7 +147,7 @@ def _given_thresholds(threshold: ComfortThreshold) -> dict[str, float | None]:
 
 
 def evaluate_records(
-    records: Iterable[object],
+    records: Iterable[RunRecord],
     comfort_threshold: ComfortThreshold = None,
     config: MetricsConfig | None = None,
     sources: Iterable[str] | None = None,
@@ -154,11 +155,9 @@ def evaluate_records(
     """Compute series and summaries of every record and pick the comfort thresholds.
 
     Args:
-        records: record-like objects (see :mod:`multicam_metrics.summary`) with, in
-            addition, ``algorithm`` and ``seed`` (and for the figures ``actions``,
-            ``reward``, ``tool_tip_mm``). A run is flagged partial when its ``partial``
-            is true or its ``complete`` is false (a bag that was not closed); its
-            ``warnings`` are carried into the JSON.
+        records: the runs (in-process or from bags). A run is flagged partial when it
+            was cut short (``RunRecord.cut_short``: ``partial``, or a bag that was not
+            closed); its ``warnings`` are carried into the JSON.
         comfort_threshold: number(s) overriding the q3d-derived thresholds.
         sources: where each record came from (e.g. its bag path), for the JSON.
 
@@ -173,7 +172,7 @@ def evaluate_records(
         raise MetricsError(f"{len(sources)} sources for {len(records)} runs")
     config = config or MetricsConfig()
     all_series = [run_series(record, config) for record in records]
-    algorithms = [str(getattr(record, "algorithm", "unknown")) for record in records]
+    algorithms = [record.algorithm for record in records]
 
     thresholds: dict[str, tuple[float, str] | None] = {}
     q3d_means = [
@@ -199,8 +198,7 @@ def evaluate_records(
         for name, value in thresholds.items():
             if value is not None:
                 summary["comfort"][name]["threshold_source"] = value[1]
-        seed = getattr(record, "seed", None)
-        seed = None if seed is None else int(seed)
+        seed = int(record.seed)
         label = f"{algorithm}/{seed}"
         while label in labels:
             label += "'"
@@ -214,16 +212,11 @@ def evaluate_records(
                 record=record,
                 series=series,
                 summary=summary,
-                partial=is_partial(record),
-                warnings=tuple(str(w) for w in getattr(record, "warnings", ()) or ()),
+                partial=record.cut_short,
+                warnings=tuple(str(w) for w in record.warnings),
             )
         )
     return Evaluation(runs=runs, thresholds=thresholds)
-
-
-def is_partial(record: object) -> bool:
-    """A record flagged ``partial``, or one whose bag was not complete."""
-    return bool(getattr(record, "partial", False)) or not getattr(record, "complete", True)
 
 
 def table_rows(evaluation: Evaluation) -> list[dict]:

@@ -1,16 +1,16 @@
 """A run's per-frame metric series and the summary JSON built from them.
 
-A *record* is any object with the per-frame arrays of a run (an
-``episode.EpisodeRecord``, a ``bagio.RunRecord``, or a test's namespace):
+A run is a :class:`multicam_common.record.RunRecord` (from the in-process episode or a
+bag); the metrics read these of its arrays:
 
-================  ===================  ==========================================
-attribute         shape / dtype        meaning
-================  ===================  ==========================================
-``n_views``       (T, H, W) integer    cameras seeing each tissue point
-``tool_weight``   (T, H, W) uint8      the state's B channel (weight = B / 255)
-``camera_wall_mm``  (T, 3, 2) float    camera wall coordinates in mm
-``dt_s``          float (optional)     frame period; default 1 / 30 s
-================  ===================  ==========================================
+==================  ===================  ==========================================
+attribute           shape / dtype        meaning
+==================  ===================  ==========================================
+``n_views``         (T, H, W) integer    cameras seeing each tissue point
+``tool_weight``     (T, H, W) uint8      the state's B channel (weight = B / 255)
+``camera_wall_mm``  (T, 3, 2) float      camera wall coordinates in mm
+``dt_s``            float                frame period
+==================  ===================  ==========================================
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multicam_common.record import RunRecord
 from multicam_common.units import MM_PER_M
 from multicam_metrics.comfort import comfort
 from multicam_metrics.config import CAMERAS, JERK_WINDOW_SAMPLES, MetricsConfig
@@ -78,28 +79,16 @@ class RunSeries:
         return {name: values[name] for name in METRIC_NAMES}
 
 
-def _attribute(record: object, name: str) -> np.ndarray:
-    if not hasattr(record, name):
-        raise MetricsError(f"record {type(record).__name__} has no attribute {name!r}")
-    return np.asarray(getattr(record, name))
-
-
-def record_dt_s(record: object, config: MetricsConfig) -> float:
-    """The record's frame period (``dt_s`` attribute), else the config's."""
-    dt_s = getattr(record, "dt_s", None)
-    return config.dt_s if dt_s is None else float(dt_s)
-
-
-def run_series(record: object, config: MetricsConfig | None = None) -> RunSeries:
+def run_series(record: RunRecord, config: MetricsConfig | None = None) -> RunSeries:
     """Compute every per-frame metric of a record (see the module docstring).
 
     Raises:
-        MetricsError: on a missing attribute, mismatched lengths, a bad shape or dtype.
+        MetricsError: on mismatched lengths, a bad shape or dtype.
     """
     config = config or MetricsConfig()
-    n_views = _attribute(record, "n_views")
-    tool_weight = _attribute(record, "tool_weight")
-    camera_wall_mm = _attribute(record, "camera_wall_mm").astype(np.float64)
+    n_views = np.asarray(record.n_views)
+    tool_weight = np.asarray(record.tool_weight)
+    camera_wall_mm = np.asarray(record.camera_wall_mm, dtype=np.float64)
     frames = camera_wall_mm.shape[0] if camera_wall_mm.ndim == 3 else -1
     if camera_wall_mm.shape[1:] != (CAMERAS, 2) or frames < 1:
         raise MetricsError(
@@ -110,7 +99,7 @@ def run_series(record: object, config: MetricsConfig | None = None) -> RunSeries
             f"frame counts differ: n_views {n_views.shape}, tool_weight {tool_weight.shape}, "
             f"camera_wall_mm {camera_wall_mm.shape}"
         )
-    dt_s = record_dt_s(record, config)
+    dt_s = float(record.dt_s)
     jerk, arc = motion_series(
         camera_wall_mm / MM_PER_M,
         dt_s,
@@ -234,7 +223,7 @@ def summarise_series(series: RunSeries, comfort_threshold: ComfortThreshold = No
 
 
 def summarise(
-    record: object,
+    record: RunRecord,
     comfort_threshold: ComfortThreshold = None,
     config: MetricsConfig | None = None,
 ) -> dict:

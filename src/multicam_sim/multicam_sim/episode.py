@@ -1,17 +1,17 @@
 """One in-process episode (no ROS): a policy drives the simulation for a sequence.
 
-The lockstep ROS graph produces the same :class:`EpisodeRecord` from its bag, frame by
-frame, because both drive :class:`multicam_sim.simulation.Simulation`.
+The lockstep ROS graph produces the same :class:`~multicam_common.record.RunRecord` from
+its bag, frame by frame, because both drive :class:`multicam_sim.simulation.Simulation`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
 from multicam_common.names import REWARD_TERMS
+from multicam_common.record import RunRecord
 from multicam_sim.config import SceneConfig
 from multicam_sim.simulation import Simulation
 
@@ -29,35 +29,13 @@ class Policy(Protocol):
         """(6,) integers in {-1, 0, +1}: mm steps (dx1, dy1, dx2, dy2, dx3, dy3)."""
 
 
-@dataclass
-class EpisodeRecord:
-    """Per-frame arrays of one episode (T frames). Units: mm, frames; dt_s in seconds."""
-
-    algorithm: str
-    seed: int
-    dt_s: float
-    camera_wall_mm: np.ndarray  # (T, 3, 2)
-    n_views: np.ndarray  # (T, rows, cols) uint8
-    tool_weight: np.ndarray  # (T, rows, cols) uint8, the B channel (weight = B / 255)
-    actions: np.ndarray  # (T, 6) int8: action taken from frame t (0 on the last frame)
-    reward: np.ndarray  # (T, 5): coverage, staleness, tool, jerk_penalty, total
-    tool_tip_mm: np.ndarray  # (T, 3)
-    clamped: np.ndarray  # (T, 3) bool
-    reward_terms: tuple[str, ...] = REWARD_TERMS
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def frames(self) -> int:
-        return int(self.n_views.shape[0])
-
-
 def run_episode(
     policy: Policy,
     seed: int,
     frames: int | None = None,
     config: SceneConfig | None = None,
     progress: bool = False,
-) -> EpisodeRecord:
+) -> RunRecord:
     """Run ``policy`` on sequence ``seed`` for ``frames`` frames (default: the sequence)."""
     config = config or SceneConfig()
     frames = config.frames if frames is None else int(frames)
@@ -65,10 +43,12 @@ def run_episode(
         raise ValueError(f"frames must be >= 1, got {frames}")
     simulation = Simulation(config, seed, motion_penalty=policy.algorithm == "jerk")
     shape = (frames, config.grid_rows, config.grid_cols)
-    record = EpisodeRecord(
+    record = RunRecord(
         algorithm=policy.algorithm,
         seed=int(seed),
         dt_s=config.dt_s,
+        frames_requested=frames,
+        config=config.to_dict(),
         camera_wall_mm=np.zeros((frames, 3, 2)),
         n_views=np.zeros(shape, dtype=np.uint8),
         tool_weight=np.zeros(shape, dtype=np.uint8),

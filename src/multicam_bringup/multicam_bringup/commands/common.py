@@ -72,7 +72,7 @@ def episode_summary(record, **header) -> dict:
     in-process episode record, as ``multicam episode --json`` writes it."""
     from multicam_metrics.summary import summarise
 
-    summary = {**header, "frames": record.frames}
+    summary = {**header, "frames": record.frames_present}
     summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
     return summary
 

@@ -251,7 +251,7 @@ def check_settings(out_dir: Path, settings: dict) -> None:
 
 
 def finished_record(run: PlannedRun):
-    """The run's bag as a :class:`~multicam_metrics.bagio.RunRecord` if the run finished.
+    """The run's bag as a :class:`~multicam_common.record.RunRecord` if the run finished.
 
     Finished: ``summary.json`` and the bag name this algorithm and seed, and the bag was
     closed. In lockstep the summary and the bag must also hold every frame; in realtime
@@ -270,7 +270,7 @@ def finished_record(run: PlannedRun):
     same_run = (summary.get("algorithm"), summary.get("seed")) == names
     if not (same_run and record.complete and (record.algorithm, record.seed) == names):
         return None
-    every_frame = (summary.get("frames"), record.n_frames) == (options.frames, options.frames)
+    every_frame = (summary.get("frames"), record.frames_present) == (options.frames, options.frames)
     if options.mode == "lockstep" and not every_frame:
         return None
     return record

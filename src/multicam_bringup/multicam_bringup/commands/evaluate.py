@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             record = bagio.read_run(bag)
             for warning in record.warnings:
                 tqdm.write(f"multicam evaluate: warning: {bag}: {warning}", file=sys.stderr)
-            if report.is_partial(record):
+            if record.cut_short:
                 tqdm.write(
                     f"multicam evaluate: {bag} is PARTIAL (flagged in the table)", file=sys.stderr
                 )

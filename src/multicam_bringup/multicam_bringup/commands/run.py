@@ -264,18 +264,18 @@ def _summary(options, run_info: dict) -> dict:
 
         record = read_run(options.bag_dir)
         run_info["bag"] = {
-            "frames": record.n_frames,
+            "frames": record.frames_present,
             "complete": record.complete,
             "warnings": record.warnings,
         }
-        if options.until_stopped and record.n_frames:
-            head["frames"] = record.n_frames
-        if record.n_frames == head["frames"]:
+        if options.until_stopped and record.frames_present:
+            head["frames"] = record.frames_present
+        if record.frames_present == head["frames"]:
             from_bag = summarise(record)
             run_info["metrics_node_agrees"] = all(from_bag[k] == own.get(k) for k in SUMMARY_KEYS)
             return {**head, **{k: from_bag[k] for k in SUMMARY_KEYS}}
         print(
-            f"multicam run: the bag holds {record.n_frames} of {options.frames} frames; "
+            f"multicam run: the bag holds {record.frames_present} of {options.frames} frames; "
             "summary from the metrics node",
             file=sys.stderr,
         )

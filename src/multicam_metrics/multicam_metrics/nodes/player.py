@@ -27,6 +27,7 @@ from rosbags.interfaces import Qos
 from rosgraph_msgs.msg import Clock
 
 from multicam_common import topics
+from multicam_common.units import NANOSECONDS_PER_SECOND
 from multicam_metrics.bagio import BagReader, TopicInfo
 from multicam_metrics.foxglove_view import FoxgloveView, has_schema
 from multicam_metrics.nodes.recorder import message_class
@@ -99,7 +100,7 @@ class Player(Node):
         self.outputs[topic].publish(data)
 
     def publish_clock(self, nanoseconds: int) -> None:
-        seconds, rest = divmod(nanoseconds, 1_000_000_000)
+        seconds, rest = divmod(nanoseconds, NANOSECONDS_PER_SECOND)
         self.clock.publish(Clock(clock=Time(sec=seconds, nanosec=rest)))
 
     def unmatched(self, wanted: Mapping[str, int]) -> list[str]:

@@ -20,7 +20,7 @@ from std_msgs.msg import Header
 from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_common.ros.qos import topic_qos
-from multicam_common.units import MM_PER_M
+from multicam_common.units import MM_PER_M, NANOSECONDS_PER_SECOND
 
 
 class RosSetpointTransport:
@@ -42,7 +42,7 @@ class RosSetpointTransport:
                 PointStamped, topic, topic_qos(topic, self._mode)
             )
         sec, nanosec = divmod(
-            round(time_s * convert.NANOSECONDS_PER_SECOND), convert.NANOSECONDS_PER_SECOND
+            round(time_s * NANOSECONDS_PER_SECOND), NANOSECONDS_PER_SECOND
         )
         header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=topics.WALL_FRAME)
         message = convert.point_to_message(np.asarray(target_mm) / MM_PER_M, header)
@@ -61,7 +61,7 @@ class RosSetpointTransport:
 
         def on_feedback(message: PointStamped) -> None:
             stamp_s = (
-                convert.stamp_nanoseconds(message.header.stamp) / convert.NANOSECONDS_PER_SECOND
+                convert.stamp_nanoseconds(message.header.stamp) / NANOSECONDS_PER_SECOND
             )
             position_mm = convert.point_from_message(message)[:2] * MM_PER_M
             handler(position_mm, stamp_s, message.header.frame_id)

@@ -1,32 +1,23 @@
-"""Magnet drivers: the backend protocol, the built-in backends and the driver's safety logic.
+"""The magnet driver's state machine: one camera's lockstep / realtime protocol.
 
 A magnet driver moves one camera's external magnet along the abdominal wall. This module
 is the driver's core and has no rclpy import; ``nodes/magnet_driver_node.py`` is its thin
-ROS shell. Docs: docs/magnet_driver.md.
+ROS shell. The checks it applies are :mod:`multicam_sim.magnet.limits`, the backends it
+drives :mod:`multicam_sim.magnet.backends`. Docs: docs/magnet_driver.md, docs/safety.md.
 
-Backends
-    A backend is whatever moves (or pretends to move) the magnet; it implements
-    :class:`MagnetBackend`. ``sim`` (:class:`SimBackend`) is an ideal kinematic magnet with
-    an optional first-order lag; ``bridge`` (:class:`BridgeBackend`) sends position
-    setpoints to an external actuation stack and reports its measured feedback. Backends
-    are found by Python entry point in the group ``multicam.magnet_backends``; a
-    third-party package registers ``name = package.module:Class`` there and the driver
-    parameter ``backend:=name`` selects it (see :func:`load_backend`).
+It is one module of some 560 lines because :class:`MagnetDriver` is one state machine
+(start-up walk, lockstep and realtime answering, e-stop, watchdog, faults): its
+transitions share its state and read best top to bottom in one class.
 
-Safety (docs/safety.md, docs/spec.md sections 1 and 6)
-    Every command is validated (:func:`validate_step`): a step with a NaN or infinite
-    component, or larger than ``max_step_mm`` on an axis (the speed limit, 1 mm a frame),
-    or in another frame than ``abdominal_wall``, is rejected with a counted reason and the
-    camera holds. The accepted steps of all three cameras then go through
+Safety
+    The accepted steps of all three cameras go through
     :func:`multicam_sim.cameras.clamp_moves` (workspace and separation), jointly over the
     three cameras' old positions, so that the three drivers reach the same decision
-    independently. Whatever is then sent to the backend passes :func:`safe_setpoint`, the
-    one check of every setpoint: within ``max_step_mm`` per axis of the last *measured*
-    position, inside the workspace, ``min_separation_mm`` from the peers' fresh positions
-    (a stale peer: hold). At start-up the driver reads the magnet first and walks it to
-    the start triangle at the limit. E-stop, the watchdog (no command for ``watchdog_s``)
-    and a fault (an asynchronous backend silent for ``feedback_timeout_s``) hold at the
-    measured position.
+    independently; whatever is then sent to the backend passes
+    :func:`~multicam_sim.magnet.limits.safe_setpoint`. At start-up the driver reads the
+    magnet first and walks it to the start triangle at the limit. E-stop, the watchdog
+    (no command for ``watchdog_s``) and a fault (an asynchronous backend silent for
+    ``feedback_timeout_s``) hold at the measured position.
 
 Lockstep protocol (:class:`MagnetDriver`)
     For frame t the policy publishes the three cameras' steps stamped t / fps. Once a
@@ -41,480 +32,31 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
-from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from multicam_common import topics
-from multicam_common.names import MODES
-from multicam_common.units import MM_PER_M, quantise_mm
+from multicam_common.units import quantise_mm
 from multicam_sim.cameras import N_CAMERAS, clamp_moves, start_positions
 from multicam_sim.config import SceneConfig
-
-ENTRY_POINT_GROUP = "multicam.magnet_backends"
-
-# Reasons a command is rejected; each is counted in the driver's diagnostics.
-NOT_FINITE = "not_finite"  # NaN or infinite component
-OVERSIZED = "oversized"  # a step beyond max_step_mm on an axis (the speed limit)
-STALE = "stale"  # for a frame the driver has already answered
-DUPLICATE = "duplicate"  # a second command for the same camera and frame
-OUT_OF_SEQUENCE = "out_of_sequence"  # not the frame being answered (lockstep) / too far ahead
-WRONG_FRAME_ID = "wrong_frame_id"  # header.frame_id is not abdominal_wall
-REJECT_REASONS = (NOT_FINITE, OVERSIZED, WRONG_FRAME_ID, STALE, DUPLICATE, OUT_OF_SEQUENCE)
-# Reasons a bridge feedback message is rejected (counted, ignored).
-OUT_OF_RANGE = "out_of_range"  # beyond FEEDBACK_RANGE_FACTOR x the workspace (mm sent as m)
-OUT_OF_ORDER = "out_of_order"  # stamped older than the newest feedback (reordered, replayed)
-FEEDBACK_REJECT_REASONS = (NOT_FINITE, WRONG_FRAME_ID, OUT_OF_RANGE, OUT_OF_ORDER)
-# What safe_setpoint changed in a setpoint (counted as limited_<reason>).
-STEP_LIMITED = "step"
-WORKSPACE_LIMITED = "workspace"
-SEPARATION_LIMITED = "separation"
-STALE_PEER = "stale_peer"
-LIMIT_REASONS = (STEP_LIMITED, WORKSPACE_LIMITED, SEPARATION_LIMITED, STALE_PEER, NOT_FINITE)
-MAX_STEP_RANGE_MM = (0.0, 10.0)  # (low, high]: the driver refuses a config outside
-MIN_SEPARATION_RANGE_MM = (0.0, 100.0)
-FEEDBACK_RANGE_FACTOR = 2.0
-START_TOLERANCE_MM = 1e-6  # at the start corner within this: no start-up walk
-RESEND_AFTER_S = 0.5  # an unanswered setpoint is published again this often
-
-MAX_PENDING_FRAMES = 64
-STAMP_TOLERANCE_S = 1e-9  # a ROS stamp is rounded to the nanosecond
-STEP_TOLERANCE_MM = 1e-9
-
-
-class MagnetError(Exception):
-    """Base class of the magnet driver's errors."""
-
-
-class BackendNotFoundError(MagnetError):
-    """No backend of that name is registered in the entry point group."""
-
-    def __init__(self, name: str, available: list[str]) -> None:
-        super().__init__(
-            f"no magnet backend {name!r} in entry point group {ENTRY_POINT_GROUP!r}; "
-            f"available: {', '.join(available) or 'none'}"
-        )
-        self.name = name
-        self.available = available
-
-
-class BackendLoadError(MagnetError):
-    """A registered backend could not be imported or built, or is not a MagnetBackend."""
-
-
-class DriverParameterError(MagnetError, ValueError):
-    """A driver parameter is out of range; the message names it and why."""
-
-    def __init__(self, name: str, value: Any, reason: str) -> None:
-        super().__init__(f"invalid magnet driver parameter {name}={value!r}: {reason}")
-        self.name = name
-        self.value = value
-        self.reason = reason
-
-
-# --- the backend protocol -----------------------------------------------------------------
-
-
-@runtime_checkable
-class MagnetBackend(Protocol):
-    """What a magnet backend does. Positions are wall coordinates (x, y) in mm, shape (2,).
-
-    Times are sim time in seconds (frame / fps), so a backend with dynamics is as
-    deterministic as the lockstep graph. The driver calls, in this order:
-
-    - ``start(initial_mm, time_s)`` once, before anything else: the magnet is (or is
-      sent) at ``initial_mm`` at ``time_s``.
-    - ``command(target_mm, time_s)``: move towards ``target_mm`` from ``time_s`` on. The
-      target has already passed the driver's validation, speed limit, workspace and
-      separation checks; a backend must not move anywhere else.
-    - ``position_mm(time_s)``: the measured position at ``time_s``, or ``None`` if the
-      backend has no measurement for it yet (an asynchronous backend waiting for
-      feedback); the driver asks again when :meth:`BackendContext.notify` is called or
-      gives up after its feedback timeout.
-    - ``hold(time_s)``: stop where the magnet is at ``time_s`` (e-stop, watchdog,
-      fault); it must not move the magnet anywhere else.
-    - ``close()``: release the hardware or transport; no call follows.
-
-    ``start`` must not move a real magnet: the driver reads ``position_mm`` first and, if
-    the magnet is not at its start corner, walks it there with checked ``command`` calls
-    (stamped before frame 0, at -1 / fps). A backend whose measurements arrive on their
-    own sets the class attribute ``asynchronous = True``; the driver then treats a
-    measurement older than ``feedback_timeout_s`` as a fault. It may offer ``resend()``
-    (publish the unanswered setpoint again), which the driver calls every 0.5 s while it
-    waits.
-    """
-
-    def start(self, initial_mm: np.ndarray, time_s: float) -> None: ...
-
-    def command(self, target_mm: np.ndarray, time_s: float) -> None: ...
-
-    def position_mm(self, time_s: float) -> np.ndarray | None: ...
-
-    def hold(self, time_s: float) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class SetpointTransport(Protocol):
-    """How a backend talks to an external actuation stack (the node provides it over ROS).
-
-    ``publish_setpoint(target_mm, time_s)`` sends a position setpoint stamped ``time_s``;
-    ``subscribe_feedback(handler)`` registers ``handler(position_mm, stamp_s, frame_id)``
-    for every measured position the stack reports.
-    """
-
-    def publish_setpoint(self, target_mm: np.ndarray, time_s: float) -> None: ...
-
-    def subscribe_feedback(self, handler: Callable[[np.ndarray, float], None]) -> None: ...
-
-
-@dataclass(frozen=True)
-class BackendContext:
-    """Everything a backend factory may use; a backend takes only what it needs.
-
-    Attributes:
-        camera_id: 1..3.
-        config: the scene (fps, workspace, ...).
-        synchronous: lockstep mode: ``position_mm(t)`` must be the position *at* t, so an
-            asynchronous backend waits for the measurement answering the last command.
-        lag_time_constant_s: first-order lag of the sim backend (0 = ideal).
-        transport: ROS setpoint / feedback topics (``None`` where no node provides one).
-        notify: call when a new measurement arrived (the driver then retries its answer).
-        parameters: backend-specific options (third-party backends).
-    """
-
-    camera_id: int
-    config: SceneConfig
-    synchronous: bool = True
-    lag_time_constant_s: float = 0.0
-    transport: SetpointTransport | None = None
-    notify: Callable[[], None] = lambda: None
-    parameters: Mapping[str, Any] = field(default_factory=dict)
-
-
-def _as_position(values: np.ndarray, what: str) -> np.ndarray:
-    position = np.asarray(values, dtype=np.float64).reshape(-1)
-    if position.shape != (2,) or not np.all(np.isfinite(position)):
-        raise ValueError(f"{what} must be a finite (x, y) in mm, got {values!r}")
-    return quantise_mm(position)
-
-
-class SimBackend:
-    """Ideal kinematic magnet, optionally with a first-order lag.
-
-    With ``lag_time_constant_s = 0`` the magnet is at its target from the moment it is
-    commanded (the in-process episode's kinematics). With a time constant tau > 0, after
-    ``command(target, t0)`` the position is ``target + (p(t0) - target) exp(-(t - t0) /
-    tau)``: it never overshoots, so it stays on the segment the driver checked.
-    """
-
-    def __init__(self, lag_time_constant_s: float = 0.0) -> None:
-        if not math.isfinite(lag_time_constant_s) or lag_time_constant_s < 0:
-            raise DriverParameterError(
-                "lag_time_constant_s", lag_time_constant_s, "must be a finite number >= 0"
-            )
-        self.lag_time_constant_s = float(lag_time_constant_s)
-        self._anchor_mm = np.zeros(2)
-        self._anchor_time_s = 0.0
-        self._target_mm = np.zeros(2)
-
-    @classmethod
-    def from_context(cls, context: BackendContext) -> SimBackend:
-        """The entry point factory: uses ``context.lag_time_constant_s``."""
-        return cls(context.lag_time_constant_s)
-
-    def start(self, initial_mm: np.ndarray, time_s: float) -> None:
-        """Place the magnet at ``initial_mm``."""
-        self._anchor_mm = self._target_mm = _as_position(initial_mm, "initial position")
-        self._anchor_time_s = float(time_s)
-
-    def command(self, target_mm: np.ndarray, time_s: float) -> None:
-        """Head for ``target_mm`` from wherever the magnet is at ``time_s``."""
-        self._anchor_mm = self._evaluate(time_s)
-        self._anchor_time_s = float(time_s)
-        self._target_mm = _as_position(target_mm, "target")
-
-    def position_mm(self, time_s: float) -> np.ndarray:
-        """The position at ``time_s`` (always available)."""
-        return self._evaluate(time_s)
-
-    def hold(self, time_s: float) -> None:
-        """Stop at the position reached at ``time_s``."""
-        self._anchor_mm = self._target_mm = self._evaluate(time_s)
-        self._anchor_time_s = float(time_s)
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def _evaluate(self, time_s: float) -> np.ndarray:
-        tau = self.lag_time_constant_s
-        if tau == 0.0:
-            return self._target_mm.copy()
-        elapsed = max(0.0, float(time_s) - self._anchor_time_s)
-        remaining = math.exp(-elapsed / tau)
-        return quantise_mm(self._target_mm + (self._anchor_mm - self._target_mm) * remaining)
-
-
-class BridgeBackend:
-    """A real actuation stack behind ROS topics: setpoints out, measured feedback in.
-
-    ``command(target, time_s)`` publishes the target as a setpoint on
-    ``camera_i/magnet/setpoint`` stamped with the sim time at which the magnet should be
-    there (``time_s`` + one frame: the command of frame t is stamped t + 1; start-up moves,
-    commanded at -1 frame, are stamped 0). The stack publishes its measured position on
-    ``camera_i/magnet/feedback`` after each setpoint *and* periodically (at least every
-    ``feedback_timeout_s``), stamped with the newest setpoint it has received (0 before
-    any). ``position_mm`` is ``None`` until a feedback stamped no older than the last
-    setpoint has arrived (in both modes: at most one setpoint is ever in flight, so the next
-    one is computed from where the magnet was measured after the last). Feedback that is
-    non-finite, in another frame, implausibly far out (beyond twice the workspace: e.g. mm
-    sent as m) or older than the newest one is counted in :attr:`rejected_feedback` and
-    ignored. The ROS side is the node's :class:`SetpointTransport`; this class has no rclpy.
-    """
-
-    asynchronous = True  # measurements arrive on their own: the driver watches their age
-
-    def __init__(
-        self,
-        transport: SetpointTransport,
-        synchronous: bool = True,
-        notify: Callable[[], None] | None = None,
-        config: SceneConfig | None = None,
-    ) -> None:
-        config = config or SceneConfig()
-        self._transport = transport
-        self._synchronous = synchronous
-        self._notify = notify or (lambda: None)
-        self._period_s = 1.0 / config.fps
-        self._plausible_mm = FEEDBACK_RANGE_FACTOR * np.array(
-            [config.workspace_x_mm, config.workspace_y_mm]
-        )
-        self._latest_mm: np.ndarray | None = None
-        self._latest_stamp_s = -math.inf
-        self._answered = True  # the newest feedback answers the newest setpoint
-        self._setpoint_stamp_s = -math.inf
-        self._setpoint_mm: np.ndarray | None = None
-        self.feedback_count = 0
-        self.rejected_feedback: Counter = Counter()
-        transport.subscribe_feedback(self.on_feedback)
-
-    @classmethod
-    def from_context(cls, context: BackendContext) -> BridgeBackend:
-        """The entry point factory: needs ``context.transport``."""
-        if context.transport is None:
-            raise BackendLoadError(
-                "the bridge magnet backend needs a setpoint/feedback transport (run it in "
-                "magnet_driver_node, which provides one over ROS topics)"
-            )
-        return cls(context.transport, context.synchronous, context.notify, context.config)
-
-    def on_feedback(
-        self, position_mm: np.ndarray, stamp_s: float, frame_id: str = topics.WALL_FRAME
-    ) -> None:
-        """A measured position from the stack (called by the transport)."""
-        position = np.asarray(position_mm, dtype=np.float64).reshape(-1)[:2]
-        reason = None
-        if frame_id != topics.WALL_FRAME:
-            reason = WRONG_FRAME_ID
-        elif position.shape != (2,) or not np.all(np.isfinite(position)):
-            reason = NOT_FINITE
-        elif np.any(np.abs(position) > self._plausible_mm):
-            reason = OUT_OF_RANGE
-        elif stamp_s < self._latest_stamp_s - STAMP_TOLERANCE_S:
-            reason = OUT_OF_ORDER
-        if reason is not None:
-            self.rejected_feedback[reason] += 1
-            return
-        self._latest_mm = quantise_mm(position)
-        self._latest_stamp_s = max(self._latest_stamp_s, float(stamp_s))
-        self.feedback_count += 1
-        # Stamps cross the wire as integer nanoseconds: compare them as such.
-        if stamp_s >= self._setpoint_stamp_s - STAMP_TOLERANCE_S:
-            self._answered = True
-        self._notify()
-
-    def start(self, initial_mm: np.ndarray, time_s: float) -> None:
-        """Nothing is sent: the driver first reads where the magnet is (the first feedback)."""
-
-    def command(self, target_mm: np.ndarray, time_s: float) -> None:
-        """Publish ``target_mm`` as the setpoint due one frame after ``time_s``."""
-        target = _as_position(target_mm, "target")
-        self._answered = False
-        self._setpoint_stamp_s = max(0.0, float(time_s) + self._period_s)
-        self._setpoint_mm = target
-        self._transport.publish_setpoint(target, self._setpoint_stamp_s)
-
-    def resend(self) -> None:
-        """Publish the unanswered setpoint again (a stack that restarted lost it)."""
-        if not self._answered and self._setpoint_mm is not None:
-            self._transport.publish_setpoint(self._setpoint_mm, self._setpoint_stamp_s)
-
-    def position_mm(self, time_s: float) -> np.ndarray | None:
-        """The newest measured position, or ``None`` while the last setpoint is unanswered."""
-        if self._latest_mm is None or not self._answered:
-            return None
-        return self._latest_mm.copy()
-
-    def hold(self, time_s: float) -> None:
-        """Send the newest measured position as the setpoint (the stack stops there).
-
-        It is stamped like the last setpoint, so it starts no new exchange: a measurement
-        still due answers it as well, and nothing answers the next setpoint early.
-        """
-        if self._latest_mm is not None:
-            self._setpoint_mm = self._latest_mm.copy()
-            self._transport.publish_setpoint(self._setpoint_mm, max(0.0, self._setpoint_stamp_s))
-
-    def close(self) -> None:
-        """The transport belongs to the node; nothing to release here."""
-
-
-def available_backends() -> list[str]:
-    """Names registered in the ``multicam.magnet_backends`` entry point group."""
-    return sorted({ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
-
-
-def load_backend(name: str, context: BackendContext) -> MagnetBackend:
-    """Build the backend registered as ``name`` in ``multicam.magnet_backends``.
-
-    The entry point names a factory: a class with a ``from_context(context)``
-    classmethod, or any callable taking the :class:`BackendContext`.
-
-    Raises:
-        BackendNotFoundError: nothing is registered under ``name``.
-        BackendLoadError: the entry point does not import, its factory fails, or what it
-            returns does not implement :class:`MagnetBackend`.
-    """
-    matches = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
-    if not matches:
-        raise BackendNotFoundError(name, available_backends())
-    entry_point = matches[0]
-    try:
-        factory = entry_point.load()
-    except Exception as error:  # an import error in a third-party package
-        raise BackendLoadError(
-            f"magnet backend {name!r} ({entry_point.value}) failed to import: {error}"
-        ) from error
-    make = getattr(factory, "from_context", factory)
-    try:
-        backend = make(context)
-    except MagnetError:
-        raise
-    except Exception as error:
-        raise BackendLoadError(
-            f"magnet backend {name!r} ({entry_point.value}) failed to start: {error}"
-        ) from error
-    if not isinstance(backend, MagnetBackend):
-        raise BackendLoadError(
-            f"magnet backend {name!r} ({entry_point.value}) returned {type(backend).__name__}, "
-            "which lacks start/command/position_mm/hold/close"
-        )
-    return backend
-
-
-# --- validation ---------------------------------------------------------------------------
-
-
-def validate_step(delta_m: np.ndarray, max_step_mm: float) -> tuple[np.ndarray, str | None]:
-    """Check one command (dx, dy[, dz]) in metres; return (step in mm (2,), reject reason).
-
-    A rejected command has the zero step and a reason from :data:`REJECT_REASONS`: any
-    non-finite component is ``not_finite``; |dx| or |dy| above ``max_step_mm`` (the speed
-    limit, per axis) is ``oversized``. dz is ignored (the wall coordinate is 2-D).
-    """
-    values = np.asarray(delta_m, dtype=np.float64).reshape(-1)
-    if not np.all(np.isfinite(values)):
-        return np.zeros(2), NOT_FINITE
-    if np.any(np.abs(values[:2]) > (max_step_mm + STEP_TOLERANCE_MM) / MM_PER_M):
-        return np.zeros(2), OVERSIZED
-    step_mm = quantise_mm(values[:2] * MM_PER_M)
-    return step_mm, None
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """A checked setpoint: where the magnet is sent, and what the check changed (or None)."""
-
-    position_mm: np.ndarray
-    limited: str | None = None  # one of LIMIT_REASONS
-
-
-def safe_setpoint(
-    target_mm: np.ndarray,
-    measured_mm: np.ndarray,
-    keep_away_mm: np.ndarray | None,
-    config: SceneConfig,
-) -> Setpoint:
-    """The one check every setpoint sent to a magnet goes through (docs/safety.md).
-
-    The result is ``measured_mm`` (hold: no motion, always allowed) or a position that is
-
-    - within ``max_step_mm`` per axis of ``measured_mm``, the magnet's last *measured*
-      position (the target is cut back to that box: ``limited = "step"``);
-    - inside the workspace, or, if the magnet is measured outside it, no farther out on
-      either axis than it is (``"workspace"``): a magnet outside walks back at the limit;
-    - at least ``min_separation_mm`` from every position in ``keep_away_mm`` (the peers'
-      fresh positions, and in the lockstep joint clamp their proposals too), or, from a
-      peer that is already closer, not closer than now; else hold (``"separation"``).
-
-    ``keep_away_mm is None`` (a peer's position is stale or unknown) or a non-finite
-    target or keep-away entry also holds (``"stale_peer"``, ``"not_finite"``).
-    """
-    measured = quantise_mm(np.asarray(measured_mm, dtype=np.float64).reshape(2))
-    if keep_away_mm is None:
-        return Setpoint(measured, STALE_PEER)
-    target = np.asarray(target_mm, dtype=np.float64).reshape(2)
-    others = np.asarray(keep_away_mm, dtype=np.float64).reshape(-1, 2)
-    if not (np.all(np.isfinite(target)) and np.all(np.isfinite(others))):
-        return Setpoint(measured, NOT_FINITE)
-    limits = np.array([config.workspace_x_mm, config.workspace_y_mm])
-    inside = np.clip(target, -limits, limits)
-    step = config.max_step_mm
-    candidate = quantise_mm(np.clip(inside, measured - step, measured + step))
-    limited = None
-    if np.any(np.abs(candidate - inside) > STEP_TOLERANCE_MM):
-        limited = STEP_LIMITED
-    elif np.any(np.abs(inside - target) > STEP_TOLERANCE_MM):
-        limited = WORKSPACE_LIMITED
-    if len(others) and np.any(candidate != measured):
-        before = np.linalg.norm(others - measured, axis=1)
-        after = np.linalg.norm(others - candidate, axis=1)
-        if np.any((after < config.min_separation_mm) & (after < before)):
-            return Setpoint(measured, SEPARATION_LIMITED)
-    return Setpoint(candidate, limited)
-
-
-def check_driver_parameters(
-    camera_id: int,
-    mode: str,
-    watchdog_s: float,
-    lag_time_constant_s: float,
-    feedback_timeout_s: float,
-    max_step_mm: float = 1.0,
-    min_separation_mm: float = 12.0,
-) -> None:
-    """Raise :class:`DriverParameterError` for the first out-of-range driver parameter."""
-    if camera_id not in range(1, N_CAMERAS + 1):
-        raise DriverParameterError("camera_id", camera_id, f"must be 1..{N_CAMERAS}")
-    if mode not in MODES:
-        raise DriverParameterError("mode", mode, f"must be one of {', '.join(MODES)}")
-    for name, value in (("watchdog_s", watchdog_s), ("feedback_timeout_s", feedback_timeout_s)):
-        if not math.isfinite(value) or value <= 0:
-            raise DriverParameterError(name, value, "must be a finite number of seconds > 0")
-    if not math.isfinite(lag_time_constant_s) or lag_time_constant_s < 0:
-        raise DriverParameterError("lag_time_constant_s", lag_time_constant_s, "must be >= 0 s")
-    for name, value, (low, high) in (
-        ("max_step_mm", max_step_mm, MAX_STEP_RANGE_MM),
-        ("min_separation_mm", min_separation_mm, MIN_SEPARATION_RANGE_MM),
-    ):
-        if not (math.isfinite(value) and low < value <= high):
-            raise DriverParameterError(name, value, f"must be in ({low:g}, {high:g}] mm")
-
-
-# --- the driver ---------------------------------------------------------------------------
+from multicam_sim.magnet.backends import MagnetBackend
+from multicam_sim.magnet.limits import (
+    DUPLICATE,
+    FEEDBACK_RANGE_FACTOR,
+    FEEDBACK_REJECT_REASONS,
+    LIMIT_REASONS,
+    MAX_PENDING_FRAMES,
+    OUT_OF_SEQUENCE,
+    REJECT_REASONS,
+    RESEND_AFTER_S,
+    STALE,
+    START_TOLERANCE_MM,
+    WRONG_FRAME_ID,
+    check_driver_parameters,
+    safe_setpoint,
+    validate_step,
+)
 
 
 @dataclass(frozen=True)

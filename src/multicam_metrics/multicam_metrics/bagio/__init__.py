@@ -1,0 +1,37 @@
+"""Bag io: the graph's rosbag2 / MCAP bags, written and read without rclpy (docs/recording.md).
+
+One concern per module, as rosbags' own ``rosbag2`` package:
+
+===========  ===========================================================================
+``writer``   :class:`BagWriter`, :func:`make_qos`: the recorder's crash-safe writer
+``reader``   :class:`BagReader`: a closed bag through rosbags, a torn one through ``torn``
+``torn``     reading an MCAP file a crash left without its summary; :func:`mcap_layout`
+``run``      :func:`read_run`: a bag's per-frame arrays as a ``RunRecord``
+``errors``   :class:`BagError` and its kinds, each naming the bag and the problem
+``types``    :class:`TopicInfo`, :class:`BagMessage`, the type store
+===========  ===========================================================================
+
+The names below are the package's API (``from multicam_metrics import bagio``).
+"""
+
+from __future__ import annotations
+
+from multicam_metrics.bagio.errors import (
+    BagCorruptError,
+    BagError,
+    BagExistsError,
+    BagMissingTopicError,
+    BagNotFoundError,
+)
+from multicam_metrics.bagio.reader import NOT_CLOSED, BagReader
+from multicam_metrics.bagio.run import REQUIRED_TOPICS, episode_info, header_stamp_ns, read_run
+from multicam_metrics.bagio.torn import McapLayout, mcap_layout
+from multicam_metrics.bagio.types import BagMessage, TopicInfo
+from multicam_metrics.bagio.writer import COMPRESSIONS, BagWriter, make_qos
+
+__all__ = [
+    "COMPRESSIONS", "NOT_CLOSED", "REQUIRED_TOPICS", "BagCorruptError", "BagError",
+    "BagExistsError", "BagMessage", "BagMissingTopicError", "BagNotFoundError", "BagReader",
+    "BagWriter", "McapLayout", "TopicInfo", "episode_info", "header_stamp_ns", "make_qos",
+    "mcap_layout", "read_run",
+]  # fmt: skip

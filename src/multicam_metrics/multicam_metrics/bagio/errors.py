@@ -1,0 +1,30 @@
+"""The bag errors: each names the bag's path and what is wrong (rosbags' ``WriterError`` style)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class BagError(Exception):
+    """A bag cannot be written or read; the message names the path and the problem."""
+
+    def __init__(self, path: Path | str, problem: str) -> None:
+        super().__init__(f"{path}: {problem}")
+        self.path = Path(path)
+        self.problem = problem
+
+
+class BagExistsError(BagError):
+    """The output directory exists already (a bag is never overwritten)."""
+
+
+class BagNotFoundError(BagError):
+    """There is no bag (directory, metadata.yaml or .mcap) at the path."""
+
+
+class BagCorruptError(BagError):
+    """The bag's files are not a readable rosbag2 / MCAP bag."""
+
+
+class BagMissingTopicError(BagError):
+    """A topic the run needs is not in the bag."""

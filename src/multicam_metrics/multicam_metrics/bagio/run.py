@@ -1,0 +1,196 @@
+"""Assembling a run from its bag: the per-frame arrays of a
+:class:`~multicam_common.record.RunRecord` (docs/recording.md).
+
+Frames are indexed by header stamp (frame = stamp x fps); messages are decoded by
+:mod:`multicam_common.messages`, the same readers the nodes use. No rclpy import.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multicam_common import messages, topics
+from multicam_common.names import REWARD_TERMS
+from multicam_common.record import RunRecord
+from multicam_common.units import DEFAULT_FPS, MM_PER_M, NANOSECONDS_PER_SECOND, quantise_mm
+from multicam_metrics.bagio.errors import BagCorruptError, BagMissingTopicError
+from multicam_metrics.bagio.reader import BagReader
+
+REQUIRED_TOPICS = (topics.TISSUE_POINTS, topics.CAMERA_POSES)
+
+
+def read_run(bag_dir: Path | str) -> RunRecord:
+    """Read a run's per-frame arrays from a bag (closed, or partial after a crash).
+
+    Frames are indexed by header stamp (frame = stamp * fps). T is the number of leading
+    frames for which the tissue cloud and the camera poses are both present; anything
+    missing after that is reported in ``warnings``.
+
+    Raises:
+        BagNotFoundError, BagCorruptError: see :class:`BagReader`.
+        BagMissingTopicError: the tissue cloud or camera poses are not in the bag.
+    """
+    with BagReader(bag_dir) as bag:
+        missing = [name for name in REQUIRED_TOPICS if bag.topics.get(name, None) is None]
+        if missing:
+            raise BagMissingTopicError(
+                bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})"
+            )
+        info, warnings = episode_info(bag)
+        fps = float(info.get("fps") or info.get("config", {}).get("fps") or DEFAULT_FPS)
+        frames = _FrameTables(fps)
+        for item in bag.messages([name for name in _RUN_TOPICS if name in bag.topics]):
+            frames.add(item.topic, item.message)
+        record = frames.build(bag.path, info, fps, bag.complete, [*bag.warnings, *warnings])
+        record.topics = dict(bag.topics)
+        return record
+
+
+_CMD_TOPICS = {topics.camera_cmd(i): i for i in topics.CAMERA_IDS}
+_RUN_TOPICS = (
+    topics.TISSUE_POINTS,
+    topics.CAMERA_POSES,
+    topics.TOOL_POSE,
+    topics.REWARD,
+    topics.METRICS,
+    *_CMD_TOPICS,
+)
+
+
+def episode_info(bag: BagReader) -> tuple[dict[str, Any], list[str]]:
+    """The bag's ``/multicam/episode/info`` JSON ({} and a warning if absent).
+
+    Raises:
+        BagCorruptError: the message is not a JSON object.
+    """
+    if topics.EPISODE_INFO not in bag.topics:
+        return {}, [f"no {topics.EPISODE_INFO} in the bag: algorithm and seed unknown"]
+    for item in bag.messages([topics.EPISODE_INFO]):
+        try:
+            info = json.loads(item.message.data)
+        except json.JSONDecodeError as error:
+            raise BagCorruptError(
+                bag.path, f"{topics.EPISODE_INFO} is not JSON: {error}"
+            ) from error
+        if not isinstance(info, dict):
+            raise BagCorruptError(bag.path, f"{topics.EPISODE_INFO} is not a JSON object")
+        return info, []
+    return {}, [f"{topics.EPISODE_INFO} holds no message: algorithm and seed unknown"]
+
+
+def header_stamp_ns(topic: str, raw: bytes) -> int:
+    """The header stamp (ns) of a serialised message that starts with a std_msgs/Header.
+
+    Read from the CDR bytes (4 bytes encapsulation, then int32 sec, uint32 nanosec), so
+    a 460 kB cloud need not be decoded to learn its frame.
+
+    Raises:
+        ValueError: too short, or not CDR (the message names the topic).
+    """
+    if len(raw) < 12 or raw[0] != 0 or raw[1] not in (0, 1):
+        raise ValueError(f"{topic}: not a CDR message with a header ({len(raw)} bytes)")
+    sec, nanosec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+    return sec * NANOSECONDS_PER_SECOND + nanosec
+
+
+class _FrameTables:
+    """Per-topic frame -> value tables, assembled into a :class:`RunRecord`."""
+
+    def __init__(self, fps: float) -> None:
+        self.fps = fps
+        self.n_views: dict[int, np.ndarray] = {}
+        self.tool_weight: dict[int, np.ndarray] = {}
+        self.wall_mm: dict[int, np.ndarray] = {}
+        self.tool_tip_mm: dict[int, np.ndarray] = {}
+        self.reward: dict[int, np.ndarray] = {}
+        self.metrics: dict[int, dict[str, float]] = {}
+        self.actions: dict[int, np.ndarray] = {}
+        self.problems: list[str] = []
+
+    def add(self, topic: str, message: Any) -> None:
+        frame = messages.frame_from_stamp(message.header.stamp, self.fps)
+        if topic == topics.TISSUE_POINTS:
+            n_views, tool_weight, _ = messages.cloud_channels(messages.cloud_from_message(message))
+            self.n_views[frame], self.tool_weight[frame] = n_views, tool_weight
+        elif topic == topics.CAMERA_POSES:
+            self.wall_mm[frame] = messages.wall_mm_from_poses(messages.pose_positions(message))
+        elif topic == topics.TOOL_POSE:
+            position_m, _ = messages.pose_from_message(message)
+            self.tool_tip_mm[frame] = quantise_mm(position_m * MM_PER_M)
+        elif topic == topics.REWARD:
+            values = self._named_values(topic, frame, message)
+            missing = [name for name in REWARD_TERMS if name not in values]
+            if missing:
+                self.problems.append(f"reward of frame {frame} lacks {missing}")
+            self.reward[frame] = np.array([values.get(name, np.nan) for name in REWARD_TERMS])
+        elif topic == topics.METRICS:
+            self.metrics[frame] = self._named_values(topic, frame, message)
+        elif topic in _CMD_TOPICS:
+            row = self.actions.setdefault(frame, np.zeros(6))
+            camera = _CMD_TOPICS[topic]
+            step_m = messages.vector_from_message(message)[:2]
+            row[2 * camera - 2 : 2 * camera] = quantise_mm(step_m * MM_PER_M)
+
+    def _named_values(self, topic: str, frame: int, message: Any) -> dict[str, float]:
+        try:
+            return messages.named_values_from_message(message)
+        except messages.ConversionError as error:
+            self.problems.append(f"{topic} of frame {frame}: {error} (ignored)")
+            return {}
+
+    def build(
+        self, path: Path, info: Mapping[str, Any], fps: float, complete: bool, warnings: list[str]
+    ) -> RunRecord:
+        count = 0
+        while count in self.n_views and count in self.wall_mm:
+            count += 1
+        for name, table in (("tissue cloud", self.n_views), ("camera poses", self.wall_mm)):
+            extra = sorted(t for t in table if t >= count)
+            if extra:
+                warnings.append(
+                    f"{name}: frames {extra[0]}..{extra[-1]} dropped (after the {count} "
+                    "complete ones)"
+                )
+        requested = int(info.get("frames") or 0)
+        if requested and count != requested:
+            warnings.append(f"the bag holds {count} of the episode's {requested} frames")
+        frames = range(count)
+        shape = next(iter(self.n_views.values())).shape if self.n_views else (0, 0)
+
+        def stack(
+            table: dict[int, np.ndarray], fill: np.ndarray, what: str, due: int = count
+        ) -> np.ndarray:
+            absent = [t for t in range(due) if t not in table]
+            if table and absent:
+                warnings.append(f"{what}: {len(absent)} of {count} frames missing (filled)")
+            elif not table and count:
+                warnings.append(f"{what}: not recorded (filled)")
+            return np.stack([table.get(t, fill) for t in frames]) if count else fill[np.newaxis][:0]
+
+        # No command is sent from the last frame: only the frames before it are due.
+        actions = stack(self.actions, np.zeros(6), "actions", due=max(count - 1, 0))
+        if count:
+            actions[-1] = 0.0  # no action is taken from the last frame (as in-process)
+        return RunRecord(
+            path=path,
+            n_views=stack(self.n_views, np.zeros(shape, np.uint8), "n_views"),
+            tool_weight=stack(self.tool_weight, np.zeros(shape, np.uint8), "tool_weight"),
+            camera_wall_mm=stack(self.wall_mm, np.zeros((3, 2)), "camera poses"),
+            actions=actions,
+            reward=stack(self.reward, np.full(len(REWARD_TERMS), np.nan), "reward"),
+            tool_tip_mm=stack(self.tool_tip_mm, np.full(3, np.nan), "tool pose"),
+            metrics_online=[self.metrics.get(t, {}) for t in frames] if self.metrics else [],
+            algorithm=str(info.get("algorithm", "unknown")),
+            seed=int(info.get("seed", -1)),
+            frames_requested=requested or count,
+            dt_s=1.0 / fps,
+            config=dict(info.get("config", {})),
+            complete=complete,
+            warnings=warnings + self.problems,
+        )

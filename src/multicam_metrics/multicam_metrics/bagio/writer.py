@@ -1,0 +1,214 @@
+"""Writing the graph's rosbag2 / MCAP bag (docs/recording.md). No rclpy: the recorder node
+hands this module serialised CDR bytes.
+
+A rosbag2 directory (``metadata.yaml`` + ``<name>.mcap``, rosbag2 format version 9)
+written by rosbags, every topic with its offered QoS profiles. For crash safety the open
+chunk is closed and the file flushed to the operating system whenever the chunk holds
+``chunk_bytes`` (256 KiB) or is ``flush_interval_s`` (0.5 s) old, and on
+:meth:`BagWriter.flush` (the recorder calls it from a timer). After a SIGKILL the
+``.mcap`` therefore holds every message up to the last closed chunk: at most half a
+second or 256 KiB is lost (:mod:`multicam_metrics.bagio.torn` reads it back).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Self
+
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+from multicam_common.units import NANOSECONDS_PER_SECOND
+from multicam_metrics.bagio.errors import BagError, BagExistsError
+from multicam_metrics.bagio.types import TYPESTORE
+
+ROSBAG2_VERSION = 9  # the format ROS 2 Jazzy's ros2 bag writes
+CHUNK_BYTES = 256 * 1024
+FLUSH_INTERVAL_S = 0.5
+COMPRESSIONS = ("none", "zstd")
+
+
+def make_qos(
+    reliability: str = "reliable",
+    durability: str = "volatile",
+    history: str = "keep_last",
+    depth: int = 10,
+    deadline_ns: int = 0,
+    lifespan_ns: int = 0,
+    liveliness: str = "automatic",
+    liveliness_lease_duration_ns: int = 0,
+) -> Qos:
+    """A rosbags QoS profile from policy names (``rclpy`` enum names, any case).
+
+    Raises:
+        ValueError: an unknown policy name.
+    """
+
+    def member(enum: Any, name: str) -> Any:
+        try:
+            return enum.__members__[name.upper()]
+        except KeyError:
+            raise ValueError(f"unknown {enum.__name__} {name!r}") from None
+
+    def duration(ns: int) -> QosTime:
+        sec, nsec = divmod(int(ns), NANOSECONDS_PER_SECOND)
+        return QosTime(sec=sec, nsec=nsec)
+
+    return Qos(
+        history=member(QosHistory, history),
+        depth=int(depth),
+        reliability=member(QosReliability, reliability),
+        durability=member(QosDurability, durability),
+        deadline=duration(deadline_ns),
+        lifespan=duration(lifespan_ns),
+        liveliness=member(QosLiveliness, liveliness),
+        liveliness_lease_duration=duration(liveliness_lease_duration_ns),
+        avoid_ros_namespace_conventions=False,
+    )
+
+
+class BagWriter:
+    """Write a rosbag2 MCAP bag of serialised messages; use as a context manager.
+
+    Args:
+        path: the bag directory to create (must not exist).
+        compression: ``none`` or ``zstd`` (per chunk; ``ros2 bag`` and Foxglove read both).
+        chunk_bytes: close the open chunk once it holds this many bytes.
+        flush_interval_s: close the open chunk once it is this old (wall time).
+
+    Raises:
+        BagExistsError: ``path`` exists.
+        BagError: a bad argument, or the rosbags MCAP writer lacks the chunk interface
+            the flush policy uses (pinned rosbags version changed).
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        *,
+        compression: str = "none",
+        chunk_bytes: int = CHUNK_BYTES,
+        flush_interval_s: float = FLUSH_INTERVAL_S,
+    ) -> None:
+        self.path = Path(path)
+        if compression not in COMPRESSIONS:
+            raise BagError(
+                self.path, f"compression must be one of {COMPRESSIONS}, got {compression!r}"
+            )
+        if chunk_bytes < 1 or not math.isfinite(flush_interval_s) or flush_interval_s <= 0:
+            raise BagError(self.path, "chunk_bytes must be >= 1 and flush_interval_s > 0")
+        if self.path.exists():
+            raise BagExistsError(self.path, "exists already; a bag is never overwritten")
+        self.compression = compression
+        self.chunk_bytes = chunk_bytes
+        self.flush_interval_s = flush_interval_s
+        self.counts: dict[str, int] = {}
+        self.chunks_flushed = 0
+        self._writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
+        if compression == "zstd":
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self._connections: dict[str, Any] = {}
+        self._chunk_opened_s: float | None = None
+        self._open = False
+
+    def open(self) -> BagWriter:
+        """Create the directory and the .mcap file."""
+        try:
+            self._writer.open()
+        except WriterError as error:
+            raise BagExistsError(self.path, str(error)) from error
+        storage = self._writer.storage
+        if not all(hasattr(storage, name) for name in ("chunk", "close_chunk", "bio")):
+            self._writer.abort()
+            raise BagError(
+                self.path, "the rosbags MCAP writer has no chunk interface (rosbags version?)"
+            )
+        storage.bio.flush()  # the MCAP magic and header reach the disk at once
+        self._open = True
+        return self
+
+    def __enter__(self) -> Self:
+        return self.open()
+
+    @property
+    def is_open(self) -> bool:
+        """True between :meth:`open` and :meth:`close`."""
+        return self._open
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def add_topic(self, topic: str, type_name: str, qos: Sequence[Qos] = ()) -> None:
+        """Declare ``topic`` of ROS type ``type_name`` (``pkg/msg/Name``) with its offered QoS.
+
+        Raises:
+            BagError: the bag is not open, the topic was added already or the type is unknown.
+        """
+        self._require_open()
+        if topic in self._connections:
+            raise BagError(self.path, f"topic {topic} was added already")
+        if type_name not in TYPESTORE.types:
+            raise BagError(self.path, f"topic {topic}: unknown message type {type_name!r}")
+        self._connections[topic] = self._writer.add_connection(
+            topic, type_name, typestore=TYPESTORE, offered_qos_profiles=list(qos)
+        )
+        self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes | memoryview) -> None:
+        """Append one serialised (CDR) message of ``topic``, received at ``timestamp_ns``."""
+        self._require_open()
+        connection = self._connections.get(topic)
+        if connection is None:
+            raise BagError(self.path, f"topic {topic} was never added")
+        self._writer.write(connection, int(timestamp_ns), data)
+        self.counts[topic] += 1
+        now = time.monotonic()
+        if self._chunk_opened_s is None:
+            self._chunk_opened_s = now
+        storage = self._writer.storage
+        if (
+            storage.chunk.bio.tell() >= self.chunk_bytes
+            or now - self._chunk_opened_s >= self.flush_interval_s
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the open chunk (if it holds anything) and push the file to the OS."""
+        self._require_open()
+        storage = self._writer.storage
+        if storage.chunk.msgs:
+            storage.close_chunk()
+            self.chunks_flushed += 1
+        storage.bio.flush()
+        self._chunk_opened_s = None
+
+    def close(self) -> None:
+        """Write the MCAP summary and metadata.yaml (idempotent)."""
+        if not self._open:
+            return
+        self._open = False
+        try:
+            self._writer.close()
+        except (WriterError, OSError) as error:
+            raise BagError(self.path, f"could not close the bag: {error}") from error
+
+    def _require_open(self) -> None:
+        if not self._open:
+            raise BagError(self.path, "the bag is not open")

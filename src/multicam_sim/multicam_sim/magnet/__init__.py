@@ -1,0 +1,63 @@
+"""Magnet drivers, one concern per module (docs/magnet_driver.md, docs/safety.md):
+
+============  =======================================================================
+``limits``    the checks: command validation, :func:`safe_setpoint`, parameter ranges
+``driver``    :class:`MagnetDriver`, one camera's state machine
+``backends``  the :class:`MagnetBackend` protocol, :class:`SimBackend`, :class:`BridgeBackend`
+``plugins``   finding a backend by entry point (:func:`load_backend`)
+============  =======================================================================
+
+No rclpy import; ``multicam_sim.nodes.magnet_driver_node`` is the ROS shell. The names
+below are the package's API (``from multicam_sim import magnet``).
+"""
+
+from __future__ import annotations
+
+from multicam_sim.magnet.backends import (
+    BackendContext,
+    BridgeBackend,
+    MagnetBackend,
+    SetpointTransport,
+    SimBackend,
+)
+from multicam_sim.magnet.driver import DriverCounters, DriverStatus, MagnetDriver, PositionReport
+from multicam_sim.magnet.limits import (
+    DUPLICATE,
+    FEEDBACK_REJECT_REASONS,
+    LIMIT_REASONS,
+    MAX_PENDING_FRAMES,
+    NOT_FINITE,
+    OUT_OF_ORDER,
+    OUT_OF_RANGE,
+    OUT_OF_SEQUENCE,
+    OVERSIZED,
+    REJECT_REASONS,
+    STALE,
+    STALE_PEER,
+    STEP_LIMITED,
+    WRONG_FRAME_ID,
+    BackendLoadError,
+    DriverParameterError,
+    MagnetError,
+    Setpoint,
+    check_driver_parameters,
+    safe_setpoint,
+    validate_step,
+)
+from multicam_sim.magnet.plugins import (
+    ENTRY_POINT_GROUP,
+    BackendNotFoundError,
+    available_backends,
+    load_backend,
+)
+
+__all__ = [
+    "DUPLICATE", "ENTRY_POINT_GROUP", "FEEDBACK_REJECT_REASONS", "LIMIT_REASONS",
+    "MAX_PENDING_FRAMES", "NOT_FINITE", "OUT_OF_ORDER", "OUT_OF_RANGE", "OUT_OF_SEQUENCE",
+    "OVERSIZED", "REJECT_REASONS", "STALE", "STALE_PEER", "STEP_LIMITED", "WRONG_FRAME_ID",
+    "BackendContext", "BackendLoadError", "BackendNotFoundError", "BridgeBackend",
+    "DriverCounters", "DriverParameterError", "DriverStatus", "MagnetBackend", "MagnetDriver",
+    "MagnetError", "PositionReport", "SetpointTransport", "Setpoint", "SimBackend",
+    "available_backends", "check_driver_parameters", "load_backend", "safe_setpoint",
+    "validate_step",
+]  # fmt: skip
