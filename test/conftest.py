@@ -1,10 +1,17 @@
-"""Shared test set-up: DDS stays on this host, each graph test on a domain of its own."""
+"""Shared test set-up: DDS stays on this host, each graph test on a domain of its own.
+
+Tests are sorted by kind: ``test/unit`` (no processes, no DDS: ``pytest test/unit`` gives
+feedback in under a minute) and ``test/graph`` (real DDS nodes, subprocesses, the CLI end
+to end). Each test is marked with its folder's kind, so ``-m unit`` / ``-m graph`` select
+the same sets from anywhere.
+"""
 
 from __future__ import annotations
 
 import os
 import signal
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -28,6 +35,19 @@ TEST_DOMAIN_IDS = tuple(range(100, 230))
 # The test process's own nodes get a leased domain too, held until it exits.
 _PROCESS_DOMAIN = lease_domain_id(domain_ids=TEST_DOMAIN_IDS)
 os.environ["ROS_DOMAIN_ID"] = str(_PROCESS_DOMAIN.__enter__())
+
+
+KINDS = ("unit", "graph")
+TEST_ROOT = Path(__file__).resolve().parent
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark every test with its folder's kind (``unit`` or ``graph``)."""
+    for item in items:
+        kind = Path(item.path).resolve().relative_to(TEST_ROOT).parts[0]
+        if kind not in KINDS:
+            raise pytest.UsageError(f"{item.path}: a test lives in test/unit or test/graph")
+        item.add_marker(getattr(pytest.mark, kind))
 
 
 @pytest.fixture

@@ -18,7 +18,6 @@ from multicam_bringup.launcher import LARGE_SEGMENT_MB, NodeSpec
 from multicam_common import topics
 from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND
 from multicam_common.topics import OBSERVATION_TOPICS
-from multicam_policy.nodes.observation_builder import NEEDED_TOPICS
 
 DRIVER_BACKENDS = ("sim", "bridge")
 RECORDER_LINGER_S = 1.0
@@ -98,7 +97,7 @@ def subscriber_counts(options: RunOptions) -> dict[str, int]:
     counts = dict.fromkeys(OBSERVATION_TOPICS, readers)
     for topic in (topics.TISSUE_POINTS, topics.CAMERA_POSES):  # the metrics node
         counts[topic] += 1
-    for topic in NEEDED_TOPICS[OBSERVATION_KIND[options.algorithm]]:  # the policy
+    for topic in topics.NEEDED_TOPICS[OBSERVATION_KIND[options.algorithm]]:  # the policy
         counts[topic] += 1
     return {topic: count for topic, count in counts.items() if count}
 

@@ -31,6 +31,15 @@ EPISODE_INFO = f"{NAMESPACE}/episode/info"
 # What the sim publishes every frame (multicam_sim.nodes.sim_messages.frame_messages).
 OBSERVATION_TOPICS = (TISSUE_POINTS, STATE_IMAGE, CAMERA_POSES, TOOL_POSE, REWARD, CLOCK)
 
+# What the policy subscribes to for each observation kind (multicam_common.names).
+NEEDED_TOPICS = {
+    "image_r": (STATE_IMAGE,),
+    "image_rg": (STATE_IMAGE,),
+    "image_rgb": (STATE_IMAGE,),
+    "image_motion": (STATE_IMAGE, CAMERA_POSES),
+    "keypoints": (CAMERA_POSES, TOOL_POSE, TISSUE_POINTS),
+}
+
 
 def camera_topic(camera_id: int, leaf: str) -> str:
     """``/multicam/camera_<id>/<leaf>`` for a camera id in 1..3."""

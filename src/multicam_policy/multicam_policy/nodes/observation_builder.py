@@ -36,14 +36,6 @@ from multicam_sim.observations import (
 )
 from multicam_sim.reward import history_length
 
-NEEDED_TOPICS = {
-    "image_r": (topics.STATE_IMAGE,),
-    "image_rg": (topics.STATE_IMAGE,),
-    "image_rgb": (topics.STATE_IMAGE,),
-    "image_motion": (topics.STATE_IMAGE, topics.CAMERA_POSES),
-    "keypoints": (topics.CAMERA_POSES, topics.TOOL_POSE, topics.TISSUE_POINTS),
-}
-
 
 class ObservationBuilder:
     """Builds the observation of ``kind`` frame by frame.
@@ -60,7 +52,7 @@ class ObservationBuilder:
             )
         self.kind = kind
         self.config = config
-        self.topics = NEEDED_TOPICS[kind]
+        self.topics = topics.NEEDED_TOPICS[kind]
         self._subgrid = subgrid_index(config.grid_rows, config.grid_cols)
         self._history: np.ndarray | None = None
 

@@ -21,7 +21,7 @@ from driver_probe import node_env
 
 from multicam_metrics import bagio
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 NODE_EXECUTABLES = {

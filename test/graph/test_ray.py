@@ -24,7 +24,7 @@ import pytest
 from multicam_bringup import cli
 from multicam_policy.checkpoint import shipped_checkpoint_path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RAY = Path(sys.executable).with_name("ray")
 CPUS = 2
 FRAMES = 100

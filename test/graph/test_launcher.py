@@ -29,7 +29,7 @@ from multicam_bringup.launcher import (
 from multicam_common import topics
 from multicam_metrics.bagio import BagReader
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 WAITING_SIM = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
                        {"start_timeout_s": 3600.0}, ends_episode=True)  # fmt: skip
 

@@ -35,7 +35,7 @@ from multicam_metrics.foxglove_view import (
 )
 from multicam_metrics.online import METRIC_NAMES
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STORE = get_typestore(Stores.ROS2_JAZZY)
 WINDOW_S = 5.0
 # Every graph topic that carries something in a normal run (nobody presses the e-stop,

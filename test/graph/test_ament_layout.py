@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXECUTABLES = {
     "multicam_common": [],  # the shared names and node plumbing: a library, no executable
     "multicam_sim": ["sim_node", "magnet_driver_node"],

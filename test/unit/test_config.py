@@ -60,7 +60,7 @@ def test_exponent_numbers_are_numbers_in_overrides_and_config_files(tmp_path):
 
 
 def test_the_hyperparameter_table_in_the_training_docs_matches_the_defaults():
-    text = (Path(__file__).resolve().parents[1] / "docs" / "training.md").read_text()
+    text = (Path(__file__).resolve().parents[2] / "docs" / "training.md").read_text()
     table = dict(re.findall(r"^\| `(\w+)` \| ([^|]+?) \|", text, flags=re.MULTILINE))
     config = default_config("c3")
     names = [f.name for f in fields(config)]

@@ -18,7 +18,7 @@ from multicam_common.ros import convert
 from multicam_common.ros.qos import GRAPH_TOPICS, QosError, message_type, topic_qos
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import quantise_mm
-from multicam_policy.nodes.observation_builder import NEEDED_TOPICS, ObservationBuilder
+from multicam_policy.nodes.observation_builder import ObservationBuilder
 from multicam_sim.config import SceneConfig
 from multicam_sim.nodes.sim_messages import frame_messages
 from multicam_sim.simulation import Simulation
@@ -121,7 +121,7 @@ def test_every_graph_topic_has_a_profile_and_a_message_type():
 def decode(kind: str, messages: dict) -> dict:
     """What the policy node decodes from the messages its kind subscribes to."""
     parts = {}
-    for topic in NEEDED_TOPICS[kind]:
+    for topic in topics.NEEDED_TOPICS[kind]:
         received = wire(messages[topic])
         if topic == topics.STATE_IMAGE:
             parts["state"] = convert.image_from_message(received)
