@@ -4,7 +4,7 @@ A stand-in stack subscribes to ``camera_i/magnet/setpoint`` and answers on
 ``camera_i/magnet/feedback`` with the position it "measures", after each setpoint and
 every 0.1 s. The ideal one echoes each setpoint; a sluggish one only gets half way. With
 the ideal one, a whole lockstep ``multicam run --driver-backend bridge`` equals the
-sim-backend run. (The fault-injection suite is test/test_fault_injection.py.)
+sim-backend run. (The fault-injection suite is test/graph/test_fault_injection.py.)
 """
 
 from __future__ import annotations

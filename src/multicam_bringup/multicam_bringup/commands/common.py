@@ -7,9 +7,19 @@ import hashlib
 import json
 from pathlib import Path
 
-from multicam_common.names import ALGORITHMS, TEST_SEED
+from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, TEST_SEED
 
 FOXGLOVE_PORT = 8765  # multicam_metrics.foxglove_view.DEFAULT_PORT (not imported: it is slow)
+
+
+def add_learned_algorithm_argument(parser: argparse.ArgumentParser) -> None:
+    """The positional ALGO of ``train``, ``select`` and ``train-sweep``: a learned algorithm."""
+    parser.add_argument(
+        "algorithm",
+        choices=LEARNED_ALGORITHMS,
+        metavar="ALGO",
+        help="one of " + ", ".join(LEARNED_ALGORITHMS),
+    )
 
 
 def add_episode_arguments(

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from multicam_bringup.commands.common import sha256_file, write_json
+from multicam_bringup.commands.common import add_learned_algorithm_argument, sha256_file, write_json
 from multicam_bringup.distributed import add_ray_argument
-from multicam_common.names import LEARNED_ALGORITHMS, REWARD_TERMS, REWARD_TOTAL_COLUMN
+from multicam_common.names import REWARD_TERMS, REWARD_TOTAL_COLUMN
 
 SELECTION_SEEDS = (2003, 2004, 902)
 TABLE_SEEDS = range(1000, 1011)
@@ -222,12 +222,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "Table I and rank them by extrinsic reward per frame (what training maximises). "
         "Give the shipped checkpoint as a candidate to compare against it.",
     )
-    parser.add_argument(
-        "algorithm",
-        choices=LEARNED_ALGORITHMS,
-        metavar="ALGO",
-        help="one of " + ", ".join(LEARNED_ALGORITHMS),
-    )
+    add_learned_algorithm_argument(parser)
     parser.add_argument(
         "checkpoints", nargs="+", metavar="CKPT",
         help="checkpoint files, or folders of them (e.g. runs/train/c3_snapshots)",

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from multicam_common.names import LEARNED_ALGORITHMS
+from multicam_bringup.commands.common import add_learned_algorithm_argument
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,12 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(never the test seed 1000). Writes OUT/ALGO.pt, OUT/ALGO_log.csv and "
         "OUT/ALGO_curve.png; Ctrl-C stops cleanly and leaves a usable checkpoint.",
     )
-    parser.add_argument(
-        "algorithm",
-        choices=LEARNED_ALGORITHMS,
-        metavar="ALGO",
-        help="one of " + ", ".join(LEARNED_ALGORITHMS),
-    )
+    add_learned_algorithm_argument(parser)
     parser.add_argument(
         "--workers",
         type=int,

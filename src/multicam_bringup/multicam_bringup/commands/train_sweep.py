@@ -28,7 +28,7 @@ import re
 import sys
 from pathlib import Path
 
-from multicam_bringup.commands.common import sha256_file, write_json
+from multicam_bringup.commands.common import add_learned_algorithm_argument, sha256_file, write_json
 from multicam_bringup.commands.select import SELECTION_SEEDS, add_rule_arguments
 from multicam_bringup.commands.train import parse_overrides
 from multicam_bringup.distributed import (
@@ -38,7 +38,6 @@ from multicam_bringup.distributed import (
     add_ray_argument,
     import_ray,
 )
-from multicam_common.names import LEARNED_ALGORITHMS
 
 SETTINGS_FILE = "train_sweep.json"
 EXIT_ERROR, EXIT_NONE_ELIGIBLE, EXIT_INTERRUPTED = 2, 1, 130
@@ -54,12 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="train ALGO once per grid point (e.g. kappa_m), select each point's snapshots",
         description=__doc__.split("\n\n")[0],
     )
-    parser.add_argument(
-        "algorithm",
-        choices=LEARNED_ALGORITHMS,
-        metavar="ALGO",
-        help="one of " + ", ".join(LEARNED_ALGORITHMS),
-    )
+    add_learned_algorithm_argument(parser)
     parser.add_argument(
         "--scene", action="append", default=[], metavar="NAME=V1,V2,...",
         help="a scene parameter and its grid values, e.g. motion_penalty_scale=5,2; "
