@@ -14,6 +14,9 @@ same seeds (``--jerk-reference``, default the shipped c3) and whose path is at l
 ``--min-path-mm`` (20) for every camera, 10 of them after frame 200
 (``--min-late-path-mm``: it still moves). It ranks by penalty-free metrics, so candidates
 trained with different kappa_m compete; their scenes may differ in kappa_m only.
+
+One module of some 420 lines: the two rules, the candidates' common scene and the ranking
+plot are what ``train-sweep`` reuses from here, and they read best beside the command.
 """
 
 from __future__ import annotations
