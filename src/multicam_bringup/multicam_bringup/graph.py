@@ -16,7 +16,7 @@ from pathlib import Path
 
 from multicam_bringup.launcher import LARGE_SEGMENT_MB, NodeSpec
 from multicam_common import topics
-from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND
+from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND, TEST_SEED
 from multicam_common.topics import OBSERVATION_TOPICS
 
 DRIVER_BACKENDS = ("sim", "bridge")
@@ -33,7 +33,7 @@ class RunOptions:
 
     out_dir: Path
     algorithm: str = "static"
-    seed: int = 1000
+    seed: int = TEST_SEED
     frames: int = 1000
     mode: str = "lockstep"
     driver_backend: str = "sim"

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from multicam_common.names import ALGORITHMS, OBSERVATION_KIND
+from multicam_common.units import DEFAULT_FPS
 from multicam_sim.config import SceneConfig
 from multicam_sim.observations import KEYPOINT_SIZE, MOTION_HISTORY
 from multicam_sim.simulation import Frame, Simulation
@@ -65,7 +66,7 @@ class MulticamEnv(gym.Env):
     reward terms ``coverage``, ``staleness``, ``tool``, ``jerk_penalty``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": DEFAULT_FPS}
 
     def __init__(
         self,

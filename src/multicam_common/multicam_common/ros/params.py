@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from multicam_common.errors import ParameterError
-from multicam_common.names import MODES
+from multicam_common.names import MODES, TEST_SEED
 
 __all__ = ["ParameterError", "declare", "declare_shared", "install_choice_check"]
 
@@ -106,8 +106,8 @@ _SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
     "frames": (1000, "frames in the episode (0: realtime, until stopped)",
                {"integer_range": (0, 10_000_000)}),  # fmt: skip
     "seed": (
-        1000,
-        "surgical sequence / policy seed (1000 = the test sequence)",
+        TEST_SEED,
+        f"surgical sequence / policy seed ({TEST_SEED} = the test sequence)",
         {"integer_range": (0, 2**31 - 1)},
     ),
     "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
