@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ast
 import re
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -47,10 +48,15 @@ def modules() -> list[tuple[str, Path]]:
     ]
 
 
+@cache
+def parsed(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(), str(path))
+
+
 def imports(path: Path) -> list[tuple[str, bool]]:
     """``(module, at module level)`` for every import in ``path``."""
     found = []
-    tree = ast.parse(path.read_text(), str(path))
+    tree = parsed(path)
     top_level = {id(node) for node in tree.body}
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -127,7 +133,7 @@ def test_each_shared_name_has_one_definition():
               "DEFAULT_FPS", "NEEDED_TOPICS")  # fmt: skip
     definitions: dict[str, list[str]] = {name: [] for name in shared}
     for _, path in modules():
-        for node in ast.parse(path.read_text()).body:
+        for node in parsed(path).body:
             targets = node.targets if isinstance(node, ast.Assign) else []
             if isinstance(node, ast.AnnAssign):
                 targets = [node.target]
@@ -135,11 +141,10 @@ def test_each_shared_name_has_one_definition():
                 if isinstance(target, ast.Name) and target.id in definitions:
                     definitions[target.id].append(str(path.relative_to(SRC)))
     assert all(len(places) == 1 for places in definitions.values()), definitions
-    for name in ("ObservationError", "ParameterError", "RunRecord", "ConversionError"):
-        classes = [
-            str(path.relative_to(SRC))
-            for _, path in modules()
-            for node in ast.walk(ast.parse(path.read_text()))
-            if isinstance(node, ast.ClassDef) and node.name == name
-        ]
-        assert len(classes) == 1, (name, classes)
+    errors = ("ObservationError", "ParameterError", "RunRecord", "ConversionError")
+    classes: dict[str, list[str]] = {name: [] for name in errors}
+    for _, path in modules():
+        for node in ast.walk(parsed(path)):
+            if isinstance(node, ast.ClassDef) and node.name in classes:
+                classes[node.name].append(str(path.relative_to(SRC)))
+    assert all(len(places) == 1 for places in classes.values()), classes
