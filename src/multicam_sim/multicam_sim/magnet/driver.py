@@ -95,6 +95,11 @@ class DriverStatus:
     values: dict[str, str]
 
 
+STATE_LEVELS = {"fault": 2, "starting": 0, "ramping": 0, "estop": 1, "watchdog": 1,
+                "measuring": 0, "running": 0}  # fmt: skip
+"""The /diagnostics level of each driver state (0 OK, 1 WARN, 2 ERROR)."""
+
+
 @dataclass
 class _PendingFrame:
     first_seen_s: float
@@ -325,23 +330,16 @@ class MagnetDriver:
     def status(self) -> DriverStatus:
         """State, counters and position for /diagnostics."""
         counters = self.counters
-        if self.fault is not None:
-            level, state, message = 2, "fault", f"fault: {self.fault}; holding position"
-        elif not self.ready:
-            level, state = 0, "starting" if self._measured_mm is None else "ramping"
-            message = (
-                "reading the magnet" if state == "starting"
-                else "walking to the start triangle at the speed limit"
-            )  # fmt: skip
-        elif self.estop:
-            level, state, message = 1, "estop", "e-stop: holding position"
-        elif self.watchdog_holding:
-            level, state = 1, "watchdog"
-            message = f"watchdog: no command for {self.watchdog_s:g} s, holding position"
-        elif self._awaiting is not None:
-            level, state, message = 0, "measuring", "waiting for the backend's measurement"
-        else:
-            level, state, message = 0, "running", "running"
+        state = self.state
+        level, message = STATE_LEVELS[state], {
+            "fault": f"fault: {self.fault}; holding position",
+            "starting": "reading the magnet",
+            "ramping": "walking to the start triangle at the speed limit",
+            "estop": "e-stop: holding position",
+            "watchdog": f"watchdog: no command for {self.watchdog_s:g} s, holding position",
+            "measuring": "waiting for the backend's measurement",
+            "running": "running",
+        }[state]
         if counters.feedback_timeouts and self.fault is None:
             level = 2
             message = f"{message}; {counters.feedback_timeouts} backend feedback timeouts"
