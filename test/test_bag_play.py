@@ -128,7 +128,10 @@ def test_an_outside_node_with_default_qos_receives_every_recorded_cloud_as_recor
     bag = graph_run_120 / "bag"
     clouds = recorded(bag, topics.TISSUE_POINTS)
     assert len(clouds) == 120
-    play_to(outside, 120, bag, ros_domain_id, tmp_path / "play.log")
+    # The lockstep run was recorded at up to ~200 frames/s; played at a quarter of that
+    # pace, a keep-last 10 reader on a loaded machine keeps up (at full pace it can be
+    # overrun and lose the oldest clouds, as it would live).
+    play_to(outside, 120, bag, ros_domain_id, tmp_path / "play.log", "--rate", "0.25")
     expected_stamps = [bagio.header_stamp_ns(topics.TISSUE_POINTS, raw) for _, raw in clouds]
     assert outside.stamps == expected_stamps == [round(f * 1e9 / 30) for f in range(120)]
     assert outside.raw == [raw for _, raw in clouds]  # the recorded bytes, not re-serialised
@@ -147,14 +150,19 @@ def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
     first_ns = start_ns + round(offset_s * 1e9)
     expected = [raw for log_ns, raw in clouds if log_ns >= first_ns]
     assert 0 < len(expected) < 120
+    # A loaded recorder receives clouds in bursts, so the played span can be a few ms: slow
+    # the replay (rate <= 2) until it lasts >= 0.5 s, i.e. >= 25 ticks of the 50 Hz clock.
+    span_s = (clouds[-1][0] - first_ns) / 1e9
+    rate = max(min(2.0, span_s / 0.5), 1e-3)
     play_to(
         outside, len(expected), bag, ros_domain_id, tmp_path / "play.log", "--clock", "50",
-        "--rate", "2", "--start-offset", repr(offset_s),
+        "--rate", repr(rate), "--start-offset", repr(offset_s),
         "--topics", topics.TISSUE_POINTS, topics.CLOCK, "--wait-for", topics.CLOCK,
     )  # fmt: skip
     assert outside.raw == expected
     # /clock is the player's (recorded receive time being played), not the bag's sim time.
-    assert len(outside.clock_ns) >= 2
+    # (play_to stops spinning once the clouds are in: clock samples may still be queued.)
+    assert outside.spin_until(lambda: len(outside.clock_ns) >= 2, timeout_s=10.0)
     assert outside.clock_ns == sorted(outside.clock_ns)
     assert all(first_ns <= t <= end_ns for t in outside.clock_ns)
 
