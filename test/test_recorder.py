@@ -260,6 +260,13 @@ def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() 
     counts[topics.camera_cmd(2)] = 51  # commands still on their way (a lost sample repaired)
     counts[topics.magnet_position(3)] = 59
     assert short_topics(counts, 60) == [topics.camera_cmd(2), topics.magnet_position(3)]
+    counts[topics.camera_cmd(2)], counts[topics.magnet_position(3)] = 59, 60
+    bridge = {topics.magnet_setpoint(i): 59 for i in topics.CAMERA_IDS}
+    counts |= bridge | {topics.magnet_feedback(i): 70 for i in topics.CAMERA_IDS}
+    assert short_topics(counts, 60, bridge=True) == []
+    counts[topics.magnet_setpoint(1)] = 41  # the audit trail still on its way
+    assert short_topics(counts, 60, bridge=True) == [topics.magnet_setpoint(1)]
+    assert short_topics(counts, 60) == []  # not waited for when the bridge is not recorded
     assert not recording_finished(False, 100.0, 1.0, 10.0, [])  # no episode/done yet
     assert recording_finished(True, 1.5, 1.0, 10.0, [])
     assert not recording_finished(True, 1.5, 1.0, 10.0, short)  # frames still due

@@ -48,6 +48,13 @@ CONTROL_FRAME_TOPICS = tuple(
     for camera_id in topics.CAMERA_IDS
     for topic, offset in ((topics.camera_cmd(camera_id), 1), (topics.magnet_position(camera_id), 0))
 )
+# With record_bridge: a setpoint for each frame after the first (frame t's command moves the
+# magnet to frame t+1's position) and at least one feedback message for each.
+BRIDGE_FRAME_TOPICS = tuple(
+    (topic, 1)
+    for camera_id in topics.CAMERA_IDS
+    for topic in (topics.magnet_setpoint(camera_id), topics.magnet_feedback(camera_id))
+)
 
 
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).
@@ -55,15 +62,20 @@ QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOP
 
 
 def short_topics(
-    counts: Mapping[str, int], frames: int | None, also: tuple[str, ...] = ()
+    counts: Mapping[str, int],
+    frames: int | None,
+    also: tuple[str, ...] = (),
+    bridge: bool = False,
 ) -> list[str]:
-    """The per-frame topics of a lockstep run (the sim's, ``also``, and the commands and
-    positions of :data:`CONTROL_FRAME_TOPICS`) holding fewer messages than the episode of
+    """The per-frame topics of a lockstep run (the sim's, ``also``, the commands and
+    positions of :data:`CONTROL_FRAME_TOPICS` and, with ``bridge``, the setpoints and
+    feedback of :data:`BRIDGE_FRAME_TOPICS`) holding fewer messages than the episode of
     ``frames`` sends ([] if frames is unknown)."""
     if frames is None:
         return []
     due = [(topic, frames) for topic in SIM_FRAME_TOPICS + also]
-    due += [(topic, frames - offset) for topic, offset in CONTROL_FRAME_TOPICS]
+    control = CONTROL_FRAME_TOPICS + (BRIDGE_FRAME_TOPICS if bridge else ())
+    due += [(topic, frames - offset) for topic, offset in control]
     return [topic for topic, count in due if counts.get(topic, 0) < count]
 
 
@@ -176,6 +188,7 @@ class Recorder(Node):
             raise ParameterError(f"parameter output={output!r}: {error}") from None
         self.finished = Future()
         self.lockstep = mode == "lockstep"
+        self.record_bridge = record_bridge
         self.frames: int | None = None  # from episode/info
         self.done_at: float | None = None
         self.last_message_at = time.monotonic()
@@ -218,7 +231,7 @@ class Recorder(Node):
         # A metrics node publishes one message a frame too, and may lag the sim by seconds
         # on a loaded machine: wait for those as well while it is there.
         metrics = (topics.METRICS,) if self.count_publishers(topics.METRICS) else ()
-        short = short_topics(self.bag.counts, self.frames, metrics)
+        short = short_topics(self.bag.counts, self.frames, metrics, self.record_bridge)
         done = self.done_at is not None
         if recording_finished(done, idle_s, self.linger_s, self.drain_timeout_s, short):
             if short:
