@@ -7,6 +7,13 @@ percentage difference of each against the ``jerk`` algorithm (``100 (x - x_jerk)
 
 The comfort threshold (docs/metrics.md) is, in this order: the number(s) given, the
 mean "all cameras" score of the ``q3d`` runs, or each run's own mean (flagged as such).
+
+This module holds the one Table I writer (:func:`markdown_table`, :func:`write_tables`),
+for the runs of one evaluation (:class:`MeanTable`, ``multicam evaluate``) and for runs
+over seeds (:class:`multicam_metrics.comparison.IntervalTable`, ``multicam compare``):
+the layout, difference rows, comfort table and files are written here once, and a table
+variant gives only its rows and cells. It is over 400 lines because the evaluation, its
+rows and that writer read together: a change to a row is seen with the cells it fills.
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -116,7 +123,8 @@ class Evaluation:
         return float(run.summary["comfort"][metric]["threshold"])
 
 
-def _flat_values(summary: Mapping) -> dict[str, float]:
+def flat_values(summary: Mapping) -> dict[str, float]:
+    """A run summary's values of every Table I column (:data:`TABLE_COLUMNS`)."""
     values = {name: summary["visual"][name] for name in ("M_V", "M_R", "M_TR", "M_AR")}
     for metric in MOTION_NAMES:
         for key, value in summary["motion"][metric].items():
@@ -230,7 +238,7 @@ def table_rows(evaluation: Evaluation) -> list[dict]:
     """One row per algorithm: mean values over its runs, difference against jerk, comfort."""
     means = {}
     for algorithm in evaluation.algorithms:
-        flat = [_flat_values(run.summary) for run in evaluation.runs_of(algorithm)]
+        flat = [flat_values(run.summary) for run in evaluation.runs_of(algorithm)]
         means[algorithm] = {name: float(np.mean([v[name] for v in flat])) for name in TABLE_COLUMNS}
     reference = evaluation.reference
     rows = []
@@ -290,17 +298,74 @@ def reading_guide(reference: str | None) -> str:
     )
 
 
-def metric_table_lines(
-    rows: list[dict], reference: str | None, count_title: str, count: Callable, cell: Callable
-) -> list[str]:
-    """Table I's Markdown rows: one per algorithm (``count(row)``, ``cell(row, metric)``),
-    each followed by its difference row against ``reference`` when there is one."""
-    header = ["algorithm", count_title, *(COLUMN_TITLES[name] for name in TABLE_COLUMNS)]
+def csv_value(value: float | None) -> str:
+    """A CSV cell: the value's ``repr`` (it reads back exactly), empty for ``None``."""
+    return "" if value is None else repr(value)
+
+
+@dataclass(frozen=True)
+class MeanTable:
+    """Table I of one evaluation: each cell the mean over an algorithm's runs.
+
+    The one Table I writer (:func:`markdown_table`, :func:`write_tables`) lays out the
+    metric table, its difference rows, the comfort table and the three files; it asks its
+    table for what differs between this table and Table I over seeds
+    (:class:`multicam_metrics.comparison.IntervalTable`): the rows, headings and cells.
+    """
+
+    count_title = "runs"
+
+    def rows(self, evaluation: Evaluation) -> list[dict]:
+        """The table's rows (:func:`table_rows`)."""
+        return table_rows(evaluation)
+
+    def heading(self, reference: str | None) -> str:
+        against = f" and difference against {reference}" if reference else ""
+        return "# Mean metric scores" + against
+
+    def introduction(self, rows: list[dict], reference: str | None) -> str:
+        return reading_guide(reference)
+
+    def count(self, row: dict) -> str:
+        return str(row["runs"])
+
+    def cell(self, row: dict, name: str) -> str:
+        return f"{row['values'][name]:.3f}"
+
+    def comfort_heading(self) -> str:
+        return "# Comfort (Fig. 5, quantified)"
+
+    def comfort_cells(self, row: dict, metric: str) -> list[str]:
+        """Threshold, fraction under it and preferred-view switches of ``metric``."""
+        part = row["comfort"][metric]
+        return [
+            f"{part['threshold']:.3f}",
+            f"{part['fraction_under_threshold']:.3f}",
+            f"{part['preferred_view_switches']:.1f}",
+        ]
+
+    def csv_columns(self, name: str) -> list[str]:
+        """The CSV columns of metric ``name``."""
+        return [name]
+
+    def csv_cells(self, row: dict, name: str) -> list[str]:
+        """A mean row's CSV cells of metric ``name`` (values as ``repr``: they read back)."""
+        return [repr(row["values"][name])]
+
+    def document_fields(self) -> dict:
+        """Fields that ``table.json`` holds before :func:`table_document`'s."""
+        return {}
+
+
+def _metric_lines(rows: list[dict], reference: str | None, table: MeanTable) -> list[str]:
+    """Table I's Markdown rows: one per algorithm, each followed by its difference row
+    against ``reference`` when there is one."""
+    header = ["algorithm", table.count_title, *(COLUMN_TITLES[name] for name in TABLE_COLUMNS)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
-        cells = [cell(row, n) for n in TABLE_COLUMNS]
-        lines.append("| " + " | ".join([name, count(row), *cells]) + " |")
+        cells = [table.cell(row, n) for n in TABLE_COLUMNS]
+        lines.append("| " + " | ".join([name, table.count(row), *cells]) + " |")
         difference = row["difference_vs_reference_percent"]
         if difference is not None:
             cells = [_format_difference(n, difference[n]) for n in TABLE_COLUMNS]
@@ -308,45 +373,41 @@ def metric_table_lines(
     return lines
 
 
-def markdown_table(evaluation: Evaluation) -> str:
-    """Table I (plus a comfort table) as Markdown."""
-    rows = table_rows(evaluation)
+def _markdown(evaluation: Evaluation, rows: list[dict], table: MeanTable) -> str:
     reference = evaluation.reference
     lines = [
-        "# Mean metric scores" + (f" and difference against {reference}" if reference else ""),
+        table.heading(reference),
         "",
-        reading_guide(reference),
+        table.introduction(rows, reference),
         "",
-        *metric_table_lines(
-            rows,
-            reference,
-            "runs",
-            count=lambda row: str(row["runs"]),
-            cell=lambda row, name: f"{row['values'][name]:.3f}",
-        ),
-    ]
-    lines += [
+        *_metric_lines(rows, reference, table),
         "",
-        "# Comfort (Fig. 5, quantified)",
+        table.comfort_heading(),
         "",
         "Threshold: " + _threshold_text(evaluation) + ". Fraction = frames with at least one "
         "camera under the threshold; switches = changes of the preferred (smoothest) view.",
         "",
-        "| algorithm | M_J threshold | M_J fraction under | M_J switches | M_S threshold"
-        + " | M_S fraction under | M_S switches |",
-        "|---|---|---|---|---|---|---|",
+        "| algorithm | "
+        + " | ".join(
+            f"{metric} {what}"
+            for metric in MOTION_NAMES
+            for what in ("threshold", "fraction under", "switches")
+        )
+        + " |",
+        "|" + "---|" * (1 + 3 * len(MOTION_NAMES)),
     ]
     for row in rows:
         cells = [row["algorithm"]]
         for metric in MOTION_NAMES:
-            part = row["comfort"][metric]
-            cells += [
-                f"{part['threshold']:.3f}",
-                f"{part['fraction_under_threshold']:.3f}",
-                f"{part['preferred_view_switches']:.1f}",
-            ]
+            cells += table.comfort_cells(row, metric)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def markdown_table(evaluation: Evaluation, table: MeanTable | None = None) -> str:
+    """Table I (plus a comfort table) as Markdown; ``table`` picks the variant (means)."""
+    table = table or MeanTable()
+    return _markdown(evaluation, table.rows(evaluation), table)
 
 
 def _threshold_text(evaluation: Evaluation) -> str:
@@ -361,45 +422,53 @@ def _threshold_text(evaluation: Evaluation) -> str:
     return "; ".join(parts)
 
 
-def write_tables(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
+def csv_header(table: MeanTable | None = None) -> list[str]:
+    """``algorithm, row, runs``, then each metric's columns (``table.csv_columns``)."""
+    table = table or MeanTable()
+    return ["algorithm", "row", "runs", *(c for n in TABLE_COLUMNS for c in table.csv_columns(n))]
+
+
+def write_tables(
+    evaluation: Evaluation, out_dir: str | Path, table: MeanTable | None = None
+) -> list[Path]:
     """Write ``table.md``, ``table.csv`` and ``table.json`` into ``out_dir``.
+
+    Args:
+        table: the variant (default :class:`MeanTable`; over seeds,
+            :class:`multicam_metrics.comparison.IntervalTable`).
 
     Returns:
         The paths written.
 
     Raises:
         OSError: when ``out_dir`` cannot be created or written.
+        StatisticsError: (over seeds) a metric is not finite in some run.
     """
+    table = table or MeanTable()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = table_rows(evaluation)
+    rows = table.rows(evaluation)
     markdown_path = out_dir / "table.md"
-    markdown_path.write_text(markdown_table(evaluation), encoding="utf-8")
+    markdown_path.write_text(_markdown(evaluation, rows, table), encoding="utf-8")
 
     csv_path = out_dir / "table.csv"
     with csv_path.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["algorithm", "row", "runs", *TABLE_COLUMNS])
+        writer.writerow(csv_header(table))
         for row in rows:
-            writer.writerow(
-                [
-                    row["algorithm"],
-                    "mean",
-                    row["runs"],
-                    *(repr(row["values"][n]) for n in TABLE_COLUMNS),
-                ]
-            )
+            cells = [c for n in TABLE_COLUMNS for c in table.csv_cells(row, n)]
+            writer.writerow([row["algorithm"], "mean", row["runs"], *cells])
             difference = row["difference_vs_reference_percent"]
             if difference is not None:
-                cells = [
-                    "" if difference[n] is None else repr(difference[n]) for n in TABLE_COLUMNS
-                ]
-                writer.writerow(
-                    [row["algorithm"], f"difference_vs_{evaluation.reference}_percent", "", *cells]
-                )
+                cells = []
+                for name in TABLE_COLUMNS:
+                    blanks = [""] * (len(table.csv_columns(name)) - 1)
+                    cells += [csv_value(difference[name]), *blanks]
+                label = f"difference_vs_{evaluation.reference}_percent"
+                writer.writerow([row["algorithm"], label, "", *cells])
 
     json_path = out_dir / "table.json"
-    document = table_document(evaluation, rows)
+    document = {**table.document_fields(), **table_document(evaluation, rows)}
     json_path.write_text(json.dumps(document, indent=2) + "\n", encoding="utf-8")
     return [markdown_path, csv_path, json_path]
 
@@ -437,8 +506,8 @@ def table_document(evaluation: Evaluation, rows: list[dict]) -> dict:
     """The ``table.json`` document: the rows, comfort thresholds, every run's summary.
 
     Args:
-        rows: :func:`table_rows` of ``evaluation``, or an extension of them (the
-            seed statistics of :mod:`multicam_metrics.comparison`).
+        rows: the table's rows (:func:`table_rows`, or over seeds
+            :func:`multicam_metrics.comparison.comparison_rows`).
     """
     return {
         "reference": evaluation.reference,
