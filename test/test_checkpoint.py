@@ -349,11 +349,14 @@ def test_a_warm_start_whose_weights_cannot_carry_over_names_them():
 
 
 def test_a_warm_started_run_counts_from_zero_and_records_its_source(tmp_path):
+    from multicam_bringup.commands.train import command_line
+
     source_path = save_checkpoint(tmp_path / "c3.pt", _trained_checkpoint("c3"))
     config = default_config("jerk").replace(**SMALL)
     result = train(
         "jerk", workers=1, frames=300, out_dir=tmp_path / "run", config=config,
         init_from=source_path, env_factory=make_match_target_env, progress=False,
+        command_line=command_line,
     )  # fmt: skip
     assert 300 <= result.frames < 400
     loaded = load_checkpoint(result.checkpoint, algorithm="jerk")

@@ -25,6 +25,7 @@ import math
 import queue
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -145,12 +146,9 @@ def snapshot_path(out_dir: str | Path, algorithm: str, frames: int) -> Path:
     return Path(out_dir) / f"{algorithm}_snapshots" / f"{algorithm}_{int(frames):07d}.pt"
 
 
-def _paths(out_dir: Path, algorithm: str) -> tuple[Path, Path, Path]:
-    return (
-        out_dir / f"{algorithm}.pt",
-        out_dir / f"{algorithm}_log.csv",
-        out_dir / f"{algorithm}_curve.png",
-    )
+def run_checkpoint_path(out_dir: str | Path, algorithm: str) -> Path:
+    """``<out_dir>/<algorithm>.pt``: a training run's latest checkpoint."""
+    return Path(out_dir) / f"{algorithm}.pt"
 
 
 def read_log(path: Path) -> list[dict[str, float]]:
@@ -235,31 +233,39 @@ class _Run:
         )
 
 
-def _command(
-    algorithm: str,
-    workers: int,
-    frames: int,
-    seed: int,
-    resume: bool,
-    config: TrainingConfig,
-    scene_config: dict[str, Any] | None,
-    init_from: Path | None = None,
-    snapshot_every: int = 0,
-) -> str:
-    """The ``multicam train`` command line that reproduces this run (overrides included)."""
-    words = [f"multicam train {algorithm} --workers {workers} --frames {frames} --seed {seed}"]
-    if snapshot_every:
-        words.append(f"--snapshot-every {snapshot_every}")
-    if resume:
-        return " ".join([*words, "--resume"])
-    if init_from is not None:
-        words.append(f"--init-from {init_from}")
-    defaults = default_config(algorithm).to_dict()
-    words += [f"--set {k}={v}" for k, v in config.to_dict().items() if defaults.get(k) != v]
-    if scene_config:
-        scene_defaults = default_scene_config() or {}
-        words += [f"--scene {k}={v}" for k, v in scene_config.items() if scene_defaults.get(k) != v]
-    return " ".join(words)
+@dataclass(frozen=True)
+class TrainSpec:
+    """One training run as :func:`train` resolved it: what the supervisor runs.
+
+    ``frames`` is the total to reach; ``config`` and ``scene_config`` are the run's (on
+    ``resume``, the checkpoint's). A ``command_line`` given to :func:`train` turns this
+    into the command that reproduces the run (``multicam train`` passes its own).
+    """
+
+    algorithm: str
+    workers: int
+    frames: int
+    seed: int
+    out_dir: Path
+    resume: bool
+    config: TrainingConfig
+    scene_config: dict[str, Any] | None
+    init_from: Path | None = None
+    snapshot_every: int = 0
+    env_factory: EnvFactory = make_multicam_env
+    progress: bool = True
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return run_checkpoint_path(self.out_dir, self.algorithm)
+
+    @property
+    def log_path(self) -> Path:
+        return self.out_dir / f"{self.algorithm}_log.csv"
+
+    @property
+    def curve_path(self) -> Path:
+        return self.out_dir / f"{self.algorithm}_curve.png"
 
 
 def train(
@@ -276,6 +282,7 @@ def train(
     progress: bool = True,
     init_from: str | Path | None = None,
     snapshot_every: int = 0,
+    command_line: Callable[[TrainSpec], str] | None = None,
 ) -> TrainResult:
     """Train a learned algorithm with A3C + ICM; see the module docstring.
 
@@ -294,6 +301,9 @@ def train(
         init_from: a checkpoint (of this or another algorithm) whose weights start a new
             run; its configs are not taken over. Not with ``resume``.
         snapshot_every: keep a snapshot every this many frames (0: none).
+        command_line: ``command_line(spec)`` is the command that reproduces the run,
+            recorded in its checkpoints as ``run.command`` (``multicam train`` passes
+            :func:`multicam_bringup.commands.train.command_line`); without it, none is.
 
     Raises:
         TrainingError: bad arguments, an existing run without ``resume``, a failed worker.
@@ -310,7 +320,7 @@ def train(
         raise TrainingError("--init-from starts a new run; it cannot be combined with --resume")
     out_dir = Path(out_dir)
     init_from = Path(init_from) if init_from is not None else None
-    checkpoint_path, log_path, curve_path = _paths(out_dir, algorithm)
+    checkpoint_path = run_checkpoint_path(out_dir, algorithm)
     config = config or (None if resume else default_config(algorithm))
     loaded = None
     if resume:
@@ -329,15 +339,23 @@ def train(
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
     source = load_checkpoint(init_from) if init_from is not None else None
-    run_info = {
-        "workers": workers,
-        "seed": seed,
-        "frames": target,
-        "command": _command(
-            algorithm, workers, target, seed, resume, config, scene_config, init_from,
-            snapshot_every,
-        ),
-    }  # fmt: skip
+    spec = TrainSpec(
+        algorithm=algorithm,
+        workers=workers,
+        frames=target,
+        seed=seed,
+        out_dir=out_dir,
+        resume=resume,
+        config=config,
+        scene_config=scene_config,
+        init_from=init_from,
+        snapshot_every=snapshot_every,
+        env_factory=env_factory,
+        progress=progress,
+    )
+    run_info: dict[str, Any] = {"workers": workers, "seed": seed, "frames": target}
+    if command_line is not None:
+        run_info["command"] = command_line(spec)
     if loaded is not None and loaded.run.get("command"):
         run_info["previous_commands"] = [
             *loaded.run.get("previous_commands", []),
@@ -357,19 +375,7 @@ def train(
             f"widened with zero weights: {widened}",
             file=sys.stderr,
         )
-    return _supervise(
-        run,
-        workers,
-        target,
-        seed,
-        env_factory,
-        progress,
-        checkpoint_path,
-        log_path,
-        curve_path,
-        resume,
-        snapshot_every,
-    )
+    return _supervise(run, spec)
 
 
 def _source_info(path: Path, source: Checkpoint) -> dict[str, Any]:
@@ -383,19 +389,11 @@ def _source_info(path: Path, source: Checkpoint) -> dict[str, Any]:
     }
 
 
-def _supervise(
-    run: _Run,
-    workers: int,
-    target: int,
-    seed: int,
-    env_factory: EnvFactory,
-    progress: bool,
-    checkpoint_path: Path,
-    log_path: Path,
-    curve_path: Path,
-    resume: bool,
-    snapshot_every: int = 0,
-) -> TrainResult:
+def _supervise(run: _Run, spec: TrainSpec) -> TrainResult:
+    """Run ``spec.workers`` workers on ``run``'s shared agent to ``spec.frames``: progress,
+    CSV log, periodic checkpoints and snapshots, Ctrl-C, the final checkpoint and curve."""
+    workers, target, snapshot_every = spec.workers, spec.frames, spec.snapshot_every
+    checkpoint_path, log_path = spec.checkpoint_path, spec.log_path
     context = mp.get_context("spawn")
     frames = context.Value("q", run.start_frames)
     shared = SharedRun(
@@ -407,7 +405,7 @@ def _supervise(
         context.Array("d", workers),
         context.Lock(),
     )
-    previous_rows = read_log(log_path) if resume and log_path.exists() else []
+    previous_rows = read_log(log_path) if spec.resume and log_path.exists() else []
     elapsed_before = previous_rows[-1]["elapsed_s"] if previous_rows else 0.0
     mode = "a" if previous_rows else "w"
     processes = [
@@ -417,7 +415,13 @@ def _supervise(
             name=f"a3c-worker-{index}",
             args=(
                 WorkerSpec(
-                    run.algorithm, run.config, run.scene_config, env_factory, seed, index, target
+                    run.algorithm,
+                    run.config,
+                    run.scene_config,
+                    spec.env_factory,
+                    spec.seed,
+                    index,
+                    target,
                 ),
                 shared,
             ),
@@ -435,7 +439,7 @@ def _supervise(
         total=target,
         initial=run.start_frames,
         unit="frame",
-        disable=not progress,
+        disable=not spec.progress,
         desc=f"train {run.algorithm}",
         dynamic_ncols=True,
         mininterval=1.0,
@@ -494,13 +498,13 @@ def _supervise(
     save_checkpoint(checkpoint_path, final)
     if snapshot_every:
         save_checkpoint(snapshot_path(checkpoint_path.parent, run.algorithm, final_frames), final)
-    plot_learning_curve(log_path, curve_path, f"{run.algorithm}: {final_frames} frames")
+    plot_learning_curve(log_path, spec.curve_path, f"{run.algorithm}: {final_frames} frames")
     for worker in interval.workers:  # updates after the last log row
         updates_per_worker[worker] += 1
     return TrainResult(
         checkpoint_path,
         log_path,
-        curve_path,
+        spec.curve_path,
         final_frames,
         interrupted,
         previous_rows + rows,

@@ -122,6 +122,36 @@ def configs_from_args(args: argparse.Namespace) -> tuple[Any, dict | None]:
     return config, scene_config
 
 
+def command_line(spec: Any) -> str:
+    """The ``multicam train`` command line that reproduces a resolved run.
+
+    Args:
+        spec: a :class:`multicam_policy.train.TrainSpec`; its frames (the total reached),
+            and a ``--set`` / ``--scene`` for each value that differs from the defaults.
+    """
+    from multicam_policy.config import default_config
+    from multicam_policy.train import default_scene_config
+
+    words = [
+        f"multicam train {spec.algorithm} --workers {spec.workers} --frames {spec.frames} "
+        f"--seed {spec.seed}"
+    ]
+    if spec.snapshot_every:
+        words.append(f"--snapshot-every {spec.snapshot_every}")
+    if spec.resume:
+        return " ".join([*words, "--resume"])
+    if spec.init_from is not None:
+        words.append(f"--init-from {spec.init_from}")
+    defaults = default_config(spec.algorithm).to_dict()
+    words += [f"--set {k}={v}" for k, v in spec.config.to_dict().items() if defaults.get(k) != v]
+    if spec.scene_config:
+        scene_defaults = default_scene_config() or {}
+        words += [
+            f"--scene {k}={v}" for k, v in spec.scene_config.items() if scene_defaults.get(k) != v
+        ]
+    return " ".join(words)
+
+
 def run(args: argparse.Namespace) -> int:
     from multicam_policy.checkpoint import CheckpointError
     from multicam_policy.config import TrainingConfigError
@@ -142,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             init_from=args.init_from,
             snapshot_every=args.snapshot_every,
+            command_line=command_line,
         )
     except (TrainingError, CheckpointError, TrainingConfigError, ConfigError, ValueError) as error:
         print(f"multicam train: {error}", file=sys.stderr)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from multicam_bringup.commands.common import sha256_file, write_json
 from multicam_bringup.commands.select import SELECTION_SEEDS, add_rule_arguments
-from multicam_bringup.commands.train import LEARNED, parse_overrides
+from multicam_bringup.commands.train import LEARNED, command_line, parse_overrides
 from multicam_bringup.distributed import (
     RayConnectError,
     RayUnavailableError,
@@ -230,6 +230,7 @@ def train_point(algorithm: str, point_dir: Path, scene: dict, flags: dict) -> tu
         progress=flags["progress"],
         init_from=None if resume else flags["init_from"],
         snapshot_every=flags["snapshot_every"],
+        command_line=command_line,
     )
     return result.frames, result.interrupted
 
