@@ -1,7 +1,9 @@
-"""Hyperparameters of the learned algorithms: one dataclass per algorithm (SPEC 4).
+"""Hyperparameters of the learned algorithms: one config dataclass for all five (SPEC 4).
 
 Every number that shapes training or the network lives here, with a help string, and the
 whole config is written into every checkpoint (see :mod:`multicam_policy.checkpoint`).
+The five algorithms share the class and its defaults (:func:`default_config`); they
+differ in what they see, their observation layout (:mod:`multicam_policy.models`).
 Paper / SPEC symbols map to names once, here:
 
 ====================  =======================  ==========================================
@@ -216,43 +218,9 @@ class TrainingConfig:
             )
 
 
-@dataclass(frozen=True)
-class Q3DConfig(TrainingConfig):
-    """A_Q: A3C + ICM on 90 keypoint coordinates, MLP encoder."""
-
-
-@dataclass(frozen=True)
-class C1Config(TrainingConfig):
-    """A_C1: A3C + ICM on the R channel (views per point), conv encoder."""
-
-
-@dataclass(frozen=True)
-class C2Config(TrainingConfig):
-    """A_C2: A3C + ICM on R + G (views, staleness), conv encoder."""
-
-
-@dataclass(frozen=True)
-class C3Config(TrainingConfig):
-    """A_C3: A3C + ICM on R + G + B (views, staleness, tool weight), conv encoder."""
-
-
-@dataclass(frozen=True)
-class JerkConfig(TrainingConfig):
-    """A_J: A_C3 plus the motion penalty in r_e; the last 6 applied moves are an input."""
-
-
-CONFIG_CLASSES: dict[str, type[TrainingConfig]] = {
-    "q3d": Q3DConfig,
-    "c1": C1Config,
-    "c2": C2Config,
-    "c3": C3Config,
-    "jerk": JerkConfig,
-}
-
-
 def check_algorithm(algorithm: str) -> str:
     """Return ``algorithm`` if it is a learned one, else raise :class:`TrainingConfigError`."""
-    if algorithm not in CONFIG_CLASSES:
+    if algorithm not in LEARNED_ALGORITHMS:
         raise TrainingConfigError(
             "algorithm", algorithm, f"learned algorithms are {', '.join(LEARNED_ALGORITHMS)}"
         )
@@ -260,8 +228,15 @@ def check_algorithm(algorithm: str) -> str:
 
 
 def default_config(algorithm: str) -> TrainingConfig:
-    """The default hyperparameters of a learned algorithm."""
-    return CONFIG_CLASSES[check_algorithm(algorithm)]()
+    """The default hyperparameters of a learned algorithm.
+
+    The five share one config class, and today its defaults: what sets them apart (the
+    inputs and the encoder) is their observation layout,
+    :func:`multicam_policy.models.observation_layout`, not a hyperparameter. An algorithm
+    that needs other defaults gets them here.
+    """
+    check_algorithm(algorithm)
+    return TrainingConfig()
 
 
 # Fields added after the first checkpoints were written, with the value that reproduces
@@ -277,9 +252,10 @@ ADDED_FIELDS: dict[str, Any] = {
 
 
 def config_from_dict(algorithm: str, values: dict[str, Any]) -> TrainingConfig:
-    """The config class of ``algorithm`` built from a (checkpoint) dict.
+    """The config of ``algorithm`` built from a (checkpoint) dict.
 
     A field the dict lacks because it predates the field takes its :data:`ADDED_FIELDS`
     value (how that checkpoint was trained), not today's default.
     """
-    return CONFIG_CLASSES[check_algorithm(algorithm)].from_dict({**ADDED_FIELDS, **values})
+    check_algorithm(algorithm)
+    return TrainingConfig.from_dict({**ADDED_FIELDS, **values})
