@@ -5,11 +5,21 @@ algorithm, the observation layout, the scene config and training config it was t
 with, the number of frames trained, the agent's weights (actor-critic and ICM), the shared
 Adam's state (for ``--resume``) and how the run was started. Loading checks the algorithm,
 the layout and the configs and raises :class:`CheckpointError` naming what differs.
-The shipped checkpoints are package data: ``multicam_policy/checkpoints/<algorithm>.pt``.
+
+Two kinds share the format: a *training-run* checkpoint (what ``multicam train`` writes:
+everything above) and an *inference* checkpoint, exported from one by
+:func:`export_inference_checkpoint` (``multicam checkpoint export``): the same weights bit
+for bit, configs, frames and run record, no optimizer state (a third of the size). An
+inference checkpoint evaluates, selects and warm-starts (``--init-from``) like the other;
+resuming training from it is refused (:class:`InferenceCheckpointError`): a continued run
+with fresh Adam moments would not be the run its frame count says.
+The shipped checkpoints are inference checkpoints, package data:
+``multicam_policy/checkpoints/<algorithm>.pt``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +48,10 @@ class CheckpointError(ValueError):
     """A checkpoint is missing, unreadable, too large or does not match what was asked for."""
 
 
+class InferenceCheckpointError(CheckpointError):
+    """An inference checkpoint (no optimizer state) was asked for what needs a training run's."""
+
+
 @dataclass
 class Checkpoint:
     """The contents of a checkpoint file."""
@@ -54,6 +68,11 @@ class Checkpoint:
     def __post_init__(self) -> None:
         if not self.observation_layout:
             self.observation_layout = observation_layout(self.algorithm).to_dict()
+
+    @property
+    def inference_only(self) -> bool:
+        """No optimizer state: weights and configs for inference (an exported checkpoint)."""
+        return self.optimizer_state is None
 
 
 def shipped_checkpoint_path(algorithm: str) -> Path:
@@ -248,3 +267,68 @@ def warm_start(agent: CuriosityAgent, source: Checkpoint) -> list[str]:
         state[name] = found.clone()
     agent.load_state_dict(state)
     return widened
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file, hex (how run records name the checkpoint they came from)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def export_inference_checkpoint(
+    source: str | os.PathLike, destination: str | os.PathLike
+) -> Path:
+    """Write the inference checkpoint of a training-run checkpoint.
+
+    The weights are copied bit for bit, with the configs, frames and run record; the
+    optimizer state is left out. The run record gains ``exported_from``: the source's
+    path, SHA-256 and whether it held optimizer state, so the file traces back to the
+    training run. ``destination`` may be ``source`` (the file is replaced atomically).
+
+    Returns:
+        The path written.
+
+    Raises:
+        CheckpointError: ``source`` is missing, not a checkpoint, or has no optimizer
+            state (:class:`InferenceCheckpointError`: it is already an inference one).
+    """
+    source, destination = Path(source), Path(destination)
+    checkpoint = load_checkpoint(source)
+    if checkpoint.inference_only:
+        raise InferenceCheckpointError(
+            f"{source} holds no optimizer state: it is an inference checkpoint already "
+            "(export from the training-run checkpoint it came from)"
+        )
+    exported_from = {"path": str(source), "sha256": file_sha256(source)}
+    lean = Checkpoint(
+        algorithm=checkpoint.algorithm,
+        training_config=checkpoint.training_config,
+        scene_config=checkpoint.scene_config,
+        frames=checkpoint.frames,
+        model_state=checkpoint.model_state,
+        optimizer_state=None,
+        run={**checkpoint.run, "exported_from": exported_from},
+        observation_layout=checkpoint.observation_layout,
+    )
+    return save_checkpoint(destination, lean)
+
+
+def require_training_state(checkpoint: Checkpoint, path: str | os.PathLike) -> Checkpoint:
+    """``checkpoint`` if it holds optimizer state (it can be resumed), else an error.
+
+    Raises:
+        InferenceCheckpointError: naming ``path``, where it was exported from (when
+            recorded) and the way to start from its weights instead (``--init-from``).
+    """
+    if not checkpoint.inference_only:
+        return checkpoint
+    source = checkpoint.run.get("exported_from", {}).get("path")
+    origin = f" ({source})" if source else ""
+    raise InferenceCheckpointError(
+        f"{path} is an inference checkpoint (weights and configs, no Adam moments): "
+        f"--resume needs the training-run checkpoint it was exported from{origin}; "
+        f"to start a new run from its weights (fresh Adam, frames from 0) use --init-from {path}"
+    )

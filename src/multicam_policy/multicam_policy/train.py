@@ -20,7 +20,6 @@ frames, ``<algorithm>_snapshots/<algorithm>_<frames>.pt`` (full checkpoints), fr
 from __future__ import annotations
 
 import csv
-import hashlib
 import math
 import queue
 import sys
@@ -45,7 +44,9 @@ from multicam_policy.a3c import (
 from multicam_policy.checkpoint import (
     Checkpoint,
     agent_from_checkpoint,
+    file_sha256,
     load_checkpoint,
+    require_training_state,
     save_checkpoint,
     warm_start,
 )
@@ -217,7 +218,7 @@ class _Run:
         self.widened = warm_start(self.agent, source) if source is not None else []
         self.agent.share_memory()
         self.optimizer = SharedAdam(self.agent.parameters(), lr=config.learning_rate)
-        if checkpoint and checkpoint.optimizer_state:
+        if checkpoint is not None:  # a resume: the training-run checkpoint's Adam moments and steps
             self.optimizer.load_shared_state(checkpoint.optimizer_state)
         self.start_frames = checkpoint.frames if checkpoint else 0
 
@@ -307,8 +308,10 @@ def train(
 
     Raises:
         TrainingError: bad arguments, an existing run without ``resume``, a failed worker.
-        CheckpointError: ``resume`` with a missing or mismatching checkpoint, an
-            ``init_from`` checkpoint that is unreadable or whose weights do not fit.
+        CheckpointError: ``resume`` with a missing or mismatching checkpoint, or an
+            inference one (:class:`~multicam_policy.checkpoint.InferenceCheckpointError`:
+            no Adam moments to continue with); an ``init_from`` checkpoint that is
+            unreadable or whose weights do not fit.
     """
     if workers < 1:
         raise TrainingError(f"workers must be >= 1, got {workers}")
@@ -325,6 +328,7 @@ def train(
     loaded = None
     if resume:
         loaded = load_checkpoint(checkpoint_path, algorithm=algorithm, training_config=config)
+        require_training_state(loaded, checkpoint_path)
         config = loaded.training_config
         scene_config = loaded.scene_config
     elif checkpoint_path.exists():
@@ -380,13 +384,16 @@ def train(
 
 def _source_info(path: Path, source: Checkpoint) -> dict[str, Any]:
     """What a warm start came from: enough to trace the weights and their training time."""
-    return {
+    info = {
         "path": str(path),
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "sha256": file_sha256(path),
         "algorithm": source.algorithm,
         "frames": source.frames,
         "commands": [*source.run.get("previous_commands", []), source.run.get("command", "")],
     }
+    if "exported_from" in source.run:  # an inference checkpoint: its training-run file
+        info["exported_from"] = source.run["exported_from"]
+    return info
 
 
 def _supervise(run: _Run, spec: TrainSpec) -> TrainResult:
