@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -303,16 +303,8 @@ def export_inference_checkpoint(
             "(export from the training-run checkpoint it came from)"
         )
     exported_from = {"path": str(source), "sha256": file_sha256(source)}
-    lean = Checkpoint(
-        algorithm=checkpoint.algorithm,
-        training_config=checkpoint.training_config,
-        scene_config=checkpoint.scene_config,
-        frames=checkpoint.frames,
-        model_state=checkpoint.model_state,
-        optimizer_state=None,
-        run={**checkpoint.run, "exported_from": exported_from},
-        observation_layout=checkpoint.observation_layout,
-    )
+    run = {**checkpoint.run, "exported_from": exported_from}
+    lean = replace(checkpoint, optimizer_state=None, run=run)
     return save_checkpoint(destination, lean)
 
 
