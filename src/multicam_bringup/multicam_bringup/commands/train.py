@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the policy package is imported when a command runs, not at start-up
+    from multicam_policy.train import TrainSpec
 
 LEARNED = ("q3d", "c1", "c2", "c3", "jerk")
 
@@ -122,13 +125,10 @@ def configs_from_args(args: argparse.Namespace) -> tuple[Any, dict | None]:
     return config, scene_config
 
 
-def command_line(spec: Any) -> str:
-    """The ``multicam train`` command line that reproduces a resolved run.
-
-    Args:
-        spec: a :class:`multicam_policy.train.TrainSpec`; its frames (the total reached),
-            and a ``--set`` / ``--scene`` for each value that differs from the defaults.
-    """
+def command_line(spec: TrainSpec) -> str:
+    """The ``multicam train`` command line that reproduces a resolved run: its flags (the
+    frames are the total to reach) and a ``--set`` / ``--scene`` for each value that
+    differs from the defaults; with ``--resume``, no overrides (the checkpoint's configs)."""
     from multicam_policy.config import default_config
     from multicam_policy.train import default_scene_config
 
