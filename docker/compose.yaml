@@ -57,7 +57,8 @@ services:
               "-p", "camera_id:=1",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
-              "-p", "position_subscribers:=4"]
+              "-p", "position_subscribers:=4",
+              "-p", "command_source:=/multicam/policy_node"]
 
   magnet_driver_2:
     <<: *node
@@ -66,7 +67,8 @@ services:
               "-p", "camera_id:=2",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
-              "-p", "position_subscribers:=4"]
+              "-p", "position_subscribers:=4",
+              "-p", "command_source:=/multicam/policy_node"]
 
   magnet_driver_3:
     <<: *node
@@ -75,7 +77,8 @@ services:
               "-p", "camera_id:=3",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
-              "-p", "position_subscribers:=4"]
+              "-p", "position_subscribers:=4",
+              "-p", "command_source:=/multicam/policy_node"]
 
   policy_node:
     <<: *node

@@ -22,6 +22,7 @@ from multicam_sim.topics import OBSERVATION_TOPICS
 
 DRIVER_BACKENDS = ("sim", "bridge")
 RECORDER_LINGER_S = 1.0
+POLICY_NODE = f"{topics.NAMESPACE}/policy_node"  # the drivers' command_source
 
 
 class GraphOptionsError(ValueError):
@@ -132,8 +133,9 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )
     for camera_id in topics.CAMERA_IDS:
+        # The drivers obey the graph's policy only (docs/safety.md).
         driver = {**scene, "camera_id": camera_id, "backend": options.driver_backend,
-                  "position_subscribers": readers}  # fmt: skip
+                  "position_subscribers": readers, "command_source": POLICY_NODE}  # fmt: skip
         nodes.append(
             _node(f"magnet_driver_{camera_id}", "multicam_sim", "magnet_driver_node", driver)
         )

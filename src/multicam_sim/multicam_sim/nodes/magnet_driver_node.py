@@ -38,6 +38,7 @@ from multicam_sim.magnet import (
     load_backend,
 )
 from multicam_sim.nodes import convert
+from multicam_sim.nodes.command_source import CommandSource
 from multicam_sim.nodes.magnet_transport import RosSetpointTransport
 from multicam_sim.nodes.params import (
     ParameterError,
@@ -64,6 +65,8 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
     ("feedback_timeout_s", 5.0, "stop waiting for the backend's measurement after this long",
      {"float_range": (0.01, 3600.0)}),
     ("config_file", "", "YAML of SceneConfig overrides", {"read_only": True}),
+    ("command_source", "", "obey commands only from this node (fully qualified; the graph "
+     "sets /multicam/policy_node); '' = any publisher", {"read_only": True}),
     ("position_subscribers", 3, "announce ready once the position topic has this many readers "
      "(the sim and the two peers; +1 with the recorder)",
      {"integer_range": (0, 100), "read_only": True}),
@@ -131,10 +134,11 @@ class MagnetDriverNode(Node):
             DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)
         )
         self.guard = InputGuard(self, self.diagnostics_publisher)
+        self.commands = CommandSource(self, value["command_source"], self.guard)
         for i in topics.CAMERA_IDS:
-            self.subscribe(
-                Vector3Stamped, topics.camera_cmd(i), lambda m, i=i: self.on_command(i, m)
-            )
+            cmd = topics.camera_cmd(i)  # obeyed from command_source only (docs/safety.md)
+            on_command = self.guard.wrap(cmd, lambda m, i=i: self.on_command(i, m))
+            self.commands.subscribe(Vector3Stamped, cmd, topic_qos(cmd, self.mode), on_command)
             if i != self.camera_id:
                 self.subscribe(
                     PointStamped, topics.magnet_position(i), lambda m, i=i: self.on_peer(i, m)
@@ -179,6 +183,7 @@ class MagnetDriverNode(Node):
 
     def on_tick(self) -> None:
         self.transport.resend_pending()
+        self.commands.retry_pending()
         now = time.monotonic()
         self.publish(self.driver.tick(now))
         if now >= self.diagnostics_due:
@@ -221,6 +226,7 @@ class MagnetDriverNode(Node):
         """The driver's state as one DiagnosticStatus (also on camera_i/magnet/status)."""
         status = status or self.driver.status()
         values = {**status.values, "ready": str(self.announced_ready()).lower()}
+        values.update(self.commands.values())
         values.update(self.guard.values() if self.guard.rejected else {})
         return DiagnosticStatus(
             level=bytes([status.level]),
@@ -245,6 +251,7 @@ class MagnetDriverNode(Node):
 
     def destroy_node(self) -> None:
         self.driver.backend.close()
+        self.commands.destroy()
         super().destroy_node()
 
 

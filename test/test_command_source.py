@@ -1,0 +1,112 @@
+"""The drivers obey the graph's policy only (``command_source``, docs/safety.md).
+
+A foreign node (the probe, /multicam/probe) joins a live lockstep graph and publishes a
+valid command for the frame the drivers are at, on all three ``camera_i/cmd``, as soon as
+the drivers report that frame. The run must still equal the in-process episode, and each
+driver must count the foreign commands and name their sender.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+from driver_probe import FPS, Probe
+from geometry_msgs.msg import PointStamped
+
+from multicam_bringup import cli
+from multicam_bringup.graph import POLICY_NODE, RunOptions, graph_nodes
+from multicam_metrics.bagio import read_run
+from multicam_policy.algorithms import make_policy
+from multicam_sim import topics
+from multicam_sim.episode import run_episode
+from multicam_sim.nodes import convert
+from multicam_sim.nodes.qos import topic_qos
+
+FRAMES = 300
+FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)
+
+
+def foreign_key(camera_id: int) -> str:
+    return f"input_rejected_multicam_camera_{camera_id}_cmd_foreign_source"
+
+
+def driver_diagnostics(probe: Probe, camera_id: int) -> list[dict[str, str]]:
+    name = f"multicam/magnet_driver_{camera_id}"
+    return [entry for entry in probe.diagnostics if entry["name"] == name]
+
+
+@pytest.mark.parametrize("compose", [False, True], ids=["processes", "composed"])
+def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_graph(
+    compose: bool, ros_domain_id: int, tmp_path
+) -> None:
+    out = tmp_path / "run"
+    probe = Probe(ros_domain_id, drivers=topics.CAMERA_IDS)
+    sent: set[int] = set()
+
+    reported: dict[int, set[int]] = {}
+
+    def intrude(camera_id: int, message: PointStamped) -> None:
+        frame = convert.frame_from_stamp(message.header.stamp, FPS)
+        reported.setdefault(frame, set()).add(camera_id)
+        matched = all(p.get_subscription_count() >= 3 for p in probe.cmd.values())  # drivers
+        if len(reported[frame]) == len(topics.CAMERA_IDS) and frame < FRAMES - 1 and matched:
+            # The drivers are all at `frame` now: command it before the policy does.
+            probe.command(frame, [FOREIGN_STEP_M] * len(topics.CAMERA_IDS))
+            sent.add(frame)
+
+    for i in topics.CAMERA_IDS:
+        position = topics.magnet_position(i)
+        probe.node.create_subscription(
+            PointStamped, position, lambda m, i=i: intrude(i, m), topic_qos(position, "lockstep")
+        )
+    spinning = threading.Event()
+
+    def spin() -> None:
+        while not spinning.is_set():
+            probe.executor.spin_once(timeout_sec=0.01)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        status = cli.main(
+            ["run", "--algorithm", "static", "--frames", str(FRAMES), "--domain-id",
+             str(ros_domain_id), "--out", str(out), *(["--compose"] if compose else [])]
+        )  # fmt: skip
+    finally:
+        spinning.set()
+        spinner.join(timeout=10)
+        diagnostics = {i: driver_diagnostics(probe, i) for i in topics.CAMERA_IDS}
+        probe.close()
+    logs = {path.name: path.read_text() for path in (out / "logs").glob("*.log")}
+    assert status == 0, {name: text[-500:] for name, text in logs.items()}
+    assert len(sent) >= FRAMES // 4, (sorted(reported)[:3], sorted(sent)[:3])  # commanded
+
+    # Not obeyed: the run equals the in-process episode.
+    episode = out / "episode.json"
+    assert cli.main(["episode", "--algorithm", "static", "--frames", str(FRAMES), "--quiet",
+                     "--json", str(episode)]) == 0  # fmt: skip
+    assert json.loads((out / "summary.json").read_text()) == json.loads(episode.read_text())
+    record = run_episode(make_policy("static", 1000), 1000, FRAMES)
+    np.testing.assert_array_equal(read_run(out / "bag").camera_wall_mm, record.camera_wall_mm)
+
+    # Counted (diagnostics) and named (the drivers' logs).
+    for camera_id in topics.CAMERA_IDS:
+        counts = [int(entry.get(foreign_key(camera_id), "0")) for entry in diagnostics[camera_id]]
+        assert max(counts) > 0, diagnostics[camera_id][-1]
+        assert diagnostics[camera_id][-1]["command_source"] == POLICY_NODE
+    log = "".join(logs.values())
+    assert f"from /multicam/probe (command_source is {POLICY_NODE})" in log
+
+
+def test_every_starter_s_drivers_obey_the_graph_s_policy_node() -> None:
+    for compose in (False, True):
+        nodes = graph_nodes(RunOptions("out", algorithm="random", compose=compose))
+        flat = [member for node in nodes for member in (node.members or (node,))]
+        names = {f"{topics.NAMESPACE}/{node.name}": node for node in flat}
+        assert POLICY_NODE in names  # the node the drivers obey is in the graph
+        drivers = [node for node in flat if node.name.startswith("magnet_driver_")]
+        assert len(drivers) == 3
+        assert {node.parameters["command_source"] for node in drivers} == {POLICY_NODE}
