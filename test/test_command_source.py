@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 
 import numpy as np
 import pytest
+import rclpy
 from driver_probe import FPS, Probe
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, Vector3Stamped
+from rclpy.context import Context
+from rclpy.node import Node
 
 from multicam_bringup import cli
 from multicam_bringup.graph import POLICY_NODE, RunOptions, graph_nodes
@@ -23,7 +27,10 @@ from multicam_policy.algorithms import make_policy
 from multicam_sim import topics
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes import convert
+from multicam_sim.nodes.command_source import CommandSource, split_node_name
+from multicam_sim.nodes.params import ParameterError
 from multicam_sim.nodes.qos import topic_qos
+from multicam_sim.nodes.runtime import InputGuard
 
 FRAMES = 300
 FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)
@@ -110,3 +117,52 @@ def test_every_starter_s_drivers_obey_the_graph_s_policy_node() -> None:
         drivers = [node for node in flat if node.name.startswith("magnet_driver_")]
         assert len(drivers) == 3
         assert {node.parameters["command_source"] for node in drivers} == {POLICY_NODE}
+
+
+def test_the_sender_check_asks_the_graph_only_for_unknown_publishers(ros_domain_id) -> None:
+    """Real nodes on one context: the policy's GIDs are obeyed and cached, another node's
+    are counted as foreign, a GID the graph does not know waits for the next tick."""
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        driver = Node("magnet_driver_1", namespace=topics.NAMESPACE, context=context)
+        policy = Node("policy_node", namespace=topics.NAMESPACE, context=context)
+        other = Node("teleop", namespace=topics.NAMESPACE, context=context)
+        guard = InputGuard(driver)
+        source = CommandSource(driver, POLICY_NODE, guard)
+        cmd = topics.camera_cmd(1)
+        obeyed: list[object] = []
+        source.subscribe(Vector3Stamped, cmd, topic_qos(cmd, "lockstep"), obeyed.append)
+        publishers = {
+            node.get_name(): node.create_publisher(Vector3Stamped, cmd, topic_qos(cmd, "lockstep"))
+            for node in (policy, other)
+        }
+        gids = {}
+        deadline = time.monotonic() + 30
+        while len(gids) < 2 and time.monotonic() < deadline:
+            endpoints = driver.get_publishers_info_by_topic(cmd)
+            gids = {e.node_name: bytes(e.endpoint_gid) for e in endpoints}
+            time.sleep(0.05)
+        assert set(gids) == set(publishers), gids
+        for _ in range(5):
+            source.admit(cmd, "from the policy", gids["policy_node"], obeyed.append)
+            source.admit(cmd, "from teleop", gids["teleop"], obeyed.append)
+        assert obeyed == ["from the policy"] * 5
+        assert guard.rejected["multicam_camera_1_cmd_foreign_source"] == 5
+        assert source.lookups == 1  # one graph query for both, then the cache
+        unknown = bytes(16)
+        source.admit(cmd, "from nobody known", unknown, obeyed.append)
+        assert len(source.pending) == 1 and source.lookups == 2
+        source.retry_pending()  # still unknown: it keeps waiting, nothing obeyed
+        assert len(source.pending) == 1 and len(obeyed) == 5
+        assert source.values()["command_source"] == POLICY_NODE
+        source.destroy()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_a_command_source_that_is_not_a_fully_qualified_node_name_is_refused() -> None:
+    with pytest.raises(ParameterError, match="command_source='policy_node'"):
+        split_node_name("policy_node")
+    assert split_node_name(POLICY_NODE) == (topics.NAMESPACE, "policy_node")
+    assert split_node_name("/teleop") == ("/", "teleop")

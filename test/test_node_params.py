@@ -28,6 +28,8 @@ POLICY = NodeSpec("policy_node", "multicam_policy", "policy_node",
                   "multicam_policy.nodes.policy_node", {"algorithm": "random"})  # fmt: skip
 METRICS = NodeSpec("metrics_node", "multicam_metrics", "metrics_node",
                    "multicam_metrics.nodes.metrics_node", {"frames": 50})  # fmt: skip
+DRIVER = NodeSpec("magnet_driver_1", "multicam_sim", "magnet_driver_node",
+                  "multicam_sim.nodes.magnet_driver_node", {"camera_id": 1})  # fmt: skip
 
 
 class ParameterClient:
@@ -140,6 +142,7 @@ def started(spec: NodeSpec, domain_id: int, log_dir: Path) -> Iterator[Launcher]
         (SIM, "frames", -1, "frames"),
         (POLICY, "algorithm", "bogus", "algorithm"),
         (METRICS, "drain_s", -1.0, "drain_s"),
+        (DRIVER, "command_source", "policy_node", "command_source='policy_node'"),
     ],
 )
 def test_bad_start_up_parameter_stops_the_node_with_a_named_error(

@@ -142,10 +142,6 @@ class SenderSubscription(Waitable):
         if taken is not None:
             self.callback(*taken)
 
-    def get_publisher_count(self) -> int:
-        with self.handle:
-            return self.handle.get_publisher_count()
-
     def destroy(self) -> None:
         self.node.remove_waitable(self)
         self.handle.destroy_when_not_in_use()
