@@ -19,6 +19,7 @@ import pytest
 import yaml
 from driver_probe import node_env
 
+from multicam_bringup.graph import POLICY_NODE
 from multicam_metrics import bagio
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,6 +98,8 @@ def test_compose_has_a_service_per_node_on_one_localhost_domain() -> None:
     assert sorted(c[c.index("-p") + 1] for c in drivers) == [
         "camera_id:=1", "camera_id:=2", "camera_id:=3"
     ]  # fmt: skip
+    # They obey the graph's policy only, as in every other starter (docs/safety.md).
+    assert all(f"command_source:={POLICY_NODE}" in c for c in drivers), drivers
 
 
 def local_command(command: list[str], variables: dict[str, str], runs_dir: Path) -> list[str]:
