@@ -3,10 +3,12 @@
 A thin shell over :class:`multicam_sim.magnet.MagnetDriver`. Subscribes to all three
 ``camera_i/cmd`` (the joint clamp needs every camera's step, so that the three drivers
 decide alike and a lockstep run equals the in-process episode), the other cameras'
-``camera_i/magnet/position`` and ``/multicam/estop``; publishes its own
-``camera_i/magnet/position`` (PointStamped, frame abdominal_wall, metres) at start-up and
-after every frame it answers, its state on ``camera_i/magnet/status`` (latched, on every
-change: the sim's start handshake and fault signal) and ``/diagnostics``. One timer
+``camera_i/magnet/position`` and ``/multicam/estop``; commands are obeyed only from the
+``command_source`` node when it is set (:mod:`~multicam_sim.nodes.command_source`).
+Publishes its own ``camera_i/magnet/position`` (PointStamped, frame abdominal_wall, metres)
+at start-up and after every frame it answers, its state on ``camera_i/magnet/status``
+(latched, on every change: the sim's start handshake and fault signal) and
+``/diagnostics``. One timer
 (watchdog, timeouts, realtime deadlines, diagnostics). A malformed message is a counted
 rejection (:class:`~multicam_sim.nodes.runtime.InputGuard`), never a crash.
 
