@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the policy package is imported when a command runs, not at start-up
+    from multicam_policy.train import TrainSpec
 
 from multicam_bringup.commands.common import add_learned_algorithm_argument
 
@@ -120,6 +123,33 @@ def configs_from_args(args: argparse.Namespace) -> tuple[Any, dict | None]:
     return config, scene_config
 
 
+def command_line(spec: TrainSpec) -> str:
+    """The ``multicam train`` command line that reproduces a resolved run: its flags (the
+    frames are the total to reach) and a ``--set`` / ``--scene`` for each value that
+    differs from the defaults; with ``--resume``, no overrides (the checkpoint's configs)."""
+    from multicam_policy.config import default_config
+    from multicam_policy.train import default_scene_config
+
+    words = [
+        f"multicam train {spec.algorithm} --workers {spec.workers} --frames {spec.frames} "
+        f"--seed {spec.seed}"
+    ]
+    if spec.snapshot_every:
+        words.append(f"--snapshot-every {spec.snapshot_every}")
+    if spec.resume:
+        return " ".join([*words, "--resume"])
+    if spec.init_from is not None:
+        words.append(f"--init-from {spec.init_from}")
+    defaults = default_config(spec.algorithm).to_dict()
+    words += [f"--set {k}={v}" for k, v in spec.config.to_dict().items() if defaults.get(k) != v]
+    if spec.scene_config:
+        scene_defaults = default_scene_config() or {}
+        words += [
+            f"--scene {k}={v}" for k, v in spec.scene_config.items() if scene_defaults.get(k) != v
+        ]
+    return " ".join(words)
+
+
 def run(args: argparse.Namespace) -> int:
     from multicam_policy.checkpoint import CheckpointError
     from multicam_policy.config import TrainingConfigError
@@ -140,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             init_from=args.init_from,
             snapshot_every=args.snapshot_every,
+            command_line=command_line,
         )
     except (TrainingError, CheckpointError, TrainingConfigError, ConfigError, ValueError) as error:
         print(f"multicam train: {error}", file=sys.stderr)
