@@ -32,7 +32,7 @@ from multicam_sim.nodes.params import ParameterError
 from multicam_sim.nodes.qos import topic_qos
 from multicam_sim.nodes.runtime import InputGuard
 
-FRAMES = 300
+FRAMES = 900  # long enough to outlast the probe's discovery (matched at frame 235-264 loaded)
 FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)
 
 
@@ -40,9 +40,15 @@ def foreign_key(camera_id: int) -> str:
     return f"input_rejected_multicam_camera_{camera_id}_cmd_foreign_source"
 
 
-def driver_diagnostics(probe: Probe, camera_id: int) -> list[dict[str, str]]:
+def driver_diagnostics(
+    probe: Probe, camera_id: int, input_too: bool = False
+) -> list[dict[str, str]]:
+    """The driver's 1 Hz status entries (and, with ``input_too``, its input guard's, which
+    is published at once on the first rejection: a short run may end before the next
+    status)."""
     name = f"multicam/magnet_driver_{camera_id}"
-    return [entry for entry in probe.diagnostics if entry["name"] == name]
+    names = {name, f"/{name}: input"} if input_too else {name}
+    return [entry for entry in probe.diagnostics if entry["name"] in names]
 
 
 @pytest.mark.parametrize("compose", [False, True], ids=["processes", "composed"])
@@ -86,10 +92,13 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
         spinning.set()
         spinner.join(timeout=10)
         diagnostics = {i: driver_diagnostics(probe, i) for i in topics.CAMERA_IDS}
+        rejections = {i: driver_diagnostics(probe, i, input_too=True) for i in topics.CAMERA_IDS}
         probe.close()
     logs = {path.name: path.read_text() for path in (out / "logs").glob("*.log")}
     assert status == 0, {name: text[-500:] for name, text in logs.items()}
-    assert len(sent) >= FRAMES // 4, (sorted(reported)[:3], sorted(sent)[:3])  # commanded
+    # Commanded on enough frames to mean something. The probe's writers match the drivers
+    # only after discovery, which on a loaded machine took until frame 235-264.
+    assert len(sent) >= 10, (sorted(reported)[:3], sorted(sent)[:3])
 
     # Not obeyed: the run equals the in-process episode.
     episode = out / "episode.json"
@@ -101,8 +110,8 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
 
     # Counted (diagnostics) and named (the drivers' logs).
     for camera_id in topics.CAMERA_IDS:
-        counts = [int(entry.get(foreign_key(camera_id), "0")) for entry in diagnostics[camera_id]]
-        assert max(counts) > 0, diagnostics[camera_id][-1]
+        counts = [int(entry.get(foreign_key(camera_id), "0")) for entry in rejections[camera_id]]
+        assert max(counts) > 0, rejections[camera_id][-1]
         assert diagnostics[camera_id][-1]["command_source"] == POLICY_NODE
     log = "".join(logs.values())
     assert f"from /multicam/probe (command_source is {POLICY_NODE})" in log
