@@ -70,8 +70,10 @@ def tool_weight(frame: int) -> np.ndarray:
     return ((np.arange(120 * 160) + frame) % 256).astype(np.uint8).reshape(120, 160)
 
 
-def write_bag(path: Path, frames: int = FRAMES, with_cloud: bool = True) -> None:
-    with bagio.BagWriter(path) as bag:
+def write_bag(
+    path: Path, frames: int = FRAMES, with_cloud: bool = True, **writer_options: object
+) -> None:
+    with bagio.BagWriter(path, **writer_options) as bag:
         if with_cloud:
             bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
         bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [QOS])
@@ -140,6 +142,23 @@ def test_a_torn_mcap_reads_a_prefix_of_the_frames_and_says_it_was_not_closed(
     assert record.n_frames <= FRAMES
     expected = [tool_weight(f) for f in range(record.n_frames)]
     np.testing.assert_array_equal(record.tool_weight, np.reshape(expected, (-1, 120, 160)))
+
+
+def test_the_zstd_level_reaches_the_chunks_and_every_level_reads_back(tmp_path: Path) -> None:
+    sizes = {}
+    for level in (bagio.ZSTD_LEVEL, 9):
+        path = tmp_path / f"level_{level}"
+        write_bag(path, compression="zstd", compression_level=level)
+        assert bagio.mcap_layout(path / f"level_{level}.mcap").compressions == ("zstd",)
+        record = bagio.read_run(path)
+        np.testing.assert_array_equal(record.tool_weight, [tool_weight(f) for f in range(FRAMES)])
+        sizes[level] = (path / f"level_{level}.mcap").stat().st_size
+    assert sizes[9] < sizes[bagio.ZSTD_LEVEL]  # the level is applied, not rosbags' default
+
+
+def test_writer_rejects_a_zstd_level_out_of_range(tmp_path: Path) -> None:
+    with pytest.raises(bagio.BagError, match="compression level must be in .* got 23"):
+        bagio.BagWriter(tmp_path / "b", compression="zstd", compression_level=23)
 
 
 def test_writer_refuses_to_overwrite_and_names_the_path(closed_bag: Path) -> None:

@@ -23,6 +23,7 @@ Errors are :class:`BagError` subclasses whose messages name the bag and what is 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
@@ -48,7 +49,7 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
-from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError, storage_mcap
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_typestore
@@ -59,6 +60,11 @@ ROSBAG2_VERSION = 9  # the format ROS 2 Jazzy's ros2 bag writes
 CHUNK_BYTES = 256 * 1024
 FLUSH_INTERVAL_S = 0.5
 COMPRESSIONS = ("none", "zstd")
+# zstd's level: -1 (a fast level) compresses a graph frame (~520 kB, mostly the cloud) in
+# about 1.0-1.3 ms at a ratio of 2.57, where rosbags' default 3 takes 1.6-2.8 ms for 3.18
+# (docs/performance.md); every zstd reader reads any level.
+ZSTD_LEVEL = -1
+ZSTD_LEVELS = (-7, 22)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 RECORD_HEADER_BYTES = 9  # opcode (1) + length (8)
 NOT_CLOSED = "bag was not closed"
@@ -143,6 +149,7 @@ class BagWriter:
     Args:
         path: the bag directory to create (must not exist).
         compression: ``none`` or ``zstd`` (per chunk; ``ros2 bag`` and Foxglove read both).
+        compression_level: zstd's level, :data:`ZSTD_LEVELS` (higher: smaller, slower).
         chunk_bytes: close the open chunk once it holds this many bytes.
         flush_interval_s: close the open chunk once it is this old (wall time).
 
@@ -157,6 +164,7 @@ class BagWriter:
         path: Path | str,
         *,
         compression: str = "none",
+        compression_level: int = ZSTD_LEVEL,
         chunk_bytes: int = CHUNK_BYTES,
         flush_interval_s: float = FLUSH_INTERVAL_S,
     ) -> None:
@@ -165,11 +173,17 @@ class BagWriter:
             raise BagError(
                 self.path, f"compression must be one of {COMPRESSIONS}, got {compression!r}"
             )
+        low, high = ZSTD_LEVELS
+        if not low <= compression_level <= high:
+            raise BagError(
+                self.path, f"compression level must be in [{low}, {high}], got {compression_level}"
+            )
         if chunk_bytes < 1 or not math.isfinite(flush_interval_s) or flush_interval_s <= 0:
             raise BagError(self.path, "chunk_bytes must be >= 1 and flush_interval_s > 0")
         if self.path.exists():
             raise BagExistsError(self.path, "exists already; a bag is never overwritten")
         self.compression = compression
+        self.compression_level = compression_level
         self.chunk_bytes = chunk_bytes
         self.flush_interval_s = flush_interval_s
         self.counts: dict[str, int] = {}
@@ -188,10 +202,15 @@ class BagWriter:
         except WriterError as error:
             raise BagExistsError(self.path, str(error)) from error
         storage = self._writer.storage
-        if not all(hasattr(storage, name) for name in ("chunk", "close_chunk", "bio")):
+        interface = ("chunk", "close_chunk", "bio", "compressor")
+        if not all(hasattr(storage, name) for name in interface):
             self._writer.abort()
             raise BagError(
                 self.path, "the rosbags MCAP writer has no chunk interface (rosbags version?)"
+            )
+        if self.compression == "zstd":  # rosbags compresses at zstd's default level, 3
+            storage.compressor = functools.partial(
+                storage_mcap.zstd.compress, level=self.compression_level
             )
         storage.bio.flush()  # the MCAP magic and header reach the disk at once
         self._open = True

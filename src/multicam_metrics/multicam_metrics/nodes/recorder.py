@@ -25,7 +25,14 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from multicam_metrics.bagio import COMPRESSIONS, BagError, BagWriter, make_qos
+from multicam_metrics.bagio import (
+    COMPRESSIONS,
+    ZSTD_LEVEL,
+    ZSTD_LEVELS,
+    BagError,
+    BagWriter,
+    make_qos,
+)
 from multicam_sim import topics
 from multicam_sim.nodes.params import ParameterError, declare, install_choice_check
 from multicam_sim.nodes.qos import BRIDGE_TOPICS, GRAPH_TOPICS, MODES, topic_qos
@@ -140,6 +147,14 @@ class Recorder(Node):
             choices=COMPRESSIONS,
             read_only=True,
         )
+        compression_level = declare(
+            self,
+            "compression_level",
+            ZSTD_LEVEL,
+            "zstd level (higher: smaller bags, more CPU; 3 is zstd's default)",
+            integer_range=ZSTD_LEVELS,
+            read_only=True,
+        )
         flush_interval_s = declare(
             self,
             "flush_interval_s",
@@ -170,7 +185,10 @@ class Recorder(Node):
             raise ParameterError("parameter output: the bag directory is required")
         try:
             self.bag = BagWriter(
-                output, compression=compression, flush_interval_s=flush_interval_s
+                output,
+                compression=compression,
+                compression_level=compression_level,
+                flush_interval_s=flush_interval_s,
             ).open()
         except BagError as error:
             raise ParameterError(f"parameter output={output!r}: {error}") from None
