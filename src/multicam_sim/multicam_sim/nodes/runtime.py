@@ -22,6 +22,7 @@ the log) and the node goes on.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 import time
@@ -47,6 +48,30 @@ ACK_TIMEOUT = Duration(seconds=5.0)
 STARTUP_ERRORS: tuple[type[Exception], ...] = (ParameterError, ConfigError)
 EXECUTORS = ("events", "single")
 SPIN_PERIOD_S = 0.25  # spin_once's wait when nothing happens (a bound, not a poll rate)
+# glibc mallopt(3) parameters: every block below the mmap threshold comes from the heap,
+# and up to the trim threshold of free memory at its top stays mapped.
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD_BYTES = 16 * 1024 * 1024
+TRIM_THRESHOLD_BYTES = 128 * 1024 * 1024
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc reuse freed blocks instead of handing them back to the OS.
+
+    A node handles ~0.5 MB buffers every frame (a tissue cloud, its bytes, its CDR). By
+    default glibc maps such blocks fresh or trims them off the heap once freed, so each
+    frame page-faults them in again: ~150 faults a frame in the metrics node, and the
+    sim's packing and serialising of a frame took 0.6-0.9 ms instead of 0.26
+    (docs/performance.md). Returns False where the C library has no ``mallopt`` (not
+    glibc): nothing changes there.
+    """
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    if mallopt is None:
+        return False
+    return bool(
+        mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+        and mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES)
+    )
 
 
 def make_executor() -> Executor:
@@ -184,6 +209,7 @@ def run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None =
     SIGTERM); an exception in one is reported as a failure (status 1). Several nodes in
     one process are ``multicam run --compose`` (docs/performance.md).
     """
+    keep_freed_memory()
     rclpy.init(args=list(sys.argv if args is None else args))
     nodes: list[Node] = []
     try:
