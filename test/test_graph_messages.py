@@ -81,6 +81,7 @@ def test_wall_positions_survive_metres_on_the_wire(nanometres):
     message = wire(convert.poses_to_message(positions_m, axes, convert.header(0, FPS, "abdomen")))
     positions, got_axes = convert.poses_from_message(message)
     np.testing.assert_array_equal(convert.wall_mm_from_poses(positions), wall_mm)
+    np.testing.assert_array_equal(convert.positions_from_poses(message), positions)
     np.testing.assert_allclose(got_axes, axes, atol=1e-12)
 
 
@@ -154,3 +155,14 @@ def test_observations_rebuilt_from_messages_equal_the_simulations(kind):
             assert got.dtype == expected.dtype
             np.testing.assert_array_equal(got, expected)
         frame = simulation.step(rng.integers(-1, 2, size=6))
+
+
+@settings(max_examples=200)
+@given(
+    st.lists(st.floats(-1e6, 1e6, allow_subnormal=False), min_size=3, max_size=3),
+    st.lists(st.floats(-1e6, 1e6, allow_subnormal=False), min_size=3, max_size=3),
+)
+def test_the_plain_float_cross_product_has_the_bits_of_numpys(a, b):
+    # quaternion_from_axes uses it for every pose the sim publishes: the bag keeps its bits
+    a, b = np.array(a), np.array(b)
+    assert convert._cross(a, b) == tuple(np.cross(a, b).tolist())

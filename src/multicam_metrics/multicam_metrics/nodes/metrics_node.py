@@ -91,7 +91,7 @@ class MetricsNode(Node):
             value = convert.cloud_channels(cloud)[:2]
         else:
             value = check_finite(
-                convert.wall_mm_from_poses(convert.poses_from_message(message)[0]), "camera wall"
+                convert.wall_mm_from_poses(convert.positions_from_poses(message)), "camera wall"
             )
             if value.shape != (3, 2):
                 raise ValueError(f"cameras/poses must hold 3 poses, got {len(value)}")

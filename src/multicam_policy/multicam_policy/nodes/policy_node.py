@@ -44,7 +44,7 @@ from multicam_sim.nodes.sync import FrameAssembler
 
 _DECODERS = {
     topics.STATE_IMAGE: (Image, convert.image_from_message),
-    topics.CAMERA_POSES: (PoseArray, lambda message: convert.poses_from_message(message)[0]),
+    topics.CAMERA_POSES: (PoseArray, convert.positions_from_poses),
     topics.TOOL_POSE: (PoseStamped, lambda message: convert.pose_from_message(message)[0]),
     topics.TISSUE_POINTS: (PointCloud2, convert.cloud_from_message),
 }

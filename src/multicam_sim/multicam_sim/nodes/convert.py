@@ -216,7 +216,7 @@ def quaternion_from_axes(reference: Sequence[float], direction: Sequence[float])
     if not np.isfinite(norm) or norm == 0:
         raise ConversionError(f"direction must be a finite non-zero vector, got {direction}")
     b = b / norm
-    cross = np.cross(a, b)
+    cross = _cross(a, b)
     w = 1.0 + float(np.dot(a, b))
     if w < 1e-12:  # opposite: turn half a revolution about any axis orthogonal to a
         orthogonal = np.cross(a, [1.0, 0.0, 0.0])
@@ -226,6 +226,14 @@ def quaternion_from_axes(reference: Sequence[float], direction: Sequence[float])
     q = np.array([cross[0], cross[1], cross[2], w])
     q /= np.linalg.norm(q)
     return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """``np.cross`` of two 3-vectors in plain floats: the same products and differences,
+    in the same order (so the same bits), without numpy's overhead on three elements."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
 
 
 def rotate_axis(quaternion: Quaternion, reference: Sequence[float]) -> np.ndarray:
@@ -262,9 +270,14 @@ def poses_to_message(positions_m: np.ndarray, axes: np.ndarray, header_: Header)
 
 def poses_from_message(message: PoseArray) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N, 3) in metres and optical axes (N, 3) of a camera PoseArray."""
-    positions = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
     axes = np.array([rotate_axis(p.orientation, Z_AXIS) for p in message.poses])
-    return positions.reshape(-1, 3), axes.reshape(-1, 3)
+    return positions_from_poses(message), axes.reshape(-1, 3)
+
+
+def positions_from_poses(message: PoseArray) -> np.ndarray:
+    """Positions (N, 3) in metres of a camera PoseArray (no axes: what most readers need)."""
+    positions = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
+    return positions.reshape(-1, 3)
 
 
 def pose_to_message(
