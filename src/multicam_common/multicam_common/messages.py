@@ -17,7 +17,8 @@ std_msgs/Header stamp         frame index                               ``frame_
 sensor_msgs/PointCloud2       (H, W) :data:`CLOUD_DTYPE` array          ``cloud_from_message``,
                                                                         ``cloud_channels``
 sensor_msgs/Image rgb8        (H, W, 3) uint8                           ``image_from_message``
-geometry_msgs/PoseArray       positions (N, 3) m, optical axes (N, 3)   ``poses_from_message``
+geometry_msgs/PoseArray       positions (N, 3) m, optical axes (N, 3)   ``poses_from_message``,
+                                                                        ``positions_from_poses``
 geometry_msgs/PoseStamped     position (3,) m, x axis (3,)              ``pose_from_message``
 geometry_msgs/PointStamped    (x, y, z) m                               ``point_from_message``
 geometry_msgs/Vector3Stamped  (dx, dy, dz) m                            ``vector_from_message``
@@ -188,8 +189,8 @@ def rotate_axis(quaternion: Any, reference: Sequence[float]) -> np.ndarray:
     return 2.0 * np.dot(u, v) * u + (w * w - np.dot(u, u)) * v + 2.0 * w * np.cross(u, v)
 
 
-def pose_positions(message: Any) -> np.ndarray:
-    """Positions (N, 3) in metres of a PoseArray."""
+def positions_from_poses(message: Any) -> np.ndarray:
+    """Positions (N, 3) in metres of a camera PoseArray (no axes: what most readers need)."""
     positions = np.array([[p.position.x, p.position.y, p.position.z] for p in message.poses])
     return positions.reshape(-1, 3)
 
@@ -197,7 +198,7 @@ def pose_positions(message: Any) -> np.ndarray:
 def poses_from_message(message: Any) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N, 3) in metres and optical axes (N, 3) of a camera PoseArray."""
     axes = np.array([rotate_axis(p.orientation, Z_AXIS) for p in message.poses])
-    return pose_positions(message), axes.reshape(-1, 3)
+    return positions_from_poses(message), axes.reshape(-1, 3)
 
 
 def pose_from_message(message: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -55,6 +55,7 @@ from multicam_common.messages import (
     point_from_message,
     pose_from_message,
     poses_from_message,
+    positions_from_poses,
     rotate_axis,
     stamp_nanoseconds,
     tissue_cloud,
@@ -68,9 +69,9 @@ __all__ = [  # the builders, and the readers nodes use (multicam_common.messages
     "frame_from_stamp", "header", "image_from_message", "image_to_message", "make_cloud",
     "named_values_from_message", "named_values_to_message", "point_from_message",
     "point_to_message", "pose_from_message", "pose_to_message", "poses_from_message",
-    "poses_to_message", "quaternion_from_axes", "rotate_axis", "stamp_from_frame",
-    "stamp_nanoseconds", "tissue_cloud", "vector_from_message", "vector_to_message",
-    "wall_mm_from_poses",
+    "poses_to_message", "positions_from_poses", "quaternion_from_axes", "rotate_axis",
+    "stamp_from_frame", "stamp_nanoseconds", "tissue_cloud", "vector_from_message",
+    "vector_to_message", "wall_mm_from_poses",
 ]  # fmt: skip
 
 
@@ -148,7 +149,7 @@ def quaternion_from_axes(reference: Sequence[float], direction: Sequence[float])
     if not np.isfinite(norm) or norm == 0:
         raise ConversionError(f"direction must be a finite non-zero vector, got {direction}")
     b = b / norm
-    cross = np.cross(a, b)
+    cross = _cross(a, b)
     w = 1.0 + float(np.dot(a, b))
     if w < 1e-12:  # opposite: turn half a revolution about any axis orthogonal to a
         orthogonal = np.cross(a, [1.0, 0.0, 0.0])
@@ -158,6 +159,14 @@ def quaternion_from_axes(reference: Sequence[float], direction: Sequence[float])
     q = np.array([cross[0], cross[1], cross[2], w])
     q /= np.linalg.norm(q)
     return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """``np.cross`` of two 3-vectors in plain floats: the same products and differences,
+    in the same order (so the same bits), without numpy's overhead on three elements."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
 
 
 

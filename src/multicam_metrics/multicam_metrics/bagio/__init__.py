@@ -27,11 +27,17 @@ from multicam_metrics.bagio.reader import NOT_CLOSED, BagReader
 from multicam_metrics.bagio.run import REQUIRED_TOPICS, episode_info, header_stamp_ns, read_run
 from multicam_metrics.bagio.torn import McapLayout, mcap_layout
 from multicam_metrics.bagio.types import BagMessage, TopicInfo
-from multicam_metrics.bagio.writer import COMPRESSIONS, BagWriter, make_qos
+from multicam_metrics.bagio.writer import (
+    COMPRESSIONS,
+    ZSTD_LEVEL,
+    ZSTD_LEVELS,
+    BagWriter,
+    make_qos,
+)
 
 __all__ = [
     "COMPRESSIONS", "NOT_CLOSED", "REQUIRED_TOPICS", "BagCorruptError", "BagError",
     "BagExistsError", "BagMessage", "BagMissingTopicError", "BagNotFoundError", "BagReader",
-    "BagWriter", "McapLayout", "TopicInfo", "episode_info", "header_stamp_ns", "make_qos",
-    "mcap_layout", "read_run",
+    "BagWriter", "McapLayout", "TopicInfo", "ZSTD_LEVEL", "ZSTD_LEVELS", "episode_info",
+    "header_stamp_ns", "make_qos", "mcap_layout", "read_run",
 ]  # fmt: skip

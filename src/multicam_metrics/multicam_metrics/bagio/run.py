@@ -119,7 +119,8 @@ class _FrameTables:
             n_views, tool_weight, _ = messages.cloud_channels(messages.cloud_from_message(message))
             self.n_views[frame], self.tool_weight[frame] = n_views, tool_weight
         elif topic == topics.CAMERA_POSES:
-            self.wall_mm[frame] = messages.wall_mm_from_poses(messages.pose_positions(message))
+            positions_m = messages.positions_from_poses(message)
+            self.wall_mm[frame] = messages.wall_mm_from_poses(positions_m)
         elif topic == topics.TOOL_POSE:
             position_m, _ = messages.pose_from_message(message)
             self.tool_tip_mm[frame] = quantise_mm(position_m * MM_PER_M)

@@ -30,7 +30,14 @@ from multicam_common.errors import ParameterError
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
 from multicam_common.ros.runtime import run_node
-from multicam_metrics.bagio import COMPRESSIONS, BagError, BagWriter, make_qos
+from multicam_metrics.bagio import (
+    COMPRESSIONS,
+    ZSTD_LEVEL,
+    ZSTD_LEVELS,
+    BagError,
+    BagWriter,
+    make_qos,
+)
 
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
@@ -146,6 +153,14 @@ class Recorder(Node):
             choices=COMPRESSIONS,
             read_only=True,
         )
+        compression_level = declare(
+            self,
+            "compression_level",
+            ZSTD_LEVEL,
+            "zstd level (higher: smaller bags, more CPU; 3 is zstd's default)",
+            integer_range=ZSTD_LEVELS,
+            read_only=True,
+        )
         flush_interval_s = declare(
             self,
             "flush_interval_s",
@@ -176,7 +191,10 @@ class Recorder(Node):
             raise ParameterError("parameter output: the bag directory is required")
         try:
             self.bag = BagWriter(
-                output, compression=compression, flush_interval_s=flush_interval_s
+                output,
+                compression=compression,
+                compression_level=compression_level,
+                flush_interval_s=flush_interval_s,
             ).open()
         except BagError as error:
             raise ParameterError(f"parameter output={output!r}: {error}") from None
