@@ -166,3 +166,19 @@ def test_the_plain_float_cross_product_has_the_bits_of_numpys(a, b):
     # quaternion_from_axes uses it for every pose the sim publishes: the bag keeps its bits
     a, b = np.array(a), np.array(b)
     assert convert._cross(a, b) == tuple(np.cross(a, b).tolist())
+
+
+def test_a_lockstep_reader_waits_for_a_lagging_topic_instead_of_dropping_frames():
+    # The metrics node in lockstep: 900 poses came before the first cloud was handled.
+    capped, waiting = (
+        FrameAssembler(("cloud", "poses"), 256),
+        FrameAssembler(("cloud", "poses"), None),
+    )
+    for pairs in (capped, waiting):
+        for frame in range(900):
+            assert pairs.add(frame, "poses", frame) is None
+    assert capped.dropped_frames == 900 - 256
+    assert waiting.dropped_frames == 0
+    released = [waiting.add(frame, "cloud", frame) for frame in range(900)]
+    assert [parts["poses"] for parts in released] == list(range(900))
+    assert [capped.add(frame, "cloud", frame) for frame in range(644)] == [None] * 644

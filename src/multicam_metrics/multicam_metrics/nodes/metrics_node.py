@@ -54,7 +54,13 @@ class MetricsNode(Node):
         self.config = MetricsConfig(fps=fps)
         self.online = OnlineMetrics(self.config)
         self.finished = Future()
-        self.pairs = FrameAssembler((topics.TISSUE_POINTS, topics.CAMERA_POSES))
+        # Lockstep: every frame comes, however far the clouds lag the poses (a 900-frame run
+        # on a loaded machine had them > 256 frames apart: 92 frames dropped, and the run
+        # waited for ever). Realtime keeps the newest 256 frames waiting at most.
+        self.pairs = FrameAssembler(
+            (topics.TISSUE_POINTS, topics.CAMERA_POSES),
+            max_pending=None if self.mode == "lockstep" else 256,
+        )
         self.series = SeriesRecorder(self.config)  # per-frame values only: flat memory
         self.done_at: float | None = None
         self.summary_written = False

@@ -5,7 +5,10 @@ metrics node: cloud + poses; the sim: the three magnet positions) feeds each mes
 :meth:`FrameAssembler.add` with the frame index decoded from its stamp; the assembler
 hands back the frame's parts once all of them are in. Each topic is delivered in order,
 so complete frames come out in order too. Frames older than the newest complete one are
-dropped (and counted), which is what realtime wants and never happens in lockstep.
+dropped (and counted), which is what realtime wants and never happens in lockstep. A
+reader outside the lockstep loop (the metrics node) can fall hundreds of frames behind on
+one topic (its clouds) while the other (poses) comes on: it waits with ``max_pending=None``
+instead of dropping the oldest frames.
 """
 
 from __future__ import annotations
@@ -19,10 +22,11 @@ class FrameAssembler:
 
     Args:
         parts: the names every frame needs (e.g. ``("image", "poses")``).
-        max_pending: frames kept waiting at most; the oldest beyond that is dropped.
+        max_pending: frames kept waiting at most; the oldest beyond that is dropped
+            (None: no limit, nothing is dropped for waiting).
     """
 
-    def __init__(self, parts: Iterable[Hashable], max_pending: int = 256) -> None:
+    def __init__(self, parts: Iterable[Hashable], max_pending: int | None = 256) -> None:
         self.parts = frozenset(parts)
         if not self.parts:
             raise ValueError("a frame needs at least one part")
@@ -64,6 +68,8 @@ class FrameAssembler:
         return self.latest.get(part, (-1, None))[0]
 
     def _trim(self) -> None:
+        if self.max_pending is None:
+            return
         while len(self._pending) > self.max_pending:
             del self._pending[min(self._pending)]
             self.dropped_frames += 1
