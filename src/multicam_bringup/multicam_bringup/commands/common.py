@@ -7,7 +7,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, TEST_SEED
+from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, MODES, TEST_SEED
 
 FOXGLOVE_PORT = 8765  # multicam_metrics.foxglove_view.DEFAULT_PORT (not imported: it is slow)
 
@@ -118,3 +118,52 @@ def summary_table(summary: dict) -> str:
                 f" (mean), moving on {100 * motion['moving_fraction']['all']:.1f}% of frames"
             )
     return "\n".join(lines)
+
+
+def record_settings(
+    path: Path,
+    settings: dict,
+    section: str,
+    entries: dict,
+    error: type[Exception],
+    holds: str,
+    entry_name: str,
+) -> None:
+    """Record a study folder's settings in ``path`` (JSON), or check them against it.
+
+    ``settings`` must equal what is recorded; ``entries`` (one per algorithm, point, ...)
+    go under ``section``: new ones are added, a recorded one must be equal.
+
+    Raises:
+        error: the file is not JSON, or the folder ``holds`` work made with other
+            settings (the message lists each difference, ``entry_name`` naming entries).
+    """
+    recorded: dict = {}
+    if path.exists():
+        try:
+            recorded = json.loads(path.read_text())
+        except json.JSONDecodeError as problem:
+            raise error(f"{path} is not JSON ({problem}); choose another --out") from None
+        problems = [
+            f"{key}: recorded {recorded.get(key)!r}, now {value!r}"
+            for key, value in settings.items()
+            if recorded.get(key) != value
+        ]
+        known = recorded.get(section, {})
+        problems += [
+            f"{entry_name} {key}: recorded {known[key]}, now {entry}"
+            for key, entry in entries.items()
+            if key in known and known[key] != entry
+        ]
+        if problems:
+            raise error(
+                f"{path.parent} holds {holds} with other settings ({'; '.join(problems)}); "
+                "choose another --out"
+            )
+    known = recorded.get(section, {})
+    write_json(path, {**recorded, **settings, section: {**known, **entries}})
+
+
+def add_mode_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """``--mode`` (lockstep or realtime, default lockstep)."""
+    parser.add_argument("--mode", choices=MODES, default="lockstep", help=help_text)

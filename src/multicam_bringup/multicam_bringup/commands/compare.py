@@ -46,7 +46,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from multicam_bringup.commands.common import add_seeds_argument, sha256_file, write_json
+from multicam_bringup.commands.common import (
+    add_mode_argument,
+    add_seeds_argument,
+    record_settings,
+    sha256_file,
+)
 from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
 from multicam_bringup.commands.run import RunError, run_graph
 from multicam_bringup.distributed import (
@@ -100,10 +105,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
     )
-    parser.add_argument(
-        "--mode", choices=("lockstep", "realtime"), default="lockstep",
-        help="graph mode (default: %(default)s, deterministic)",
-    )  # fmt: skip
+    add_mode_argument(parser, "graph mode (default: %(default)s, deterministic)")
     parser.add_argument(
         "--checkpoint-dir", type=Path, default=None, metavar="DIR",
         help="folder holding <algorithm>.pt for the learned algorithms "
@@ -229,30 +231,11 @@ def check_settings(out_dir: Path, settings: dict) -> None:
     Raises:
         CompareError: the folder holds runs made with other settings.
     """
-    path = out_dir / SETTINGS_FILE
-    if path.exists():
-        try:
-            recorded = json.loads(path.read_text())
-        except json.JSONDecodeError as error:
-            raise CompareError(f"{path} is not JSON ({error}); choose another --out") from None
-        problems = [
-            f"{key}: recorded {recorded.get(key)!r}, now {settings[key]!r}"
-            for key in settings
-            if key != "checkpoints" and recorded.get(key) != settings[key]
-        ]
-        known = recorded.get("checkpoints", {})
-        problems += [
-            f"checkpoint of {algorithm}: recorded {known[algorithm]}, now {entry}"
-            for algorithm, entry in settings["checkpoints"].items()
-            if algorithm in known and known[algorithm] != entry
-        ]
-        if problems:
-            raise CompareError(
-                f"{out_dir} holds runs made with other settings ({'; '.join(problems)}); "
-                "choose another --out"
-            )
-        settings = {**recorded, **settings, "checkpoints": {**known, **settings["checkpoints"]}}
-    write_json(path, settings)
+    plain = {key: value for key, value in settings.items() if key != "checkpoints"}
+    record_settings(
+        out_dir / SETTINGS_FILE, plain, "checkpoints", settings["checkpoints"], CompareError,
+        "runs made", "checkpoint of",
+    )  # fmt: skip
 
 
 def finished_record(run: PlannedRun):

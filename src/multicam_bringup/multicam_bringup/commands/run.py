@@ -25,6 +25,7 @@ from pathlib import Path
 from multicam_bringup.commands.common import (
     add_episode_arguments,
     add_foxglove_argument,
+    add_mode_argument,
     summary_table,
     write_json,
 )
@@ -47,11 +48,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "everything down, and write DIR/bag/ and DIR/summary.json.",
     )
     add_episode_arguments(parser)
-    parser.add_argument(
-        "--mode",
-        choices=("lockstep", "realtime"),
-        default="lockstep",
-        help="lockstep: deterministic, equals `multicam episode`; realtime: 30 Hz "
+    add_mode_argument(
+        parser,
+        "lockstep: deterministic, equals `multicam episode`; realtime: 30 Hz "
         "(default: %(default)s)",
     )
     parser.add_argument(

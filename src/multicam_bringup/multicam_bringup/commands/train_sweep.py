@@ -28,7 +28,12 @@ import re
 import sys
 from pathlib import Path
 
-from multicam_bringup.commands.common import add_learned_algorithm_argument, sha256_file, write_json
+from multicam_bringup.commands.common import (
+    add_learned_algorithm_argument,
+    record_settings,
+    sha256_file,
+    write_json,
+)
 from multicam_bringup.commands.select import SELECTION_SEEDS, add_rule_arguments
 from multicam_bringup.commands.train import command_line, parse_overrides
 from multicam_bringup.distributed import (
@@ -170,30 +175,10 @@ def check_settings(out_dir: Path, settings: dict, points: dict) -> None:
         TrainSweepError: the folder holds a sweep made with other flags, or a label
             recorded for another point.
     """
-    path = out_dir / SETTINGS_FILE
-    known = {}
-    if path.exists():
-        try:
-            recorded = json.loads(path.read_text())
-        except json.JSONDecodeError as error:
-            raise TrainSweepError(f"{path} is not JSON ({error}); choose another --out") from None
-        problems = [
-            f"{key}: recorded {recorded.get(key)!r}, now {value!r}"
-            for key, value in settings.items()
-            if recorded.get(key) != value
-        ]
-        known = recorded.get("points", {})
-        problems += [
-            f"point {label}: recorded {known[label]}, now {point}"
-            for label, point in points.items()
-            if label in known and known[label] != point
-        ]
-        if problems:
-            raise TrainSweepError(
-                f"{out_dir} holds a train-sweep with other settings ({'; '.join(problems)}); "
-                "choose another --out"
-            )
-    write_json(path, {**settings, "points": {**known, **points}})
+    record_settings(
+        out_dir / SETTINGS_FILE, settings, "points", points, TrainSweepError, "a train-sweep",
+        "point",
+    )  # fmt: skip
 
 
 def train_point(algorithm: str, point_dir: Path, scene: dict, flags: dict) -> tuple[int, bool]:
