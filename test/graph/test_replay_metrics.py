@@ -4,7 +4,9 @@ computes, frame by frame, what `multicam evaluate --per-frame` computes from tha
 The bag is what a real system would record: only the tissue cloud and the camera poses
 (no reward, no episode info), cut out of a real graph run. The metrics node is started
 by hand, as its console script; the player is the real command; the test's own node
-collects ``/multicam/metrics`` with default QoS.
+collects ``/multicam/metrics`` with default QoS but a history as deep as the run (a
+keep-last 10 reader on a loaded machine once lost 7 of them: the run's outcome, not
+the metrics node's, is what this test checks).
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
         frame = round((message.header.stamp.sec * 10**9 + message.header.stamp.nanosec) * 30 / 1e9)
         online[frame] = dict(zip(message.name, message.position, strict=True))
 
-    subscription = node.create_subscription(JointState, topics.METRICS, on_metrics, 10)
+    subscription = node.create_subscription(JointState, topics.METRICS, on_metrics, FRAMES)
     summary_path = tmp_path / "metrics.json"
     metrics_node = Path(sys.executable).parent / "metrics_node"  # the console script
     logs = tmp_path / "logs"
