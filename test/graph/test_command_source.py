@@ -32,7 +32,7 @@ from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes.command_source import CommandSource, split_node_name
 
-FRAMES = 900  # long enough to outlast the probe's discovery (matched at frame 235-264 loaded)
+FRAMES = 2400  # outlasts the probe's discovery: a plain process re-announces itself every 3 s
 FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)
 
 
@@ -64,7 +64,9 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
     def intrude(camera_id: int, message: PointStamped) -> None:
         frame = convert.frame_from_stamp(message.header.stamp, FPS)
         reported.setdefault(frame, set()).add(camera_id)
-        matched = all(p.get_subscription_count() >= 3 for p in probe.cmd.values())  # drivers
+        # Every reader of a cmd topic: the three drivers and the recorder (with >= 3, the
+        # recorder and two drivers could be matched while one driver is not yet).
+        matched = all(p.get_subscription_count() >= 4 for p in probe.cmd.values())
         if len(reported[frame]) == len(topics.CAMERA_IDS) and frame < FRAMES - 1 and matched:
             # The drivers are all at `frame` now: command it before the policy does.
             probe.command(frame, [FOREIGN_STEP_M] * len(topics.CAMERA_IDS))
@@ -97,7 +99,8 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
     logs = {path.name: path.read_text() for path in (out / "logs").glob("*.log")}
     assert status == 0, {name: text[-500:] for name, text in logs.items()}
     # Commanded on enough frames to mean something. The probe's writers match the drivers
-    # only after discovery, which on a loaded machine took until frame 235-264.
+    # only after discovery, which took until frame 235-636 (a composed run of 900 frames
+    # could end before the probe's next announcement).
     assert len(sent) >= 10, (sorted(reported)[:3], sorted(sent)[:3])
 
     # Not obeyed: the run equals the in-process episode.

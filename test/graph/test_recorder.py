@@ -33,12 +33,8 @@ from multicam_common.ros import convert
 from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
 from multicam_common.units import quantise_mm
 from multicam_metrics import bagio
-from multicam_metrics.nodes.recorder import (
-    SIM_FRAME_TOPICS,
-    message_class,
-    recording_finished,
-    short_topics,
-)
+from multicam_metrics.nodes.recorder import message_class
+from multicam_metrics.recording import SIM_FRAME_TOPICS, recording_finished, short_topics
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 

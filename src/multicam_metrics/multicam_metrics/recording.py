@@ -1,0 +1,64 @@
+"""When a lockstep recording is complete (no rclpy): which per-frame topics still hold
+fewer messages than the episode sends, and when the recorder stops waiting for them.
+
+Used by :mod:`multicam_metrics.nodes.recorder` (docs/recording.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from multicam_common import topics
+
+# The sim publishes each of these once a frame: in lockstep the bag is complete only when
+# it holds `frames` of each (reliable samples can arrive well after episode/done).
+SIM_FRAME_TOPICS = (
+    topics.TISSUE_POINTS, topics.STATE_IMAGE, topics.CAMERA_POSES, topics.TOOL_POSE,
+    topics.REWARD, topics.CLOCK,
+)  # fmt: skip
+
+# Lockstep control traffic, as (topic, how many fewer than `frames` it holds at least): the
+# policy commands every frame but the last, and each driver reports a position for every
+# frame (the sim cannot advance without them). A sample lost on the way to the recorder
+# alone is repaired only at the writer's next heartbeat, seconds later on a loaded machine,
+# so these are waited for as well (CI once lost 8 frames of commands closing early).
+CONTROL_FRAME_TOPICS = tuple(
+    (topic, offset)
+    for camera_id in topics.CAMERA_IDS
+    for topic, offset in ((topics.camera_cmd(camera_id), 1), (topics.magnet_position(camera_id), 0))
+)
+# With record_bridge: a setpoint for each frame after the first (frame t's command moves the
+# magnet to frame t+1's position) and at least one feedback message for each.
+BRIDGE_FRAME_TOPICS = tuple(
+    (topic, 1)
+    for camera_id in topics.CAMERA_IDS
+    for topic in (topics.magnet_setpoint(camera_id), topics.magnet_feedback(camera_id))
+)
+
+
+def short_topics(
+    counts: Mapping[str, int],
+    frames: int | None,
+    also: tuple[str, ...] = (),
+    bridge: bool = False,
+) -> list[str]:
+    """The per-frame topics of a lockstep run (the sim's, ``also``, the commands and
+    positions of :data:`CONTROL_FRAME_TOPICS` and, with ``bridge``, the setpoints and
+    feedback of :data:`BRIDGE_FRAME_TOPICS`) holding fewer messages than the episode of
+    ``frames`` sends ([] if frames is unknown)."""
+    if frames is None:
+        return []
+    due = [(topic, frames) for topic in SIM_FRAME_TOPICS + also]
+    control = CONTROL_FRAME_TOPICS + (BRIDGE_FRAME_TOPICS if bridge else ())
+    due += [(topic, frames - offset) for topic, offset in control]
+    return [topic for topic, count in due if counts.get(topic, 0) < count]
+
+
+def recording_finished(
+    done: bool, idle_s: float, linger_s: float, drain_timeout_s: float, short: list[str]
+) -> bool:
+    """After episode/done: stop once quiet for ``linger_s`` with nothing missing, or for
+    ``drain_timeout_s`` if something still is (it is then lost; the reader will say so)."""
+    if not done or linger_s <= 0:
+        return False
+    return idle_s >= (drain_timeout_s if short else linger_s)
