@@ -80,8 +80,11 @@ class SimNode(Node):
             raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
         self.fps = self.config.fps
         self.simulation = Simulation(self.config, self.seed, motion_penalty=algorithm == "jerk")
-        # Frame 0 once now: the kernels load (numba cache) while DDS discovery runs, not
-        # after the graph is ready. try_start resets again; reset() is a fresh start.
+        # Frame 0 and one step once now: the kernels load (numba cache) and the step's first
+        # call is paid while DDS discovery runs, not after the graph is ready (a cold first
+        # step cost 7 ms). try_start resets again; reset() is a fresh start.
+        warm = self.simulation.reset()
+        frame_messages(self.simulation.step_to(warm.camera_wall_mm), self.fps)
         self.simulation.reset()
         self.finished = Future()
         self.positions = FrameAssembler(topics.CAMERA_IDS)
@@ -120,9 +123,13 @@ class SimNode(Node):
         info = {"algorithm": algorithm, "seed": self.seed, "frames": self.frames, "fps": self.fps,
                 "mode": self.mode, "config": self.config.to_dict()}  # fmt: skip
         self.outputs[topics.EPISODE_INFO].publish(String(data=json.dumps(info)))
-        self.start_timer = self.create_timer(0.05, self.try_start)
         self.watchdog = self.create_timer(0.25, self.check_progress)
-        self.tick_timer = None
+        # Realtime: one timer at fps from the start, which also publishes frame 0, so that
+        # frame k goes out k periods after it. (A timer created in a callback first fired
+        # 2-3 periods late under the EventsExecutor: one missed tick per run.)
+        realtime = self.mode == "realtime"
+        self.start_timer = None if realtime else self.create_timer(0.05, self.try_start)
+        self.tick_timer = self.create_timer(1.0 / self.fps, self.on_tick) if realtime else None
 
     # --- start-up -------------------------------------------------------------------------
     def missing_readers(self) -> list[str]:
@@ -145,15 +152,14 @@ class SimNode(Node):
             if time.monotonic() - self.waiting_since > self.get_parameter("start_timeout_s").value:
                 self.fail("graph not ready: waiting for " + ", ".join(missing))
             return
-        self.start_timer.cancel()
+        if self.start_timer is not None:
+            self.start_timer.cancel()
         waited = time.monotonic() - self.waiting_since
         self.started_at_unix_s = time.time()
         self.publish(self.simulation.reset())
         self.started_at = time.monotonic()  # realtime: frame k is due k / fps after this
         self.running = True
         self.get_logger().info(f"frame 0 published ({waited:.2f} s waiting for the graph)")
-        if self.mode == "realtime":
-            self.tick_timer = self.create_timer(1.0 / self.fps, self.on_tick)
 
     def on_status(self, camera_id: int, message: DiagnosticStatus) -> None:
         values = {entry.key: entry.value for entry in message.values}
@@ -176,6 +182,9 @@ class SimNode(Node):
             self.step([complete[i] for i in topics.CAMERA_IDS])
 
     def on_tick(self) -> None:
+        if not self.running:
+            self.try_start()
+            return
         current = self.simulation.frame
         if current is None or self.episode_over:
             return
