@@ -99,10 +99,12 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
     stamps = {name: (compared / "runs" / name / "summary.json").stat().st_mtime_ns
               for name in RUN_NAMES}  # fmt: skip
     broken = "random-seed1001"
+    before = _summary(compared, broken)
     (compared / "runs" / broken / "bag" / "metadata.yaml").unlink()  # as if killed mid-run
     table_stamp = (compared / "table.json").stat().st_mtime_ns
 
-    status = _compare(compared, ros_domain_id, "--no-figures")
+    # Redone composed (sim, drivers and policy in one process): lockstep, so the same run.
+    status = _compare(compared, ros_domain_id, "--no-figures", "--compose")
     err = capsys.readouterr().err
     assert status == 0, err[-2000:]
     assert "4 runs, 3 finished before (skipped), 1 to run" in err
@@ -112,6 +114,10 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
         assert (now != stamps[name]) == (name == broken), name
     assert (compared / "runs" / broken / "bag" / "metadata.yaml").is_file()
     assert (compared / "table.json").stat().st_mtime_ns > table_stamp
+    logs = {p.stem for p in (compared / "runs" / broken / "logs").glob("*.log")}
+    assert "core" in logs and "sim_node" not in logs, logs
+    after = _summary(compared, broken)
+    assert (after["visual"], after["motion"]) == (before["visual"], before["motion"])
 
 
 def test_compare_into_a_folder_made_with_other_frames_is_refused(compared, ros_domain_id, capsys):

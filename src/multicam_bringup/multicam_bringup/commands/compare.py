@@ -1,7 +1,8 @@
 """``multicam compare``: every algorithm on every seed through the ROS graph, then Table I.
 
 Each (algorithm, seed) is one ``multicam run`` (:func:`~multicam_bringup.commands.run.
-run_graph`: every node its own process, DDS on localhost) into
+run_graph`: every node its own process, DDS on localhost; ``--compose``: the sim, drivers
+and policy in one) into
 ``DIR/runs/<algorithm>-seed<seed>/`` (``bag/``, ``summary.json``, ``run.json``,
 ``logs/``). Then every bag is read back and evaluated together
 (:func:`multicam_metrics.report.evaluate_records`) into Table I with the mean over seeds
@@ -107,6 +108,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_mode_argument(parser, "graph mode (default: %(default)s, deterministic)")
     parser.add_argument(
+        "--compose", action="store_true",
+        help="run each graph's sim, drivers and policy in one process, as `multicam run "
+        "--compose` does: the same results in lockstep, faster runs on few cores",
+    )  # fmt: skip
+    parser.add_argument(
         "--checkpoint-dir", type=Path, default=None, metavar="DIR",
         help="folder holding <algorithm>.pt for the learned algorithms "
         "(default: the shipped checkpoints)",
@@ -204,8 +210,10 @@ def plan_runs(
     mode: str,
     checkpoints: dict[str, Path],
     config_file: str = "",
+    compose: bool = False,
 ) -> list[PlannedRun]:
-    """Every (algorithm, seed) run in order: seed by seed, algorithms in the given order.
+    """Every (algorithm, seed) run in order: seed by seed, algorithms in the given order
+    (``compose``: each run as ``multicam run --compose``).
 
     Raises:
         GraphOptionsError: a seed, frame count or mode out of range.
@@ -217,6 +225,7 @@ def plan_runs(
             options = RunOptions(
                 out_dir=run_dir, algorithm=algorithm, seed=seed, frames=frames, mode=mode,
                 checkpoint=str(checkpoints.get(algorithm, "")), config_file=config_file,
+                compose=compose,
             )  # fmt: skip
             plan.append(PlannedRun(algorithm, seed, options))
     return plan
@@ -373,7 +382,7 @@ def run(args: argparse.Namespace) -> int:
             checkpoints = resolve_checkpoints(args.algorithms, args.checkpoint_dir, config)
             plan = plan_runs(
                 args.algorithms, args.seeds, out_dir, args.frames, args.mode, checkpoints,
-                config_file,
+                config_file, args.compose,
             )  # fmt: skip
             settings = {
                 "frames": args.frames,
