@@ -36,15 +36,8 @@ ROLES = ("sim", "policy", "driver", "metrics", "recorder", "core")
 SETTLE_S = 2.0  # after every reader of the sim has matched: the other pairs match too
 
 
-def frame_stamp(frame: int, fps: float):
-    from multicam_common.ros import convert
-
-    return convert.stamp_from_frame(frame, fps)
-
-
 def make_sim(node, frames: int, done) -> None:
     """The sim's publishing and waiting, on ``node`` (no scene step)."""
-
     from multicam_common import topics
     from multicam_common.ros import convert
     from multicam_common.ros.qos import message_type, topic_qos
@@ -57,11 +50,10 @@ def make_sim(node, frames: int, done) -> None:
     messages = frame_messages(Simulation(config, 1000).reset(), fps)
     writers = {t: node.create_publisher(message_type(t), t, topic_qos(t, "lockstep"))
                for t in messages}  # fmt: skip
-    state = {"frame": -1, "answers": {}, "t0": 0.0, "cpu0": 0.0, "started": False,
-             "ready_at": None}
+    state = {"frame": -1, "answers": {}, "t0": 0.0, "started": False, "ready_at": None}
 
     def publish(frame: int) -> None:
-        stamp = frame_stamp(frame, fps)
+        stamp = convert.stamp_from_frame(frame, fps)
         for topic, message in messages.items():
             if topic == topics.CLOCK:
                 message.clock = stamp
@@ -81,11 +73,8 @@ def make_sim(node, frames: int, done) -> None:
                 state["t0"] = time.perf_counter()  # frame 0's wake-ups excluded
             if frame >= frames:
                 done["wall_s"] = time.perf_counter() - state["t0"]
-                done["cpu_s"] = time.process_time() - state["cpu0"]
                 done["finished"] = True
                 return
-            if frame == 1:
-                state["cpu0"] = time.process_time()
             publish(frame)
 
     for i in topics.CAMERA_IDS:
@@ -216,7 +205,7 @@ def run_role(role: str, frames: int) -> None:
     if is_sim:
         if not done.get("finished"):
             raise SystemExit("the skeleton's lockstep loop stalled")
-        print(f"RESULT {done['wall_s']:.6f} {done['cpu_s']:.6f}", flush=True)
+        print(f"RESULT {done['wall_s']:.6f}", flush=True)
     rclpy.try_shutdown()
 
 
@@ -256,8 +245,7 @@ def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> d
             cpu_start = {role: cpu_seconds(p.pid) for role, p in processes.items()}
         elif line.startswith("RESULT"):
             cpu_end = {role: cpu_seconds(p.pid) for role, p in processes.items()}
-            _, wall, cpu = line.split()
-            result = {"wall_s": float(wall), "sim_cpu_s": float(cpu),
+            result = {"wall_s": float(line.split()[1]),
                       "cpu_s": {role: cpu_end[role] - cpu_start[role] for role in cpu_end}}
             break
     for process in processes.values():
@@ -276,6 +264,8 @@ def main() -> None:
     parser.add_argument("--role", choices=ROLES + ("driver1", "driver2", "driver3"),
                         help=argparse.SUPPRESS)  # fmt: skip
     args = parser.parse_args()
+    if args.frames < 2:
+        parser.error(f"--frames must be at least 2, got {args.frames}")
     if args.role:
         run_role(args.role, args.frames)
         return
@@ -301,9 +291,9 @@ def main() -> None:
             print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
                   f"in-process episode (the real graph's ceiling in rclpy)")  # fmt: skip
             for role, seconds in sorted(result["cpu_s"].items()):
-                print(f"  CPU {role:<10} {1000 * seconds / args.frames:6.2f} ms per frame")
+                print(f"  CPU {role:<10} {1000 * seconds / (args.frames - 1):6.2f} ms per frame")
             total = sum(result["cpu_s"].values())
-            print(f"  CPU whole    {1000 * total / args.frames:6.2f} ms per frame")
+            print(f"  CPU whole    {1000 * total / (args.frames - 1):6.2f} ms per frame")
 
 if __name__ == "__main__":
     main()

@@ -56,6 +56,10 @@ def ray_head():
     port = _free_port()
     env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
            "RAY_USAGE_STATS_ENABLED": "0"}  # fmt: skip
+    # Ray 2.61 starts a head only once an authentication token exists (~/.ray/auth_token;
+    # `ray.init()` of --ray local makes one too): on a new machine this is the first.
+    subprocess.run([str(RAY), "get-auth-token", "--generate"], env=env, check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     argv = [str(RAY), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
             f"--port={port}", f"--dashboard-agent-listen-port={_free_port()}",
             f"--num-cpus={CPUS}", "--include-dashboard=false", "--disable-usage-stats",
