@@ -48,7 +48,7 @@ services:
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "frames:=${MULTICAM_FRAMES:-1000}",
               "-p", "summary_path:=/runs/${MULTICAM_RUN:-compose}/metrics.json",
-              "-p", "exit_when_done:=true"]
+              "-p", "exit_when_done:=true", "-p", "metrics_subscribers:=1"]
 
   magnet_driver_1:
     <<: *node

@@ -127,7 +127,7 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, ends_episode=True,
                            stop_last=True))  # fmt: skip
     metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
-               "exit_when_done": True}  # fmt: skip
+               "exit_when_done": True, "metrics_subscribers": int(options.record)}  # fmt: skip
     nodes.append(
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )

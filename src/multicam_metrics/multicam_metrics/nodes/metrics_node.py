@@ -52,6 +52,11 @@ class MetricsNode(Node):
                                       "written", read_only=True)  # fmt: skip
         declare(self, "drain_s", 1.0, "realtime: wait this long after episode/done for late frames",
                 float_range=(0.0, 60.0))  # fmt: skip
+        self.metrics_subscribers = declare(
+            self, "metrics_subscribers", 0, "subscribe to the frames once the metrics topic has "
+            "this many readers (the graph: 1 with the recorder), so none of its messages is "
+            "published before they match", integer_range=(0, 100), read_only=True,
+        )  # fmt: skip
         fps = scene_config_file(config_file).fps
         self.config = MetricsConfig(fps=fps)
         self.online = OnlineMetrics(self.config)
@@ -73,6 +78,26 @@ class MetricsNode(Node):
             DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS, self.mode)
         )
         self.guard = InputGuard(self, self.diagnostics)  # bad input: counted, not fatal
+        # The start handshake: the sim waits for this node's frame subscriptions, and they
+        # are made only once the metrics writer has matched its readers. (Without it a
+        # recorder matched the writer at frame 75 of 200 once: 75 metrics never recorded.)
+        self.ready_timer = self.create_timer(0.05, self.subscribe_when_heard)
+        self.subscribe_when_heard()
+        self.create_subscription(
+            Bool,
+            topics.EPISODE_DONE,
+            self.guard.wrap(topics.EPISODE_DONE, self.on_done),
+            topic_qos(topics.EPISODE_DONE),
+        )
+        self.create_timer(1.0, self.publish_diagnostics)
+
+    def subscribe_when_heard(self) -> None:
+        """Subscribe to the frames once ``metrics_subscribers`` readers have matched."""
+        if self.ready_timer.is_canceled():
+            return
+        if self.publisher.get_subscription_count() < self.metrics_subscribers:
+            return
+        self.ready_timer.cancel()
         for topic, message_type in (
             (topics.TISSUE_POINTS, PointCloud2),
             (topics.CAMERA_POSES, PoseArray),
@@ -83,13 +108,6 @@ class MetricsNode(Node):
                 self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
                 topic_qos(topic, self.mode),
             )
-        self.create_subscription(
-            Bool,
-            topics.EPISODE_DONE,
-            self.guard.wrap(topics.EPISODE_DONE, self.on_done),
-            topic_qos(topics.EPISODE_DONE),
-        )
-        self.create_timer(1.0, self.publish_diagnostics)
 
     def on_part(self, topic: str, message: PointCloud2 | PoseArray) -> None:
         check_frame_id(message, topics.WORLD_FRAME)
