@@ -209,13 +209,10 @@ def run_role(role: str, frames: int) -> None:
     rclpy.try_shutdown()
 
 
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> dict:
     """Start the skeleton's processes, wait for the sim's result, return the figures."""
+    from bench_graph import cpu_seconds  # (main put this folder on sys.path)
+
     from multicam_bringup.launcher import (
         LARGE_SEGMENT_MB,
         SMALL_SEGMENT_MB,
@@ -289,7 +286,7 @@ def main() -> None:
             layout = "sim + policy + drivers in one process" if compose else "a process per node"
             print(f"\n== skeleton, {layout}, {args.frames} frames")
             print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
-                  f"in-process episode (the real graph's ceiling in rclpy)")  # fmt: skip
+                  f"in-process episode (messaging alone: an upper bound for the real graph)")  # fmt: skip
             for role, seconds in sorted(result["cpu_s"].items()):
                 print(f"  CPU {role:<10} {1000 * seconds / (args.frames - 1):6.2f} ms per frame")
             total = sum(result["cpu_s"].values())

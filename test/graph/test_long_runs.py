@@ -71,6 +71,24 @@ def test_an_in_process_episode_runs_past_the_sequence():
     assert np.abs(np.diff(record.camera_wall_mm[40:], axis=0)).sum() > 0
 
 
+def test_a_warmed_up_simulation_runs_as_a_fresh_one():
+    """``warm_up`` (the sim node's, before the graph is ready) leaves no trace: frame 0 and
+    the steps after it equal those of a simulation that was never warmed up (jerk: its
+    motion history too)."""
+    from multicam_sim.simulation import Simulation
+
+    plain = Simulation(SceneConfig(), 9, motion_penalty=True)
+    warm = Simulation(SceneConfig(), 9, motion_penalty=True)
+    a, b = plain.reset(), warm.warm_up()
+    rng = np.random.default_rng(2)
+    for _ in range(8):
+        assert a.index == b.index and a.reward == b.reward
+        np.testing.assert_array_equal(a.state, b.state)
+        np.testing.assert_array_equal(a.camera_wall_mm, b.camera_wall_mm)
+        target = a.camera_wall_mm + rng.integers(-1, 2, size=(3, 2))
+        a, b = plain.step_to(target), warm.step_to(target)
+
+
 def test_prefetching_the_next_scene_frame_changes_nothing():
     from multicam_sim.simulation import Simulation
 

@@ -101,6 +101,14 @@ class Simulation:
         flags = np.zeros(3, dtype=bool) if clamped is None else np.asarray(clamped, dtype=bool)
         return self._advance(positions, flags)
 
+    def warm_up(self) -> Frame:
+        """Compute frame 0 and one step, then start afresh: the kernels load (numba cache)
+        and every first-call cost is paid now (a cold first step took 7 ms, a warm one 1).
+        Returns frame 0, as :meth:`reset` does; the results are unchanged."""
+        frame = self.reset()
+        self.step_to(frame.camera_wall_mm)
+        return self.reset()
+
     def prefetch(self) -> None:
         """Compute the next frame's scene now (it does not depend on the cameras), so that
         :meth:`step_to` has less to do once the drivers answer (the lockstep sim node calls

@@ -38,6 +38,8 @@ from multicam_metrics.online import OnlineMetrics
 from multicam_metrics.summary import SeriesRecorder
 from multicam_sim.config import scene_config_file
 
+WAIT_WARNING_S = 5.0  # say what the start waits for this often
+
 
 class MetricsNode(Node):
     """The metrics shell: pairs cloud and poses, streams metrics, writes the summary."""
@@ -81,6 +83,7 @@ class MetricsNode(Node):
         # The start handshake: the sim waits for this node's frame subscriptions, and they
         # are made only once the metrics writer has matched its readers. (Without it a
         # recorder matched the writer at frame 75 of 200 once: 75 metrics never recorded.)
+        self.waiting_since = time.monotonic()
         self.ready_timer = self.create_timer(0.05, self.subscribe_when_heard)
         self.subscribe_when_heard()
         self.create_subscription(
@@ -95,7 +98,12 @@ class MetricsNode(Node):
         """Subscribe to the frames once ``metrics_subscribers`` readers have matched."""
         if self.ready_timer.is_canceled():
             return
-        if self.publisher.get_subscription_count() < self.metrics_subscribers:
+        readers = self.publisher.get_subscription_count()
+        if readers < self.metrics_subscribers:
+            if time.monotonic() - self.waiting_since > WAIT_WARNING_S:
+                self.get_logger().warning(f"waiting for {self.metrics_subscribers} readers of "
+                                          f"{topics.METRICS} ({readers} so far)")  # fmt: skip
+                self.waiting_since = time.monotonic()
             return
         self.ready_timer.cancel()
         for topic, message_type in (

@@ -80,12 +80,9 @@ class SimNode(Node):
             raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
         self.fps = self.config.fps
         self.simulation = Simulation(self.config, self.seed, motion_penalty=algorithm == "jerk")
-        # Frame 0 and one step once now: the kernels load (numba cache) and the step's first
-        # call is paid while DDS discovery runs, not after the graph is ready (a cold first
-        # step cost 7 ms). try_start resets again; reset() is a fresh start.
-        warm = self.simulation.reset()
-        frame_messages(self.simulation.step_to(warm.camera_wall_mm), self.fps)
-        self.simulation.reset()
+        # First-call costs (kernels, a step, the packing) are paid while DDS discovery runs,
+        # not after the graph is ready. try_start resets again; reset() is a fresh start.
+        frame_messages(self.simulation.warm_up(), self.fps)
         self.finished = Future()
         self.positions = FrameAssembler(topics.CAMERA_IDS)
         self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
