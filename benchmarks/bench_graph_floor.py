@@ -286,7 +286,7 @@ def main() -> None:
             layout = "sim + policy + drivers in one process" if compose else "a process per node"
             print(f"\n== skeleton, {layout}, {args.frames} frames")
             print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
-                  f"in-process episode (messaging alone: an upper bound for the real graph)")  # fmt: skip
+                  "in-process episode (messaging alone: the real graph's upper bound)")
             for role, seconds in sorted(result["cpu_s"].items()):
                 print(f"  CPU {role:<10} {1000 * seconds / (args.frames - 1):6.2f} ms per frame")
             total = sum(result["cpu_s"].values())
