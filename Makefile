@@ -21,7 +21,8 @@ export PYTHONUNBUFFERED := 1
 # leases a domain no other run holds (two `make run`s at once never share one).
 run: build
 	$(if $(filter file,$(origin ROS_DOMAIN_ID)),env -u ROS_DOMAIN_ID) \
-		$(BIN)/multicam run --algorithm static --seed 1000 --frames 1000 --overwrite --out runs/default
+		$(BIN)/multicam run --algorithm jerk --seed 1000 --frames 1000 --overwrite --out runs/default \
+		--beside static planner
 
 test: build $(RAY_STAMP)
 	$(BIN)/python -m pytest test

@@ -87,6 +87,17 @@ def machine_kind() -> str:
     return "avx2" if features.get("AVX2") else "other"
 
 
+# The observation parts the reference was written with: a jerk observation's later
+# "position" (the wall coordinates, covered by the frame's state and positions) is not in it.
+REFERENCE_PARTS = ("image", "motion")
+
+
+def _parts(observation) -> list:
+    if isinstance(observation, dict):
+        return [observation[key] for key in REFERENCE_PARTS]
+    return [observation]
+
+
 def _is_float(array: np.ndarray) -> bool:
     return np.issubdtype(array.dtype, np.floating)
 
@@ -94,7 +105,7 @@ def _is_float(array: np.ndarray) -> bool:
 def _exact_digest(observation, info: dict, frame) -> np.uint64:
     """A digest of every part that is not a float (the same bits on any machine)."""
     h = hashlib.blake2b(digest_size=8)
-    parts = observation.values() if isinstance(observation, dict) else [observation]
+    parts = _parts(observation)
     for part in map(np.asarray, parts):
         if not _is_float(part):
             h.update(np.ascontiguousarray(part).tobytes())
@@ -114,7 +125,7 @@ FLOAT_SUMMARY = 6  # tissue x, y, z sums, sum of squares, float observation sum,
 def _float_summary(observation, frame) -> list[float]:
     """Sums of the float parts: equal within rounding wherever the float bits differ."""
     points = np.asarray(frame.tissue_points_mm, dtype=np.float64).reshape(-1, 3)
-    parts = observation.values() if isinstance(observation, dict) else [observation]
+    parts = _parts(observation)
     floats = [np.asarray(p, dtype=np.float64).ravel() for p in parts if _is_float(np.asarray(p))]
     joined = np.concatenate(floats) if floats else np.zeros(0)
     return [*points.sum(axis=0), float(np.square(points).sum()), float(joined.sum()),
@@ -123,7 +134,7 @@ def _float_summary(observation, frame) -> list[float]:
 
 def _digest(observation, info: dict, frame) -> np.uint64:
     h = hashlib.blake2b(digest_size=8)
-    parts = observation.values() if isinstance(observation, dict) else [observation]
+    parts = _parts(observation)
     for part in parts:
         h.update(np.ascontiguousarray(part).tobytes())
     for key in sorted(info):

@@ -35,3 +35,9 @@ def make_record(
             [np.linspace(-20, 20, frames), np.zeros(frames), np.full(frames, 5.0)]
         ),
     )
+
+
+def same_value(first: float, second: float) -> bool:
+    """Equal to the last bit, NaN equal to NaN (a running path efficiency before its first
+    window is NaN online and offline alike)."""
+    return bool(first == second or (np.isnan(first) and np.isnan(second)))

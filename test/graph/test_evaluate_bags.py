@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 from metrics_bag import write_run_bag
+from metrics_records import same_value
 
 from multicam_bringup.cli import main
 from multicam_common import topics
@@ -33,7 +34,7 @@ def test_offline_metrics_equal_the_online_ones_recorded_in_the_bag(run_bag):
     for frame, online in enumerate(record.metrics_online):
         assert tuple(online) == METRIC_NAMES
         for name in METRIC_NAMES:
-            assert offline[name][frame] == online[name], (name, frame)
+            assert same_value(offline[name][frame], online[name]), (name, frame)
     assert np.any(offline["M_S_all"] > 0) and np.any(offline["M_J_all"] > 0)
 
 

@@ -34,7 +34,7 @@ PER_FRAME_TOPICS = (
 )
 
 
-@pytest.fixture(scope="module", params=["static", "random"])
+@pytest.fixture(scope="module", params=["static", "random", "planner"])
 def runs(request, tmp_path_factory):
     """One graph run and one in-process episode of the same algorithm, seed and frames."""
     algorithm = request.param

@@ -178,9 +178,9 @@ def assert_run_matches_what_was_published(record: RunRecord) -> None:
     actions = np.array([c["steps_mm"].reshape(6) for c in contents])
     actions[-1] = 0.0  # no action from the last frame
     np.testing.assert_array_equal(record.actions, actions)
-    assert [list(m.values()) for m in record.metrics_online] == [
-        list(c["metrics"]) for c in contents
-    ]
+    recorded = [list(m.values()) for m in record.metrics_online]
+    sent = [list(c["metrics"]) for c in contents]
+    np.testing.assert_array_equal(recorded, sent)  # (NaN equal to NaN)
     assert (record.algorithm, record.seed, record.frames_requested) == ("random", 1234, FRAMES)
     assert record.dt_s == pytest.approx(1.0 / FPS)
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import rclpy
 from driver_probe import node_env
+from metrics_records import same_value
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -106,7 +107,7 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
     for frame, row in enumerate(offline):
         assert tuple(online[frame]) == METRIC_NAMES
         for name in METRIC_NAMES:
-            assert online[frame][name] == row[name], (frame, name)
+            assert same_value(online[frame][name], float(row[name])), (frame, name)
     # The metrics node's own summary equals evaluate's table and the original run's.
     own = json.loads(summary_path.read_text())
     table = json.loads((tmp_path / "offline" / "table.json").read_text())

@@ -75,4 +75,4 @@ def test_invalid_action_and_algorithm_are_refused():
         env.step(np.array([3, 0, 0, 0, 0, 0]))
     with pytest.raises(ValueError, match="unknown algorithm"):
         MulticamEnv("c4")
-    assert set(ALGORITHMS) == {"static", "random", "q3d", "c1", "c2", "c3", "jerk"}
+    assert set(ALGORITHMS) == {"static", "random", "q3d", "c1", "c2", "c3", "jerk", "planner"}

@@ -63,8 +63,10 @@ def test_jerk_equals_equation_2_evaluated_literally():
         assert scores[frame] == pytest.approx(literal, rel=1e-9)
 
 
-window_strategy = arrays(
-    np.float64, (4, 2), elements=st.floats(-0.06, 0.06, allow_nan=False, allow_subnormal=False)
+# Windows on a 1 um grid (the system's positions live on a 1 nm grid): a step of a few ulp
+# of the position, which no trajectory has, is not "still" unscaled but is after scaling.
+window_strategy = arrays(np.int64, (4, 2), elements=st.integers(-60_000, 60_000)).map(
+    lambda window: window * 1e-6
 )
 
 

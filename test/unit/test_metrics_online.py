@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from metrics_records import make_record
+from metrics_records import make_record, same_value
 
 from multicam_common.record import RunRecord
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.errors import MetricsError
+from multicam_metrics.motion_quality import camera_moves_mm, sweeping
 from multicam_metrics.online import METRIC_NAMES, OnlineMetrics
 from multicam_metrics.summary import run_series, summarise
 
@@ -24,6 +25,10 @@ def test_metric_names_are_stable():
         "M_V", "M_R", "M_TR", "M_AR",
         "M_J_camera1", "M_J_camera2", "M_J_camera3", "M_J_all",
         "M_S_camera1", "M_S_camera2", "M_S_camera3", "M_S_all",
+        "reversals_per_s_camera1", "reversals_per_s_camera2", "reversals_per_s_camera3",
+        "reversals_per_s_all",
+        "path_efficiency_camera1", "path_efficiency_camera2", "path_efficiency_camera3",
+        "path_efficiency_all",
     )  # fmt: skip
 
 
@@ -38,7 +43,7 @@ def test_online_values_equal_the_offline_series_exactly(config):
         )
         assert tuple(values) == METRIC_NAMES
         for name in METRIC_NAMES:
-            assert values[name] == offline[name][frame], (name, frame)
+            assert same_value(values[name], offline[name][frame]), (name, frame)
     assert np.any(offline["M_S_all"] > 0) and np.any(offline["M_J_all"] > 0)
 
 
@@ -56,7 +61,9 @@ def test_a_rejected_frame_leaves_the_stream_unchanged():
                 disturbed.update(args[0], args[1].astype(np.float32), args[2])
             with pytest.raises(MetricsError):
                 disturbed.update(args[0], args[1], np.full((3, 2), np.nan))
-        assert disturbed.update(*args) == clean.update(*args)
+        disturbed_values, clean_values = disturbed.update(*args), clean.update(*args)
+        assert tuple(disturbed_values) == tuple(clean_values)
+        np.testing.assert_array_equal(list(disturbed_values.values()), list(clean_values.values()))
 
 
 def test_summary_means_are_the_means_of_the_series():
@@ -77,7 +84,12 @@ def test_summary_means_are_the_means_of_the_series():
 def test_summary_takes_one_threshold_or_one_per_metric():
     record = random_record(4)
     both = summarise(record, comfort_threshold=1e9)
-    assert both["comfort"]["M_J"]["fraction_under_threshold"] == 1.0
+    # Under any threshold, but a sweeping camera is never a comfortable view.
+    swept = sweeping(camera_moves_mm(record.camera_wall_mm))[3:].all(axis=1)
+    assert both["comfort"]["M_J"]["fraction_under_threshold"] == pytest.approx(1.0 - swept.mean())
+    assert both["comfort"]["M_J"]["sweeping_fraction"] == list(
+        sweeping(camera_moves_mm(record.camera_wall_mm))[3:].mean(axis=0)
+    )
     assert both["comfort"]["M_S"]["threshold_source"] == "given"
     split = summarise(record, comfort_threshold={"M_S": 0.0})
     assert split["comfort"]["M_S"]["fraction_under_threshold"] == 0.0
@@ -88,9 +100,11 @@ def test_summary_of_a_static_run_scores_zero_motion():
     record = random_record(5)
     record.camera_wall_mm = np.broadcast_to(record.camera_wall_mm[0], record.camera_wall_mm.shape)
     motion = summarise(record)["motion"]
+    zeros = ("M_J", "M_S", "path_mm", "path_mm_after_frame_200", "moving_fraction")
+    keys = ("camera1", "camera2", "camera3", "all")
     assert motion == {
-        metric: {"camera1": 0.0, "camera2": 0.0, "camera3": 0.0, "all": 0.0}
-        for metric in ("M_J", "M_S", "path_mm", "path_mm_after_frame_200", "moving_fraction")
+        **{metric: dict.fromkeys(keys, 0.0) for metric in (*zeros, "reversals_per_s")},
+        "path_efficiency": dict.fromkeys(keys),  # a still camera has none
     }
 
 

@@ -143,7 +143,9 @@ def test_markdown_shows_plus_minus_and_says_when_n_is_one(evaluation):
     assert "95% confidence interval" in text
     static_line = next(line for line in text.splitlines() if line.startswith("| static"))
     random_line = next(line for line in text.splitlines() if line.startswith("| random"))
-    assert static_line.count("±") == len(TABLE_COLUMNS)
+    # Every cell has its interval but the path efficiencies of cameras that never moved.
+    assert static_line.count("±") + static_line.count("| – ") == len(TABLE_COLUMNS)
+    assert static_line.count("| – ") == 4
     assert "n = 1: no interval" in random_line and "±" not in random_line
     assert "| vs jerk |" in text
 

@@ -39,6 +39,7 @@ class RunOptions:
     mode: str = "lockstep"
     driver_backend: str = "sim"
     checkpoint: str = ""
+    planner_settings: str = ""  # "NAME=VALUE ..." (multicam_policy.planner.parse_settings)
     config_file: str = ""
     record: bool = True
     compose: bool = False  # the sim, the drivers and the policy in one process
@@ -139,7 +140,8 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
             _node(f"magnet_driver_{camera_id}", "multicam_sim", "magnet_driver_node", driver)
         )
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
-              "checkpoint": options.checkpoint, "command_subscribers": readers}  # fmt: skip
+              "checkpoint": options.checkpoint, "planner_settings": options.planner_settings,
+              "command_subscribers": readers}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
     if options.foxglove_port is not None:
         view = {"mode": options.mode, "port": options.foxglove_port}

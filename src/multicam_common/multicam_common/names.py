@@ -12,8 +12,14 @@ BASELINE_ALGORITHMS = ("static", "random")
 LEARNED_ALGORITHMS = ("q3d", "c1", "c2", "c3", "jerk")
 """The A3C + ICM algorithms, each loaded from a checkpoint (multicam_policy)."""
 
-ALGORITHMS = BASELINE_ALGORITHMS + LEARNED_ALGORITHMS
-"""The camera-movement algorithms, in Table I order."""
+PAPER_ALGORITHMS = BASELINE_ALGORITHMS + LEARNED_ALGORITHMS
+"""The paper's seven algorithms, in its Table I order."""
+
+PLANNER_ALGORITHMS = ("planner",)
+"""Model-based algorithms beyond the paper (multicam_policy.planner): yardsticks."""
+
+ALGORITHMS = PAPER_ALGORITHMS + PLANNER_ALGORITHMS
+"""Every camera-movement algorithm, in Table I order (the paper's seven, then ours)."""
 
 OBSERVATION_KIND = {
     "static": "image_rgb",
@@ -23,10 +29,11 @@ OBSERVATION_KIND = {
     "c2": "image_rg",
     "c3": "image_rgb",
     "jerk": "image_motion",
+    "planner": "scene",
 }
 """What each algorithm observes (multicam_sim.observations)."""
 
-OBSERVATION_KINDS = ("image_r", "image_rg", "image_rgb", "image_motion", "keypoints")
+OBSERVATION_KINDS = ("image_r", "image_rg", "image_rgb", "image_motion", "keypoints", "scene")
 """Every observation kind (multicam_sim.observations builds each)."""
 
 MODES = ("lockstep", "realtime")

@@ -38,6 +38,7 @@ NEEDED_TOPICS = {
     "image_rgb": (STATE_IMAGE,),
     "image_motion": (STATE_IMAGE, CAMERA_POSES),
     "keypoints": (CAMERA_POSES, TOOL_POSE, TISSUE_POINTS),
+    "scene": (CAMERA_POSES, TOOL_POSE, TISSUE_POINTS),
 }
 
 

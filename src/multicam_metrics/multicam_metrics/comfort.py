@@ -6,7 +6,9 @@ For one motion metric (M_J or M_S) with per-camera scores ``(T, 3)``:
   smoother). On a tie the previous preferred view is kept if it is among the lowest,
   else the lowest-numbered camera wins, so a tie never counts as a switch;
 - a camera is **comfortable** when its score is strictly below the comfort threshold
-  (by default the mean "all cameras" score of the q3d run);
+  (by default the mean "all cameras" score of the q3d run) and it is not sweeping
+  (:func:`multicam_metrics.motion_quality.sweeping`: a camera that goes back and forth
+  is not a comfortable view, however low its M_J);
 - reported: the fraction of frames with at least one comfortable camera and the number
   of preferred-view switches, over the frames from ``first_frame`` on (the frames
   before the metric's first full window, which score 0 by convention, are left out).
@@ -58,18 +60,27 @@ def _check_threshold(threshold: float) -> float:
     return float(threshold)
 
 
-def comfort(scores: np.ndarray, threshold: float, first_frame: int = 0) -> dict:
+def comfort(
+    scores: np.ndarray,
+    threshold: float,
+    first_frame: int = 0,
+    sweeping: np.ndarray | None = None,
+) -> dict:
     """Comfort figures of one motion metric.
 
     Args:
         scores: (T, cameras) per-camera instantaneous scores.
         threshold: the comfort threshold.
         first_frame: first frame to analyse (the metric's first full window).
+        sweeping: (T, cameras) bool, the camera sweeps at that frame (then it is not
+            comfortable); None: no camera sweeps.
 
     Returns:
         ``{"threshold", "frames", "fraction_under_threshold",
-        "preferred_view_switches", "preferred_view_share"}`` where the share lists, per
-        camera, the fraction of the analysed frames it was the preferred view.
+        "preferred_view_switches", "preferred_view_share", "sweeping_fraction"}``: the
+        fraction of frames with a comfortable camera, the share lists, per camera, the
+        fraction of the analysed frames it was the preferred view, and the sweeping
+        fraction, per camera, the fraction of them it swept.
 
     Raises:
         MetricsError: on a bad shape, a non-finite score or threshold, or a
@@ -82,8 +93,14 @@ def comfort(scores: np.ndarray, threshold: float, first_frame: int = 0) -> dict:
             f"first_frame={first_frame} leaves no frame of a {scores.shape[0]}-frame run"
         )
     analysed = scores[first_frame:]
+    sweeps = np.zeros(scores.shape, dtype=bool)
+    if sweeping is not None:
+        sweeps = np.asarray(sweeping, dtype=bool)
+    if sweeps.shape != scores.shape:
+        raise MetricsError(f"sweeping must be {scores.shape} like the scores, got {sweeps.shape}")
+    sweeps = sweeps[first_frame:]
     preferred = preferred_view(analysed)
-    under = np.any(analysed < threshold, axis=1)
+    under = np.any((analysed < threshold) & ~sweeps, axis=1)
     share = np.bincount(preferred, minlength=scores.shape[1]) / analysed.shape[0]
     return {
         "threshold": threshold,
@@ -91,4 +108,5 @@ def comfort(scores: np.ndarray, threshold: float, first_frame: int = 0) -> dict:
         "fraction_under_threshold": float(np.mean(under)),
         "preferred_view_switches": int(np.count_nonzero(np.diff(preferred))),
         "preferred_view_share": [float(value) for value in share],
+        "sweeping_fraction": [float(value) for value in sweeps.mean(axis=0)],
     }

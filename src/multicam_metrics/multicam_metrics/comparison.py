@@ -19,6 +19,7 @@ and ``table.json``:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,7 +60,7 @@ def comparison_rows(evaluation: Evaluation, confidence: float = CONFIDENCE) -> l
         runs = evaluation.runs_of(row["algorithm"])
         flat = [flat_values(run.summary) for run in runs]
         row["interval"] = {
-            name: mean_interval([values[name] for values in flat], confidence).to_dict()
+            name: finite_interval([values[name] for values in flat], confidence)
             for name in TABLE_COLUMNS
         }
         row["comfort_interval"] = {
@@ -74,7 +75,19 @@ def comparison_rows(evaluation: Evaluation, confidence: float = CONFIDENCE) -> l
     return rows
 
 
+def finite_interval(values: list[float], confidence: float) -> dict:
+    """The interval of the finite values (a null path efficiency is NaN and left out);
+    with none, every field but ``n`` (0) and ``confidence`` is None."""
+    finite = [value for value in values if math.isfinite(value)]
+    if not finite:
+        empty = dict.fromkeys(("mean", "half_width", "low", "high"))
+        return {**empty, "n": 0, "confidence": confidence}
+    return mean_interval(finite, confidence).to_dict()
+
+
 def _cell(interval: Mapping, digits: int = 3) -> str:
+    if interval["mean"] is None:
+        return "–"
     return format_interval(MeanInterval(**interval), digits=digits)
 
 
@@ -129,7 +142,11 @@ class IntervalTable(MeanTable):
 
     def csv_cells(self, row: dict, name: str) -> list[str]:
         interval = row["interval"][name]
-        return [repr(interval["mean"]), csv_value(interval["low"]), csv_value(interval["high"])]
+        return [
+            csv_value(interval["mean"]),
+            csv_value(interval["low"]),
+            csv_value(interval["high"]),
+        ]
 
     def document_fields(self) -> dict:
         return {"confidence": self.confidence}

@@ -11,6 +11,9 @@ Fig. 5     per-camera instantaneous M_J and M_S, camera mean, comfort threshold,
 Fig. 6     chosen actions over time (6 axes x T, -1 / 0 / +1 mm)
 Fig. 7     extrinsic reward r_e over time
 Fig. 8     M_R against M_J (all cameras), coloured by time, sized by M_S
+overview   one picture of a few runs side by side: each run's camera paths on the wall,
+           M_V and M_R over time, and the motion quality (path, reversals/s, M_J) per
+           camera (``multicam run --beside``, ``make run``)
 =========  ==================================================================
 """
 
@@ -81,6 +84,72 @@ def trajectories(evaluation: Evaluation, path: Path) -> Path:
         grid[1, column].set_xlabel("time [s]")
     grid[0, 0].legend(fontsize=7)
     figure.suptitle("Fig. 1: camera trajectories")
+    return _save(figure, path)
+
+
+def overview(evaluation: Evaluation, path: Path) -> Path:
+    """The runs side by side: where each camera went, what the cameras saw, how they moved.
+
+    Top row, one panel a run: the cameras' paths on the wall (x, y in mm; a dot where they
+    start, a cross where they end). Middle row: M_R and M_V over time, every run in one
+    panel each. Bottom row: per camera and run, the path (mm), the reversals per second
+    and M_J (the run means), as bars.
+    """
+    runs = evaluation.runs
+    columns = max(len(runs), 3)
+    figure = _new_figure(columns, 3, width=3.6, height=3.0)
+    grid = figure.subplots(3, columns, squeeze=False)
+    for column in range(columns):
+        axes = grid[0, column]
+        if column >= len(runs):
+            axes.set_axis_off()
+            continue
+        run = runs[column]
+        wall_mm = np.asarray(run.record.camera_wall_mm, dtype=float)
+        for camera in range(wall_mm.shape[1]):
+            colour = CAMERA_COLOURS[camera]
+            axes.plot(
+                wall_mm[:, camera, 0],
+                wall_mm[:, camera, 1],
+                color=colour,
+                lw=1.0,
+                label=f"camera {camera + 1}",
+            )
+            axes.plot(*wall_mm[0, camera], "o", color=colour, ms=4)
+            axes.plot(*wall_mm[-1, camera], "x", color=colour, ms=6)
+        visual = run.summary["visual"]
+        axes.set_title(f"{run.label}: M_V {visual['M_V']:.3f}, M_R {visual['M_R']:.3f}", fontsize=9)
+        axes.set_xlabel("x [mm]")
+        axes.set_ylabel("y [mm]")
+        axes.set_aspect("equal", adjustable="datalim")
+    grid[0, 0].legend(fontsize=7)
+    for column, (name, title) in enumerate((("M_R", "M_R over time"), ("M_V", "M_V over time"))):
+        axes = grid[1, column]
+        for run in runs:
+            axes.plot(_time_s(run), run.series.visual[name], lw=0.9, label=run.label)
+        axes.set_title(title, fontsize=9)
+        axes.set_xlabel("time [s]")
+        axes.legend(fontsize=7)
+    for column in range(2, columns):
+        grid[1, column].set_axis_off()
+    bars = (
+        ("path_mm", "path per camera [mm]"),
+        ("reversals_per_s", "reversals per second"),
+        ("M_J", "M_J (mean)"),
+    )
+    width = 0.8 / max(len(runs), 1)
+    cameras = np.arange(3)
+    for column, (name, title) in enumerate(bars):
+        axes = grid[2, column]
+        for index, run in enumerate(runs):
+            values = [run.summary["motion"][name][f"camera{c + 1}"] for c in cameras]
+            axes.bar(cameras + index * width, values, width, label=run.label)
+        axes.set_xticks(cameras + width * (len(runs) - 1) / 2, [f"camera {c + 1}" for c in cameras])
+        axes.set_title(title, fontsize=9)
+        axes.legend(fontsize=7)
+    for column in range(3, columns):
+        grid[2, column].set_axis_off()
+    figure.suptitle("Where the cameras went, what they saw, how they moved")
     return _save(figure, path)
 
 

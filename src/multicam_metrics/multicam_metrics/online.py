@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from multicam_common.units import MM_PER_M, quantise_mm
 from multicam_metrics.config import CAMERAS, MetricsConfig
 from multicam_metrics.motion import MotionTracker
+from multicam_metrics.motion_quality import QUALITY_NAMES, QualityTracker
 from multicam_metrics.visual import VISUAL_NAMES, VisualTracker
 
 
@@ -21,6 +23,7 @@ def metric_names(cameras: int = CAMERAS) -> tuple[str, ...]:
         *VISUAL_NAMES,
         *(f"M_J_{key}" for key in per_camera),
         *(f"M_S_{key}" for key in per_camera),
+        *(f"{name}_{key}" for name in QUALITY_NAMES for key in per_camera),
     )
 
 
@@ -37,8 +40,19 @@ def motion_values(jerk: np.ndarray, arc: np.ndarray) -> dict[str, float]:
     return values
 
 
+def quality_values(reversals: np.ndarray, efficiency: np.ndarray) -> dict[str, float]:
+    """Name one frame's running motion quality, (4,) each: cameras 1-3 and ``all``."""
+    keys = [f"camera{i + 1}" for i in range(CAMERAS)] + ["all"]
+    values = {}
+    for name, running in (("reversals_per_s", reversals), ("path_efficiency", efficiency)):
+        values.update({f"{name}_{key}": float(v) for key, v in zip(keys, running, strict=True)})
+    return values
+
+
 class OnlineMetrics:
-    """Streams ``M_V, M_R, M_TR, M_AR, M_J_camera1..3, M_J_all, M_S_camera1..3, M_S_all``.
+    """Streams ``M_V, M_R, M_TR, M_AR, M_J_camera1..3, M_J_all, M_S_camera1..3, M_S_all``
+    and the running motion quality (``reversals_per_s_*``, ``path_efficiency_*``, NaN
+    before a window qualifies; :mod:`multicam_metrics.motion_quality`).
 
     Args:
         config: metric parameters (defaults: SPEC section 5).
@@ -57,6 +71,7 @@ class OnlineMetrics:
             amplitude_threshold=self.config.sparc_amplitude_threshold,
             padding_level=self.config.sparc_padding_level,
         )
+        self.quality = QualityTracker(self.config.dt_s)
 
     @property
     def frame(self) -> int:
@@ -67,6 +82,7 @@ class OnlineMetrics:
         """Start a new run."""
         self.visual.reset()
         self.motion.reset()
+        self.quality.reset()
 
     def update(
         self, n_views: np.ndarray, tool_weight_u8: np.ndarray, camera_wall_m: np.ndarray
@@ -85,4 +101,5 @@ class OnlineMetrics:
         positions_m = self.motion.check(camera_wall_m)  # before the visual tracker moves on
         values = self.visual.update(n_views, tool_weight_u8)
         values.update(motion_values(*self.motion.update(positions_m)))
+        values.update(quality_values(*self.quality.update(quantise_mm(positions_m * MM_PER_M))))
         return values

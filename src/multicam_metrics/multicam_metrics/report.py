@@ -1,7 +1,10 @@
 """Offline evaluation of several runs: the paper's Table I as Markdown, CSV and JSON.
 
 One row per algorithm (the mean over its runs when there are several seeds): M_V, M_R,
-M_T-R, M_A-R, then M_J and M_S per camera and over all cameras, and under it the
+M_T-R, M_A-R, then M_J and M_S per camera and over all cameras, the motion quality
+(reversals per second and path efficiency, per camera and all; a path efficiency that is
+null in a run, a camera that never moved with purpose, is left out of the mean, and a cell
+with none shows "–"), and under it the
 percentage difference of each against the ``jerk`` algorithm (``100 (x - x_jerk) /
 |x_jerk|``, as in the paper's grey rows) when a jerk run is among the inputs.
 
@@ -30,6 +33,7 @@ import numpy as np
 from multicam_common.record import RunRecord
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.errors import MetricsError
+from multicam_metrics.motion_quality import QUALITY_NAMES
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.summary import (
     MOTION_NAMES,
@@ -42,7 +46,7 @@ from multicam_metrics.summary import (
 
 REFERENCE_ALGORITHM = "jerk"
 THRESHOLD_ALGORITHM = "q3d"
-# The algorithm ids in Table I's order, with the paper's symbols.
+# The algorithm ids in Table I's order, with the paper's symbols (the planner is ours).
 PAPER_SYMBOLS = {
     "static": "A_S",
     "random": "A_R",
@@ -51,6 +55,7 @@ PAPER_SYMBOLS = {
     "c2": "A_C2",
     "c3": "A_C3",
     "jerk": "A_J",
+    "planner": "model-based",
 }
 ALGORITHM_ORDER = tuple(PAPER_SYMBOLS)
 COLUMN_TITLES = {
@@ -63,8 +68,14 @@ COLUMN_TITLES = {
         for m in "JS"
         for key in ("camera1", "camera2", "camera3", "all")
     },
+    **{
+        f"{name}_{key}": f"{title} {key}"
+        for name, title in zip(QUALITY_NAMES, ("reversals/s", "path eff."), strict=True)
+        for key in ("camera1", "camera2", "camera3", "all")
+    },
 }
-HIGHER_IS_BETTER = {"M_V", "M_R", "M_TR", "M_AR"}
+CAMERA_KEYS = ("camera1", "camera2", "camera3", "all")
+HIGHER_IS_BETTER = {"M_V", "M_R", "M_TR", "M_AR", *(f"path_efficiency_{k}" for k in CAMERA_KEYS)}
 # Table I's columns: the online metrics, with the mean path per camera beside M_J (a policy
 # that makes one move and holds has a small M_J and a small path). A longer path is
 # neither better nor worse, so its difference row carries no "(better)".
@@ -133,12 +144,25 @@ def flat_values(summary: Mapping) -> dict[str, float]:
     if "path_mm" not in summary["motion"]:
         raise MetricsError("a run summary without motion.path_mm (written before it): re-run it")
     values["path_mm_all"] = summary["motion"]["path_mm"]["all"]
+    for name in QUALITY_NAMES:
+        if name not in summary["motion"]:
+            raise MetricsError(
+                f"a run summary without motion.{name} (written before it): re-run it"
+            )
+        for key, value in summary["motion"][name].items():
+            values[f"{name}_{key}"] = math.nan if value is None else value
     return {name: float(values[name]) for name in TABLE_COLUMNS}
+
+
+def finite_mean(values: Iterable[float]) -> float:
+    """The mean of the finite values (a null path efficiency is NaN), NaN if there is none."""
+    finite = [value for value in values if math.isfinite(value)]
+    return float(np.mean(finite)) if finite else math.nan
 
 
 def percent_difference(value: float, reference: float) -> float | None:
     """``100 (value - reference) / |reference|``; ``None`` when the reference is 0."""
-    if reference == 0.0 or not math.isfinite(reference):
+    if reference == 0.0 or not math.isfinite(reference) or not math.isfinite(value):
         return None
     return 100.0 * (value - reference) / abs(reference)
 
@@ -232,7 +256,7 @@ def table_rows(evaluation: Evaluation) -> list[dict]:
     means = {}
     for algorithm in evaluation.algorithms:
         flat = [flat_values(run.summary) for run in evaluation.runs_of(algorithm)]
-        means[algorithm] = {name: float(np.mean([v[name] for v in flat])) for name in TABLE_COLUMNS}
+        means[algorithm] = {name: finite_mean(v[name] for v in flat) for name in TABLE_COLUMNS}
     reference = evaluation.reference
     rows = []
     for algorithm in evaluation.algorithms:
@@ -283,7 +307,10 @@ def _format_difference(name: str, difference: float | None) -> str:
 
 def reading_guide(reference: str | None) -> str:
     """The sentence under a Table I heading: which way is better, what the grey rows are."""
-    return "M_V, M_R, M_T-R, M_A-R: higher is better; M_J, M_S: lower is better. " + (
+    return (
+        "M_V, M_R, M_T-R, M_A-R, path efficiency: higher is better; M_J, M_S, reversals/s: "
+        "lower is better ('–': no camera moved with purpose). "
+    ) + (
         f"The row under each algorithm is its percentage difference against {reference} "
         "(the paper's grey rows); '(better)' marks where the algorithm beats it."
         if reference
@@ -323,7 +350,8 @@ class MeanTable:
         return str(row["runs"])
 
     def cell(self, row: dict, name: str) -> str:
-        return f"{row['values'][name]:.3f}"
+        value = row["values"][name]
+        return f"{value:.3f}" if math.isfinite(value) else "–"
 
     def comfort_heading(self) -> str:
         return "# Comfort (Fig. 5, quantified)"
@@ -343,7 +371,8 @@ class MeanTable:
 
     def csv_cells(self, row: dict, name: str) -> list[str]:
         """A mean row's CSV cells of metric ``name`` (values as ``repr``: they read back)."""
-        return [repr(row["values"][name])]
+        value = row["values"][name]
+        return [repr(value) if math.isfinite(value) else ""]
 
     def document_fields(self) -> dict:
         """Fields that ``table.json`` holds before :func:`table_document`'s."""

@@ -32,6 +32,12 @@ from multicam_metrics.motion import (
     path_summary,
     sparc_window_samples,
 )
+from multicam_metrics.motion_quality import (
+    camera_moves_mm,
+    quality_series,
+    quality_summary,
+    sweeping,
+)
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.visual import VISUAL_NAMES, visual_series
 
@@ -49,13 +55,16 @@ class RunSeries:
         arc: (T, 3) per-camera M_S.
         first_full_frame: ``{"M_J": 3, "M_S": 60}``, the first frame with a full window.
         steps_mm: (T, 3) distance each camera moved to reach each frame (mm).
+        moves_mm: (T, 3, 2) the signed move of each camera into each frame (mm).
     """
 
     visual: dict[str, np.ndarray]
     jerk: np.ndarray
     arc: np.ndarray
     first_full_frame: dict[str, int]
+    dt_s: float
     steps_mm: np.ndarray
+    moves_mm: np.ndarray
 
     @property
     def frames(self) -> int:
@@ -76,6 +85,10 @@ class RunSeries:
             for index in range(scores.shape[1]):
                 values[f"{prefix}_camera{index + 1}"] = scores[:, index]
             values[f"{prefix}_all"] = scores.mean(axis=1)
+        keys = [f"camera{index + 1}" for index in range(CAMERAS)] + ["all"]
+        for name, running in quality_series(self.moves_mm, self.dt_s).items():
+            for index, key in enumerate(keys):
+                values[f"{name}_{key}"] = running[:, index]
         return {name: values[name] for name in METRIC_NAMES}
 
 
@@ -115,7 +128,9 @@ def run_series(record: RunRecord, config: MetricsConfig | None = None) -> RunSer
         jerk=jerk,
         arc=arc,
         first_full_frame=first_full_frames(frames, dt_s, config),
+        dt_s=dt_s,
         steps_mm=camera_steps_mm(camera_wall_mm),
+        moves_mm=camera_moves_mm(camera_wall_mm),
     )
 
 
@@ -157,6 +172,7 @@ class SeriesRecorder:
         if self.frames == 0:
             raise MetricsError("no frame was added")
         rows = self._rows[: self.frames]
+        wall = rows[:, len(METRIC_NAMES) :].reshape(-1, CAMERAS, 2)
         column = {name: rows[:, index] for index, name in enumerate(METRIC_NAMES)}
         per_camera = [f"camera{index + 1}" for index in range(CAMERAS)]
         return RunSeries(
@@ -164,7 +180,9 @@ class SeriesRecorder:
             jerk=np.stack([column[f"M_J_{key}"] for key in per_camera], axis=1),
             arc=np.stack([column[f"M_S_{key}"] for key in per_camera], axis=1),
             first_full_frame=first_full_frames(self.frames, self.config.dt_s, self.config),
-            steps_mm=camera_steps_mm(rows[:, len(METRIC_NAMES) :].reshape(-1, CAMERAS, 2)),
+            dt_s=self.config.dt_s,
+            steps_mm=camera_steps_mm(wall),
+            moves_mm=camera_moves_mm(wall),
         )
 
     def summarise(self, comfort_threshold: ComfortThreshold = None) -> dict:
@@ -178,8 +196,13 @@ def motion_means(series: RunSeries) -> dict[str, dict[str, float]]:
 
 
 def motion_summary(series: RunSeries) -> dict[str, dict[str, float]]:
-    """The motion means plus ``path_mm``, ``path_mm_after_frame_200``, ``moving_fraction``."""
-    return {**motion_means(series), **path_summary(series.steps_mm)}
+    """The motion means plus ``path_mm``, ``path_mm_after_frame_200``, ``moving_fraction``,
+    ``reversals_per_s`` and ``path_efficiency`` (:mod:`multicam_metrics.motion_quality`)."""
+    return {
+        **motion_means(series),
+        **path_summary(series.steps_mm),
+        **quality_summary(series.moves_mm, series.dt_s),
+    }
 
 
 def resolve_thresholds(
@@ -211,8 +234,10 @@ def resolve_thresholds(
 def summarise_series(series: RunSeries, comfort_threshold: ComfortThreshold = None) -> dict:
     """The ``visual`` / ``motion`` / ``comfort`` summary of precomputed series."""
     comfort_part = {}
+    sweeps = sweeping(series.moves_mm)
     for name, (value, source) in resolve_thresholds(comfort_threshold, series).items():
-        comfort_part[name] = comfort(series.motion(name), value, series.first_full_frame[name])
+        first = series.first_full_frame[name]
+        comfort_part[name] = comfort(series.motion(name), value, first, sweeping=sweeps)
         comfort_part[name]["threshold_source"] = source
     return {
         "frames": series.frames,
@@ -232,7 +257,8 @@ def summarise(
     Returns:
         ``{"frames", "visual": {"M_V", "M_R", "M_TR", "M_AR"},
         "motion": {"M_J": {"camera1", "camera2", "camera3", "all"}, "M_S": {...},
-        "path_mm": {...}, "path_mm_after_frame_200": {...}, "moving_fraction": {...}},
+        "path_mm": {...}, "path_mm_after_frame_200": {...}, "moving_fraction": {...},
+        "reversals_per_s": {...}, "path_efficiency": {...}},
         "comfort": {"M_J": {...}, "M_S": {...}}}`` (see :func:`comfort.comfort`).
 
     Raises:

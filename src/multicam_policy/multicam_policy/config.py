@@ -102,6 +102,11 @@ class TrainingConfig:
     )
     icm_feature_units: int = _help("ICM feature size phi(s) (keypoint MLP only)", 128)
     use_lstm: bool = _help("LSTM(hidden_units) after the encoder", False)
+    position_input: bool = _help(
+        "A_J also reads the cameras' wall coordinates (6 inputs, mm / 50): where it is, which "
+        "the image shows only through the cameras' footprints (docs/spec.md deviations)",
+        False,
+    )
     keypoint_scale_per_m: float = _help("keypoint metres are multiplied by this", 20.0)
     # --- episodes -----------------------------------------------------------------------------
     episode_frames: int = _help("frames per training episode (a sequence is 1000)", 1000)
@@ -245,6 +250,7 @@ ADDED_FIELDS: dict[str, Any] = {
     "initial_hold_logit": 0.0,
     "motion_penalty_ramp_frames": 0,
     "repeat_move_logit": 0.0,
+    "position_input": False,
 }
 
 

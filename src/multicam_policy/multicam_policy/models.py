@@ -32,6 +32,9 @@ AXES = 6
 CHOICES = 3
 IMAGE_SHAPE = (120, 160, 3)
 MOTION_SHAPE = (6, 6)
+MOTION_INPUTS = 36  # the motion history, flattened; then the 6 wall coordinates
+POSITION_INPUTS = 6
+POSITION_SCALE_MM = 50.0  # wall coordinates enter the network as mm / 50 (about +-1)
 KEYPOINTS = 90
 
 _CHANNELS = {"image_r": (0,), "image_rg": (0, 1), "image_rgb": (0, 1, 2)}
@@ -90,7 +93,9 @@ def observation_to_tensors(
     """Turn one environment observation into ``(main, motion)`` tensors with a batch of 1.
 
     ``main`` is the uint8 image (1, C, H, W) restricted to the used channels, or the float
-    keypoints (1, 90); ``motion`` is (1, 36) float for A_J and None otherwise.
+    keypoints (1, 90); ``motion`` is (1, 42) float for A_J (the 36 moves, then the 6 wall
+    coordinates / 50 mm; a network without ``position_input`` reads the first 36) and
+    None otherwise.
 
     Raises:
         ObservationError: the observation does not match ``layout``.
@@ -105,7 +110,12 @@ def observation_to_tensors(
             raise ObservationError(f"{layout.algorithm} expects a dict with image and motion")
         moves = np.asarray(observation["motion"], dtype=np.float32)
         _expect(moves, layout.motion_shape, "motion", layout)
-        motion = torch.from_numpy(moves.reshape(1, -1).copy())
+        if "position" not in observation:
+            raise ObservationError(f"{layout.algorithm} expects the cameras' position too")
+        position = np.asarray(observation["position"], dtype=np.float32)
+        _expect(position, (3, 2), "position", layout)
+        inputs = np.concatenate([moves.reshape(-1), position.reshape(-1) / POSITION_SCALE_MM])
+        motion = torch.from_numpy(inputs.astype(np.float32).reshape(1, -1))
         observation = observation["image"]
     image = np.asarray(observation)
     _expect(image, layout.image_shape, "an image", layout)
@@ -169,7 +179,14 @@ class ActorCritic(nn.Module):
         super().__init__()
         self.layout = layout
         self.encoder = make_encoder(layout, config, config.hidden_units)
-        extra = int(np.prod(layout.motion_shape)) if layout.motion_shape else 0
+        extra = 0
+        if layout.motion_shape:
+            extra = MOTION_INPUTS + (POSITION_INPUTS if config.position_input else 0)
+        elif config.position_input:
+            raise TrainingConfigError(
+                "position_input", True, f"is for jerk, whose motion input {layout.algorithm} lacks"
+            )
+        self.motion_inputs = extra
         self.body = nn.Sequential(
             nn.Linear(self.encoder.output_units + extra, config.hidden_units), nn.ELU()
         )
@@ -207,7 +224,7 @@ class ActorCritic(nn.Module):
         """One step for a batch: ``(logits (B, 6, 3), value (B,), next LSTM state)``."""
         features = self.encoder(main)
         if motion is not None:
-            features = torch.cat([features, motion], dim=1)
+            features = torch.cat([features, motion[:, : self.motion_inputs]], dim=1)
         hidden = self.body(features)
         if self.lstm is not None:
             state = self.lstm(hidden, state)
@@ -243,12 +260,13 @@ class ActorCritic(nn.Module):
 
 
 def repeat_move_prior(motion: torch.Tensor) -> torch.Tensor:
-    """One-hot (B, 6, 3) of each axis's last applied move, from the (B, 36) motion input.
+    """One-hot (B, 6, 3) of each axis's last applied move, from the (B, 42) motion input.
 
-    The newest move is the motion input's last row; a clamped (fractional) move counts as
-    its nearest category, so a camera held at the workspace edge defaults to holding.
+    The newest move is the motion history's last row (inputs 30-35); a clamped
+    (fractional) move counts as its nearest category, so a camera held at the workspace
+    edge defaults to holding.
     """
-    last = motion[:, -AXES:].round().clamp(-1, 1).long() + 1
+    last = motion[:, MOTION_INPUTS - AXES : MOTION_INPUTS].round().clamp(-1, 1).long() + 1
     return nn.functional.one_hot(last, CHOICES).float()
 
 

@@ -10,7 +10,8 @@ layout         where the target t and previous action p appear
 =============  ==================================================================
 keypoints      (90,): [0.05 t, 0.05 p, 0, ...] (metres, like the real keypoints)
 images         R channel: 6 bands of 20 rows; left half 100 (t + 1), right half 100 (p + 1)
-image_motion   as images, plus motion (6, 6) = the last six moves, newest last
+image_motion   as images, plus motion (6, 6) = the last six moves, newest last, and
+               position (3, 2) = the sum of the moves so far (mm)
 =============  ==================================================================
 """
 
@@ -46,7 +47,10 @@ class MatchTargetEnv(gym.Env):
             self.observation_space = spaces.Box(-1.0, 1.0, (KEYPOINTS,), np.float32)
         elif self.layout.motion_shape is not None:
             motion = spaces.Box(-1.0, 1.0, MOTION_SHAPE, np.float32)
-            self.observation_space = spaces.Dict({"image": image, "motion": motion})
+            position = spaces.Box(-1e3, 1e3, (3, 2), np.float32)
+            self.observation_space = spaces.Dict(
+                {"image": image, "motion": motion, "position": position}
+            )
         else:
             self.observation_space = image
         self._rng = np.random.default_rng(seed)
@@ -70,7 +74,8 @@ class MatchTargetEnv(gym.Env):
             image[rows, :80, 0] = 100 * (self._target[axis] + 1)
             image[rows, 80:, 0] = 100 * (int(previous[axis]) + 1)
         if self.layout.motion_shape is not None:
-            return {"image": image, "motion": self._moves.copy()}
+            position = self._moves.sum(axis=0).reshape(3, 2).astype(np.float32)
+            return {"image": image, "motion": self._moves.copy(), "position": position}
         return image
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:

@@ -20,10 +20,23 @@ def observation_space(kind: str, config: SceneConfig) -> spaces.Space:
     image = spaces.Box(0, 255, (config.grid_rows, config.grid_cols, 3), dtype=np.uint8)
     if kind == "keypoints":
         return spaces.Box(-1.0, 1.0, (KEYPOINT_SIZE,), dtype=np.float32)
+    if kind == "scene":
+        metres = lambda shape, dtype=np.float64: spaces.Box(-1.0, 1.0, shape, dtype=dtype)  # noqa: E731
+        return spaces.Dict(
+            {
+                "frame": spaces.Box(0, np.iinfo(np.int64).max, (), dtype=np.int64),
+                "cameras_m": metres((3, 3)),
+                "tool_tip_m": metres((3,)),
+                "tool_pivot_m": metres((3,)),
+                "tissue_m": metres((config.grid_rows, config.grid_cols, 3), np.float32),
+            }
+        )
     if kind == "image_motion":
         limit = 3.0 * config.max_step_mm
         motion = spaces.Box(-limit, limit, (MOTION_HISTORY, 6), dtype=np.float32)
-        return spaces.Dict({"image": image, "motion": motion})
+        limits = np.array([config.workspace_x_mm, config.workspace_y_mm], dtype=np.float32)
+        position = spaces.Box(-np.tile(limits, (3, 1)), np.tile(limits, (3, 1)), dtype=np.float32)
+        return spaces.Dict({"image": image, "motion": motion, "position": position})
     return image
 
 
@@ -41,10 +54,13 @@ class MulticamEnv(gym.Env):
     - ``c1``: the 120 x 160 x 3 uint8 state with only R (views x 50) — G and B are zero;
     - ``c2``: R and G (staleness);
     - ``c3``, ``static``, ``random``: R, G and B (tool weight);
-    - ``jerk``: ``{"image": RGB state, "motion": (6, 6) float32}``, the last six applied
-      moves in mm, newest last (the jerk penalty depends on them);
+    - ``jerk``: ``{"image": RGB state, "motion": (6, 6) float32, "position": (3, 2)
+      float32}``, the last six applied moves in mm, newest last (the jerk penalty depends
+      on them), and the cameras' wall coordinates in mm;
     - ``q3d``: (90,) float32 in metres: the 3 camera positions, tool tip, tool pivot and a
       5 x 5 sub-grid of tissue points.
+    - ``planner``: the ``scene`` dict of multicam_sim.observations (frame, camera positions,
+      tool tip and pivot, the tissue cloud), what the graph publishes of the scene.
 
     **Reward** the extrinsic reward r_e of docs/spec.md section 3 on the frame reached:
     coverage + staleness + tool terms, minus the jerk penalty gamma for ``jerk`` only.
@@ -56,7 +72,7 @@ class MulticamEnv(gym.Env):
     **Episode end** never ``terminated``; ``truncated`` once the last frame of the
     sequence (``frames``, default 1000) is reached.
 
-    **Arguments** ``algorithm`` (one of static, random, q3d, c1, c2, c3, jerk), ``seed``
+    **Arguments** ``algorithm`` (one of static, random, q3d, c1, c2, c3, jerk, planner), ``seed``
     (the sequence; ``reset(seed=s)`` switches to sequence s), ``config``
     (:class:`SceneConfig`), ``frames`` (episode length; default ``config.frames``; a longer
     episode continues the scene).

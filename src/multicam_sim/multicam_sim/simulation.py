@@ -23,6 +23,8 @@ from multicam_sim.observations import (
     image_observation,
     keypoint_observation,
     motion_observation,
+    position_observation,
+    scene_observation,
     subgrid_index,
 )
 from multicam_sim.reward import RewardTerms, history_length, jerk_penalty, reward_from_sums
@@ -129,10 +131,19 @@ class Simulation:
                 frame.tool_pivot_mm / MM_PER_M,
                 (frame.tissue_points_mm[rows, cols] / MM_PER_M).astype(np.float32),
             )
+        if kind == "scene":
+            return scene_observation(
+                frame.index,
+                frame.camera_position_mm / MM_PER_M,
+                frame.tool_tip_mm / MM_PER_M,
+                frame.tool_pivot_mm / MM_PER_M,
+                (frame.tissue_points_mm / MM_PER_M).astype(np.float32),
+            )
         if kind == "image_motion":
             return {
                 "image": image_observation(frame.state, "image_rgb"),
                 "motion": motion_observation(frame.wall_history_mm),
+                "position": position_observation(frame.wall_history_mm),
             }
         return image_observation(frame.state, kind)
 

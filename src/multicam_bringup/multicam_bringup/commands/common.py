@@ -50,6 +50,24 @@ def add_episode_arguments(
         default=None,
         help="policy checkpoint for a learned algorithm (default: the shipped one)",
     )
+    add_planner_settings_argument(parser)
+
+
+def add_planner_settings_argument(parser: argparse.ArgumentParser) -> None:
+    """--planner-set NAME=VALUE ...: settings of the planner (docs/metrics.md)."""
+    parser.add_argument(
+        "--planner-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a setting of the planner algorithm, e.g. --planner-set reconstruct_weight=2 "
+        "(repeatable; docs/results.md)",
+    )
+
+
+def planner_settings_text(args: argparse.Namespace) -> str:
+    """The ``--planner-set`` pairs as one string (the policy node's planner_settings)."""
+    return " ".join(getattr(args, "planner_set", []) or [])
 
 
 def add_foxglove_argument(parser: argparse.ArgumentParser, what: str) -> None:
@@ -116,6 +134,17 @@ def summary_table(summary: dict) -> str:
             lines.append(
                 f"path mm (camera1, camera2, camera3) = ({paths}), after frame 200 {after:.1f}"
                 f" (mean), moving on {100 * motion['moving_fraction']['all']:.1f}% of frames"
+            )
+        if "reversals_per_s" in motion:
+            rates = motion["reversals_per_s"]
+            reversals = ", ".join(f"{rates[f'camera{i}']:.2f}" for i in (1, 2, 3))
+            efficiency = ", ".join(
+                "-" if value is None else f"{value:.2f}"
+                for value in (motion["path_efficiency"][f"camera{i}"] for i in (1, 2, 3))
+            )
+            lines.append(
+                f"reversals/s (camera1, camera2, camera3) = ({reversals}); "
+                f"path efficiency = ({efficiency})"
             )
     return "\n".join(lines)
 

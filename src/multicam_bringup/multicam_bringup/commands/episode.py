@@ -8,6 +8,7 @@ import sys
 from multicam_bringup.commands.common import (
     add_episode_arguments,
     episode_summary,
+    planner_settings_text,
     summary_table,
     write_json,
 )
@@ -28,11 +29,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from multicam_policy.algorithms import make_policy
+    from multicam_policy.planner import parse_settings
     from multicam_sim.config import ConfigError
     from multicam_sim.episode import run_episode
 
     try:
-        policy = make_policy(args.algorithm, args.seed, checkpoint=args.checkpoint)
+        settings = parse_settings(planner_settings_text(args))
+        policy = make_policy(
+            args.algorithm, args.seed, checkpoint=args.checkpoint, planner_settings=settings
+        )
         record = run_episode(policy, args.seed, args.frames, progress=not args.quiet)
     except (ConfigError, ValueError, OSError) as error:
         print(f"multicam episode: {error}", file=sys.stderr)

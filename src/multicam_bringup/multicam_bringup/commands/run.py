@@ -26,13 +26,15 @@ from multicam_bringup.commands.common import (
     add_episode_arguments,
     add_foxglove_argument,
     add_mode_argument,
+    planner_settings_text,
     summary_table,
     write_json,
 )
+from multicam_common.names import ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
 
 SUMMARY_KEYS = ("visual", "motion", "comfort")
-RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json")
+RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "overview.png")
 
 
 class RunError(RuntimeError):
@@ -86,6 +88,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_foxglove_argument(parser, "the running graph's topics (a live view node)")
     parser.add_argument(
+        "--beside", nargs="+", default=[], metavar="ALGO", choices=ALGORITHMS,
+        help="then run these algorithms in-process on the same sequence (equal to a lockstep "
+        "graph run), print them beside this run and draw DIR/overview.png",
+    )  # fmt: skip
+    parser.add_argument(
         "--overwrite", action="store_true",
         help="first delete what a previous run wrote in DIR (the files its run.json lists)",
     )  # fmt: skip
@@ -104,10 +111,12 @@ def run(args: argparse.Namespace) -> int:
             mode=args.mode,
             driver_backend=args.driver_backend,
             checkpoint=args.checkpoint or "",
+            planner_settings=planner_settings_text(args),
             config_file=str(Path(args.config).resolve()) if args.config else "",
             compose=args.compose,
             foxglove_port=args.foxglove,
         )
+        check_planner_settings(options)
         if args.overwrite:
             remove_previous_run(options)
         summary = run_graph(options, args.domain_id, args.timeout)
@@ -121,7 +130,30 @@ def run(args: argparse.Namespace) -> int:
         print(f"multicam run: stopped after {summary['frames']} frames", file=sys.stderr)
     print(summary_table(summary))
     print(f"wrote {options.out_dir / 'summary.json'} and {options.bag_dir}")
+    if args.beside and options.record:
+        from multicam_bringup.overview import overview
+
+        picture = options.out_dir / "overview.png"
+        print(overview(options.bag_dir, options.algorithm, args.beside, options.seed,
+                       summary["frames"], options.config_file, picture))  # fmt: skip
+        print(f"wrote {picture}")
     return 0
+
+
+def check_planner_settings(options) -> None:
+    """Refuse bad ``--planner-set`` pairs before any node starts (GraphOptionsError)."""
+    from multicam_bringup.graph import GraphOptionsError
+    from multicam_common.names import PLANNER_ALGORITHMS
+    from multicam_policy.planner_config import PlannerConfig, PlannerConfigError, parse_settings
+
+    if not options.planner_settings:
+        return
+    if options.algorithm not in PLANNER_ALGORITHMS:
+        raise GraphOptionsError(f"--planner-set is for the planner, not {options.algorithm}")
+    try:
+        PlannerConfig().with_overrides(parse_settings(options.planner_settings))
+    except PlannerConfigError as error:
+        raise GraphOptionsError(str(error)) from None
 
 
 def run_files(options, node_names: list[str]) -> list[str]:

@@ -8,7 +8,10 @@ of docs/training.md: 2003 and 2004 (early training episodes of worker 0, each se
 among hundreds) and 902 (never trained on). The Table I seeds 1000-1010 are refused. M_V
 and M_R are printed alongside but do not decide. ``--copy-best`` copies the winner.
 
-``--rule smooth`` is A_J's shipping rule (docs/training.md): the highest M_R among the
+``--rule settle`` is A_J's shipping rule (docs/training.md): the highest M_V + 1.5 M_R
+(the planner's score) among the candidates whose every camera reverses at most 0.5 times a
+second, moves with a path efficiency of at least 0.5 and whose M_J keeps the limit below.
+``--rule smooth`` was the round-5 rule: the highest M_R among the
 candidates whose M_J is at most ``--max-jerk-fraction`` (0.4) of a reference's M_J on the
 same seeds (``--jerk-reference``, default the shipped c3) and whose path is at least
 ``--min-path-mm`` (20) for every camera, 10 of them after frame 200
@@ -39,9 +42,15 @@ TABLE_SEEDS = range(1000, 1011)
 # M_R, M_J (all cameras) and each camera's path in mm.
 PATH_COLUMNS = ("path_mm_camera1", "path_mm_camera2", "path_mm_camera3")
 LATE_PATH_COLUMNS = tuple(f"late_{name}" for name in PATH_COLUMNS)  # after frame 200
-COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS, *LATE_PATH_COLUMNS)
+# The settle rule's: the most reversals per second of any camera and the lowest path
+# efficiency of any camera that moved with purpose (1 when none did).
+QUALITY_COLUMNS = ("max_reversals_per_s", "min_path_efficiency")
+COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS, *LATE_PATH_COLUMNS,
+           *QUALITY_COLUMNS)  # fmt: skip
 R_E = REWARD_TOTAL_COLUMN
-RULES = ("r_e", "smooth")
+RULES = ("r_e", "smooth", "settle")
+MAX_REVERSALS_PER_S = 0.5
+MIN_PATH_EFFICIENCY = 0.5
 MAX_JERK_FRACTION = 0.4
 MIN_PATH_MM = 20.0
 MIN_LATE_PATH_MM = 10.0
@@ -80,10 +89,16 @@ def _row(policy, seed: int, frames: int | None, config) -> list[float]:
     visual, motion = summary["visual"], summary["motion"]
     paths = [motion["path_mm"][key] for key in CAMERA_KEYS]
     late = [motion["path_mm_after_frame_200"][key] for key in CAMERA_KEYS]
+    efficiency = [motion["path_efficiency"][key] for key in CAMERA_KEYS]
+    quality = [
+        max(motion["reversals_per_s"][key] for key in CAMERA_KEYS),
+        min([value for value in efficiency if value is not None], default=1.0),
+    ]
     return (
         [*record.reward.mean(axis=0), visual["M_V"], visual["M_R"], motion["M_J"]["all"]]
         + paths
         + late
+        + quality
     )
 
 
@@ -187,6 +202,41 @@ def smooth_ranking(
     return ranking, reasons
 
 
+def settle_ranking(
+    rows: dict,
+    reference_jerk: float,
+    max_jerk_fraction: float = MAX_JERK_FRACTION,
+    reconstruct_weight: float = 1.5,
+) -> tuple[list, dict]:
+    """A_J's rule for cameras that settle: candidates by M_V + ``reconstruct_weight`` x M_R
+    (the planner's score, default weight), highest first, the eligible ones ahead.
+
+    Eligible: every camera reverses at most 0.5 times a second and moves with a path
+    efficiency of at least 0.5 wherever it moves (the means over the seeds), and M_J <=
+    ``max_jerk_fraction`` * ``reference_jerk``. Returns the ranking and, per candidate, why
+    it is not eligible ("" when it is).
+    """
+    jerk = COLUMNS.index("M_J")
+    visibility, recon = COLUMNS.index("M_V"), COLUMNS.index("M_R")
+    reversals, efficiency = (COLUMNS.index(c) for c in QUALITY_COLUMNS)
+    reasons = {}
+    for key, values in rows.items():
+        why = []
+        if values[reversals] > MAX_REVERSALS_PER_S:
+            why.append(f"{values[reversals]:.2f} reversals/s > {MAX_REVERSALS_PER_S:g}")
+        if values[efficiency] < MIN_PATH_EFFICIENCY:
+            why.append(f"path efficiency {values[efficiency]:.2f} < {MIN_PATH_EFFICIENCY:g}")
+        if values[jerk] > max_jerk_fraction * reference_jerk:
+            why.append(f"M_J {values[jerk]:.1f} > {max_jerk_fraction:g} x {reference_jerk:.1f}")
+        reasons[key] = "; ".join(why)
+
+    def score(key) -> float:
+        return rows[key][visibility] + reconstruct_weight * rows[key][recon]
+
+    ranking = sorted(rows, key=lambda k: (bool(reasons[k]), -score(k)))
+    return ranking, reasons
+
+
 def add_rule_arguments(parser: argparse.ArgumentParser, default_rule: str | None = "r_e") -> None:
     """--rule and the smooth rule's limits (select's, and train-sweep's for each point)."""
     default = {"r_e": "default", None: "default for jerk: smooth, for the others: r_e"}.get(
@@ -194,8 +244,11 @@ def add_rule_arguments(parser: argparse.ArgumentParser, default_rule: str | None
     )
     parser.add_argument(
         "--rule", choices=RULES, default=default_rule,
-        help=f"r_e: highest r_e per frame ({default}); smooth: A_J's rule, the highest M_R "
-        "among candidates within the M_J and path limits below",
+        help=f"r_e: highest r_e per frame ({default}); smooth: A_J's round-5 rule, the "
+        "highest M_R among candidates within the M_J and path limits below; settle: the "
+        "highest M_V + 1.5 M_R (the planner's score) among candidates whose cameras reverse "
+        "at most 0.5 times a second, move with a path efficiency >= 0.5 and keep the M_J "
+        "limit",
     )  # fmt: skip
     parser.add_argument(
         "--jerk-reference", default=None, metavar="CKPT",
@@ -268,7 +321,7 @@ def run(args: argparse.Namespace) -> int:
                 "--max-jerk-fraction must be > 0, --min-path-mm and --min-late-path-mm >= 0"
             )
         paths = candidates(args.checkpoints)
-        smooth = args.rule == "smooth"
+        smooth = args.rule in ("smooth", "settle")
         ignore = ("motion_penalty_scale",) if smooth else ()
         scenes, trained = common_scene(args.algorithm, paths, ignore)
         if args.ray is not None:
@@ -302,7 +355,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"multicam select: {error}", file=sys.stderr)
         return 2
     reasons = dict.fromkeys(paths, "")
-    if smooth:
+    if args.rule == "settle":
+        ranking, reasons = settle_ranking(rows, reference_jerk, args.max_jerk_fraction)
+        key, order = "M_R", "best M_V + 1.5 M_R within the limits first"
+    elif smooth:
         ranking, reasons = smooth_ranking(
             rows, reference_jerk, args.max_jerk_fraction, args.min_path_mm, args.min_late_path_mm
         )
@@ -312,7 +368,13 @@ def run(args: argparse.Namespace) -> int:
         key, order = "r_e", "best r_e first"
     width = max(len(str(p)) for p in paths)
     print(f"{args.algorithm}: seeds {args.seeds}, means per frame (path: mm), {order}")
-    if smooth:
+    if args.rule == "settle":
+        print(
+            f"limits: M_J <= {args.max_jerk_fraction:g} x c3's {reference_jerk:.1f} = "
+            f"{args.max_jerk_fraction * reference_jerk:.1f}; every camera <= "
+            f"{MAX_REVERSALS_PER_S:g} reversals/s, path efficiency >= {MIN_PATH_EFFICIENCY:g}"
+        )
+    elif smooth:
         print(
             f"limits: M_J <= {args.max_jerk_fraction:g} x c3's {reference_jerk:.1f} = "
             f"{args.max_jerk_fraction * reference_jerk:.1f}; every camera's path >= "
@@ -383,13 +445,13 @@ def _rows_on_ray(args: argparse.Namespace, paths: list[Path], scenes: dict):
         for path in paths
         for i, seed in seeds
     ]
-    if args.rule == "smooth":
+    if args.rule in ("smooth", "settle"):
         episodes += [(("reference", i), "c3", args.jerk_reference, seed, args.frames, None)
                      for i, seed in seeds]  # fmt: skip
     logs = Path(args.json).parent / "select_logs" if args.json else None
     got = rows_on_ray(args.ray, episodes, logs)
     rows = {path: np.mean([got[(path, i)] for i, _ in seeds], axis=0) for path in paths}
-    if args.rule != "smooth":
+    if args.rule not in ("smooth", "settle"):
         return rows, None
     reference = np.mean([got[("reference", i)] for i, _ in seeds], axis=0)
     return rows, float(reference[COLUMNS.index("M_J")])

@@ -82,6 +82,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="override a scene/reward parameter, e.g. --scene motion_penalty_scale=0.5 "
         "(the kappa_m sweep); repeatable; recorded in the checkpoint",
     )
+    parser.add_argument(
+        "--imitate",
+        default=None,
+        metavar="TEACHER",
+        help="behaviour cloning instead of A3C: fit the network to TEACHER's moves (planner) "
+        "on --frames frames of its demonstrations (docs/training.md); continue with A3C "
+        "through --init-from",
+    )
+    parser.add_argument(
+        "--imitate-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="with --imitate: a cloning setting (noise, epochs, batch_size, learning_rate, "
+        "value_weight); repeatable",
+    )
+    parser.add_argument(
+        "--planner-set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="with --imitate planner: a planner setting (docs/metrics.md); repeatable",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -150,7 +173,58 @@ def command_line(spec: TrainSpec) -> str:
     return " ".join(words)
 
 
+def imitation_command_line(args: argparse.Namespace) -> str:
+    """The ``multicam train --imitate`` command line of a cloning run, as given."""
+    words = [f"multicam train {args.algorithm} --imitate {args.imitate} --workers {args.workers}"]
+    words.append(f"--frames {args.frames} --seed {args.seed}")
+    flags = {
+        "--set": args.set,
+        "--scene": args.scene,
+        "--imitate-set": args.imitate_set,
+        "--planner-set": args.planner_set,
+    }
+    for flag, pairs in flags.items():
+        words += [f"{flag} {pair}" for pair in pairs]
+    return " ".join(words)
+
+
+def run_imitation(args: argparse.Namespace) -> int:
+    from multicam_policy.imitation import ImitationConfig, ImitationError, imitate
+    from multicam_sim.config import ConfigError
+
+    try:
+        if args.resume or args.init_from or args.snapshot_every:
+            raise ImitationError(
+                "--imitate starts from fresh weights: no --resume, --init-from or --snapshot-every"
+            )
+        if args.frames is None:
+            raise ImitationError("--imitate needs --frames (the demonstration frames)")
+        config, scene_config = configs_from_args(args)
+        settings = ImitationConfig().replace(**parse_overrides(args.imitate_set))
+        path = imitate(
+            args.algorithm,
+            args.imitate,
+            frames=args.frames,
+            out_dir=args.out,
+            seed=args.seed,
+            workers=args.workers,
+            config=config,
+            scene_config=scene_config,
+            settings=settings,
+            planner_settings=parse_overrides(args.planner_set),
+            command=imitation_command_line(args),
+            progress=not args.quiet,
+        )
+    except (ConfigError, ValueError) as error:  # the imitation, training and planner errors
+        print(f"multicam train: {error}", file=sys.stderr)
+        return 2
+    print(f"cloned {args.imitate} into {path}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.imitate is not None:
+        return run_imitation(args)
     from multicam_policy.checkpoint import CheckpointError
     from multicam_policy.config import TrainingConfigError
     from multicam_policy.train import TrainingError, train

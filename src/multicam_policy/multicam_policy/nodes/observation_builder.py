@@ -12,6 +12,7 @@ image_motion      + wall positions (cameras/poses)     wall positions sit on the
 keypoints         camera positions (cameras/poses),    float64 metres travel unchanged;
                   tool tip (tool/pose), tissue xyz     the cloud holds float32(mm / 1000)
                   (tissue/points)                      as the env does
+scene             the same as keypoints                the same
 ================  ===================================  ==================================
 
 The tool pivot is not on the wire: it is the fixed trocar point riding the breathing
@@ -32,6 +33,8 @@ from multicam_sim.observations import (
     image_observation,
     keypoint_observation,
     motion_observation,
+    position_observation,
+    scene_observation,
     subgrid_index,
 )
 from multicam_sim.reward import history_length
@@ -86,6 +89,11 @@ class ObservationBuilder:
             tool_tip_m: (3,) tool tip in metres.
             tissue_m: (H, W, 3) float32 tissue points in metres.
         """
+        if self.kind == "scene":
+            _require(cameras_m=cameras_m, tool_tip_m=tool_tip_m, tissue_m=tissue_m)
+            return scene_observation(
+                frame, cameras_m, tool_tip_m, self.tool_pivot_m(frame), tissue_m
+            )
         if self.kind == "keypoints":
             rows, cols = self._subgrid
             _require(cameras_m=cameras_m, tool_tip_m=tool_tip_m, tissue_m=tissue_m)
@@ -105,6 +113,7 @@ class ObservationBuilder:
         return {
             "image": image_observation(state, "image_rgb"),
             "motion": motion_observation(self._history),
+            "position": position_observation(self._history),
         }
 
 

@@ -37,6 +37,7 @@ from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_policy.algorithms import make_policy
 from multicam_policy.nodes.observation_builder import ObservationBuilder
+from multicam_policy.planner_config import parse_settings
 from multicam_sim.cameras import action_to_delta_mm
 from multicam_sim.config import scene_config_file
 
@@ -59,6 +60,8 @@ class PolicyNode(Node):
                             read_only=True)  # fmt: skip
         checkpoint = declare(self, "checkpoint", "", "checkpoint of a learned policy ('' = the "
                              "shipped one)", read_only=True)  # fmt: skip
+        planner_settings = declare(self, "planner_settings", "", "the planner's settings, "
+                                   "'NAME=VALUE ...'", read_only=True)  # fmt: skip
         self.command_subscribers = declare(
             self, "command_subscribers", 3, "subscribe to observations once every camera_i/cmd "
             "has this many readers", integer_range=(0, 100), read_only=True,
@@ -66,10 +69,17 @@ class PolicyNode(Node):
         install_choice_check(self, {"algorithm": ALGORITHMS})
         self.config = scene_config_file(config_file)
         try:
-            self.policy = make_policy(algorithm, seed, checkpoint or None, config=self.config)
-        except (ValueError, OSError) as error:  # a bad checkpoint, or one for another algorithm
+            self.policy = make_policy(
+                algorithm,
+                seed,
+                checkpoint or None,
+                config=self.config,
+                planner_settings=parse_settings(planner_settings),
+            )
+        except (ValueError, OSError) as error:  # a bad checkpoint or planner setting
             raise ParameterError(
-                f"parameters algorithm={algorithm!r}, checkpoint={checkpoint!r}: {error}"
+                f"parameters algorithm={algorithm!r}, checkpoint={checkpoint!r}, "
+                f"planner_settings={planner_settings!r}: {error}"
             ) from None
         self.policy.reset()
         self.builder = ObservationBuilder(self.policy.observation_kind, self.config)
@@ -93,7 +103,7 @@ class PolicyNode(Node):
                 )
             )
         self.acted = 0
-        self.act_seconds = 0.0
+        self.act_times: list[float] = []  # seconds per act (p50 / p99 in the closing line)
         self.waiting_since = time.monotonic()
         self.ready_timer = self.create_timer(0.05, self.subscribe_when_drivers_listen)
         self.get_logger().info(f"policy {algorithm} (seed {seed}) observes {self.builder.kind}")
@@ -160,7 +170,7 @@ class PolicyNode(Node):
         )
         started = time.perf_counter()
         action = self.policy.act(observation)
-        self.act_seconds += time.perf_counter() - started
+        self.act_times.append(time.perf_counter() - started)
         self.acted += 1
         delta_m = action_to_delta_mm(action, self.config) / MM_PER_M
         for index, camera_id in enumerate(topics.CAMERA_IDS):
@@ -169,10 +179,11 @@ class PolicyNode(Node):
 
     def destroy_node(self) -> None:
         if self.acted:  # on stderr: after SIGINT the context (and /rosout) is already gone
+            p50, p99 = 1000.0 * np.percentile(self.act_times, [50, 99])
             print(
                 f"policy_node: acted on {self.acted} frames, "
-                f"{1000.0 * self.act_seconds / self.acted:.2f} ms per act, "
-                f"{self.frames.dropped_frames} frames dropped",
+                f"{1000.0 * np.mean(self.act_times):.2f} ms per act "
+                f"(p50 {p50:.2f}, p99 {p99:.2f}), {self.frames.dropped_frames} frames dropped",
                 file=sys.stderr,
             )
         super().destroy_node()
