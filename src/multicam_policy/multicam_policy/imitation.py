@@ -9,7 +9,12 @@
    are kept. With probability ``noise`` a decision executes a uniformly random move
    instead (held for the interval, as the learner holds its moves), while the label stays
    the teacher's: the data then also shows how the teacher recovers from a step off its
-   path (DART, Laskey et al. 2017), which a learner that errs needs.
+   path (DART, Laskey et al. 2017), which a learner that errs needs. Started from a
+   student (``--init-from``, an earlier clone), a decision executes the student's own
+   sampled move with probability ``student_share``, the teacher still labelling every
+   decision: the states the student itself reaches are in the data (DAgger, Ross et al.
+   2011). The planner's plan is a function of the present state, so it can label any
+   state the student leads it to.
 2. **Cloning.** The actor-critic is fitted to the data: the cross-entropy of the teacher's
    move on each of the 6 factorised axes, plus ``value_weight`` x the squared error of the
    value against the discounted return of r_e (with the motion penalty for jerk) that the
@@ -63,6 +68,9 @@ class ImitationConfig:
     batch_size: int = _help("decisions per gradient step", 64)
     learning_rate: float = _help("Adam learning rate of the fit", 5e-4)
     value_weight: float = _help("weight of the value error against the cross-entropy", 0.5)
+    student_share: float = _help(
+        "with a student (--init-from): probability that a decision executes its move", 0.5
+    )
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -77,8 +85,11 @@ class ImitationConfig:
                 raise ImitationError(
                     f"imitation setting {f.name}={value!r} must be finite and >= 0"
                 )
-        if not 0.0 <= self.noise <= 1.0:
-            raise ImitationError(f"imitation setting noise={self.noise!r} must be in [0, 1]")
+        for name in ("noise", "student_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ImitationError(
+                    f"imitation setting {name}={getattr(self, name)!r} must be in [0, 1]"
+                )
 
     def replace(self, **overrides: Any) -> ImitationConfig:
         known = {f.name for f in fields(self)}
@@ -108,7 +119,10 @@ class Demonstrations:
 
 def _episode(job: tuple) -> dict[str, Any]:
     """One teacher episode (run in a worker process): its decisions as arrays."""
-    algorithm, seed, scene_dict, config_dict, planner_settings, noise, frames = job
+    algorithm, seed, scene_dict, config_dict, planner_settings, noise, frames = job[:7]
+    student_path, student_share = job[7:]
+    from multicam_policy.checkpoint import agent_from_checkpoint, load_checkpoint
+    from multicam_policy.models import actions_to_moves, sample_actions
     from multicam_policy.planner import load_planner
     from multicam_sim.config import SceneConfig
     from multicam_sim.simulation import Simulation
@@ -123,6 +137,11 @@ def _episode(job: tuple) -> dict[str, Any]:
             f"the planner decides every {teacher.settings.decision_interval} frames but "
             f"{algorithm} every {config.action_repeat} (action_repeat): they must agree"
         )
+    student = None
+    if student_path is not None:
+        student = agent_from_checkpoint(load_checkpoint(student_path, algorithm=algorithm)).policy
+        student.eval()
+    generator = torch.Generator().manual_seed(seed)
     simulation = Simulation(scene, seed, motion_penalty=algorithm == "jerk")
     rng = np.random.default_rng(seed)
     frame = simulation.reset()
@@ -140,6 +159,11 @@ def _episode(job: tuple) -> dict[str, Any]:
             labels.append(move + 1)
             rewards.append(0.0)
             executed = rng.integers(-1, 2, size=6) if rng.random() < noise else move
+            if student is not None and rng.random() < student_share:
+                with torch.no_grad():
+                    logits, _, _ = student(main, motion)
+                executed = actions_to_moves(sample_actions(logits, generator)[0].numpy())
+                executed = executed.astype(np.int64)
         elif not np.array_equal(executed, move) and np.array_equal(labels[-1] - 1, executed):
             executed = move  # the teacher stops an axis mid-interval: so does the executed move
         frame = simulation.step(executed)
@@ -174,9 +198,12 @@ def collect(
     planner_settings: dict[str, Any] | None,
     noise: float,
     workers: int,
+    student: Path | None = None,
+    student_share: float = 0.0,
     progress: bool = True,
 ) -> Demonstrations:
-    """Run ``episodes`` teacher episodes on training sequences, ``workers`` at a time."""
+    """Run ``episodes`` teacher episodes on training sequences, ``workers`` at a time
+    (with ``student``, a share of the decisions are the student's: DAgger)."""
     frames = config.episode_frames
     jobs = [
         (
@@ -187,6 +214,8 @@ def collect(
             planner_settings or {},
             noise,
             frames,
+            None if student is None else str(student),
+            student_share,
         )
         for index in range(episodes)
     ]
@@ -284,6 +313,7 @@ def imitate(
     scene_config: dict[str, Any] | None = None,
     settings: ImitationConfig | None = None,
     planner_settings: dict[str, Any] | None = None,
+    student: str | Path | None = None,
     command: str | None = None,
     progress: bool = True,
 ) -> Path:
@@ -292,6 +322,8 @@ def imitate(
     Args:
         frames: demonstration frames (whole episodes of ``config.episode_frames``).
         seed: run seed: the training sequences and the fit's shuffling and initial weights.
+        student: a checkpoint of ``algorithm`` (an earlier clone) whose weights start the
+            fit and which acts on ``settings.student_share`` of the decisions (DAgger).
 
     Raises:
         ImitationError: an unknown teacher, a bad setting, or an existing checkpoint.
@@ -319,6 +351,19 @@ def imitate(
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         agent = CuriosityAgent(observation_layout(algorithm), config)
+    source_info = None
+    if student is not None:
+        from multicam_policy.checkpoint import file_sha256, load_checkpoint, warm_start
+
+        student = Path(student)
+        source = load_checkpoint(student, algorithm=algorithm)
+        warm_start(agent, source)
+        source_info = {
+            "path": str(student),
+            "sha256": file_sha256(student),
+            "episodes": source.run.get("imitation", {}).get("episodes"),
+            "command": source.run.get("command", ""),
+        }
     data = collect(
         algorithm,
         episodes,
@@ -328,6 +373,8 @@ def imitate(
         planner_settings=planner.to_dict(),
         noise=settings.noise,
         workers=workers,
+        student=student,
+        student_share=settings.student_share if student is not None else 0.0,
         progress=progress,
     )
     collected = time.monotonic()
@@ -352,6 +399,8 @@ def imitate(
     }
     if command:
         run["command"] = command
+    if source_info is not None:
+        run["init_from"] = source_info
     checkpoint = Checkpoint(
         algorithm=algorithm,
         training_config=config,

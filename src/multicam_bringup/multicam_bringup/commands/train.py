@@ -87,8 +87,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="TEACHER",
         help="behaviour cloning instead of A3C: fit the network to TEACHER's moves (planner) "
-        "on --frames frames of its demonstrations (docs/training.md); continue with A3C "
-        "through --init-from",
+        "on --frames frames of its demonstrations (docs/training.md); with --init-from an "
+        "earlier clone, that student acts on part of the decisions (DAgger); continue with "
+        "A3C through --init-from",
     )
     parser.add_argument(
         "--imitate-set",
@@ -177,6 +178,8 @@ def imitation_command_line(args: argparse.Namespace) -> str:
     """The ``multicam train --imitate`` command line of a cloning run, as given."""
     words = [f"multicam train {args.algorithm} --imitate {args.imitate} --workers {args.workers}"]
     words.append(f"--frames {args.frames} --seed {args.seed}")
+    if args.init_from:
+        words.append(f"--init-from {args.init_from}")
     flags = {
         "--set": args.set,
         "--scene": args.scene,
@@ -193,10 +196,8 @@ def run_imitation(args: argparse.Namespace) -> int:
     from multicam_sim.config import ConfigError
 
     try:
-        if args.resume or args.init_from or args.snapshot_every:
-            raise ImitationError(
-                "--imitate starts from fresh weights: no --resume, --init-from or --snapshot-every"
-            )
+        if args.resume or args.snapshot_every:
+            raise ImitationError("--imitate makes one checkpoint: no --resume or --snapshot-every")
         if args.frames is None:
             raise ImitationError("--imitate needs --frames (the demonstration frames)")
         config, scene_config = configs_from_args(args)
@@ -212,6 +213,7 @@ def run_imitation(args: argparse.Namespace) -> int:
             scene_config=scene_config,
             settings=settings,
             planner_settings=parse_overrides(args.planner_set),
+            student=args.init_from,
             command=imitation_command_line(args),
             progress=not args.quiet,
         )
