@@ -26,6 +26,7 @@ setup(
         "multicam.magnet_backends": [
             "sim = multicam_sim.magnet.backends:SimBackend",
             "bridge = multicam_sim.magnet.backends:BridgeBackend",
+            "ros2_control = multicam_sim.magnet.ros2_control:Ros2ControlBackend",
         ],
     },
 )

@@ -401,7 +401,7 @@ def test_realtime_answers_an_incomplete_frame_after_its_deadline() -> None:
 
 def test_an_unknown_backend_names_the_registered_ones() -> None:
     context = magnet.BackendContext(camera_id=1, config=CONFIG)
-    with pytest.raises(magnet.BackendNotFoundError, match="bridge, sim"):
+    with pytest.raises(magnet.BackendNotFoundError, match="bridge, ros2_control, sim"):
         magnet.load_backend("warp_drive", context)
     with pytest.raises(magnet.BackendLoadError, match="transport"):
         magnet.load_backend("bridge", context)

@@ -1,11 +1,12 @@
 """Magnet drivers, one concern per module (docs/magnet_driver.md, docs/safety.md):
 
-============  =======================================================================
-``limits``    the checks: command validation, :func:`safe_setpoint`, parameter ranges
-``driver``    :class:`MagnetDriver`, one camera's state machine
-``backends``  the :class:`MagnetBackend` protocol, :class:`SimBackend`, :class:`BridgeBackend`
-``plugins``   finding a backend by entry point (:func:`load_backend`)
-============  =======================================================================
+================  ===================================================================
+``limits``        the checks: command validation, :func:`safe_setpoint`, parameter ranges
+``driver``        :class:`MagnetDriver`, one camera's state machine
+``backends``      the :class:`MagnetBackend` protocol, :class:`SimBackend`, :class:`BridgeBackend`
+``ros2_control``  :class:`Ros2ControlBackend`: controller commands out, joint states in
+``plugins``       finding a backend by entry point (:func:`load_backend`)
+================  ===================================================================
 
 No rclpy import; ``multicam_sim.nodes.magnet_driver_node`` is the ROS shell. The names
 below are the package's API (``from multicam_sim import magnet``).
@@ -50,6 +51,13 @@ from multicam_sim.magnet.plugins import (
     available_backends,
     load_backend,
 )
+from multicam_sim.magnet.ros2_control import (
+    JointMap,
+    JointTransport,
+    Ros2ControlBackend,
+    Ros2ControlSettings,
+    StackStateError,
+)
 
 __all__ = [
     "DUPLICATE", "ENTRY_POINT_GROUP", "FEEDBACK_REJECT_REASONS", "LIMIT_REASONS",
@@ -59,5 +67,6 @@ __all__ = [
     "DriverCounters", "DriverParameterError", "DriverStatus", "MagnetBackend", "MagnetDriver",
     "MagnetError", "PositionReport", "SetpointTransport", "Setpoint", "SimBackend",
     "available_backends", "check_driver_parameters", "load_backend", "safe_setpoint",
-    "validate_step",
+    "validate_step", "JointMap", "JointTransport", "Ros2ControlBackend", "Ros2ControlSettings",
+    "StackStateError",
 ]  # fmt: skip

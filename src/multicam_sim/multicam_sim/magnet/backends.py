@@ -97,7 +97,10 @@ class BackendContext:
         lag_time_constant_s: first-order lag of the sim backend (0 = ideal).
         transport: ROS setpoint / feedback topics (``None`` where no node provides one).
         notify: call when a new measurement arrived (the driver then retries its answer).
-        parameters: backend-specific options (third-party backends).
+        parameters: backend-specific options (``ros2_control``: its ``ros2_control.*``
+            parameters without the prefix; third-party backends).
+        joint_transport: ``joint_transport(settings)`` connects the ros2_control backend
+            to its controller and ``/joint_states`` (``None`` where no node provides it).
     """
 
     camera_id: int
@@ -107,6 +110,7 @@ class BackendContext:
     transport: SetpointTransport | None = None
     notify: Callable[[], None] = lambda: None
     parameters: Mapping[str, Any] = field(default_factory=dict)
+    joint_transport: Callable[[Any], Any] | None = None
 
 
 def _as_position(values: np.ndarray, what: str) -> np.ndarray:

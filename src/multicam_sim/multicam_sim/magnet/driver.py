@@ -84,6 +84,7 @@ class DriverCounters:
     faults: int = 0
     late_frames: int = 0  # realtime: answered with a command missing
     skipped_frames: int = 0  # realtime: never answered because a newer frame was
+    inactive_frames: int = 0  # answered by holding while inactive (lifecycle)
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ class DriverStatus:
 
 
 STATE_LEVELS = {"fault": 2, "starting": 0, "ramping": 0, "estop": 1, "watchdog": 1,
-                "measuring": 0, "running": 0}  # fmt: skip
+                "measuring": 0, "running": 0, "inactive": 1}  # fmt: skip
 """The /diagnostics level of each driver state (0 OK, 1 WARN, 2 ERROR)."""
 
 
@@ -120,6 +121,12 @@ class MagnetDriver:
     position as frame 0 so the peers can keep their distance. Commands are answered only
     once it is there (:attr:`ready`).
 
+    Active or not (:attr:`active`, the managed node's lifecycle): an inactive driver sends
+    nothing at all to its backend. Before its first activation it only reads the magnet
+    (no walk, not ready); once it has been ready it answers every frame with the measured
+    position (``inactive_frames``), so the graph goes on with this camera still.
+    :meth:`deactivate` holds first; :meth:`activate` goes on from the newest measurement.
+
     Args:
         camera_id: 1..3.
         backend: the :class:`MagnetBackend` that moves this camera's magnet.
@@ -137,6 +144,8 @@ class MagnetDriver:
         backend_name: for diagnostics.
         silent_backend: what the fault message says when the backend never answered
             (the node names the setpoint topic and the domain).
+        active: whether it may command the backend from the start (a managed node starts
+            inactive and calls :meth:`activate`).
     """
 
     def __init__(
@@ -150,6 +159,7 @@ class MagnetDriver:
         feedback_timeout_s: float = 5.0,
         backend_name: str = "sim",
         silent_backend: str = "the backend does not answer",
+        active: bool = True,
     ) -> None:
         check_driver_parameters(camera_id, mode, watchdog_s, 0.0, feedback_timeout_s,
                                 config.max_step_mm, config.min_separation_mm)  # fmt: skip
@@ -167,6 +177,7 @@ class MagnetDriver:
         self.watchdog_holding = False
         self.fault: str | None = None
         self.ready = False  # at the start position: commands are answered
+        self.active = active  # may command the backend (lifecycle: active)
         self._asynchronous = bool(getattr(backend, "asynchronous", False))
         self._index = camera_id - 1
         self._start_mm = start_positions(config)
@@ -262,6 +273,19 @@ class MagnetDriver:
         self.estop = bool(active)
         return self._collect(now_s)
 
+    def activate(self, now_s: float) -> list[PositionReport]:
+        """Command the backend again: the start-up walk or the next frame, from the newest
+        measurement (nothing that arrived while inactive is replayed)."""
+        self.active = True
+        return self._collect(now_s)
+
+    def deactivate(self, now_s: float) -> list[PositionReport]:
+        """Hold at the measured position, then send nothing to the backend until activated."""
+        if self.active:
+            self._hold()
+        self.active = False
+        return self._collect(now_s)
+
     def tick(self, now_s: float) -> list[PositionReport]:
         """Periodic: start-up, the watchdog, realtime deadlines and the feedback timeout."""
         if self._awaiting is not None:
@@ -316,9 +340,11 @@ class MagnetDriver:
 
     @property
     def state(self) -> str:
-        """starting, ramping, fault, estop, watchdog, measuring or running (cheap)."""
+        """starting, ramping, fault, inactive, estop, watchdog, measuring or running (cheap)."""
         if self.fault is not None:
             return "fault"
+        if not self.active:
+            return "inactive"
         if not self.ready:
             return "starting" if self._measured_mm is None else "ramping"
         if self.estop:
@@ -339,6 +365,7 @@ class MagnetDriver:
             "watchdog": f"watchdog: no command for {self.watchdog_s:g} s, holding position",
             "measuring": "waiting for the backend's measurement",
             "running": "running",
+            "inactive": "inactive: holding position, sending nothing to the backend",
         }[state]
         if counters.feedback_timeouts and self.fault is None:
             level = 2
@@ -372,11 +399,12 @@ class MagnetDriver:
             "faults": str(counters.faults),
             "late_frames": str(counters.late_frames),
             "skipped_frames": str(counters.skipped_frames),
+            "active": str(self.active).lower(),
+            "inactive_frames": str(counters.inactive_frames),
         }
         if isinstance(feedback, Counter):
-            values.update(
-                {f"feedback_rejected_{r}": str(feedback[r]) for r in FEEDBACK_REJECT_REASONS}
-            )
+            reasons = getattr(self.backend, "feedback_reject_reasons", FEEDBACK_REJECT_REASONS)
+            values.update({f"feedback_rejected_{r}": str(feedback[r]) for r in reasons})
         return DriverStatus(level, message, values)
 
     # ---- internals ---------------------------------------------------------------------
@@ -402,9 +430,9 @@ class MagnetDriver:
         The hold target is the measured position, which :func:`safe_setpoint` always
         allows; ``backend.hold`` sends it without starting a new setpoint exchange, so a
         measurement still in flight is not confused with the hold's (the bridge stamps
-        it like the setpoint in flight).
+        it like the setpoint in flight). An inactive driver sends nothing.
         """
-        if self._measured_mm is None:
+        if self._measured_mm is None or not self.active:
             return
         self.counters.setpoints += 1
         self.backend.hold(self._frame_time(self._next_frame))
@@ -418,8 +446,11 @@ class MagnetDriver:
     ) -> None:
         """Command the backend through :func:`safe_setpoint` (the move from ``frame`` on).
 
-        A hold (``target_mm`` is the measured position) needs no keep-away list.
+        A hold (``target_mm`` is the measured position) needs no keep-away list. An
+        inactive driver sends nothing (the frame is answered with the measured position).
         """
+        if not self.active:
+            return
         measured = self._measured_mm if self._measured_mm is not None else target_mm
         if np.array_equal(target_mm, measured):
             keep_away_mm = np.zeros((0, 2))
@@ -485,6 +516,8 @@ class MagnetDriver:
         """Start-up: report a new measurement as frame 0; walk to the start if needed."""
         measured = self._measured_mm
         report = [PositionReport(0, measured.copy())] if measured_now else []
+        if not self.active:
+            return report  # configured, not yet active: read the magnet, move nothing
         goal = self._start_mm[self._index]
         if np.all(np.abs(measured - goal) <= START_TOLERANCE_MM):
             self.ready = True
@@ -517,13 +550,15 @@ class MagnetDriver:
         result = clamp_moves(old, delta, self.config)
         if self.estop:
             self.counters.estop_frames += 1
+        elif not self.active:
+            self.counters.inactive_frames += 1
         elif self.camera_id in steps:
             self.counters.commands_applied += 1
             self.counters.clamped += int(result.clamped[self._index])
         peers = [j for j in range(N_CAMERAS) if j != self._index]
         keep_away = np.concatenate([old[peers], result.positions_mm[peers]]) if fresh else None
         measured = self._measured_mm if self._measured_mm is not None else old[self._index]
-        target = measured if self.estop else result.positions_mm[self._index]
+        target = measured if self.estop or not self.active else result.positions_mm[self._index]
         self._send(target, frame, keep_away, now_s)
         self._pending = {t: p for t, p in self._pending.items() if t > frame}
         self._awaiting = (frame + 1, now_s)

@@ -36,6 +36,10 @@ REJECT_REASONS = (NOT_FINITE, OVERSIZED, WRONG_FRAME_ID, STALE, DUPLICATE, OUT_O
 OUT_OF_RANGE = "out_of_range"  # beyond FEEDBACK_RANGE_FACTOR x the workspace (mm sent as m)
 OUT_OF_ORDER = "out_of_order"  # stamped older than the newest feedback (reordered, replayed)
 FEEDBACK_REJECT_REASONS = (NOT_FINITE, WRONG_FRAME_ID, OUT_OF_RANGE, OUT_OF_ORDER)
+# Reasons a ros2_control joint state is rejected (counted as feedback_rejected_<reason>).
+MISSING_JOINT = "missing_joint"  # some of the camera's joints are in the message, not all
+MALFORMED = "malformed"  # names and positions differ in length, or a name repeats
+JOINT_STATE_REJECT_REASONS = (NOT_FINITE, OUT_OF_RANGE, OUT_OF_ORDER, MISSING_JOINT, MALFORMED)
 # What safe_setpoint changed in a setpoint (counted as limited_<reason>).
 STEP_LIMITED = "step"
 WORKSPACE_LIMITED = "workspace"
