@@ -54,7 +54,7 @@ services:
     <<: *node
     command: ["ros2", "run", "multicam_sim", "magnet_driver_node", "--ros-args",
               "-r", "__node:=magnet_driver_1",
-              "-p", "camera_id:=1",
+              "-p", "camera_id:=1", "-p", "autostart:=false",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
               "-p", "position_subscribers:=4",
@@ -64,7 +64,7 @@ services:
     <<: *node
     command: ["ros2", "run", "multicam_sim", "magnet_driver_node", "--ros-args",
               "-r", "__node:=magnet_driver_2",
-              "-p", "camera_id:=2",
+              "-p", "camera_id:=2", "-p", "autostart:=false",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
               "-p", "position_subscribers:=4",
@@ -74,11 +74,20 @@ services:
     <<: *node
     command: ["ros2", "run", "multicam_sim", "magnet_driver_node", "--ros-args",
               "-r", "__node:=magnet_driver_3",
-              "-p", "camera_id:=3",
+              "-p", "camera_id:=3", "-p", "autostart:=false",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
               "-p", "position_subscribers:=4",
               "-p", "command_source:=/multicam/policy_node"]
+
+  lifecycle_manager:
+    <<: *node
+    # Takes the three drivers (started unconfigured) through configure, then activate.
+    depends_on: [net, magnet_driver_1, magnet_driver_2, magnet_driver_3]
+    command: ["ros2", "run", "multicam_sim", "lifecycle_manager", "--ros-args",
+              "-r", "__node:=lifecycle_manager",
+              "-p", "node_names:=['/multicam/magnet_driver_1', '/multicam/magnet_driver_2',
+                    '/multicam/magnet_driver_3']"]
 
   policy_node:
     <<: *node
@@ -93,10 +102,11 @@ services:
     <<: *node
     # Started last; frame 0 waits until every reader of an image policy's graph has
     # matched: the recorder (all six), the metrics node (cloud, poses), the policy (image),
-    # and every driver is ready (its position topic heard by the sim, its peers and the
-    # recorder: position_subscribers 4; the policy likewise waits for command_subscribers).
+    # and every driver is ready (activated by the lifecycle manager, its position topic
+    # heard by the sim, its peers and the recorder: position_subscribers 4; the policy
+    # likewise waits for command_subscribers).
     depends_on: [net, recorder, metrics_node, magnet_driver_1, magnet_driver_2,
-                 magnet_driver_3, policy_node]
+                 magnet_driver_3, lifecycle_manager, policy_node]
     command: ["ros2", "run", "multicam_sim", "sim_node", "--ros-args",
               "-r", "__node:=sim_node",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",

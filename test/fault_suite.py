@@ -225,13 +225,22 @@ class FaultStack:
                     self.publishers[camera_id].publish(message)
 
 
-def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> FaultResult:
-    """One ``multicam run --driver-backend bridge`` against :class:`FaultStack` (``fault``)."""
+def run_fault(
+    fault: str,
+    out: Path,
+    domain_id: int,
+    env: dict[str, str],
+    make_stack=FaultStack,
+    backend: str = "bridge",
+    extra_arguments: tuple[str, ...] = (),
+) -> FaultResult:
+    """One ``multicam run --driver-backend BACKEND`` against ``make_stack(node, fault, mode)``
+    (by default the bridge's :class:`FaultStack`)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = Node("fault_stack", namespace=topics.NAMESPACE, context=context)
-    stack = FaultStack(node, fault, mode)
+    stack = make_stack(node, fault, mode)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     stop = threading.Event()
@@ -247,7 +256,8 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
             [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
              "--seed", "1000", "--mode", mode,
              "--frames", str(FRAMES_REALTIME if mode == "realtime" else FRAMES),
-             "--driver-backend", "bridge", "--domain-id", str(domain_id), "--out", str(out)],
+             "--driver-backend", backend, "--domain-id", str(domain_id), "--out", str(out),
+             *extra_arguments],
             check=False, env=env, capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         ended = time.monotonic()
@@ -301,7 +311,7 @@ def short_error(error: str) -> str:
     return match.group(1) if match else error
 
 
-def table_row(result: FaultResult) -> str:
+def table_row(result: FaultResult, descriptions: dict[str, str] = FAULTS) -> str:
     outcome = "finished" if result.finished else f"stopped: {short_error(result.error)}"
     if result.error_after_fault is not None and not result.finished:
         outcome += f" (the sim stopped {result.error_after_fault:.1f} s after the fault"
@@ -309,7 +319,7 @@ def table_row(result: FaultResult) -> str:
             outcome += f", the graph was down {result.seconds_after_fault:.1f} s after"
         outcome += ")"
     return (
-        f"| {result.fault} | {FAULTS[result.fault]} | {driver_summary(result)} | "
+        f"| {result.fault} | {descriptions[result.fault]} | {driver_summary(result)} | "
         f"{result.max_step_mm:.6f} / {CONFIG.max_step_mm:g} | "
         f"{result.min_separation_mm:.2f} / {CONFIG.min_separation_mm:g} | {outcome} |"
     )
@@ -322,27 +332,31 @@ TABLE_HEAD = (
 )
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python test/fault_suite.py [FAULT ...]``: run the faults, print the table."""
+def print_table(faults: list[str], run=run_fault, descriptions: dict[str, str] = FAULTS) -> int:
+    """Run ``faults`` one by one with ``run`` and print the table of docs/safety.md."""
     import os
     import tempfile
 
     from multicam_bringup.launcher import lease_domain_id
 
-    faults = (argv if argv is not None else sys.argv[1:]) or list(FAULTS)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for fault in faults:
             with lease_domain_id(domain_ids=tuple(range(100, 230))) as domain_id:
                 env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}  # fmt: skip
-                result = run_fault(fault, Path(folder) / fault, domain_id, env)
-            rows.append(table_row(result))
+                result = run(fault, Path(folder) / fault, domain_id, env)
+            rows.append(table_row(result, descriptions))
             print(rows[-1], file=sys.stderr, flush=True)
             print(json.dumps({"fault": fault, "driver": result.driver}), file=sys.stderr)
     print(TABLE_HEAD)
     print("\n".join(rows))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python test/fault_suite.py [FAULT ...]``: run the faults, print the table."""
+    return print_table((argv if argv is not None else sys.argv[1:]) or list(FAULTS))
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "sim_node = multicam_sim.nodes.sim_node:main",
             "magnet_driver_node = multicam_sim.nodes.magnet_driver_node:main",
+            "lifecycle_manager = multicam_sim.nodes.lifecycle_manager:main",
         ],
         "multicam.magnet_backends": [
             "sim = multicam_sim.magnet.backends:SimBackend",

@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 EXECUTABLES = {
     "multicam_common": [],  # the shared names and node plumbing: a library, no executable
-    "multicam_sim": ["sim_node", "magnet_driver_node"],
+    "multicam_sim": ["sim_node", "magnet_driver_node", "lifecycle_manager"],
     "multicam_policy": ["policy_node"],
     "multicam_metrics": ["metrics_node", "recorder", "live_view"],
     "multicam_bringup": ["multicam"],

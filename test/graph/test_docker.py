@@ -27,6 +27,7 @@ DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 NODE_EXECUTABLES = {
     ("multicam_sim", "sim_node"), ("multicam_sim", "magnet_driver_node"),
+    ("multicam_sim", "lifecycle_manager"),
     ("multicam_policy", "policy_node"), ("multicam_metrics", "metrics_node"),
     ("multicam_metrics", "recorder"),
 }  # fmt: skip
@@ -98,8 +99,13 @@ def test_compose_has_a_service_per_node_on_one_localhost_domain() -> None:
     assert sorted(c[c.index("-p") + 1] for c in drivers) == [
         "camera_id:=1", "camera_id:=2", "camera_id:=3"
     ]  # fmt: skip
-    # They obey the graph's policy only, as in every other starter (docs/safety.md).
+    # They obey the graph's policy only, as in every other starter (docs/safety.md), and
+    # come up through the lifecycle manager's transitions.
     assert all(f"command_source:={POLICY_NODE}" in c for c in drivers), drivers
+    assert all("autostart:=false" in c for c in drivers), drivers
+    manager = services["lifecycle_manager"]["command"]
+    named = yaml.safe_load(manager[manager.index("-p") + 1].split(":=", 1)[1])
+    assert named == [f"/multicam/magnet_driver_{i}" for i in (1, 2, 3)]
 
 
 def local_command(command: list[str], variables: dict[str, str], runs_dir: Path) -> list[str]:

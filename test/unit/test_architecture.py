@@ -20,7 +20,8 @@ PACKAGES = ("multicam_common", "multicam_sim", "multicam_policy", "multicam_metr
             "multicam_bringup")  # fmt: skip
 ROS_PACKAGES = {
     "rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "diagnostic_msgs", "rcl_interfaces",
-    "builtin_interfaces", "rosgraph_msgs", "launch", "launch_ros",
+    "builtin_interfaces", "rosgraph_msgs", "launch", "launch_ros", "lifecycle_msgs",
+    "trajectory_msgs",
 }  # fmt: skip
 # Where a module-level ROS import belongs: the ROS shells and the plumbing they share.
 ROS_SHELLS = ("nodes", "ros", "launch")

@@ -5,10 +5,12 @@
 
 Starts the same nodes with the same parameters as ``multicam run`` (both take them from
 :func:`multicam_bringup.graph.graph_nodes`): the recorder, the metrics node, three magnet
-drivers, the policy and the sim. DDS stays on this host unless ``discovery_range`` says
-otherwise. The launch shuts down once any core node exits: normally the metrics node
-after writing its summary (it is the last node to have seen every frame), or the sim,
-the policy or a driver that died or stopped the run; SIGINT then closes the recorder's
+drivers (managed nodes, started unconfigured), the lifecycle manager that takes them
+through configure and activate, the policy and the sim. DDS stays on this host unless
+``discovery_range`` says otherwise. The launch shuts down once any core node exits:
+normally the metrics node after writing its summary (it is the last node to have seen
+every frame), or the sim, the policy, a driver that died or stopped the run, or the
+lifecycle manager (a driver refused a transition); SIGINT then closes the recorder's
 bag. Nothing keeps running after the sim is gone.
 ``multicam run`` additionally writes DIR/summary.json from the bag.
 """
@@ -33,7 +35,8 @@ ARGUMENTS = {
     "seed": ("1000", "surgical sequence and policy seed (1000 = the test sequence)"),
     "frames": ("1000", "frames in the episode"),
     "mode": ("lockstep", "lockstep (deterministic) or realtime (30 Hz)"),
-    "driver_backend": ("sim", "magnet driver backend: sim or bridge"),
+    "driver_backend": ("sim", "magnet driver backend: sim, bridge or ros2_control"),
+    "driver_params": ("", "a ROS parameters YAML for the magnet drivers ('' = none)"),
     "checkpoint": ("", "checkpoint of a learned policy ('' = the shipped one)"),
     "config_file": ("", "YAML file of SceneConfig overrides"),
     "out": ("runs/launch", "output folder: bag/, metrics.json, sim_stats.json"),
@@ -61,6 +64,7 @@ def _graph(context, *args, **kwargs):
         config_file=value("config_file"),
         record=value("record").lower() in ("1", "true", "yes"),
         foxglove_port=int(value("foxglove")) if value("foxglove") else None,
+        driver_parameters=value("driver_params"),
     )
     options.out_dir.mkdir(parents=True, exist_ok=True)
     actions = []
@@ -70,7 +74,8 @@ def _graph(context, *args, **kwargs):
             executable=spec.executable,
             name=spec.name,
             namespace=topics.NAMESPACE,
-            parameters=[dict(spec.parameters)],
+            parameters=[*([spec.params_file] if spec.params_file else []),
+                        dict(spec.parameters)],
             output="screen",
         )
         actions.append(node)

@@ -11,7 +11,7 @@ import importlib
 import sys
 
 COMMANDS = ("episode", "run", "evaluate", "bag", "train", "select", "compare", "sweep",
-            "train-sweep", "checkpoint")
+            "train-sweep", "checkpoint", "lifecycle")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,9 +19,10 @@ from multicam_common import topics
 from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND, TEST_SEED
 from multicam_common.topics import OBSERVATION_TOPICS
 
-DRIVER_BACKENDS = ("sim", "bridge")
+DRIVER_BACKENDS = ("sim", "bridge", "ros2_control")
 RECORDER_LINGER_S = 1.0
 POLICY_NODE = f"{topics.NAMESPACE}/policy_node"  # the drivers' command_source
+DRIVER_NAMES = tuple(f"magnet_driver_{camera_id}" for camera_id in topics.CAMERA_IDS)
 
 
 class GraphOptionsError(ValueError):
@@ -43,6 +44,7 @@ class RunOptions:
     record: bool = True
     compose: bool = False  # the sim, the drivers and the policy in one process
     foxglove_port: int | None = None  # a live view node on ws://127.0.0.1:PORT
+    driver_parameters: str = ""  # a ROS parameters YAML for the drivers (--params-file)
 
     @property
     def until_stopped(self) -> bool:
@@ -131,13 +133,17 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     nodes.append(
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )
-    for camera_id in topics.CAMERA_IDS:
-        # The drivers obey the graph's policy only (docs/safety.md).
+    for camera_id, name in zip(topics.CAMERA_IDS, DRIVER_NAMES, strict=True):
+        # The drivers obey the graph's policy only (docs/safety.md) and wait, unconfigured,
+        # for the lifecycle manager to take them through configure and activate.
         driver = {**scene, "camera_id": camera_id, "backend": options.driver_backend,
-                  "position_subscribers": readers, "command_source": POLICY_NODE}  # fmt: skip
-        nodes.append(
-            _node(f"magnet_driver_{camera_id}", "multicam_sim", "magnet_driver_node", driver)
-        )
+                  "position_subscribers": readers, "command_source": POLICY_NODE,
+                  "autostart": False}  # fmt: skip
+        nodes.append(_node(name, "multicam_sim", "magnet_driver_node", driver,
+                           params_file=options.driver_parameters))  # fmt: skip
+    managed = [f"{topics.NAMESPACE}/{name}" for name in DRIVER_NAMES]
+    nodes.append(_node("lifecycle_manager", "multicam_sim", "lifecycle_manager",
+                       {"node_names": managed}))  # fmt: skip
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
               "checkpoint": options.checkpoint, "command_subscribers": readers}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))

@@ -71,6 +71,8 @@ class NodeSpec:
             its own name and parameters, in this one process (``multicam run --compose``).
         shm_segment_mb: the Fast DDS shared-memory segment of the process (a writer of
             clouds needs :data:`LARGE_SEGMENT_MB`).
+        params_file: a ROS parameters YAML (``--params-file``), read before ``parameters``
+            (which win where both set a name).
     """
 
     name: str
@@ -83,10 +85,13 @@ class NodeSpec:
     exit_grace_s: float = 0.0
     members: tuple[NodeSpec, ...] = ()
     shm_segment_mb: int = SMALL_SEGMENT_MB
+    params_file: str = ""
 
     def ros_args(self) -> list[str]:
-        """``--ros-args -r __node:=NAME -p key:=value ...`` of this node."""
+        """``--ros-args -r __node:=NAME [--params-file F] -p key:=value ...`` of this node."""
         argv = ["--ros-args", "-r", f"__node:={self.name}"]
+        if self.params_file:
+            argv += ["--params-file", self.params_file]
         for key, value in self.parameters.items():
             argv += ["-p", f"{key}:={encode_parameter(value)}"]
         return argv

@@ -55,11 +55,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--driver-backend",
-        choices=("sim", "bridge"),
+        choices=("sim", "bridge", "ros2_control"),
         default="sim",
         help="magnet driver backend; bridge needs an actuation stack answering "
-        "camera_i/magnet/setpoint (default: %(default)s)",
+        "camera_i/magnet/setpoint, ros2_control a ros2_control stack (controllers and "
+        "/joint_states; docs/magnet_driver.md) (default: %(default)s)",
     )
+    parser.add_argument(
+        "--driver-params", default="", metavar="YAML",
+        help="a ROS parameters file for the three magnet drivers (e.g. their ros2_control "
+        "joints and controllers: docs/magnet_driver.md)",
+    )  # fmt: skip
     parser.add_argument(
         "--domain-id",
         type=int,
@@ -107,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
             config_file=str(Path(args.config).resolve()) if args.config else "",
             compose=args.compose,
             foxglove_port=args.foxglove,
+            driver_parameters=str(Path(args.driver_params).resolve()) if args.driver_params else "",
         )
         if args.overwrite:
             remove_previous_run(options)

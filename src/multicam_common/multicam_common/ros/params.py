@@ -20,14 +20,15 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
-from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from multicam_common.errors import ParameterError
 from multicam_common.names import MODES, TEST_SEED
 
-__all__ = ["ParameterError", "declare", "declare_shared", "install_choice_check"]
+__all__ = ["ParameterError", "declare", "declare_all", "declare_shared", "install_choice_check",
+           "shared_table"]  # fmt: skip
 
 
 def declare(
@@ -40,6 +41,7 @@ def declare(
     float_range: tuple[float, float] | None = None,
     choices: Sequence[str] | None = None,
     read_only: bool = False,
+    ignore_override: bool = False,
 ) -> Any:
     """Declare ``name`` with a descriptor and return its (start-up) value.
 
@@ -52,9 +54,11 @@ def declare(
         float_range: inclusive (low, high) for a double parameter.
         choices: the allowed values of a string parameter.
         read_only: the value is fixed once the node has started.
+        ignore_override: take ``default`` whatever the command line or a params file says.
 
     Raises:
-        ParameterError: the start-up value is outside the range or choices.
+        ParameterError: the start-up value is outside the range or choices, or of another
+            type than ``default``.
     """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     constraints = []
@@ -73,14 +77,45 @@ def declare(
         constraints.append("one of " + ", ".join(choices))
     descriptor.additional_constraints = "; ".join(constraints)
     try:
-        value = node.declare_parameter(name, default, descriptor).value
-    except InvalidParameterValueException as error:
+        value = node.declare_parameter(name, default, descriptor, ignore_override).value
+    except (InvalidParameterValueException, InvalidParameterTypeException) as error:
         raise ParameterError(
             f"parameter {name}: {descriptor.additional_constraints} ({error})"
         ) from None
     if choices is not None and value not in choices:
         raise ParameterError(f"parameter {name}={value!r} must be one of {', '.join(choices)}")
     return value
+
+
+def declare_all(
+    node: Node,
+    table: Sequence[tuple[str, Any, str, dict[str, Any]]],
+    choices: dict[str, Sequence[str]] | None = None,
+    prefix: str = "",
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """Declare every ``(name, default, description, declare() options)`` of ``table``.
+
+    A start-up value that :func:`declare` refuses is returned as a problem instead of
+    raised: that parameter is declared with its default (so ``ros2 param describe`` still
+    shows it) and a managed node fails its ``configure`` with the reason.
+
+    Returns:
+        ``({name: value}, {name: problem})``, names without ``prefix``.
+    """
+    choices = choices or {}
+    values: dict[str, Any] = {}
+    problems: dict[str, str] = {}
+    for name, default, description, options in table:
+        full = prefix + name
+        options = {"choices": choices.get(name), **options}
+        try:
+            values[name] = declare(node, full, default, description, **options)
+        except ParameterError as error:
+            problems[name] = str(error)
+            if not node.has_parameter(full):
+                declare(node, full, default, description, ignore_override=True, **options)
+            values[name] = node.get_parameter(full).value
+    return values, problems
 
 
 def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
@@ -112,6 +147,12 @@ _SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
     ),
     "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
 }
+
+
+def shared_table(*names: str) -> list[tuple[str, Any, str, dict[str, Any]]]:
+    """The shared parameters ``names`` as a :func:`declare_all` table (read-only)."""
+    return [(name, _SHARED[name][0], _SHARED[name][1], {"read_only": True, **_SHARED[name][2]})
+            for name in names]  # fmt: skip
 
 
 def declare_shared(node: Node, *names: str) -> tuple[Any, ...]:

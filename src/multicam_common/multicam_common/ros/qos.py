@@ -161,6 +161,17 @@ _PROFILES: dict[tuple[str, str], QoSProfile] = {
 }
 
 
+# A ros2_control stack's own topics (not the graph's): its controllers subscribe with
+# rclcpp's SystemDefaultsQoS (reliable, volatile, keep-last 10), so the commands match
+# that; the joint states are read best effort, which matches a reliable or best-effort
+# joint_state_broadcaster alike (the next state follows within one update period).
+STACK_COMMAND_QOS = _profile(HistoryPolicy.KEEP_LAST, 10, DurabilityPolicy.VOLATILE)
+STACK_STATE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)  # fmt: skip
+
+
 def check_mode(mode: str) -> str:
     """Return ``mode`` if it is ``lockstep`` or ``realtime``, else raise :class:`QosError`."""
     if mode not in MODES:

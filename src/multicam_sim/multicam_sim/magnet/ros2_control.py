@@ -243,6 +243,11 @@ class Ros2ControlSettings:
         return self.state_settle_s
 
 
+def parameter_table(camera_id: int) -> list[tuple[str, Any, str]]:
+    """:data:`PARAMETERS` with camera ``camera_id``'s defaults (what a node declares)."""
+    return [(name, default_value(name, camera_id), text) for name, _, text in PARAMETERS]
+
+
 def default_value(name: str, camera_id: int) -> Any:
     """The default of backend parameter ``name`` for camera ``camera_id``."""
     default = {entry[0]: entry[1] for entry in PARAMETERS}[name]

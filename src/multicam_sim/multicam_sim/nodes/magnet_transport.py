@@ -1,26 +1,65 @@
-"""The bridge backend's ROS side: setpoints out, feedback in (a SetpointTransport).
+"""The ROS side of the magnet backends that talk to an actuation stack.
 
-``camera_i/magnet/setpoint`` and ``camera_i/magnet/feedback`` are geometry_msgs/
-PointStamped in frame abdominal_wall, metres, stamped with sim time. The publisher and
-subscription are created only when a backend asks for them, so a driver on the ``sim``
-backend has neither. A setpoint published before the actuation stack has subscribed
-would be lost (volatile QoS), so it is kept and sent once a subscriber matches.
+:class:`RosSetpointTransport` (the bridge): ``camera_i/magnet/setpoint`` and
+``camera_i/magnet/feedback`` are geometry_msgs/PointStamped in frame abdominal_wall,
+metres, stamped with sim time. :class:`RosJointTransport` (ros2_control): the camera's
+controller command (std_msgs/Float64MultiArray or trajectory_msgs/JointTrajectory) and
+sensor_msgs/JointState. Publishers and subscriptions are created only when a backend asks
+for them, so a driver on the ``sim`` backend has none. A command published before the
+stack has subscribed would be lost (volatile QoS), so it is kept and sent once a
+subscriber matches. :meth:`close` destroys them (the driver's cleanup).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
-from std_msgs.msg import Header
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_common.ros.qos import topic_qos
+from multicam_common.ros.qos import STACK_COMMAND_QOS, STACK_STATE_QOS, topic_qos
 from multicam_common.units import MM_PER_M, NANOSECONDS_PER_SECOND
+from multicam_sim.magnet.ros2_control import FORWARD_COMMAND, Ros2ControlSettings
+
+
+def _time(seconds: float) -> tuple[int, int]:
+    return divmod(round(seconds * NANOSECONDS_PER_SECOND), NANOSECONDS_PER_SECOND)
+
+
+class _KeptPublisher:
+    """A publisher that keeps its newest message until the stack has subscribed."""
+
+    def __init__(self, node: Node, kind: type, topic: str, qos: Any) -> None:
+        self._node = node
+        self._kind, self._topic, self._qos = kind, topic, qos
+        self._publisher = None
+        self._unsent = None
+
+    def publish(self, message: Any) -> None:
+        if self._publisher is None:
+            self._publisher = self._node.create_publisher(self._kind, self._topic, self._qos)
+        self._unsent = message
+        self.resend_pending()
+
+    def resend_pending(self) -> None:
+        """Publish the kept message if the stack is listening now."""
+        if self._unsent is not None and self._publisher.get_subscription_count() > 0:
+            self._publisher.publish(self._unsent)
+            self._unsent = None
+
+    def close(self) -> None:
+        if self._publisher is not None:
+            self._node.destroy_publisher(self._publisher)
+            self._publisher = self._unsent = None
 
 
 class RosSetpointTransport:
@@ -30,30 +69,19 @@ class RosSetpointTransport:
         self._node = node
         self._camera_id = camera_id
         self._mode = mode
-        self._publisher = None
+        setpoint = topics.magnet_setpoint(camera_id)
+        self._publisher = _KeptPublisher(node, PointStamped, setpoint, topic_qos(setpoint, mode))
         self._subscription = None
-        self._unsent: PointStamped | None = None
 
     def publish_setpoint(self, target_mm: np.ndarray, time_s: float) -> None:
         """Send ``target_mm`` stamped ``time_s`` (kept until a subscriber matches)."""
-        if self._publisher is None:
-            topic = topics.magnet_setpoint(self._camera_id)
-            self._publisher = self._node.create_publisher(
-                PointStamped, topic, topic_qos(topic, self._mode)
-            )
-        sec, nanosec = divmod(
-            round(time_s * NANOSECONDS_PER_SECOND), NANOSECONDS_PER_SECOND
-        )
+        sec, nanosec = _time(time_s)
         header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=topics.WALL_FRAME)
-        message = convert.point_to_message(np.asarray(target_mm) / MM_PER_M, header)
-        self._unsent = message
-        self.resend_pending()
+        self._publisher.publish(convert.point_to_message(np.asarray(target_mm) / MM_PER_M, header))
 
     def resend_pending(self) -> None:
         """Publish the kept setpoint if the actuation stack is listening now."""
-        if self._unsent is not None and self._publisher.get_subscription_count() > 0:
-            self._publisher.publish(self._unsent)
-            self._unsent = None
+        self._publisher.resend_pending()
 
     def subscribe_feedback(self, handler: Callable[[np.ndarray, float, str], None]) -> None:
         """Call ``handler(position_mm (2,), stamp_s, frame_id)`` for every feedback message."""
@@ -69,3 +97,71 @@ class RosSetpointTransport:
         self._subscription = self._node.create_subscription(
             PointStamped, topic, on_feedback, topic_qos(topic, self._mode)
         )
+
+    def close(self) -> None:
+        """Destroy the setpoint publisher and the feedback subscription."""
+        self._publisher.close()
+        if self._subscription is not None:
+            self._node.destroy_subscription(self._subscription)
+            self._subscription = None
+
+
+class RosJointTransport:
+    """:class:`multicam_sim.magnet.JointTransport` over a ros2_control stack's topics.
+
+    Args:
+        node: the driver node.
+        settings: the backend's settings (topics, controller type and joints).
+        wrap: wraps the joint state callback (the node's InputGuard).
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        settings: Ros2ControlSettings,
+        wrap: Callable[[str, Callable[[Any], None]], Callable[[Any], None]] = lambda t, c: c,
+    ) -> None:
+        self._node = node
+        self._settings = settings
+        self._wrap = wrap
+        kind = Float64MultiArray if settings.controller_type == FORWARD_COMMAND else JointTrajectory
+        self._publisher = _KeptPublisher(node, kind, settings.command_topic, STACK_COMMAND_QOS)
+        self._subscription = None
+
+    def publish_command(self, positions: Sequence[float]) -> None:
+        """Send the controller's joint positions (kept until the controller subscribes)."""
+        values = [float(value) for value in positions]
+        if self._settings.controller_type == FORWARD_COMMAND:
+            self._publisher.publish(Float64MultiArray(data=values))
+            return
+        sec, nanosec = _time(self._settings.trajectory_duration_s)
+        point = JointTrajectoryPoint(
+            positions=values, time_from_start=Duration(sec=sec, nanosec=nanosec)
+        )
+        joints = list(self._settings.joint_map.joints)
+        self._publisher.publish(JointTrajectory(joint_names=joints, points=[point]))
+
+    def resend_pending(self) -> None:
+        """Publish the kept command if the controller is listening now."""
+        self._publisher.resend_pending()
+
+    def subscribe_states(
+        self, handler: Callable[[Sequence[str], Sequence[float], float, float], None]
+    ) -> None:
+        """Call ``handler(names, positions, stamp_s, arrival_s)`` for every JointState."""
+        topic = self._settings.joint_states_topic
+
+        def on_state(message: JointState) -> None:
+            stamp_s = convert.stamp_nanoseconds(message.header.stamp) / NANOSECONDS_PER_SECOND
+            handler(list(message.name), list(message.position), stamp_s, time.monotonic())
+
+        self._subscription = self._node.create_subscription(
+            JointState, topic, self._wrap(topic, on_state), STACK_STATE_QOS
+        )
+
+    def close(self) -> None:
+        """Destroy the command publisher and the joint state subscription."""
+        self._publisher.close()
+        if self._subscription is not None:
+            self._node.destroy_subscription(self._subscription)
+            self._subscription = None

@@ -1,0 +1,109 @@
+"""``multicam lifecycle NODE [ACTION ...]``: a managed node's lifecycle from the command line.
+
+For users with ROS from PyPI only (no ``ros2 lifecycle``); it calls the node's standard
+``~/get_state``, ``~/get_available_transitions`` and ``~/change_state`` services::
+
+    multicam lifecycle /multicam/magnet_driver_2 get
+    multicam lifecycle magnet_driver_2 deactivate          # a bare name is under /multicam
+    multicam lifecycle magnet_driver_2 activate get        # several actions, in order
+
+``get`` prints the state and the transitions available from it; ``configure``,
+``activate``, ``deactivate``, ``cleanup`` and ``shutdown`` request that transition and print
+the state it ended in. The domain: ``--domain-id``, else ``ROS_DOMAIN_ID``; DDS on this host
+unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` says otherwise. Exit status 0; 1 if the node
+refused a transition; 2 if it is not reached within ``--timeout``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+ACTIONS = ("get", "configure", "activate", "deactivate", "cleanup", "shutdown")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "lifecycle",
+        help="get or change the lifecycle state of a managed node (the magnet drivers)",
+        description="Call a managed node's standard lifecycle services (what `ros2 lifecycle` "
+        "does, for installs without the ros2 command line).",
+    )
+    parser.add_argument("node", help="node name, e.g. /multicam/magnet_driver_1 or magnet_driver_1")
+    parser.add_argument("actions", nargs="*", default=["get"], choices=ACTIONS, metavar="ACTION",
+                        help=f"one or more of {', '.join(ACTIONS)} (default: get)")  # fmt: skip
+    parser.add_argument(
+        "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID)"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="wait this long for the node and each answer (default: 10)",
+    )
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from multicam_common import topics
+
+    target = args.node if args.node.startswith("/") else f"{topics.NAMESPACE}/{args.node}"
+    localhost_dds(args.domain_id)
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from multicam_common.ros.lifecycle import LifecycleClient, wait_for
+
+    context = Context()
+    rclpy.init(context=context)
+    node = Node(f"multicam_lifecycle_{os.getpid()}", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        client = LifecycleClient(node, target)
+        if not wait_for(executor, client.ready, args.timeout):
+            domain = os.environ.get("ROS_DOMAIN_ID", "0")
+            print(f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
+                  f"(waited {args.timeout:g} s)", file=sys.stderr)  # fmt: skip
+            return 2
+        for action in args.actions:
+            answer = client.get_state() if action == "get" else client.change_state(action)
+            if not wait_for(executor, answer.done, args.timeout):
+                print(f"multicam lifecycle: {target} did not answer {action}", file=sys.stderr)
+                return 2
+            if action != "get" and not answer.result().success:
+                print(f"multicam lifecycle: {target} refused {action} (see its diagnostics)",
+                      file=sys.stderr)  # fmt: skip
+                return 1
+            state, transitions = client.get_state(), client.available_transitions()
+            done = (state, transitions)
+            wait_for(executor, lambda done=done: all(f.done() for f in done), args.timeout)
+            current = state.result().current_state
+            possible = sorted(
+                {t.transition.label for t in transitions.result().available_transitions}
+            )
+            print(f"{target}: {current.label} [{current.id}]; transitions: {', '.join(possible)}")
+        return 0
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def localhost_dds(domain_id: int | None) -> None:
+    """The domain, and DDS on this host (as ``multicam run``'s nodes) unless the user chose."""
+    from multicam_bringup.launcher import PROFILE_VARIABLES, SMALL_SEGMENT_MB, fastdds_profile
+
+    if domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if not any(os.environ.get(name) for name in PROFILE_VARIABLES):
+        profile = Path(tempfile.gettempdir()) / f"multicam_lifecycle_{os.getpid()}.xml"
+        profile.write_text(fastdds_profile(SMALL_SEGMENT_MB))
+        os.environ.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))

@@ -1,0 +1,117 @@
+"""lifecycle_manager: brings managed nodes (the magnet drivers) through their transitions.
+
+Every starter of the graph (``multicam run``, ``--compose``, the launch file and
+docker/compose.yaml) starts the drivers with ``autostart:=false`` and this node with their
+names: it takes every node through ``configure``, then every node through ``activate``
+(``transitions``), over the standard ``~/get_state`` and ``~/change_state`` services, each
+once the node's services are up. A node already in a transition's goal state is left as it
+is. Then it stays up, idle, until stopped. A node that refuses a transition, or whose
+services are not up within ``service_timeout_s``, ends the manager with status 1 and the
+node's reason (its last error on /rosout).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rcl_interfaces.msg import Log
+from rclpy.node import Node
+from rclpy.task import Future
+
+from multicam_common import topics
+from multicam_common.errors import ParameterError
+from multicam_common.ros.lifecycle import GOALS, TRANSITIONS, LifecycleClient
+from multicam_common.ros.params import declare
+from multicam_common.ros.runtime import NodeFailure, run_node
+
+# A node in one of these states needs no such transition any more.
+DONE_IN = {"configure": {"inactive", "active"}, "activate": {"active"},
+           "deactivate": {"inactive", "unconfigured"}, "cleanup": {"unconfigured"},
+           "shutdown": {"finalized"}}  # fmt: skip
+REASON_WAIT_S = 2.0  # how long a refusal waits for the node's reason on /rosout
+
+
+class LifecycleManager(Node):
+    """Takes ``node_names`` through ``transitions``, in order (module docstring)."""
+
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__("lifecycle_manager", namespace=topics.NAMESPACE, **node_options)
+        names = declare(self, "node_names", [""], "managed nodes, fully qualified, in order",
+                        read_only=True)  # fmt: skip
+        transitions = declare(self, "transitions", ["configure", "activate"],
+                              "what each node goes through, in order", read_only=True)  # fmt: skip
+        self.timeout_s = declare(self, "service_timeout_s", 30.0, "wait this long for a node",
+                                 float_range=(0.1, 3600.0))  # fmt: skip
+        self.names = [name for name in names if name]
+        if not self.names or not all(name.startswith("/") for name in self.names):
+            raise ParameterError(f"parameter node_names={names!r}: fully qualified node names")
+        if not set(transitions) <= set(TRANSITIONS):
+            raise ParameterError(f"parameter transitions={transitions!r}: each one of "
+                                 + ", ".join(TRANSITIONS))  # fmt: skip
+        self.plan = [(label, name) for label in transitions for name in self.names]
+        self.lifecycle_clients = {name: LifecycleClient(self, name) for name in self.names}
+        self.errors: dict[str, str] = {}  # logger name -> its newest error
+        self.create_subscription(Log, "/rosout", self.on_log, 100)
+        self.finished = Future()  # done only if a node refuses (success: stay up)
+        self.pending: tuple[str, Future] | None = None  # ("get" | "change", request)
+        self.since = time.monotonic()
+        self.refused: tuple[str, float] | None = None  # (what, when)
+        self.timer = self.create_timer(0.05, self.advance)
+
+    def on_log(self, message: Log) -> None:
+        if message.level >= Log.ERROR:
+            self.errors[message.name] = message.msg
+
+    def advance(self) -> None:
+        """One step of the plan: wait for the services, ask the state, request the change."""
+        if self.refused is not None:
+            self.give_up()
+            return
+        if not self.plan:
+            self.timer.cancel()
+            self.get_logger().info(f"brought up {', '.join(self.names)}")
+            return
+        label, name = self.plan[0]
+        client = self.lifecycle_clients[name]
+        if self.pending is None:
+            if client.ready():
+                self.pending = ("get", client.get_state())
+            elif time.monotonic() - self.since > self.timeout_s:
+                self.fail(f"{name}: no lifecycle services within {self.timeout_s:g} s")
+            return
+        kind, future = self.pending
+        if not future.done():
+            return
+        self.pending = None
+        if kind == "get" and future.result().current_state.label not in DONE_IN[label]:
+            self.pending = ("change", client.change_state(label))
+        elif kind == "change" and not future.result().success:
+            self.refused = (f"{name} refused {label}", time.monotonic())
+        else:
+            self.plan.pop(0)
+            self.since = time.monotonic()
+            self.get_logger().info(f"{name}: {GOALS[label]}")
+
+    def give_up(self) -> None:
+        """End with the refusal and the node's reason, once /rosout has it (or soon)."""
+        what, when = self.refused
+        name = self.plan[0][1]
+        reason = self.errors.get(name.strip("/").replace("/", "."))
+        if reason is None and time.monotonic() - when < REASON_WAIT_S:
+            return
+        self.fail(f"{what}: {reason or 'no reason on /rosout'}")
+
+    def fail(self, message: str) -> None:
+        self.timer.cancel()
+        if not self.finished.done():
+            self.finished.set_exception(NodeFailure(message))
+
+
+def main(args: list[str] | None = None) -> int:
+    """``ros2 run multicam_sim lifecycle_manager --ros-args -p node_names:=[...]``."""
+    return run_node(LifecycleManager, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,147 @@
+"""The ros2_control backend against a stand-in written like ros2_control, through the graph.
+
+:class:`ros2_control_stand_in.Ros2ControlStack` plays a controller manager with one
+position controller per camera (forward_command_controller or joint_trajectory_controller)
+and a joint_state_broadcaster (100 Hz, default QoS, 12 joints in an order that changes
+every message, the gantries in units and directions of their own). Against the ideal one a
+lockstep ``multicam run --driver-backend ros2_control`` equals the sim-backend run; against
+each hostile one (docs/safety.md) no command is more than 1 mm per axis from where that
+magnet really is, two magnets are never closer than 12 mm, and the run finishes or stops
+with the driver's error soon after the fault.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from driver_probe import node_env
+from fault_suite import FEEDBACK_TIMEOUT_S, table_row
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from ros2_control_stand_in import (
+    CONFIG,
+    FAULTS,
+    GANTRIES,
+    Ros2ControlStack,
+    driver_parameters,
+    run_ros2_control_fault,
+)
+
+from multicam_metrics import bagio
+
+FRAMES = 60
+STOPPING = {
+    "mm_not_m": "no actuation stack answers on /gantry_",
+    "joints_missing": "missing_joint",
+    "frozen": "magnet driver 2: fault: no measurement within 5 s",
+    "frozen_realtime": "magnet driver 2: fault: no measurement within 5 s",
+}
+STOP_S = 5.0  # the fault's detection -> the sim's error (generous: a loaded 2-core machine)
+SHUTDOWN_S = 20.0
+
+
+def multicam_run(out: Path, domain_id: int, *arguments: str) -> dict:
+    result = subprocess.run(
+        [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
+         "--seed", "1000", "--frames", str(FRAMES), "--out", str(out), *arguments],
+        check=False, env=node_env(domain_id), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads((out / "summary.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory) -> Path:
+    """The sim-backend reference run (its own leased domain)."""
+    from multicam_bringup.launcher import lease_domain_id
+
+    out = tmp_path_factory.mktemp("sim") / "run"
+    with lease_domain_id(domain_ids=tuple(range(100, 230))) as domain_id:
+        multicam_run(out, domain_id, "--driver-backend", "sim")
+    return out
+
+
+@pytest.mark.parametrize("controller_type", ["forward_command", "joint_trajectory"])
+def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
+    controller_type: str, sim_run: Path, ros_domain_id: int, tmp_path: Path
+) -> None:
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    node = Node("controller_manager", context=context)
+    stack = Ros2ControlStack(node, "ideal", controller_type)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.02)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    parameters = driver_parameters(tmp_path / "drivers.yaml", controller_type)
+    try:
+        summary = multicam_run(tmp_path / "run", ros_domain_id, "--driver-backend",
+                               "ros2_control", "--driver-params", str(parameters))  # fmt: skip
+    finally:
+        stop.set()
+        spinner.join()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    reference = json.loads((sim_run / "summary.json").read_text())
+    for name in ("M_V", "M_R", "M_TR", "M_AR"):
+        assert summary["visual"][name] == pytest.approx(reference["visual"][name], abs=1e-9)
+    ours, sims = bagio.read_run(tmp_path / "run" / "bag"), bagio.read_run(sim_run / "bag")
+    if controller_type == "forward_command":  # each command is reached at the next update
+        assert summary == reference  # to the last digit
+        np.testing.assert_array_equal(ours.camera_wall_mm, sims.camera_wall_mm)
+    else:  # a trajectory is answered once within position_tolerance_mm (1 um) of its point
+        np.testing.assert_allclose(ours.camera_wall_mm, sims.camera_wall_mm, rtol=0, atol=1e-3)
+    assert np.any(sims.camera_wall_mm != sims.camera_wall_mm[0])  # the cameras did move
+    for gantry in GANTRIES:  # each new position was commanded to its controller, as is
+        i = gantry.camera_id
+        commanded = np.array([target for _, target, _ in stack.commands[i]])
+        assert len(commanded) >= FRAMES - 1
+        for frame in range(1, FRAMES):
+            distance = np.abs(commanded - ours.camera_wall_mm[frame, i - 1]).max(axis=1)
+            assert distance.min() <= 1e-3, (i, frame)
+    assert stack.max_step_mm <= CONFIG.max_step_mm + 1e-6
+    assert stack.joints["gantry_1_lift"] == 0.02  # the lift held where it was
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_no_hostile_ros2_control_stack_moves_a_magnet_beyond_the_limits_and_every_run_ends(
+    fault: str, ros_domain_id: int, tmp_path: Path
+) -> None:
+    result = run_ros2_control_fault(fault, tmp_path / "run", ros_domain_id,
+                                    node_env(ros_domain_id))  # fmt: skip
+    print(table_row(result, FAULTS))
+    assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
+    assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
+    if fault in STOPPING:
+        assert not result.finished, result
+        assert STOPPING[fault] in result.error, result.error
+        assert result.error_after_fault is not None, result.error
+        assert result.error_after_fault <= FEEDBACK_TIMEOUT_S + STOP_S, result
+        assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
+    else:
+        assert result.finished, result.error
+        assert result.setpoints > 0, result
+    rejected = {"nan": "feedback_rejected_not_finite", "out_of_order":
+                "feedback_rejected_out_of_order", "mm_not_m": "feedback_rejected_out_of_range",
+                "joints_missing": "feedback_rejected_missing_joint"}  # fmt: skip
+    if fault in rejected:  # the stale or implausible states were counted
+        counts = [int(d.get(rejected[fault], "0")) for d in result.driver.values()]
+        assert max(counts) > 0, result.driver
+    if fault == "off_start":
+        assert all(int(d["limited_step"]) > 0 for d in result.driver.values()), result.driver
+
