@@ -45,14 +45,14 @@ from multicam_sim.config import SceneConfig
 CONFIG = SceneConfig()
 START_MM = start_positions(CONFIG)
 UPDATE_S = 0.01  # the controller manager's update period (100 Hz)
-RATE_LIMIT_MM = 0.02  # rate_limit: per axis per update (2 mm/s)
+RATE_LIMIT_MM = 0.05  # rate_limit: per axis per update (5 mm/s)
 OTHER_JOINTS = {"endoscope_roll": 0.1, "table_tilt": -0.05, "light_arm_joint": 1.2}
 OFF_START_MM = np.array([[7.0, -8.0], [-6.0, 7.0], [8.0, 6.0]])
 
 FAULTS: dict[str, str] = {
     "ideal": "applies every command at its next update (the reference)",
     "off_start": "magnets start 7-11 mm off the start triangle",
-    "rate_limit": "moves at most 0.02 mm per axis per update (2 mm/s)",
+    "rate_limit": "moves at most 0.05 mm per axis per update (5 mm/s)",
     "nan": "every fourth joint state has NaN positions",
     "mm_not_m": "reports the gantries in mm where metres are due (x1000)",
     "out_of_order": "re-sends the previous joint state (older stamp) after each new one",
@@ -236,7 +236,9 @@ class Ros2ControlStack:
         if self.fault == "out_of_order" and self.previous is not None:
             self.states.publish(self.previous)
         self.previous = message
-        if self.fault == "mm_not_m" and self.fault_at is None:
+        if (self.fault in ("mm_not_m", "joints_missing") and self.fault_at is None
+                and self.states.get_subscription_count() >= len(GANTRIES)):  # fmt: skip
+            # the drivers are up and hear only unusable states from now on
             self.fault_at, self.fault_wall = time.monotonic(), time.time()
 
 

@@ -87,7 +87,10 @@ def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
 
     spinner = threading.Thread(target=spin)
     spinner.start()
-    parameters = driver_parameters(tmp_path / "drivers.yaml", controller_type)
+    # A trajectory passes within 1 um of its point a moment before it reaches it; an
+    # ideal stack's magnets are exactly there, so the tolerance can be the 1 nm grid.
+    parameters = driver_parameters(tmp_path / "drivers.yaml", controller_type,
+                                   position_tolerance_mm=1e-6)  # fmt: skip
     try:
         summary = multicam_run(tmp_path / "run", ros_domain_id, "--driver-backend",
                                "ros2_control", "--driver-params", str(parameters))  # fmt: skip
@@ -98,22 +101,18 @@ def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
         node.destroy_node()
         rclpy.shutdown(context=context)
     reference = json.loads((sim_run / "summary.json").read_text())
+    ours, sims = bagio.read_run(tmp_path / "run" / "bag"), bagio.read_run(sim_run / "bag")
     for name in ("M_V", "M_R", "M_TR", "M_AR"):
         assert summary["visual"][name] == pytest.approx(reference["visual"][name], abs=1e-9)
-    ours, sims = bagio.read_run(tmp_path / "run" / "bag"), bagio.read_run(sim_run / "bag")
-    if controller_type == "forward_command":  # each command is reached at the next update
-        assert summary == reference  # to the last digit
-        np.testing.assert_array_equal(ours.camera_wall_mm, sims.camera_wall_mm)
-    else:  # a trajectory is answered once within position_tolerance_mm (1 um) of its point
-        np.testing.assert_allclose(ours.camera_wall_mm, sims.camera_wall_mm, rtol=0, atol=1e-3)
+    assert summary == reference  # in fact to the last digit
+    np.testing.assert_array_equal(ours.camera_wall_mm, sims.camera_wall_mm)
     assert np.any(sims.camera_wall_mm != sims.camera_wall_mm[0])  # the cameras did move
     for gantry in GANTRIES:  # each new position was commanded to its controller, as is
         i = gantry.camera_id
-        commanded = np.array([target for _, target, _ in stack.commands[i]])
+        commanded = [tuple(target) for _, target, _ in stack.commands[i]]
         assert len(commanded) >= FRAMES - 1
         for frame in range(1, FRAMES):
-            distance = np.abs(commanded - ours.camera_wall_mm[frame, i - 1]).max(axis=1)
-            assert distance.min() <= 1e-3, (i, frame)
+            assert tuple(ours.camera_wall_mm[frame, i - 1]) in commanded
     assert stack.max_step_mm <= CONFIG.max_step_mm + 1e-6
     assert stack.joints["gantry_1_lift"] == 0.02  # the lift held where it was
 
@@ -144,4 +143,3 @@ def test_no_hostile_ros2_control_stack_moves_a_magnet_beyond_the_limits_and_ever
         assert max(counts) > 0, result.driver
     if fault == "off_start":
         assert all(int(d["limited_step"]) > 0 for d in result.driver.values()), result.driver
-

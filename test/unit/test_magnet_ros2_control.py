@@ -85,7 +85,7 @@ def test_default_settings_follow_the_camera_and_the_controller_type() -> None:
         {"controller_type": JOINT_TRAJECTORY}, 2, CONFIG.fps
     )
     assert trajectory.command_topic == "/camera_2_magnet_controller/joint_trajectory"
-    assert trajectory.answer_after_s == pytest.approx(0.1 + 1.0 / CONFIG.fps)
+    assert trajectory.trajectory_duration_s == pytest.approx(1.0 / CONFIG.fps)
     assert {name for name, _, _ in PARAMETERS} >= {"joints", "x_joint", "joint_units"}
 
 
@@ -105,15 +105,45 @@ def test_the_backend_reads_first_and_answers_a_command_only_with_a_newer_state()
     np.testing.assert_array_equal(backend.position_mm(0.0), START[0] + [1.0, 0.0])
 
 
-def test_a_slow_stack_is_reported_where_it_was_measured_after_the_settle_time() -> None:
+def test_a_stack_that_stops_short_is_reported_where_it_stood_still_for_the_settle_time() -> None:
     stack = Stack(START[0], rate_mm=0.25)
     backend = backend_for(stack, state_settle_s=0.05)
     stack.broadcast()
-    backend.command(START[0] + [1.0, 0.0], 0.0)
+    backend.command(START[0] + [1.0, 0.0], 0.0)  # it moves 0.25 mm and stops there
     stack.broadcast(0.01)
-    assert backend.position_mm(0.0) is None  # off target, not settled
-    stack.broadcast(0.05)
+    stack.broadcast(0.04)
+    assert backend.position_mm(0.0) is None  # off target, still for 0.04 s only
+    stack.broadcast(0.01)
     np.testing.assert_array_equal(backend.position_mm(0.0), START[0] + [0.25, 0.0])
+
+
+def test_a_magnet_still_on_its_way_answers_nothing_however_long_it_takes() -> None:
+    stack = Stack(START[0])
+    backend = backend_for(stack, state_settle_s=0.05)
+    stack.broadcast()
+    backend.command(START[0] + [1.0, 0.0], 0.0)
+    for step in range(1, 10):  # 0.1 mm per state, for ever longer than the settle time
+        stack.joints["gantry_x"] = -(START[0][0] + 0.1 * step)
+        stack.broadcast(0.05)
+        assert backend.position_mm(0.0) is None
+    stack.joints["gantry_x"] = -(START[0][0] + 1.0)
+    stack.broadcast(0.05)
+    np.testing.assert_array_equal(backend.position_mm(0.0), START[0] + [1.0, 0.0])
+
+
+def test_a_command_the_transport_still_keeps_is_answered_by_no_state() -> None:
+    stack = Stack(START[0], rate_mm=0.0)  # the controller has not subscribed: no motion
+    backend = backend_for(stack, state_settle_s=0.05)
+    stack.broadcast()
+    stack.pending = True
+    backend.command(START[0] + [1.0, 0.0], 0.0)
+    for _ in range(20):
+        stack.broadcast(0.05)
+    assert backend.position_mm(0.0) is None  # standing still, but the command never went
+    stack.pending = False
+    stack.broadcast(0.05)
+    stack.broadcast(0.05)
+    np.testing.assert_array_equal(backend.position_mm(0.0), START[0])  # sent: it stood still
 
 
 def test_implausible_partial_or_reordered_states_are_counted_and_ignored() -> None:
@@ -219,3 +249,19 @@ def test_deactivate_holds_once_then_answers_by_holding_and_activate_goes_on_from
     driver.activate(0.0)
     positions = graph.command(4, np.ones((3, 2)))
     np.testing.assert_array_equal(positions[1], held + 1.0)  # one step on from the hold
+
+
+@pytest.mark.parametrize(("mode", "moves"), [("lockstep", True), ("realtime", False)])
+def test_realtime_setpoints_keep_two_peer_steps_more_than_the_separation(mode, moves) -> None:
+    driver = magnet.MagnetDriver(1, magnet.SimBackend(), CONFIG, mode=mode)
+    driver.start(0.0)
+    for camera_id in (1, 2, 3):
+        driver.on_command(camera_id, 0, np.zeros(2), 0.0)
+    peer = START[0] - [0.0, 13.5]  # camera 2, 13.5 mm from camera 1: 12.5 after the step
+    driver.on_peer_position(2, 1, peer, 0.0)
+    driver.on_peer_position(3, 1, START[2], 0.0)
+    for camera_id, step in ((2, 0.0), (3, 0.0), (1, -1e-3)):
+        reports = driver.on_command(camera_id, 1, np.array([0.0, step]), 0.0)
+    expected = START[0] - [0.0, 1.0] if moves else START[0]
+    np.testing.assert_array_equal(reports[-1].position_mm, expected)
+    assert driver.keep_away_mm == pytest.approx(12.0 + (2.0 * math.sqrt(2.0) if not moves else 0))

@@ -170,6 +170,10 @@ class MagnetDriver:
         self.watchdog_s = watchdog_s
         self.feedback_timeout_s = feedback_timeout_s
         self.realtime_deadline_s = 0.5 / config.fps
+        # Realtime: a peer may be two checked steps past its newest report (one report in
+        # transit, one setpoint in flight), so every setpoint keeps that much farther away.
+        margin_mm = 2.0 * math.sqrt(2.0) * config.max_step_mm if mode == "realtime" else 0.0
+        self.keep_away_mm = config.min_separation_mm + margin_mm
         self.backend_name = backend_name
         self.silent_backend = silent_backend
         self.counters = DriverCounters()
@@ -454,7 +458,7 @@ class MagnetDriver:
         measured = self._measured_mm if self._measured_mm is not None else target_mm
         if np.array_equal(target_mm, measured):
             keep_away_mm = np.zeros((0, 2))
-        checked = safe_setpoint(target_mm, measured, keep_away_mm, self.config)
+        checked = safe_setpoint(target_mm, measured, keep_away_mm, self.config, self.keep_away_mm)
         if checked.limited is not None:
             self.counters.limited[checked.limited] += 1
         step = float(np.max(np.abs(checked.position_mm - measured)))
@@ -526,7 +530,7 @@ class MagnetDriver:
             return [*report, *self._advance(now_s)]
         peers = [self._positions[j].get(0) for j in range(N_CAMERAS) if j != self._index]
         keep_away = None if any(p is None for p in peers) else np.array(peers)
-        checked = safe_setpoint(goal, measured, keep_away, self.config)
+        checked = safe_setpoint(goal, measured, keep_away, self.config, self.keep_away_mm)
         if not np.array_equal(checked.position_mm, measured):
             self._send(goal, -1, keep_away, now_s)
             self._awaiting = (0, now_s)

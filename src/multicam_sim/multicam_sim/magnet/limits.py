@@ -104,6 +104,7 @@ def safe_setpoint(
     measured_mm: np.ndarray,
     keep_away_mm: np.ndarray | None,
     config: SceneConfig,
+    separation_mm: float | None = None,
 ) -> Setpoint:
     """The one check every setpoint sent to a magnet goes through (docs/safety.md).
 
@@ -119,6 +120,8 @@ def safe_setpoint(
 
     ``keep_away_mm is None`` (a peer's position is stale or unknown) or a non-finite
     target or keep-away entry also holds (``"stale_peer"``, ``"not_finite"``).
+    ``separation_mm`` (default ``min_separation_mm``) is the distance kept: a realtime
+    driver adds what its peers may have moved since their newest report.
     """
     measured = quantise_mm(np.asarray(measured_mm, dtype=np.float64).reshape(2))
     if keep_away_mm is None:
@@ -139,7 +142,8 @@ def safe_setpoint(
     if len(others) and np.any(candidate != measured):
         before = np.linalg.norm(others - measured, axis=1)
         after = np.linalg.norm(others - candidate, axis=1)
-        if np.any((after < config.min_separation_mm) & (after < before)):
+        keep_mm = config.min_separation_mm if separation_mm is None else separation_mm
+        if np.any((after < keep_mm) & (after < before)):
             return Setpoint(measured, SEPARATION_LIMITED)
     return Setpoint(candidate, limited)
 

@@ -20,13 +20,15 @@ x nor the y joint is commanded its own measured position (it holds).
 Safety is the driver's (:mod:`~multicam_sim.magnet.limits`); this backend adds the stack's
 side of it. At most one command is in flight: the driver computes the next one from the
 measurement that answers the last. A joint state answers a command when it is newer than
-the newest state known when the command was sent and either shows the magnet at the
-target (within ``position_tolerance_mm``) or is stamped ``state_settle_s`` (plus a
-trajectory's duration) after it: a slow stack is reported where it was measured, never
-where it was told to go. A state that lacks some of the camera's joints, has a non-finite
-or implausible (beyond twice the workspace: mm sent as m) position, or is stamped older
-than the newest is counted in :attr:`Ros2ControlBackend.rejected_feedback` and ignored; a
-state without any of the camera's joints is another robot's and is skipped. A stack that
+the newest state known when the command was sent and shows the magnet either at the
+target or standing still there for ``state_settle_s`` (both within
+``position_tolerance_mm``): a slow stack is reported where it stopped, never where it was
+told to go, and the next command is within the limit of where the magnet really is (a
+magnet still on its way would have moved on by the time the command arrives). A state
+that lacks some of the camera's joints, has a non-finite or implausible (beyond twice the
+workspace: mm sent as m) position, or is stamped older than the newest is counted in
+:attr:`Ros2ControlBackend.rejected_feedback` and ignored; a state without any of the
+camera's joints is another robot's and is skipped. A stack that
 stamps nothing (stamp 0) is timed by arrival. No rclpy: the ROS side is the node's
 :class:`JointTransport`.
 """
@@ -83,8 +85,10 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ("axis_signs", [1.0, 1.0], "wall axis = sign * joint (+1.0 or -1.0 per axis) + offset"),
     ("axis_offsets_mm", [0.0, 0.0], "wall (x, y) in mm where both joints read 0"),
     ("state_settle_s", 0.1,
-     "a joint state stamped this long after a command answers it even off the target"),
-    ("position_tolerance_mm", 0.001, "a joint state this close to the target answers at once"),
+     "a magnet that stood still this long (stack time) answers a command off its target; "
+     "longer than the stack takes to start moving"),
+    ("position_tolerance_mm", 0.001,
+     "at the target, or standing still, within this (above the encoders' noise)"),
     ("trajectory_duration_s", 0.0,
      "joint_trajectory: time_from_start of the point (0 = one frame)"),
 )  # fmt: skip
@@ -99,7 +103,9 @@ class JointTransport(Protocol):
 
     ``publish_command(positions)`` sends the controller's joint positions (its joint order,
     joint units); ``subscribe_states(handler)`` registers ``handler(names, positions,
-    stamp_s, now_s)`` for every JointState (``now_s`` the arrival time, monotonic).
+    stamp_s, now_s)`` for every JointState (``now_s`` the arrival time, monotonic). A
+    transport that may keep a command until the controller has subscribed says so with a
+    ``pending`` attribute (True while kept): no joint state answers a command not sent.
     """
 
     def publish_command(self, positions: Sequence[float]) -> None: ...
@@ -235,13 +241,6 @@ class Ros2ControlSettings:
                    float(value["state_settle_s"]), float(value["position_tolerance_mm"]),
                    duration)  # fmt: skip
 
-    @property
-    def answer_after_s(self) -> float:
-        """How long after a command a joint state answers it wherever the magnet is."""
-        if self.controller_type == JOINT_TRAJECTORY:
-            return self.state_settle_s + self.trajectory_duration_s
-        return self.state_settle_s
-
 
 def parameter_table(camera_id: int) -> list[tuple[str, Any, str]]:
     """:data:`PARAMETERS` with camera ``camera_id``'s defaults (what a node declares)."""
@@ -292,6 +291,7 @@ class Ros2ControlBackend:
         self._latest_time_s = -math.inf
         self._answered = True
         self._reference_time_s = -math.inf  # the newest state's time when the command went
+        self._still: tuple[float, np.ndarray] | None = None  # (since, where) after the command
         self._target_mm: np.ndarray | None = None
         self._command: list[float] | None = None
         self.state_count = 0
@@ -354,10 +354,17 @@ class Ros2ControlBackend:
         self._notify()
 
     def _answers(self, time_s: float, wall_mm: np.ndarray) -> bool:
+        if getattr(self._transport, "pending", False):  # not sent yet: nothing can answer
+            self._reference_time_s = time_s
+            return False
         if time_s <= self._reference_time_s + STAMP_TOLERANCE_S:
             return False  # not newer than what was known when the command went
-        at_target = np.all(np.abs(wall_mm - self._target_mm) <= self.settings.position_tolerance_mm)
-        return bool(at_target) or time_s >= self._reference_time_s + self.settings.answer_after_s
+        tolerance = self.settings.position_tolerance_mm
+        if np.all(np.abs(wall_mm - self._target_mm) <= tolerance):
+            return True
+        if self._still is None or np.any(np.abs(wall_mm - self._still[1]) > tolerance):
+            self._still = (time_s, wall_mm)  # it moved: standing still from now on, if at all
+        return time_s - self._still[0] >= self.settings.state_settle_s - STAMP_TOLERANCE_S
 
     def start(self, initial_mm: np.ndarray, time_s: float) -> None:
         """Nothing is sent: the driver first reads where the magnet is (the first state)."""
@@ -369,6 +376,7 @@ class Ros2ControlBackend:
         target = quantise_mm(np.asarray(target_mm, dtype=np.float64).reshape(2))
         self._answered = False
         self._reference_time_s = self._latest_time_s
+        self._still = None
         self._publish(target)
 
     def resend(self) -> None:

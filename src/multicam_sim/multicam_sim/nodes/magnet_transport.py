@@ -38,11 +38,16 @@ def _time(seconds: float) -> tuple[int, int]:
 class _KeptPublisher:
     """A publisher that keeps its newest message until the stack has subscribed."""
 
-    def __init__(self, node: Node, kind: type, topic: str, qos: Any) -> None:
+    def __init__(self, node: Node, kind: type, topic: str, qos: Any, eager: bool = False) -> None:
         self._node = node
         self._kind, self._topic, self._qos = kind, topic, qos
-        self._publisher = None
+        self._publisher = node.create_publisher(kind, topic, qos) if eager else None
         self._unsent = None
+
+    @property
+    def pending(self) -> bool:
+        """A message is kept: the stack has not subscribed yet."""
+        return self._unsent is not None
 
     def publish(self, message: Any) -> None:
         if self._publisher is None:
@@ -125,8 +130,16 @@ class RosJointTransport:
         self._settings = settings
         self._wrap = wrap
         kind = Float64MultiArray if settings.controller_type == FORWARD_COMMAND else JointTrajectory
-        self._publisher = _KeptPublisher(node, kind, settings.command_topic, STACK_COMMAND_QOS)
+        # Created at once, so that the controller has matched before the first command.
+        self._publisher = _KeptPublisher(
+            node, kind, settings.command_topic, STACK_COMMAND_QOS, eager=True
+        )
         self._subscription = None
+
+    @property
+    def pending(self) -> bool:
+        """The newest command is kept until the controller subscribes (not sent yet)."""
+        return self._publisher.pending
 
     def publish_command(self, positions: Sequence[float]) -> None:
         """Send the controller's joint positions (kept until the controller subscribes)."""

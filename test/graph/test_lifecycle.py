@@ -1,0 +1,231 @@
+"""The magnet drivers' lifecycle, driven from an outside node through the standard services.
+
+A real driver process (ros2_control backend, against the ros2_control stand-in) started
+with ``autostart:=false``; the test's node calls ``~/change_state`` and ``~/get_state``
+(:class:`multicam_common.ros.lifecycle.LifecycleClient`, what ``ros2 lifecycle`` calls)
+and listens to ``~/transition_event``. Then a realtime graph run in which the outside
+node deactivates a driver in the middle of the run and activates it again.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from driver_probe import Probe, node_env, node_process
+from geometry_msgs.msg import PointStamped
+from lifecycle_msgs.msg import TransitionEvent
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
+
+from multicam_common import topics
+from multicam_common.ros import convert
+from multicam_common.ros.lifecycle import STATES, LifecycleClient
+
+DRIVER = "multicam_sim.nodes.magnet_driver_node"
+
+
+class Operator:
+    """The outside node's view of one driver: its lifecycle services and events."""
+
+    def __init__(self, node: Node, spin_until, name: str) -> None:
+        self.client = LifecycleClient(node, name)
+        self.spin_until = spin_until
+        self.events: list[tuple[str, str]] = []
+        node.create_subscription(
+            TransitionEvent, f"{name}/transition_event",
+            lambda m: self.events.append((m.start_state.label, m.goal_state.label)), 10,
+        )  # fmt: skip
+        assert spin_until(self.client.ready, 60.0), f"no lifecycle services of {name}"
+
+    def state(self) -> str:
+        future = self.client.get_state()
+        assert self.spin_until(future.done, 30.0)
+        return future.result().current_state.label
+
+    def change(self, label: str) -> bool:
+        future = self.client.change_state(label)
+        assert self.spin_until(future.done, 30.0), f"no answer to {label}"
+        return future.result().success
+
+    def transitions(self) -> set[str]:
+        future = self.client.available_transitions()
+        assert self.spin_until(future.done, 30.0)
+        return {t.transition.label for t in future.result().available_transitions}
+
+
+@pytest.fixture
+def probe(ros_domain_id: int):
+    probe = Probe(ros_domain_id, drivers=(1,))
+    yield probe
+    probe.close()
+
+
+def test_an_outside_node_takes_a_driver_through_every_transition_and_finds_each_state(
+    probe: Probe, ros_domain_id: int, tmp_path: Path
+) -> None:
+    stack = Ros2ControlStack(probe.node)
+    parameters = driver_parameters(tmp_path / "drivers.yaml")
+    arguments = {"camera_id": 1, "backend": "ros2_control", "autostart": "false",
+                 "watchdog_s": 30.0}  # fmt: skip
+    command = [sys.executable, "-m", DRIVER, "--ros-args", "--params-file", str(parameters),
+               "-r", "__node:=magnet_driver_1",
+               *[a for k, v in arguments.items() for a in ("-p", f"{k}:={v}")]]  # fmt: skip
+    with (tmp_path / "driver.log").open("w") as log:
+        process = subprocess.Popen(command, env=node_env(ros_domain_id), stdout=log,
+                                   stderr=subprocess.STDOUT)  # fmt: skip
+    try:
+        operator = Operator(probe.node, probe.spin_until, "/multicam/magnet_driver_1")
+        assert operator.state() == "unconfigured"
+        assert operator.transitions() == {"configure", "shutdown"}
+        assert operator.change("configure") and operator.state() == "inactive"
+        start = probe.wait_position(1, 0)  # it read the magnet (frame 0) ...
+        np.testing.assert_array_equal(start, stack.real_mm(GANTRIES[0]))
+        assert stack.commands[1] == []  # ... and commanded nothing
+        assert operator.change("activate") and operator.state() == "active"
+        assert probe.wait_for_drivers()
+        moved = probe.step_camera_1(0, (1e-3, 0.0))
+        moved = probe.step_camera_1(1, (0.0, 1e-3))
+        np.testing.assert_array_equal(moved, start + [1.0, 1.0])
+
+        before = len(stack.commands[1])
+        assert operator.change("deactivate") and operator.state() == "inactive"
+        assert probe.spin_until(lambda: len(stack.commands[1]) == before + 1)
+        held = stack.commands[1][-1]  # deactivating sent one hold, where the magnet was
+        np.testing.assert_array_equal(held[1], held[2])
+        for frame in (2, 3, 4):  # answered by holding; nothing reaches the controller
+            np.testing.assert_array_equal(probe.step_camera_1(frame, (1e-3, 1e-3)), moved)
+        assert len(stack.commands[1]) == before + 1
+        np.testing.assert_array_equal(stack.real_mm(GANTRIES[0]), moved)
+        status = probe.spin_until(lambda: probe.latest_diagnostics(1).get("inactive_frames") == "3")
+        assert status and probe.latest_diagnostics(1)["lifecycle"] == "inactive"
+
+        assert operator.change("activate") and operator.state() == "active"
+        resumed = probe.step_camera_1(5, (-1e-3, 0.0))  # on from the measured position
+        np.testing.assert_array_equal(resumed, moved + [-1.0, 0.0])
+        first = stack.commands[1][before + 1]
+        assert np.max(np.abs(first[1] - first[2])) <= CONFIG.max_step_mm + 1e-9
+
+        assert operator.transitions() == {"deactivate", "shutdown"}
+        assert operator.change("deactivate") and operator.state() == "inactive"
+        assert operator.change("cleanup") and operator.state() == "unconfigured"
+        controller = f"{GANTRIES[0].controller}/commands"
+        assert probe.spin_until(lambda: probe.node.count_publishers(controller) == 0)
+        assert operator.change("shutdown") and operator.state() == "finalized"
+        goals = [goal for _, goal in operator.events if goal in STATES]
+        assert goals == ["inactive", "active", "inactive", "active", "inactive",
+                         "unconfigured", "finalized"]  # fmt: skip
+        assert process.poll() is None  # finalized, not dead: it waits to be stopped
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+
+
+def test_a_bad_parameter_fails_configure_with_the_reason_and_the_driver_stays_up(
+    probe: Probe, ros_domain_id: int, tmp_path: Path
+) -> None:
+    parameters = {"camera_id": 1, "backend": "ros2_control", "autostart": "false",
+                  "ros2_control.joint_units": "inch"}  # fmt: skip
+    with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1") as process:
+        operator = Operator(probe.node, probe.spin_until, "/multicam/magnet_driver_1")
+        assert not operator.change("configure")
+        assert operator.state() == "unconfigured"
+        assert probe.spin_until(
+            lambda: "joint_units" in probe.latest_diagnostics(1).get("fault", "")
+        )
+        status = probe.latest_diagnostics(1)
+        assert status["level"] == "2" and "m, mm" in status["message"]
+        assert process.poll() is None
+
+
+def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_without_a_jump(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    node = Node("operator", namespace=topics.NAMESPACE, context=context)
+    stack = Ros2ControlStack(node, "ideal")
+    positions: dict[int, np.ndarray] = {}
+    node.create_subscription(
+        PointStamped, topics.magnet_position(2),
+        lambda m: positions.__setitem__(convert.frame_from_stamp(m.header.stamp, CONFIG.fps),
+                                        convert.point_from_message(m)[:2] * 1000.0),
+        QoSProfile(depth=100),
+    )  # fmt: skip
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    lock = threading.Lock()
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            with lock:
+                executor.spin_once(timeout_sec=0.01)
+
+    def spin_until(condition, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not condition() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return condition()
+
+    def newest() -> int:
+        return max(positions, default=-1)
+
+    parameters = driver_parameters(tmp_path / "drivers.yaml")
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    run = subprocess.Popen(
+        [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
+         "--mode", "realtime", "--frames", "300", "--driver-backend", "ros2_control",
+         "--driver-params", str(parameters), "--out", str(tmp_path / "run")],
+        env=node_env(ros_domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        with lock:
+            operator = Operator(node, spin_until, "/multicam/magnet_driver_2")
+        assert spin_until(lambda: newest() >= 60, 120.0), run.poll()
+        assert operator.state() == "active"
+        assert operator.change("deactivate")
+        deactivated_at = newest()
+        assert operator.state() == "inactive"
+        assert spin_until(lambda: newest() >= deactivated_at + 15, 60.0)
+        quiet_from, real_before = len(stack.commands[2]), stack.real_mm(GANTRIES[1])
+        assert spin_until(lambda: newest() >= deactivated_at + 75, 60.0)
+        quiet = stack.commands[2][quiet_from:]
+        real_after = stack.real_mm(GANTRIES[1])
+        assert operator.state() == "inactive"
+        assert operator.change("activate")
+        activated_at = newest()
+        assert operator.state() == "active"
+        output, _ = run.communicate(timeout=240)
+    finally:
+        if run.poll() is None:
+            run.terminate()
+            run.wait(timeout=60)
+        stop.set()
+        spinner.join()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    assert run.returncode == 0, output[-3000:]
+    assert quiet == [], quiet  # no command at all while inactive
+    np.testing.assert_array_equal(real_after, real_before)  # the magnet held
+    frames = sorted(positions)
+    held = [positions[t] for t in frames if deactivated_at + 15 <= t <= deactivated_at + 75]
+    assert len(held) > 10, held
+    assert all(np.array_equal(p, real_before) for p in held), (real_before, held)
+    later = [positions[t] for t in frames if t > activated_at]
+    assert later and any(not np.array_equal(p, real_before) for p in later)  # it moves again
+    steps = np.abs(np.diff([positions[t] for t in frames], axis=0)).max(axis=1)
+    assert steps.max() <= CONFIG.max_step_mm + 1e-9  # no jump, before, during or after
+    assert stack.max_step_mm <= CONFIG.max_step_mm + 1e-6
+    assert stack.min_separation_mm >= CONFIG.min_separation_mm - 1e-6
