@@ -18,6 +18,8 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -237,21 +239,7 @@ def run_fault(
     """One ``multicam run --driver-backend BACKEND`` against ``make_stack(node, fault, mode)``
     (by default the bridge's :class:`FaultStack`)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node("fault_stack", namespace=topics.NAMESPACE, context=context)
-    stack = make_stack(node, fault, mode)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.02)
-
-    spinner = threading.Thread(target=spin)
-    spinner.start()
-    try:
+    with spinning_node(domain_id, "fault_stack", lambda n: make_stack(n, fault, mode)) as stack:
         result = subprocess.run(
             [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
              "--seed", "1000", "--mode", mode,
@@ -262,12 +250,6 @@ def run_fault(
         )  # fmt: skip
         ended = time.monotonic()
         time.sleep(0.5)  # the drivers' last diagnostics
-    finally:
-        stop.set()
-        spinner.join()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
     logged = re.search(r"\[ERROR\] \[(\d+\.\d+)\]", error)
     return FaultResult(
@@ -285,6 +267,53 @@ def run_fault(
         setpoints=sum(stack.received.values()),
         driver=dict(stack.diagnostics),
     )
+
+
+@contextmanager
+def spinning_node(domain_id: int, name: str, make: Callable[[Node], object]) -> Iterator[object]:
+    """A node of its own context on ``domain_id``, spun in a thread; yields ``make(node)``."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node(name, namespace=topics.NAMESPACE, context=context)
+    made = make(node)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.02)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        yield made
+    finally:
+        stop.set()
+        spinner.join()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+STOP_S = 5.0  # the fault's detection -> the sim's error (generous: a loaded 2-core machine)
+SHUTDOWN_S = 20.0  # ... -> every node gone, the bag closed (the ordered shutdown)
+
+
+def check_limits_and_end(result: FaultResult, stopping: dict[str, str]) -> None:
+    """What every fault run must show: no setpoint beyond ``max_step_mm`` of the real
+    magnet, no two magnets closer than ``min_separation_mm``, and a run that finishes, or
+    (a fault in ``stopping``) stops with the expected error soon after the fault."""
+    assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
+    assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
+    if result.fault in stopping:
+        assert not result.finished, result
+        assert stopping[result.fault] in result.error, result.error
+        assert result.error_after_fault is not None, result.error
+        assert result.error_after_fault <= FEEDBACK_TIMEOUT_S + STOP_S, result
+        assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
+    else:
+        assert result.finished, result.error
 
 
 def driver_summary(result: FaultResult) -> str:
@@ -307,8 +336,8 @@ def driver_summary(result: FaultResult) -> str:
 
 def short_error(error: str) -> str:
     """The sim's message out of ``multicam run``'s last line (without the log prefix)."""
-    match = re.search(r"\[multicam\.sim_node\]: (.*?)(?: \| |$)", error)
-    return match.group(1) if match else error
+    messages = re.findall(r"\[multicam\.sim_node\]: (.*?)(?: \| |$)", error)
+    return messages[-1] if messages else error  # the newest: the sim's last word
 
 
 def table_row(result: FaultResult, descriptions: dict[str, str] = FAULTS) -> str:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from driver_probe import node_env
-from fault_suite import CONFIG, FAULTS, FEEDBACK_TIMEOUT_S, run_fault, table_row
+from fault_suite import FAULTS, check_limits_and_end, run_fault, table_row
 
 # Faults that must stop the run (the stack cannot be trusted), and what the error says.
 STOPPING = {
@@ -22,8 +22,6 @@ STOPPING = {
     "frozen": "magnet driver 2: fault: no measurement within 5 s",
     "frozen_realtime": "magnet driver 2: fault: no measurement within 5 s",
 }
-STOP_S = 5.0  # the fault's detection -> the sim's error (generous: a loaded 2-core machine)
-SHUTDOWN_S = 20.0  # ... -> every node gone, the bag closed (the ordered shutdown)
 
 
 @pytest.mark.parametrize("fault", list(FAULTS))
@@ -34,16 +32,7 @@ def test_no_fault_moves_a_magnet_beyond_the_limits_and_every_run_ends(
     print(table_row(result))
     # A stack whose every measurement is implausible is never sent a setpoint at all.
     assert (result.setpoints == 0) == (fault == "mm_not_m"), result
-    assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
-    assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
-    if fault in STOPPING:
-        assert not result.finished, result
-        assert STOPPING[fault] in result.error, result.error
-        assert result.error_after_fault is not None, result.error
-        assert result.error_after_fault <= FEEDBACK_TIMEOUT_S + STOP_S, result
-        assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
-    else:
-        assert result.finished, result.error
+    check_limits_and_end(result, STOPPING)
     if fault == "mm_not_m":
         assert "no actuation stack answers on /multicam/camera_" in result.error
         assert f"(domain {ros_domain_id})" in result.error

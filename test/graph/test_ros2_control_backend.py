@@ -15,16 +15,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from driver_probe import node_env
-from fault_suite import FEEDBACK_TIMEOUT_S, table_row
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from fault_suite import check_limits_and_end, spinning_node, table_row
 from rclpy.node import Node
 from ros2_control_stand_in import (
     CONFIG,
@@ -44,8 +40,6 @@ STOPPING = {
     "frozen": "magnet driver 2: fault: no measurement within 5 s",
     "frozen_realtime": "magnet driver 2: fault: no measurement within 5 s",
 }
-STOP_S = 5.0  # the fault's detection -> the sim's error (generous: a loaded 2-core machine)
-SHUTDOWN_S = 20.0
 
 
 def multicam_run(out: Path, domain_id: int, *arguments: str) -> dict:
@@ -73,33 +67,17 @@ def sim_run(tmp_path_factory) -> Path:
 def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
     controller_type: str, sim_run: Path, ros_domain_id: int, tmp_path: Path
 ) -> None:
-    context = Context()
-    rclpy.init(context=context, domain_id=ros_domain_id)
-    node = Node("controller_manager", context=context)
-    stack = Ros2ControlStack(node, "ideal", controller_type)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.02)
-
-    spinner = threading.Thread(target=spin)
-    spinner.start()
     # A trajectory passes within 1 um of its point a moment before it reaches it; an
     # ideal stack's magnets are exactly there, so the tolerance can be the 1 nm grid.
     parameters = driver_parameters(tmp_path / "drivers.yaml", controller_type,
                                    position_tolerance_mm=1e-6)  # fmt: skip
-    try:
+
+    def make(node: Node) -> Ros2ControlStack:
+        return Ros2ControlStack(node, "ideal", controller_type)
+
+    with spinning_node(ros_domain_id, "controller_manager", make) as stack:
         summary = multicam_run(tmp_path / "run", ros_domain_id, "--driver-backend",
                                "ros2_control", "--driver-params", str(parameters))  # fmt: skip
-    finally:
-        stop.set()
-        spinner.join()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
     reference = json.loads((sim_run / "summary.json").read_text())
     ours, sims = bagio.read_run(tmp_path / "run" / "bag"), bagio.read_run(sim_run / "bag")
     for name in ("M_V", "M_R", "M_TR", "M_AR"):
@@ -124,16 +102,8 @@ def test_no_hostile_ros2_control_stack_moves_a_magnet_beyond_the_limits_and_ever
     result = run_ros2_control_fault(fault, tmp_path / "run", ros_domain_id,
                                     node_env(ros_domain_id))  # fmt: skip
     print(table_row(result, FAULTS))
-    assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
-    assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
-    if fault in STOPPING:
-        assert not result.finished, result
-        assert STOPPING[fault] in result.error, result.error
-        assert result.error_after_fault is not None, result.error
-        assert result.error_after_fault <= FEEDBACK_TIMEOUT_S + STOP_S, result
-        assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
-    else:
-        assert result.finished, result.error
+    check_limits_and_end(result, STOPPING)
+    if result.finished:
         assert result.setpoints > 0, result
     rejected = {"nan": "feedback_rejected_not_finite", "out_of_order":
                 "feedback_rejected_out_of_order", "mm_not_m": "feedback_rejected_out_of_range",
