@@ -23,7 +23,8 @@ FRAMES = 120
 
 def test_a_composed_graph_is_one_core_process_beside_the_recorder_and_metrics(tmp_path):
     nodes = graph_nodes(RunOptions(tmp_path, algorithm="c3", compose=True))
-    assert [node.name for node in nodes] == ["core", "recorder", "metrics_node"]
+    names = ["core", "recorder", "metrics_node", "lifecycle_manager"]
+    assert [node.name for node in nodes] == names
     core = nodes[0]
     assert core.ends_episode
     assert [m.name for m in core.members] == [
@@ -54,7 +55,7 @@ def test_a_composed_lockstep_run_equals_the_in_process_episode(tmp_path):
                        "--out", str(out)])  # fmt: skip
     logs = {path.name: path.read_text()[-400:] for path in (out / "logs").glob("*.log")}
     assert status == 0, logs
-    assert set(logs) == {"core.log", "recorder.log", "metrics_node.log"}
+    assert set(logs) == {"core.log", "recorder.log", "metrics_node.log", "lifecycle_manager.log"}
     record = run_episode(make_policy("random", 1000), 1000, FRAMES)
     bag = read_run(out / "bag")
     assert bag.complete and bag.frames_present == FRAMES

@@ -197,9 +197,9 @@ def start_run(out: Path, domain_id: int, frames: int = 1000) -> subprocess.Popen
 
 
 def running_graph(launcher: subprocess.Popen, out: Path) -> list[psutil.Process]:
-    """Wait until all seven nodes run and frames reach the bag."""
+    """Wait until all eight nodes (seven and the lifecycle manager) run and frames reach the bag."""
     parent = psutil.Process(launcher.pid)
-    wait_until(lambda: len(parent.children()) == 7, 60, "seven node processes")
+    wait_until(lambda: len(parent.children()) == 8, 60, "eight node processes")
 
     def recording() -> bool:  # a few clouds (460 kB each) are in the bag: frames flow
         return sum(path.stat().st_size for path in (out / "bag").glob("*.mcap")) > 5_000_000

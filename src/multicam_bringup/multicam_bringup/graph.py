@@ -160,7 +160,8 @@ COMPOSED = ("sim_node", "magnet_driver_1", "magnet_driver_2", "magnet_driver_3",
 
 def compose_core(nodes: list[NodeSpec]) -> list[NodeSpec]:
     """The lockstep loop's nodes (sim, drivers, policy) as one container process, ``core``;
-    the recorder and the metrics node, off that loop, stay processes of their own."""
+    the recorder, the metrics node and the lifecycle manager, off that loop, stay processes
+    of their own."""
     members = tuple(node for node in nodes if node.name in COMPOSED)
     core = NodeSpec("core", "multicam_bringup", "container", "multicam_bringup.container",
                     ends_episode=True, members=members,

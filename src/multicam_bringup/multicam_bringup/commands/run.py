@@ -77,7 +77,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--compose", action="store_true",
         help="run the sim, the three drivers and the policy in one process (one executor; "
         "the same topics and results, a faster lockstep loop on few cores: "
-        "docs/performance.md); the recorder and the metrics node stay separate",
+        "docs/performance.md); the recorder, the metrics node and the drivers' lifecycle manager "
+        "stay separate",
     )  # fmt: skip
     parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
     parser.add_argument(
