@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
-from driver_probe import Probe, node_env, node_process
+from driver_probe import START_MM, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
 from lifecycle_msgs.msg import TransitionEvent
 from rclpy.context import Context
@@ -229,3 +229,106 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     assert steps.max() <= CONFIG.max_step_mm + 1e-9  # no jump, before, during or after
     assert stack.max_step_mm <= CONFIG.max_step_mm + 1e-6
     assert stack.min_separation_mm >= CONFIG.min_separation_mm - 1e-6
+
+
+PLUGIN = '''
+from pathlib import Path
+from multicam_sim.magnet import SimBackend
+
+class Overcurrent(SimBackend):
+    """A magnet whose amplifier trips on its third command; it records every hold."""
+    commands = 0
+
+    def command(self, target_mm, time_s):
+        Overcurrent.commands += 1
+        if Overcurrent.commands == 3:
+            raise RuntimeError("amplifier overcurrent")
+        super().command(target_mm, time_s)
+
+    def hold(self, time_s):
+        Path(__file__).with_name("holds.txt").open("a").write(f"{self.position_mm(time_s)}\\n")
+        super().hold(time_s)
+'''
+
+
+def test_an_error_while_active_goes_through_errorprocessing_holds_and_reports_the_cause(
+    probe: Probe, ros_domain_id: int, tmp_path: Path
+) -> None:
+    (tmp_path / "acme_magnets.py").write_text(PLUGIN)
+    dist_info = tmp_path / "acme_magnets-1.0.dist-info"
+    dist_info.mkdir()
+    (dist_info / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-magnets\nVersion: 1.0\n")
+    (dist_info / "entry_points.txt").write_text(
+        "[multicam.magnet_backends]\novercurrent = acme_magnets:Overcurrent\n"
+    )
+    env = {**node_env(ros_domain_id), "PYTHONPATH": str(tmp_path)}
+    command = [
+        sys.executable,
+        "-m",
+        DRIVER,
+        "--ros-args",
+        "-r",
+        "__node:=magnet_driver_1",
+        "-p",
+        "camera_id:=1",
+        "-p",
+        "backend:=overcurrent",
+        "-p",
+        "autostart:=false",
+    ]
+    with (tmp_path / "driver.log").open("w") as log:
+        process = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        operator = Operator(probe.node, probe.spin_until, "/multicam/magnet_driver_1")
+        assert operator.change("configure") and operator.change("activate")
+        assert probe.wait_for_drivers()
+        moved = probe.step_camera_1(0, (1e-3, 0.0))
+        probe.step_camera_1(1, (1e-3, 0.0))
+        probe.command(2, [(1e-3, 0.0), (0.0, 0.0), (0.0, 0.0)])  # the third command trips
+        for camera_id in (2, 3):
+            probe.publish_peer(camera_id, 2, START_MM[camera_id - 1])
+        assert probe.spin_until(
+            lambda: "amplifier overcurrent" in probe.latest_diagnostics(1).get("fault", "")
+        ), (tmp_path / "driver.log").read_text()[-2000:]
+        status = probe.latest_diagnostics(1)
+        assert status["level"] == "2" and status["lifecycle"] == "unconfigured"
+        assert operator.state() == "unconfigured"
+        assert ("active", "deactivating") in operator.events
+        assert ("deactivating", "errorprocessing") in operator.events
+        assert ("errorprocessing", "unconfigured") in operator.events
+        assert (tmp_path / "holds.txt").read_text().strip()  # it held before it let go
+        held = moved + [1.0, 0.0]  # where the magnet was when the amplifier tripped
+        np.testing.assert_array_equal(probe.positions[1][2], held)
+        assert all(np.array_equal(probe.positions[1][t], held) for t in probe.positions[1] if t > 2)
+        assert operator.change("configure")  # and can be configured again
+        assert probe.spin_until(lambda: probe.latest_diagnostics(1).get("fault") == "")
+        assert process.poll() is None
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
+
+
+def test_multicam_lifecycle_gets_and_changes_a_driver_s_state_from_the_command_line(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    def lifecycle(*arguments: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "multicam_bringup.cli", "lifecycle", *arguments],
+            env=node_env(ros_domain_id), capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+
+    parameters = {"camera_id": 1, "autostart": "false"}
+    with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1"):
+        result = lifecycle("--timeout", "60", "magnet_driver_1", "get", "configure", "activate")
+        assert result.returncode == 0, result.stderr
+        lines = result.stdout.strip().splitlines()
+        assert lines[0].startswith("/multicam/magnet_driver_1: unconfigured [1]")
+        assert lines[1].startswith("/multicam/magnet_driver_1: inactive [2]")
+        assert lines[2] == (
+            "/multicam/magnet_driver_1: active [3]; transitions: deactivate, shutdown"
+        )
+        refused = lifecycle("/multicam/magnet_driver_1", "cleanup")  # not from active
+        assert refused.returncode == 1 and "refused cleanup" in refused.stderr
+    missing = lifecycle("--timeout", "1", "magnet_driver_9")
+    assert missing.returncode == 2 and "no lifecycle services" in missing.stderr
+    assert lifecycle("magnet_driver_1", "reboot").returncode == 2

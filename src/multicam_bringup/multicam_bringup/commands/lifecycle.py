@@ -33,8 +33,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "does, for installs without the ros2 command line).",
     )
     parser.add_argument("node", help="node name, e.g. /multicam/magnet_driver_1 or magnet_driver_1")
-    parser.add_argument("actions", nargs="*", default=["get"], choices=ACTIONS, metavar="ACTION",
-                        help=f"one or more of {', '.join(ACTIONS)} (default: get)")  # fmt: skip
+    parser.add_argument(
+        "actions", nargs="*", metavar="ACTION",
+        help=f"one or more of {', '.join(ACTIONS)}, done in order (default: get)",
+    )  # fmt: skip
     parser.add_argument(
         "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID)"
     )
@@ -52,6 +54,12 @@ def run(args: argparse.Namespace) -> int:
     from multicam_common import topics
 
     target = args.node if args.node.startswith("/") else f"{topics.NAMESPACE}/{args.node}"
+    actions = args.actions or ["get"]
+    unknown = [action for action in actions if action not in ACTIONS]
+    if unknown:
+        print(f"multicam lifecycle: unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}",
+              file=sys.stderr)  # fmt: skip
+        return 2
     localhost_dds(args.domain_id)
     import rclpy
     from rclpy.context import Context
@@ -72,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
                   f"(waited {args.timeout:g} s)", file=sys.stderr)  # fmt: skip
             return 2
-        for action in args.actions:
+        for action in actions:
             answer = client.get_state() if action == "get" else client.change_state(action)
             if not wait_for(executor, answer.done, args.timeout):
                 print(f"multicam lifecycle: {target} did not answer {action}", file=sys.stderr)
