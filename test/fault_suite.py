@@ -18,6 +18,8 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -225,39 +227,29 @@ class FaultStack:
                     self.publishers[camera_id].publish(message)
 
 
-def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> FaultResult:
-    """One ``multicam run --driver-backend bridge`` against :class:`FaultStack` (``fault``)."""
+def run_fault(
+    fault: str,
+    out: Path,
+    domain_id: int,
+    env: dict[str, str],
+    make_stack=FaultStack,
+    backend: str = "bridge",
+    extra_arguments: tuple[str, ...] = (),
+) -> FaultResult:
+    """One ``multicam run --driver-backend BACKEND`` against ``make_stack(node, fault, mode)``
+    (by default the bridge's :class:`FaultStack`)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    node = Node("fault_stack", namespace=topics.NAMESPACE, context=context)
-    stack = FaultStack(node, fault, mode)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.02)
-
-    spinner = threading.Thread(target=spin)
-    spinner.start()
-    try:
+    with spinning_node(domain_id, "fault_stack", lambda n: make_stack(n, fault, mode)) as stack:
         result = subprocess.run(
             [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
              "--seed", "1000", "--mode", mode,
              "--frames", str(FRAMES_REALTIME if mode == "realtime" else FRAMES),
-             "--driver-backend", "bridge", "--domain-id", str(domain_id), "--out", str(out)],
+             "--driver-backend", backend, "--domain-id", str(domain_id), "--out", str(out),
+             *extra_arguments],
             check=False, env=env, capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         ended = time.monotonic()
         time.sleep(0.5)  # the drivers' last diagnostics
-    finally:
-        stop.set()
-        spinner.join()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
     logged = re.search(r"\[ERROR\] \[(\d+\.\d+)\]", error)
     return FaultResult(
@@ -275,6 +267,53 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
         setpoints=sum(stack.received.values()),
         driver=dict(stack.diagnostics),
     )
+
+
+@contextmanager
+def spinning_node(domain_id: int, name: str, make: Callable[[Node], object]) -> Iterator[object]:
+    """A node of its own context on ``domain_id``, spun in a thread; yields ``make(node)``."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node(name, namespace=topics.NAMESPACE, context=context)
+    made = make(node)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.02)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        yield made
+    finally:
+        stop.set()
+        spinner.join()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+STOP_S = 5.0  # the fault's detection -> the sim's error (generous: a loaded 2-core machine)
+SHUTDOWN_S = 20.0  # ... -> every node gone, the bag closed (the ordered shutdown)
+
+
+def check_limits_and_end(result: FaultResult, stopping: dict[str, str]) -> None:
+    """What every fault run must show: no setpoint beyond ``max_step_mm`` of the real
+    magnet, no two magnets closer than ``min_separation_mm``, and a run that finishes, or
+    (a fault in ``stopping``) stops with the expected error soon after the fault."""
+    assert result.max_step_mm <= CONFIG.max_step_mm + 1e-6, result
+    assert result.min_separation_mm >= CONFIG.min_separation_mm - 1e-6, result
+    if result.fault in stopping:
+        assert not result.finished, result
+        assert stopping[result.fault] in result.error, result.error
+        assert result.error_after_fault is not None, result.error
+        assert result.error_after_fault <= FEEDBACK_TIMEOUT_S + STOP_S, result
+        assert result.seconds_after_fault <= FEEDBACK_TIMEOUT_S + SHUTDOWN_S, result
+    else:
+        assert result.finished, result.error
 
 
 def driver_summary(result: FaultResult) -> str:
@@ -297,11 +336,11 @@ def driver_summary(result: FaultResult) -> str:
 
 def short_error(error: str) -> str:
     """The sim's message out of ``multicam run``'s last line (without the log prefix)."""
-    match = re.search(r"\[multicam\.sim_node\]: (.*?)(?: \| |$)", error)
-    return match.group(1) if match else error
+    messages = re.findall(r"\[multicam\.sim_node\]: (.*?)(?: \| |$)", error)
+    return messages[-1] if messages else error  # the newest: the sim's last word
 
 
-def table_row(result: FaultResult) -> str:
+def table_row(result: FaultResult, descriptions: dict[str, str] = FAULTS) -> str:
     outcome = "finished" if result.finished else f"stopped: {short_error(result.error)}"
     if result.error_after_fault is not None and not result.finished:
         outcome += f" (the sim stopped {result.error_after_fault:.1f} s after the fault"
@@ -309,7 +348,7 @@ def table_row(result: FaultResult) -> str:
             outcome += f", the graph was down {result.seconds_after_fault:.1f} s after"
         outcome += ")"
     return (
-        f"| {result.fault} | {FAULTS[result.fault]} | {driver_summary(result)} | "
+        f"| {result.fault} | {descriptions[result.fault]} | {driver_summary(result)} | "
         f"{result.max_step_mm:.6f} / {CONFIG.max_step_mm:g} | "
         f"{result.min_separation_mm:.2f} / {CONFIG.min_separation_mm:g} | {outcome} |"
     )
@@ -322,27 +361,31 @@ TABLE_HEAD = (
 )
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python test/fault_suite.py [FAULT ...]``: run the faults, print the table."""
+def print_table(faults: list[str], run=run_fault, descriptions: dict[str, str] = FAULTS) -> int:
+    """Run ``faults`` one by one with ``run`` and print the table of docs/safety.md."""
     import os
     import tempfile
 
     from multicam_bringup.launcher import lease_domain_id
 
-    faults = (argv if argv is not None else sys.argv[1:]) or list(FAULTS)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for fault in faults:
             with lease_domain_id(domain_ids=tuple(range(100, 230))) as domain_id:
                 env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
                        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}  # fmt: skip
-                result = run_fault(fault, Path(folder) / fault, domain_id, env)
-            rows.append(table_row(result))
+                result = run(fault, Path(folder) / fault, domain_id, env)
+            rows.append(table_row(result, descriptions))
             print(rows[-1], file=sys.stderr, flush=True)
             print(json.dumps({"fault": fault, "driver": result.driver}), file=sys.stderr)
     print(TABLE_HEAD)
     print("\n".join(rows))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python test/fault_suite.py [FAULT ...]``: run the faults, print the table."""
+    return print_table((argv if argv is not None else sys.argv[1:]) or list(FAULTS))
 
 
 if __name__ == "__main__":

@@ -22,10 +22,12 @@ setup(
         "console_scripts": [
             "sim_node = multicam_sim.nodes.sim_node:main",
             "magnet_driver_node = multicam_sim.nodes.magnet_driver_node:main",
+            "lifecycle_manager = multicam_sim.nodes.lifecycle_manager:main",
         ],
         "multicam.magnet_backends": [
             "sim = multicam_sim.magnet.backends:SimBackend",
             "bridge = multicam_sim.magnet.backends:BridgeBackend",
+            "ros2_control = multicam_sim.magnet.ros2_control:Ros2ControlBackend",
         ],
     },
 )

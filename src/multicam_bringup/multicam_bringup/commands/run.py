@@ -57,11 +57,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--driver-backend",
-        choices=("sim", "bridge"),
+        choices=("sim", "bridge", "ros2_control"),
         default="sim",
         help="magnet driver backend; bridge needs an actuation stack answering "
-        "camera_i/magnet/setpoint (default: %(default)s)",
+        "camera_i/magnet/setpoint, ros2_control a ros2_control stack (controllers and "
+        "/joint_states; docs/magnet_driver.md) (default: %(default)s)",
     )
+    parser.add_argument(
+        "--driver-params", default="", metavar="YAML",
+        help="a ROS parameters file for the three magnet drivers (e.g. their ros2_control "
+        "joints and controllers: docs/magnet_driver.md)",
+    )  # fmt: skip
     parser.add_argument(
         "--domain-id",
         type=int,
@@ -73,7 +79,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--compose", action="store_true",
         help="run the sim, the three drivers and the policy in one process (one executor; "
         "the same topics and results, a faster lockstep loop on few cores: "
-        "docs/performance.md); the recorder and the metrics node stay separate",
+        "docs/performance.md); the recorder, the metrics node and the drivers' lifecycle manager "
+        "stay separate",
     )  # fmt: skip
     parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
     parser.add_argument(
@@ -115,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
             config_file=str(Path(args.config).resolve()) if args.config else "",
             compose=args.compose,
             foxglove_port=args.foxglove,
+            driver_parameters=str(Path(args.driver_params).resolve()) if args.driver_params else "",
         )
         check_planner_settings(options)
         if args.overwrite:
