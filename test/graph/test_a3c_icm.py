@@ -321,8 +321,12 @@ def test_the_repeat_move_prior_puts_its_bonus_on_each_axis_last_applied_move():
     motion = np.zeros((6, 6), np.float32)
     motion[-1] = last
     motion[-2] = -last  # only the newest move counts
-    observation = {"image": np.zeros((120, 160, 3), np.uint8), "motion": motion}
+    # Wall coordinates of +-1 (inputs after the moves, mm / 50) are not taken for a move.
+    position = np.tile(np.array([50.0, -50.0], np.float32), (3, 1))
+    image = np.zeros((120, 160, 3), np.uint8)
+    observation = {"image": image, "motion": motion, "position": position}
     main, moves = observation_to_tensors(observation, layout)
+    assert moves.shape == (1, 42)
     with torch.no_grad():
         plain = _jerk_agent(0.0).policy(main, moves)[0]
         prior = _jerk_agent(3.0).policy(main, moves)[0]
