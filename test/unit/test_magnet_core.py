@@ -453,3 +453,45 @@ def test_driver_parameters_out_of_range_name_the_parameter() -> None:
         magnet.check_driver_parameters(1, "turbo", 1.0, 0.0, 1.0)
     with pytest.raises(magnet.DriverParameterError, match="watchdog_s"):
         magnet.check_driver_parameters(1, "lockstep", 0.0, 0.0, 1.0)
+
+
+def test_realtime_drivers_resync_to_a_complete_frame_far_ahead_at_the_speed_limit() -> None:
+    graph = Graph(mode="realtime")
+    for frame in range(5):
+        graph.command(frame, np.ones((3, 2)))
+    before = np.array([graph.reports[i][5] for i in (1, 2, 3)])
+    # The graph went on without them (a stalled policy): its commands are 200 frames ahead.
+    positions = graph.command(205, np.array([[1.0, 0.0], [0.0, -1.0], [-1.0, 1.0]]))
+    np.testing.assert_array_equal(positions, before + [[1.0, 0.0], [0.0, -1.0], [-1.0, 1.0]])
+    for driver in graph.drivers:
+        assert (driver.counters.resyncs, driver.counters.resync_skipped_frames) == (1, 200)
+        assert driver.counters.max_setpoint_step_mm <= CONFIG.max_step_mm
+        assert driver.next_frame == 206
+        assert driver.counters.rejected[magnet.OUT_OF_SEQUENCE] == 0
+    np.testing.assert_array_equal(graph.command(206, np.zeros((3, 2))), positions)
+
+
+def test_a_lone_command_far_ahead_never_moves_a_realtime_driver() -> None:
+    graph = Graph(mode="realtime")
+    graph.command(0, np.zeros((3, 2)))
+    driver = graph.drivers[0]
+    assert driver.on_command(1, 500, np.array([1e-3, 0.0]), 0.0) == []  # a wrong stamp
+    positions = graph.command(1, np.ones((3, 2)))
+    np.testing.assert_array_equal(positions, START + 1.0)
+    assert driver.counters.resyncs == 0 and driver.next_frame == 2
+
+
+def test_a_resync_clears_the_watchdog_of_a_driver_whose_policy_stalled() -> None:
+    graph = Graph(mode="realtime", watchdog_s=1.0)
+    graph.command(0, np.ones((3, 2)), now_s=0.0)
+    for driver in graph.drivers:
+        driver.tick(3.0)  # three silent seconds (the peers' positions are 3 s old)
+    assert all(driver.state == "watchdog" for driver in graph.drivers)
+    positions = graph.command(90, np.ones((3, 2)), now_s=3.1)
+    np.testing.assert_array_equal(positions, START + 2.0)
+    assert all(driver.state == "running" for driver in graph.drivers)
+    # After feedback_timeout_s of silence the peers are stale: the first frame holds.
+    for driver in graph.drivers:
+        driver.tick(9.0)
+    np.testing.assert_array_equal(graph.command(270, np.ones((3, 2)), now_s=9.1), positions)
+    assert graph.drivers[0].counters.limited[magnet.STALE_PEER] == 1

@@ -25,6 +25,7 @@ import ctypes
 import fcntl
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -40,6 +41,8 @@ import yaml
 
 DOMAIN_IDS = tuple(d for d in range(1, 100) if d != 42)  # safe on Linux; 42: make; 100+: tests
 PR_SET_PDEATHSIG = 1
+# A node's own error line: run_node's "error: ..." (start-up) or an rclpy "[ERROR] [t] [n]: ..."
+_ERROR_LINE = re.compile(r"^(?:error: |\[ERROR\] \[[\d.]+\] \[[^\]]*\]: )(.+)$", re.MULTILINE)
 
 
 class LaunchError(RuntimeError):
@@ -279,12 +282,7 @@ class Launcher:
             codes = self.returncodes()
             failed = [name for name, code in codes.items() if code not in (None, 0)]
             if failed:
-                raise LaunchError(
-                    "; ".join(
-                        f"{name} exited with status {codes[name]}: {self.log_tail(name)}"
-                        for name in failed
-                    )
-                )
+                raise LaunchError("; ".join(self.failure(name, codes[name]) for name in failed))
             if all(codes[name] == 0 for name in finishers):
                 return time.monotonic() - started
             if time.monotonic() - started > timeout_s:
@@ -330,6 +328,18 @@ class Launcher:
             for name in running:
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     self.processes[name].wait(max(0.0, deadline - time.monotonic()))
+
+    def failure(self, name: str, code: int) -> str:
+        """``<name> exited with status N: <why>``: the node's own error line if it logged
+        one (``error: ...`` or an rclpy ``[ERROR]`` line), else the end of its log."""
+        if code < 0:
+            how = f"was killed by {signal.Signals(-code).name}"
+        else:
+            how = f"exited with status {code}"
+        path = self.log_dir / f"{name}.log"
+        text = path.read_text(errors="replace") if path.exists() else ""
+        errors = [match.group(1) for match in _ERROR_LINE.finditer(text)]
+        return f"{name} {how}: {errors[-1] if errors else self.log_tail(name)}"
 
     def log_tail(self, name: str, lines: int = 5) -> str:
         """The last lines of a node's log, on one line."""

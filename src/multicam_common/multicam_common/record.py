@@ -41,6 +41,9 @@ class RunRecord:
         partial: the run was cut short on purpose (flagged in reports).
         warnings: everything odd found while reading (missing frames, not closed, ...).
         metrics_online: per frame the ``/multicam/metrics`` values (a bag that has them).
+        health: per frame the ``/multicam/health`` values, ``camera<i>_<reason>`` of each
+            camera that held ([]: not recorded, or an in-process run, where none holds).
+        rejected: messages a bag reader skipped, topic -> reason -> count ({}: none).
         path: the bag the run was read from (None: in-process).
         topics: a bag's topics, name -> ``multicam_metrics.bag.TopicInfo``.
     """
@@ -61,6 +64,8 @@ class RunRecord:
     partial: bool = False
     warnings: list[str] = field(default_factory=list)
     metrics_online: list[dict[str, float]] = field(default_factory=list)
+    health: list[dict[str, float]] = field(default_factory=list)
+    rejected: dict[str, dict[str, int]] = field(default_factory=dict)
     path: Path | None = None
     topics: dict[str, Any] = field(default_factory=dict)
 

@@ -18,6 +18,9 @@ TOOL_POSE = f"{NAMESPACE}/tool/pose"  # geometry_msgs/PoseStamped (tip; x axis a
 STATE_IMAGE = f"{NAMESPACE}/state/image"  # sensor_msgs/Image rgb8 120x160
 REWARD = f"{NAMESPACE}/reward"  # sensor_msgs/JointState: names + values (plottable)
 METRICS = f"{NAMESPACE}/metrics"  # sensor_msgs/JointState: names + values (plottable)
+# sensor_msgs/JointState per frame: ``camera<i>_<reason>`` = 1 for each camera that held on
+# the frame (multicam_sim.health); no names when every camera answered in time.
+HEALTH = f"{NAMESPACE}/health"
 ESTOP = f"{NAMESPACE}/estop"  # std_msgs/Bool, transient-local (latched)
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 CLOCK = "/clock"  # rosgraph_msgs/Clock (sim time)
@@ -29,7 +32,7 @@ EPISODE_INFO = f"{NAMESPACE}/episode/info"
 
 
 # What the sim publishes every frame (multicam_sim.nodes.sim_messages.frame_messages).
-OBSERVATION_TOPICS = (TISSUE_POINTS, STATE_IMAGE, CAMERA_POSES, TOOL_POSE, REWARD, CLOCK)
+OBSERVATION_TOPICS = (TISSUE_POINTS, STATE_IMAGE, CAMERA_POSES, TOOL_POSE, REWARD, CLOCK, HEALTH)
 
 # What the policy subscribes to for each observation kind (multicam_common.names).
 NEEDED_TOPICS = {

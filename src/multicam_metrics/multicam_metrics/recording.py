@@ -14,7 +14,7 @@ from multicam_common import topics
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
 SIM_FRAME_TOPICS = (
     topics.TISSUE_POINTS, topics.STATE_IMAGE, topics.CAMERA_POSES, topics.TOOL_POSE,
-    topics.REWARD, topics.CLOCK,
+    topics.REWARD, topics.CLOCK, topics.HEALTH,
 )  # fmt: skip
 
 # Lockstep control traffic, as (topic, how many fewer than `frames` it holds at least): the

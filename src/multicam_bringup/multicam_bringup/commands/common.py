@@ -78,12 +78,14 @@ def sha256_file(path: str | Path) -> str:
 
 
 def episode_summary(record, **header) -> dict:
-    """``header`` (algorithm, seed, ...), then ``frames`` and the metric summary of an
-    in-process episode record, as ``multicam episode --json`` writes it."""
+    """``header`` (algorithm, seed, ...), then ``frames``, the metric summary and the
+    ``health`` of an in-process episode record, as ``multicam episode --json`` writes it."""
+    from multicam_metrics.health import summarise_health
     from multicam_metrics.summary import summarise
 
     summary = {**header, "frames": record.frames_present}
     summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
+    summary["health"] = summarise_health(record)
     return summary
 
 

@@ -3,9 +3,15 @@
 Leaves in ``--out DIR``: ``bag/`` (the recorder's rosbag2 / MCAP bag), ``summary.json``
 (the schema of ``multicam episode --json``, computed from the bag), ``metrics.json``
 (the metrics node's own summary), ``sim_stats.json`` (late / missing positions,
-missed ticks), ``run.json`` (domain id, wall time, exit codes, and ``files``: everything
-the run wrote, written before the graph starts) and ``logs/<node>.log``. ``--overwrite``
-deletes exactly the files a previous run's ``run.json`` lists, nothing else.
+missed ticks), ``run.json`` (``status``: ``running`` while the graph runs, then
+``finished``, ``failed`` with the ``error``, or ``interrupted``; domain id, wall time,
+exit codes, and ``files``: everything the run wrote, listed before the graph starts) and
+``logs/<node>.log``. ``--overwrite`` deletes exactly the files a previous run's
+``run.json`` lists, nothing else.
+
+Everything that can be checked before a node starts is: the output folder (a folder, or
+creatable, and writable), the bag folder (it must not exist) and the checkpoint of a
+learned algorithm. A failure is one line on stderr and exit status 2.
 
 The ROS domain: ``--domain-id``, else ``ROS_DOMAIN_ID`` from the environment (where a
 user's actuation stack is), else a free one leased for the run; the choice is printed.
@@ -14,6 +20,7 @@ user's actuation stack is), else a free one leased for the run; the choice is pr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -94,6 +101,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from multicam_bringup.graph import GraphOptionsError, RunOptions
+    from multicam_common.errors import ParameterError
+    from multicam_sim.config import ConfigError
 
     try:
         options = RunOptions(
@@ -111,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         if args.overwrite:
             remove_previous_run(options)
         summary = run_graph(options, args.domain_id, args.timeout)
-    except (GraphOptionsError, RunError) as error:
+    except (GraphOptionsError, RunError, ParameterError, ConfigError) as error:
         print(f"multicam run: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -183,20 +192,103 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
             in a run with ``frames = 0``, which it ends.
     """
     from multicam_bringup.graph import graph_nodes
-    from multicam_bringup.launcher import Launcher, LaunchError, lease_domain_id
 
     if options.record and options.bag_dir.exists():
         raise RunError(
             f"{options.bag_dir} exists; a bag is never overwritten (choose another --out)"
         )
-    options.out_dir.mkdir(parents=True, exist_ok=True)
+    check_checkpoint(options)
     if timeout_s is None:
         timeout_s = math.inf if options.until_stopped else 60.0 + 0.1 * options.frames
     started = time.monotonic()
     domain_id, origin = choose_domain(domain_id)
     nodes = graph_nodes(options)
     files = run_files(options, [node.name for node in nodes])
-    write_json(options.out_dir / "run.json", {"status": "running", "files": files})
+    run_info: dict = {"status": "running", "files": files}
+    prepare_out_dir(options, run_info)
+    try:
+        summary = _run_episode(options, nodes, run_info, domain_id, origin, timeout_s, started)
+    except RunError as error:
+        run_info.update(status="failed", error=str(error))
+        raise RunError(f"{error}{_final_status(options, run_info)}") from None
+    except KeyboardInterrupt:
+        run_info["status"] = "interrupted"
+        _final_status(options, run_info)
+        raise
+    run_info["status"] = "finished"
+    if note := _final_status(options, run_info):
+        raise RunError(f"the run finished, but{note.removeprefix(';')}")
+    path = options.out_dir / "summary.json"
+    try:
+        write_json(path, summary)
+    except OSError as error:
+        raise RunError(f"cannot write {path}: {error.strerror}") from None
+    return summary
+
+
+def check_checkpoint(options) -> None:
+    """Load the checkpoint a learned algorithm will use, before any node starts.
+
+    Raises:
+        RunError: a checkpoint for an algorithm that takes none, or one that is missing,
+            unreadable, of another algorithm or of another scene (the first line of why).
+    """
+    from multicam_common.names import LEARNED_ALGORITHMS
+
+    if options.algorithm not in LEARNED_ALGORITHMS:
+        if options.checkpoint:
+            raise RunError(f"--checkpoint: algorithm {options.algorithm} takes no checkpoint")
+        return
+    from multicam_policy.checkpoint import CheckpointError, load_checkpoint, shipped_checkpoint_path
+    from multicam_sim.config import scene_config_file
+
+    path = options.checkpoint or shipped_checkpoint_path(options.algorithm)
+    try:
+        load_checkpoint(path, options.algorithm, scene_config_file(options.config_file))
+    except CheckpointError as error:
+        raise RunError(f"--checkpoint: {str(error).splitlines()[0]}") from None
+
+
+def prepare_out_dir(options, run_info: dict) -> None:
+    """Create the output folder and write the first ``run.json`` (status ``running``).
+
+    Raises:
+        RunError: ``--out`` or a folder the run writes into is a file, or the folder
+            cannot be created or written (nothing is left behind then).
+    """
+    out = options.out_dir
+    for folder in (out, options.log_dir):
+        if folder.exists() and not folder.is_dir():
+            raise RunError(f"{folder} is a file, not a folder (choose another --out)")
+    created = [parent for parent in (out, *out.parents) if not parent.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "run.json", run_info)
+    except OSError as error:
+        (out / "run.json").unlink(missing_ok=True)
+        for folder in created:  # deepest first: only the empty folders this run made
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise RunError(f"cannot write the output folder {out}: {error.strerror}") from None
+
+
+def _final_status(options, run_info: dict) -> str:
+    """Write the final ``run.json``; '' or a note saying why it could not be written."""
+    path = options.out_dir / "run.json"
+    temporary = path.with_suffix(".partial")
+    try:
+        write_json(temporary, run_info)
+        temporary.replace(path)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        return f"; {path} could not be updated ({error.strerror}): it still says running"
+    return ""
+
+
+def _run_episode(options, nodes, run_info, domain_id, origin, timeout_s, started) -> dict:
+    """Launch the graph, wait for the episode, shut it down; the summary (run_graph)."""
+    from multicam_bringup.launcher import Launcher, LaunchError, lease_domain_id
+
     with sigterm_as_interrupt(), lease_domain_id(domain_id) as domain:
         print(
             f"multicam run: ROS_DOMAIN_ID={domain} ({origin or 'leased: none was set'}), "
@@ -209,28 +301,26 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
             print(f"multicam run: Foxglove view on ws://127.0.0.1:{options.foxglove_port}",
                   file=sys.stderr)  # fmt: skip
         launcher = Launcher(nodes, domain, options.log_dir)
+        run_info["domain_id"] = domain
         try:
             with launcher:
                 episode_s = launcher.wait_for_episode(timeout_s)
         except LaunchError as error:
-            raise RunError(str(error)) from None
+            run_info.update(returncodes=launcher.returncodes(), escalations=launcher.escalations)
+            raise RunError(f"{error}; every node was shut down") from None
         except KeyboardInterrupt:
             if not options.until_stopped:
                 raise
             episode_s = time.monotonic() - started  # the launcher has shut every node down
-    run_info = {
-        "files": files,
-        "domain_id": domain,
-        "mode": options.mode,
-        "episode_s": episode_s,
-        "total_s": time.monotonic() - started,
-        "returncodes": launcher.returncodes(),
-        "escalations": launcher.escalations,
-    }
-    summary = _summary(options, run_info)
-    write_json(options.out_dir / "run.json", run_info)
-    write_json(options.out_dir / "summary.json", summary)
-    return summary
+    run_info.update(
+        domain_id=domain,
+        mode=options.mode,
+        episode_s=episode_s,
+        total_s=time.monotonic() - started,
+        returncodes=launcher.returncodes(),
+        escalations=launcher.escalations,
+    )
+    return _summary(options, run_info)
 
 
 def choose_domain(domain_id: int | None) -> tuple[int | None, str]:
@@ -251,28 +341,42 @@ def choose_domain(domain_id: int | None) -> tuple[int | None, str]:
 
 
 def _summary(options, run_info: dict) -> dict:
-    """The run summary from the bag, or from the metrics node if there is no usable bag."""
+    """The run summary from the bag, or from the metrics node if there is no usable bag;
+    its ``health`` is the bag's (held frames, skipped messages: multicam_metrics.health).
+
+    Raises:
+        RunError: the metrics node wrote no summary, or the bag cannot be read.
+    """
+    from multicam_metrics.health import health_text, summarise_health
+
     head = {"algorithm": options.algorithm, "seed": options.seed, "frames": options.frames}
     if not options.metrics_path.exists():
         raise RunError(f"the metrics node wrote no {options.metrics_path} (see {options.log_dir})")
     own = json.loads(options.metrics_path.read_text())
     run_info["metrics_node"] = {k: own[k] for k in ("frames_received", "frames_missing")}
+    health = None
     if options.record:
-        from multicam_metrics.bagio import read_run
+        from multicam_metrics.bagio import BagError, read_run
         from multicam_metrics.summary import summarise
 
-        record = read_run(options.bag_dir)
+        try:
+            record = read_run(options.bag_dir)
+        except BagError as error:
+            raise RunError(f"cannot read the run's bag: {error}") from None
+        health = summarise_health(record)
         run_info["bag"] = {
             "frames": record.frames_present,
             "complete": record.complete,
             "warnings": record.warnings,
         }
+        if health["flagged"]:
+            print(f"multicam run: health {health_text(health)}", file=sys.stderr)
         if options.until_stopped and record.frames_present:
             head["frames"] = record.frames_present
         if record.frames_present == head["frames"]:
             from_bag = summarise(record)
             run_info["metrics_node_agrees"] = all(from_bag[k] == own.get(k) for k in SUMMARY_KEYS)
-            return {**head, **{k: from_bag[k] for k in SUMMARY_KEYS}}
+            return {**head, **{k: from_bag[k] for k in SUMMARY_KEYS}, "health": health}
         print(
             f"multicam run: the bag holds {record.frames_present} of {options.frames} frames; "
             "summary from the metrics node",
@@ -280,4 +384,5 @@ def _summary(options, run_info: dict) -> dict:
         )
     if "visual" not in own:
         raise RunError(f"no frame reached the metrics node (see {options.log_dir})")
-    return {**head, "frames": own["frames_received"], **{k: own[k] for k in SUMMARY_KEYS}}
+    summary = {**head, "frames": own["frames_received"], **{k: own[k] for k in SUMMARY_KEYS}}
+    return summary if health is None else {**summary, "health": health}

@@ -20,14 +20,17 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
-from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from multicam_common.errors import ParameterError
 from multicam_common.names import MODES, TEST_SEED
 
-__all__ = ["ParameterError", "declare", "declare_shared", "install_choice_check"]
+__all__ = [
+    "ParameterError", "declare", "declare_shared", "install_choice_check",
+    "warn_unknown_parameters",
+]  # fmt: skip
 
 
 def declare(
@@ -54,7 +57,8 @@ def declare(
         read_only: the value is fixed once the node has started.
 
     Raises:
-        ParameterError: the start-up value is outside the range or choices.
+        ParameterError: the start-up value is of another type, or outside the range or
+            choices (one line naming the parameter, the value and what it must be).
     """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     constraints = []
@@ -78,9 +82,40 @@ def declare(
         raise ParameterError(
             f"parameter {name}: {descriptor.additional_constraints} ({error})"
         ) from None
+    except InvalidParameterTypeException:
+        given = node._parameter_overrides[name].value  # what -p / a params file set
+        expected = descriptor.additional_constraints or _TYPE_NAMES.get(type(default), "")
+        hint = " (write it with a decimal point)" if isinstance(default, float) else ""
+        raise ParameterError(
+            f"parameter {name}={given!r} ({_TYPE_NAMES.get(type(given), type(given).__name__)}) "
+            f"must be {_article(expected)}{hint}"
+        ) from None
     if choices is not None and value not in choices:
         raise ParameterError(f"parameter {name}={value!r} must be one of {', '.join(choices)}")
     return value
+
+
+_TYPE_NAMES = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+               list: "a list"}  # fmt: skip
+
+
+def _article(constraint: str) -> str:
+    """``"integer in [0, 9]"`` -> ``"an integer in [0, 9]"`` (already-phrased kept)."""
+    if constraint.startswith(("a ", "an ", "one of")):
+        return constraint
+    return ("an " if constraint[:1] in "aeiou" else "a ") + constraint
+
+
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Log a warning naming every parameter set for ``node`` (``-p``, a params file) that
+    it does not have (rclpy ignores them silently); returns their names."""
+    unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - set(node._parameters))
+    for name in unknown:
+        node.get_logger().warning(
+            f"unknown parameter {name!r} ignored: {node.get_fully_qualified_name()} has "
+            f"{', '.join(sorted(node._parameters))}"
+        )
+    return unknown
 
 
 def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:

@@ -15,6 +15,7 @@ cameras/poses             observation  reliable, keep-all             reliable, 
 tool/pose                 observation  reliable, keep-all             reliable, keep-last 30 (*)
 reward                    observation  reliable, keep-all             reliable, keep-last 30 (*)
 /clock                    observation  reliable, keep-all             reliable, keep-last 30 (*)
+health                    observation  reliable, keep-all             reliable, keep-last 30 (*)
 camera_i/cmd              control      reliable, keep-all             reliable, keep-last 1
 camera_i/magnet/position  control      reliable, keep-all             reliable, keep-last 1
 camera_i/magnet/setpoint  control      reliable, keep-all             reliable, keep-last 1
@@ -104,6 +105,7 @@ def _graph_topics() -> tuple[TopicSpec, ...]:
         TopicSpec(topics.TOOL_POSE, "geometry_msgs/msg/PoseStamped", OBSERVATION),
         TopicSpec(topics.REWARD, "sensor_msgs/msg/JointState", OBSERVATION),
         TopicSpec(topics.CLOCK, "rosgraph_msgs/msg/Clock", OBSERVATION),
+        TopicSpec(topics.HEALTH, "sensor_msgs/msg/JointState", OBSERVATION),
         TopicSpec(topics.METRICS, "sensor_msgs/msg/JointState", STATUS),
         TopicSpec(topics.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", STATUS),
         TopicSpec(topics.ESTOP, "std_msgs/msg/Bool", LATCHED),

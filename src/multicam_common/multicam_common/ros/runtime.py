@@ -37,8 +37,11 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from multicam_common.errors import ParameterError, StartupError
+from multicam_common.ros.params import warn_unknown_parameters
+from multicam_common.signals import stop_requested
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -82,7 +85,7 @@ def make_executor() -> Executor:
 
 
 def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> None:
-    """Run callbacks until ``done()`` or the context shuts down (SIGINT, SIGTERM)."""
+    """Run callbacks until ``done()`` or the context shuts down."""
     while rclpy.ok() and not done():
         executor.spin_once(timeout_sec=SPIN_PERIOD_S)
 
@@ -209,12 +212,22 @@ def run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None =
     one process are ``multicam run --compose`` (docs/performance.md).
     """
     keep_freed_memory()
-    rclpy.init(args=list(sys.argv if args is None else args))
+    with stop_requested() as stop:
+        return _run_nodes(makers, args, stop)
+
+
+def _run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None, stop) -> int:
+    # rclpy's own SIGINT / SIGTERM handler would shut the context down while callbacks
+    # still run (a timer then publishing into it logs a FATAL traceback): the spin stops
+    # on ``stop`` instead, and the nodes and the context go down after it, in order.
+    rclpy.init(args=list(sys.argv if args is None else args),
+               signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
     nodes: list[Node] = []
     try:
         try:
             for make_node in makers:
                 nodes.append(make_node())
+                warn_unknown_parameters(nodes[-1])
             executor = make_executor()
         except STARTUP_ERRORS as error:
             print(f"error: {error}", file=sys.stderr)
@@ -223,9 +236,9 @@ def run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None =
             executor.add_node(node)
         ending = [(node, node.finished) for node in nodes if getattr(node, "finished", None)]
         if not ending:
-            spin_until(executor)
+            spin_until(executor, stop.is_set)
             return EXIT_OK
-        spin_until(executor, lambda: all(finished.done() for _, finished in ending))
+        spin_until(executor, lambda: stop.is_set() or all(f.done() for _, f in ending))
         if not all(finished.done() for _, finished in ending):  # interrupted
             return EXIT_OK
         failures = [(node, f.exception()) for node, f in ending if f.exception() is not None]

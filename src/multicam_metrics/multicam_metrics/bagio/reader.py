@@ -77,7 +77,7 @@ class BagReader:
     def messages(self, topic_names: Sequence[str] | None = None) -> Iterator[BagMessage]:
         """Every message (of ``topic_names`` if given), deserialised, in file order."""
         for topic, type_name, timestamp, raw in self.raw_messages(topic_names):
-            yield self._decode(topic, type_name, timestamp, raw)
+            yield self.decode(topic, type_name, timestamp, raw)
 
     def raw_messages(
         self, topic_names: Sequence[str] | None = None
@@ -132,9 +132,14 @@ class BagReader:
             f"{self._partial.trailing_bytes} trailing bytes ignored"
         )
 
-    def _decode(
+    def decode(
         self, topic: str, type_name: str, timestamp: int, raw: bytes | memoryview
     ) -> BagMessage:
+        """One raw message (:meth:`raw_messages`) deserialised.
+
+        Raises:
+            BagCorruptError: the bytes are not a ``type_name`` (names the topic).
+        """
         try:
             message = TYPESTORE.deserialize_cdr(raw, type_name)
         except Exception as error:  # rosbags raises several kinds on bad CDR

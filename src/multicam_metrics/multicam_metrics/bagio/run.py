@@ -2,13 +2,17 @@
 :class:`~multicam_common.record.RunRecord` (docs/recording.md).
 
 Frames are indexed by header stamp (frame = stamp x fps); messages are decoded by
-:mod:`multicam_common.messages`, the same readers the nodes use. No rclpy import.
+:mod:`multicam_common.messages`, the same readers the nodes use. A message that does not
+conform (undecodable, malformed, in another frame_id, non-finite, of another shape, or a
+second one for a frame: a foreign publisher on a graph topic) is skipped and counted by
+topic and reason (``RunRecord.rejected``, and a warning), never raised. No rclpy import.
 """
 
 from __future__ import annotations
 
 import json
 import struct
+from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -30,7 +34,8 @@ def read_run(bag_dir: Path | str) -> RunRecord:
 
     Frames are indexed by header stamp (frame = stamp * fps). T is the number of leading
     frames for which the tissue cloud and the camera poses are both present; anything
-    missing after that is reported in ``warnings``.
+    missing after that is reported in ``warnings``. Messages that do not conform are
+    skipped and counted in ``rejected`` (module docstring).
 
     Raises:
         BagNotFoundError, BagCorruptError: see :class:`BagReader`.
@@ -44,12 +49,27 @@ def read_run(bag_dir: Path | str) -> RunRecord:
             )
         info, warnings = episode_info(bag)
         fps = float(info.get("fps") or info.get("config", {}).get("fps") or DEFAULT_FPS)
-        frames = _FrameTables(fps)
-        for item in bag.messages([name for name in _RUN_TOPICS if name in bag.topics]):
-            frames.add(item.topic, item.message)
+        frames = _FrameTables(fps, _grid_shape(info))
+        for topic, type_name, timestamp, raw in bag.raw_messages(
+            [name for name in _RUN_TOPICS if name in bag.topics]
+        ):
+            try:
+                message = bag.decode(topic, type_name, timestamp, raw).message
+            except BagCorruptError as error:
+                frames.reject(topic, "undecodable", error.problem)
+                continue
+            frames.add(topic, message)
+        if info and topics.HEALTH not in bag.topics:
+            warnings.append(f"no {topics.HEALTH} in the bag: held frames were not recorded")
         record = frames.build(bag.path, info, fps, bag.complete, [*bag.warnings, *warnings])
         record.topics = dict(bag.topics)
         return record
+
+
+def _grid_shape(info: Mapping[str, Any]) -> tuple[int, int] | None:
+    config = info.get("config") or {}
+    rows, cols = config.get("grid_rows"), config.get("grid_cols")
+    return (int(rows), int(cols)) if isinstance(rows, int) and isinstance(cols, int) else None
 
 
 _CMD_TOPICS = {topics.camera_cmd(i): i for i in topics.CAMERA_IDS}
@@ -59,8 +79,18 @@ _RUN_TOPICS = (
     topics.TOOL_POSE,
     topics.REWARD,
     topics.METRICS,
+    topics.HEALTH,
     *_CMD_TOPICS,
 )
+# The frame_id each run topic's messages carry (the rest have none to check).
+_FRAME_IDS = {
+    **dict.fromkeys((topics.TISSUE_POINTS, topics.CAMERA_POSES, topics.TOOL_POSE, topics.REWARD,
+                     topics.HEALTH), topics.WORLD_FRAME),
+    **dict.fromkeys(_CMD_TOPICS, topics.WALL_FRAME),
+}  # fmt: skip
+# What a message that does not conform raises while it is read (ConversionError is a
+# ValueError); the reason it is counted under.
+_REJECTED_ERRORS = (ValueError, KeyError, IndexError, TypeError, AttributeError)
 
 
 def episode_info(bag: BagReader) -> tuple[dict[str, Any], list[str]]:
@@ -102,8 +132,13 @@ def header_stamp_ns(topic: str, raw: bytes) -> int:
 class _FrameTables:
     """Per-topic frame -> value tables, assembled into a :class:`RunRecord`."""
 
-    def __init__(self, fps: float) -> None:
+    def __init__(self, fps: float, grid_shape: tuple[int, int] | None = None) -> None:
         self.fps = fps
+        self.grid_shape = grid_shape  # the clouds' (rows, cols); None: the first cloud's
+        self.health: dict[int, dict[str, float]] = {}
+        self.commanded: set[tuple[str, int]] = set()  # (cmd topic, frame) taken
+        self.rejected: Counter = Counter()  # (topic, reason) -> messages skipped
+        self.rejected_examples: dict[tuple[str, str], str] = {}
         self.n_views: dict[int, np.ndarray] = {}
         self.tool_weight: dict[int, np.ndarray] = {}
         self.wall_mm: dict[int, np.ndarray] = {}
@@ -113,37 +148,84 @@ class _FrameTables:
         self.actions: dict[int, np.ndarray] = {}
         self.problems: list[str] = []
 
+    def reject(self, topic: str, reason: str, detail: str) -> None:
+        """Skip one message of ``topic`` that does not conform (counted by reason)."""
+        self.rejected[(topic, reason)] += 1
+        self.rejected_examples.setdefault((topic, reason), detail)
+
     def add(self, topic: str, message: Any) -> None:
-        frame = messages.frame_from_stamp(message.header.stamp, self.fps)
+        """Take one decoded message into its frame's table, or skip it (:meth:`reject`)."""
+        try:
+            frame_id = _FRAME_IDS.get(topic)
+            if frame_id is not None and message.header.frame_id != frame_id:
+                self.reject(topic, "frame_id", f"frame_id {message.header.frame_id!r}")
+                return
+            frame = messages.frame_from_stamp(message.header.stamp, self.fps)
+            reason = self._take(topic, frame, message)
+        except messages.ConversionError as error:
+            reason = f"malformed: {error}"
+        except _REJECTED_ERRORS as error:
+            reason = f"malformed: {type(error).__name__}: {error}"
+        if reason is not None:
+            kind, _, detail = reason.partition(": ")
+            self.reject(topic, kind, detail or reason)
+
+    def _take(self, topic: str, frame: int, message: Any) -> str | None:
+        """Store the message of ``frame``; the reason it was not taken, or None."""
+        table = self._table(topic)
+        if (frame in table) if table is not None else (topic, frame) in self.commanded:
+            return f"duplicate: a second message for frame {frame}"
         if topic == topics.TISSUE_POINTS:
             n_views, tool_weight, _ = messages.cloud_channels(messages.cloud_from_message(message))
+            self.grid_shape = self.grid_shape or n_views.shape
+            if n_views.shape != self.grid_shape:
+                return f"shape: a {n_views.shape} cloud, the run's are {self.grid_shape}"
             self.n_views[frame], self.tool_weight[frame] = n_views, tool_weight
         elif topic == topics.CAMERA_POSES:
             positions_m = messages.positions_from_poses(message)
+            if positions_m.shape != (len(topics.CAMERA_IDS), 3):
+                return f"shape: {len(positions_m)} poses, expected {len(topics.CAMERA_IDS)}"
+            if not np.all(np.isfinite(positions_m)):
+                return "not_finite: a camera position is not finite"
             self.wall_mm[frame] = messages.wall_mm_from_poses(positions_m)
         elif topic == topics.TOOL_POSE:
             position_m, _ = messages.pose_from_message(message)
+            if not np.all(np.isfinite(position_m)):
+                return "not_finite: the tool tip is not finite"
             self.tool_tip_mm[frame] = quantise_mm(position_m * MM_PER_M)
         elif topic == topics.REWARD:
-            values = self._named_values(topic, frame, message)
+            values = messages.named_values_from_message(message)
             missing = [name for name in REWARD_TERMS if name not in values]
             if missing:
                 self.problems.append(f"reward of frame {frame} lacks {missing}")
             self.reward[frame] = np.array([values.get(name, np.nan) for name in REWARD_TERMS])
         elif topic == topics.METRICS:
-            self.metrics[frame] = self._named_values(topic, frame, message)
+            self.metrics[frame] = messages.named_values_from_message(message)
+        elif topic == topics.HEALTH:
+            self.health[frame] = messages.named_values_from_message(message)
         elif topic in _CMD_TOPICS:
+            step_m = messages.vector_from_message(message)[:2]
+            if not np.all(np.isfinite(step_m)):
+                return "not_finite: a command step is not finite"
+            self.commanded.add((topic, frame))
             row = self.actions.setdefault(frame, np.zeros(6))
             camera = _CMD_TOPICS[topic]
-            step_m = messages.vector_from_message(message)[:2]
             row[2 * camera - 2 : 2 * camera] = quantise_mm(step_m * MM_PER_M)
+        return None
 
-    def _named_values(self, topic: str, frame: int, message: Any) -> dict[str, float]:
-        try:
-            return messages.named_values_from_message(message)
-        except messages.ConversionError as error:
-            self.problems.append(f"{topic} of frame {frame}: {error} (ignored)")
-            return {}
+    def _table(self, topic: str) -> dict | None:
+        return {
+            topics.TISSUE_POINTS: self.n_views, topics.CAMERA_POSES: self.wall_mm,
+            topics.TOOL_POSE: self.tool_tip_mm, topics.REWARD: self.reward,
+            topics.METRICS: self.metrics, topics.HEALTH: self.health,
+        }.get(topic)  # fmt: skip
+
+    def rejected_by_topic(self) -> dict[str, dict[str, int]]:
+        """topic -> reason -> messages skipped."""
+        table: dict[str, dict[str, int]] = {}
+        for (topic, reason), count in sorted(self.rejected.items()):
+            table.setdefault(topic, {})[reason] = count
+        return table
 
     def build(
         self, path: Path, info: Mapping[str, Any], fps: float, complete: bool, warnings: list[str]
@@ -158,6 +240,14 @@ class _FrameTables:
                     f"{name}: frames {extra[0]}..{extra[-1]} dropped (after the {count} "
                     "complete ones)"
                 )
+        if self.rejected:
+            kinds = "; ".join(
+                f"{topic} {reason} {count} (e.g. {self.rejected_examples[(topic, reason)]})"
+                for (topic, reason), count in sorted(self.rejected.items())
+            )
+            warnings.append(
+                f"skipped {sum(self.rejected.values())} messages that do not conform: {kinds}"
+            )
         requested = int(info.get("frames") or 0)
         if requested and count != requested:
             warnings.append(f"the bag holds {count} of the episode's {requested} frames")
@@ -187,6 +277,8 @@ class _FrameTables:
             reward=stack(self.reward, np.full(len(REWARD_TERMS), np.nan), "reward"),
             tool_tip_mm=stack(self.tool_tip_mm, np.full(3, np.nan), "tool pose"),
             metrics_online=[self.metrics.get(t, {}) for t in frames] if self.metrics else [],
+            health=[self.health.get(t, {}) for t in frames] if self.health else [],
+            rejected=self.rejected_by_topic(),
             algorithm=str(info.get("algorithm", "unknown")),
             seed=int(info.get("seed", -1)),
             frames_requested=requested or count,

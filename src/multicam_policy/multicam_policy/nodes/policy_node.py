@@ -136,6 +136,7 @@ class PolicyNode(Node):
         check_frame_id(message, topics.WORLD_FRAME)
         stamp = message.header.stamp
         value = decode(message)
+        self.builder.check(topic, value)  # a foreign image of another size is counted too
         if topic != topics.STATE_IMAGE:  # (an image is uint8: always finite)
             cloud = topic == topics.TISSUE_POINTS
             check_finite([value[c] for c in "xyz"] if cloud else value, topic)

@@ -26,6 +26,15 @@ Lockstep protocol (:class:`MagnetDriver`)
     t + 1 (stamped (t + 1) / fps). A rejected command still gets an answer (the held
     position), so the sim never waits for ever; a command for any other frame is
     rejected (``stale`` / ``out_of_sequence``), so nothing old is ever replayed.
+
+Realtime re-sync (docs/ros_graph.md)
+    Realtime answers the newest complete frame within :data:`MAX_PENDING_FRAMES` of the
+    frame it is at. Commands further ahead mean the driver fell behind the graph (the
+    policy, this driver or the sim paused): they are kept as a re-sync candidate (the
+    newest few frames), and once one of them holds all three cameras' commands, the
+    driver jumps to that frame and answers it from the measured position, at the speed
+    limit like any other frame (``resyncs``, ``resync_skipped_frames``). A lone command
+    far ahead (a wrong stamp) never completes a frame, so it never moves the driver.
 """
 
 from __future__ import annotations
@@ -50,6 +59,7 @@ from multicam_sim.magnet.limits import (
     OUT_OF_SEQUENCE,
     REJECT_REASONS,
     RESEND_AFTER_S,
+    RESYNC_CANDIDATES,
     STALE,
     START_TOLERANCE_MM,
     WRONG_FRAME_ID,
@@ -84,6 +94,8 @@ class DriverCounters:
     faults: int = 0
     late_frames: int = 0  # realtime: answered with a command missing
     skipped_frames: int = 0  # realtime: never answered because a newer frame was
+    resyncs: int = 0  # realtime: jumps to a complete frame beyond the pending window
+    resync_skipped_frames: int = 0  # frames those jumps left unanswered
 
 
 @dataclass(frozen=True)
@@ -171,6 +183,7 @@ class MagnetDriver:
         self._index = camera_id - 1
         self._start_mm = start_positions(config)
         self._pending: dict[int, _PendingFrame] = {}
+        self._ahead: dict[int, _PendingFrame] = {}  # realtime: beyond the window (re-sync)
         # _positions[j][t]: camera j+1's position at frame t (own: reported; peers: received)
         self._positions: list[dict[int, np.ndarray]] = [{} for _ in range(N_CAMERAS)]
         self._peer_seen_s: list[float | None] = [None] * N_CAMERAS
@@ -204,12 +217,15 @@ class MagnetDriver:
         if frame_id != topics.WALL_FRAME:
             step_mm, reason = np.zeros(2), WRONG_FRAME_ID
         reason = self._sequence_problem(camera_id, frame) or reason
-        if camera_id == self.camera_id:
+        far_ahead = reason == OUT_OF_SEQUENCE and self.mode == "realtime"
+        if camera_id == self.camera_id and not far_ahead:
             if reason not in (STALE, DUPLICATE, OUT_OF_SEQUENCE):
                 self._last_command_s = now_s
                 self.watchdog_holding = False
             if reason is not None:
                 self.counters.rejected[reason] += 1
+        if reason == OUT_OF_SEQUENCE and self.mode == "realtime" and frame > self._next_frame:
+            return self._resync_candidate(camera_id, frame, step_mm, now_s)
         if reason in (STALE, DUPLICATE, OUT_OF_SEQUENCE):
             return []
         # A rejected step still fills its slot (as a hold) so that the frame is answered.
@@ -372,6 +388,8 @@ class MagnetDriver:
             "faults": str(counters.faults),
             "late_frames": str(counters.late_frames),
             "skipped_frames": str(counters.skipped_frames),
+            "resyncs": str(counters.resyncs),
+            "resync_skipped_frames": str(counters.resync_skipped_frames),
         }
         if isinstance(feedback, Counter):
             values.update(
@@ -443,6 +461,30 @@ class MagnetDriver:
         if pending is not None and camera_id in pending.steps_mm:
             return DUPLICATE
         return None
+
+    def _resync_candidate(
+        self, camera_id: int, frame: int, step_mm: np.ndarray, now_s: float
+    ) -> list[PositionReport]:
+        """Realtime: keep a command beyond the window; jump to its frame once complete."""
+        candidate = self._ahead.setdefault(frame, _PendingFrame(now_s))
+        if camera_id in candidate.steps_mm:
+            if camera_id == self.camera_id:
+                self.counters.rejected[DUPLICATE] += 1
+            return []
+        candidate.steps_mm[camera_id] = step_mm
+        for older in sorted(self._ahead)[:-RESYNC_CANDIDATES]:
+            del self._ahead[older]  # only the newest few frames can be the graph's now
+        complete = frame in self._ahead and len(candidate.steps_mm) == N_CAMERAS
+        if not complete or self.fault is not None or not self.ready:
+            return []
+        self.counters.resyncs += 1
+        self.counters.resync_skipped_frames += frame - self._next_frame
+        self._pending = {frame: candidate}
+        self._ahead = {t: p for t, p in self._ahead.items() if t > frame}
+        self._next_frame = frame
+        self._last_command_s = now_s
+        self.watchdog_holding = False
+        return self._advance(now_s)
 
     def _frame_to_answer(self, now_s: float, deadline_check: bool) -> int | None:
         complete = [t for t, p in self._pending.items() if len(p.steps_mm) == N_CAMERAS]

@@ -48,7 +48,8 @@ FEEDBACK_RANGE_FACTOR = 2.0
 START_TOLERANCE_MM = 1e-6  # at the start corner within this: no start-up walk
 RESEND_AFTER_S = 0.5  # an unanswered setpoint is published again this often
 
-MAX_PENDING_FRAMES = 64
+MAX_PENDING_FRAMES = 64  # realtime: frames ahead a command may be for (else: re-sync)
+RESYNC_CANDIDATES = 4  # realtime: frames beyond that window kept as re-sync candidates
 STAMP_TOLERANCE_S = 1e-9  # a ROS stamp is rounded to the nanosecond
 STEP_TOLERANCE_MM = 1e-9
 

@@ -6,6 +6,8 @@ docs/ros_graph.md (SI units, REP 103, stamped with the frame's sim time).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from rosgraph_msgs.msg import Clock
 
 from multicam_common import topics
@@ -30,8 +32,11 @@ def parse_wait_for(entries: list[str]) -> dict[str, int]:
     return wanted
 
 
-def frame_messages(frame: Frame, fps: float) -> dict[str, object]:
-    """The observation messages of one frame, by topic (SI units, REP 103)."""
+def frame_messages(
+    frame: Frame, fps: float, held: Mapping[str, float] | None = None
+) -> dict[str, object]:
+    """The observation messages of one frame, by topic (SI units, REP 103); ``held`` is
+    the frame's health (:meth:`multicam_sim.health.FrameHealth.frame`, {}: none held)."""
     world = convert.header(frame.index, fps, topics.WORLD_FRAME)
     shaft = frame.tool_tip_mm - frame.tool_pivot_mm
     reward = dict(zip(REWARD_TERMS, frame.reward.as_array(), strict=True))
@@ -45,5 +50,6 @@ def frame_messages(frame: Frame, fps: float) -> dict[str, object]:
         topics.TOOL_POSE: convert.pose_to_message(frame.tool_tip_mm / MM_PER_M, shaft, world),
         topics.REWARD: convert.named_values_to_message(reward, world),
         topics.CLOCK: Clock(clock=world.stamp),
+        topics.HEALTH: convert.named_values_to_message(dict(held or {}), world),
         topics.TISSUE_POINTS: convert.cloud_to_message(cloud, world),
     }

@@ -10,7 +10,8 @@ episode/done after the last frame. Subscribes to camera_i/magnet/position.
 - **realtime**: a timer at ``fps`` steps to the newest position of each camera; a camera
   whose newest position is older than the frame counts as late, and every 1 / fps tick
   the sim could not make (the wall clock a whole period ahead of the frame) as missed.
-  Neither blocks.
+  Neither blocks. Every frame's held cameras (late, or their driver in a fault, e-stop or
+  watchdog) go out on ``health`` (:mod:`multicam_sim.health`).
 
 Before frame 0 the node waits (up to ``start_timeout_s``) until the subscribers named in
 ``wait_for_subscribers`` (``"<topic>=<count>"``) have matched and, in lockstep, every
@@ -49,9 +50,9 @@ from multicam_common.ros.runtime import (
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_sim.config import scene_config_file
+from multicam_sim.health import FrameHealth
 from multicam_sim.nodes.sim_messages import frame_messages, parse_wait_for
 from multicam_sim.simulation import Frame, Simulation
-from multicam_sim.timing import LatencyHistogram
 
 
 class SimNode(Node):
@@ -85,9 +86,7 @@ class SimNode(Node):
         frame_messages(self.simulation.warm_up(), self.fps)
         self.finished = Future()
         self.positions = FrameAssembler(topics.CAMERA_IDS)
-        self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
-        self.missed_ticks = 0
-        self.round_trips = LatencyHistogram()  # frame t published -> all positions of t + 1 in
+        self.health = FrameHealth(topics.CAMERA_IDS)  # held cameras, late, missed, round trip
         self.published_at = 0.0
         self.started_at = 0.0
         self.started_at_unix_s = 0.0
@@ -161,6 +160,7 @@ class SimNode(Node):
     def on_status(self, camera_id: int, message: DiagnosticStatus) -> None:
         values = {entry.key: entry.value for entry in message.values}
         self.drivers_ready[camera_id] = values.get("ready") == "true"
+        self.health.driver_state(camera_id, values.get("state", "running"))
         if values.get("fault"):
             self.fail(f"magnet driver {camera_id}: {message.message}")
 
@@ -174,9 +174,9 @@ class SimNode(Node):
         current = self.simulation.frame if self.running else None
         if not complete or current is None or self.episode_over or frame != current.index + 1:
             return  # (after the last frame the drivers' answers are not needed)
-        self.round_trips.add(time.perf_counter() - self.published_at)
+        self.health.round_trips.add(time.perf_counter() - self.published_at)
         if self.mode == "lockstep":
-            self.step([complete[i] for i in topics.CAMERA_IDS])
+            self.step([complete[i] for i in topics.CAMERA_IDS], dict.fromkeys(complete, frame))
 
     def on_tick(self) -> None:
         if not self.running:
@@ -186,23 +186,23 @@ class SimNode(Node):
         if current is None or self.episode_over:
             return
         target = current.index + 1
-        for i in topics.CAMERA_IDS:
-            if self.positions.latest_frame(i) < target:
-                self.late_positions[i] += 1
         # Whole periods the wall clock is ahead of this frame's slot: each is a tick the
         # timer could not make (a callback overran), so a frame that missed its slot.
         behind = int((time.monotonic() - self.started_at) * self.fps) - target
-        self.missed_ticks = max(self.missed_ticks, behind)
+        self.health.missed_ticks = max(self.health.missed_ticks, behind)
         wall_mm = current.camera_wall_mm
         newest = [self.positions.latest.get(i) for i in topics.CAMERA_IDS]
         self.step(
-            [wall_mm[k] / MM_PER_M if item is None else item[1] for k, item in enumerate(newest)]
+            [wall_mm[k] / MM_PER_M if item is None else item[1] for k, item in enumerate(newest)],
+            {i: self.positions.latest_frame(i) for i in topics.CAMERA_IDS},
         )
 
-    def step(self, positions_m: list[np.ndarray]) -> None:
+    def step(self, positions_m: list[np.ndarray], position_frames: dict[int, int]) -> None:
+        """Frame t + 1 at ``positions_m``; ``position_frames``: the frame each position is for."""
         positions_mm = np.asarray(positions_m, dtype=np.float64) * MM_PER_M
         self.waiting_since = time.monotonic()
-        self.publish(self.simulation.step_to(positions_mm))
+        frame = self.simulation.step_to(positions_mm)
+        self.publish(frame, self.health.frame(frame.index, position_frames))
 
     @property
     def episode_over(self) -> bool:
@@ -223,9 +223,9 @@ class SimNode(Node):
             )
 
     # --- publishing -----------------------------------------------------------------------
-    def publish(self, frame: Frame) -> None:
+    def publish(self, frame: Frame, held: dict[str, float] | None = None) -> None:
         self.published_at = time.perf_counter()
-        for topic, message in frame_messages(frame, self.fps).items():
+        for topic, message in frame_messages(frame, self.fps, held).items():
             self.outputs[topic].publish(message)
         if self.episode_over:
             self.finish()
@@ -242,10 +242,8 @@ class SimNode(Node):
             "wall_time_s": time.monotonic() - self.started_at,
             "started_at_unix_s": self.started_at_unix_s,  # frame 0 published
             "finished_at_unix_s": time.time(),  # the last frame published
-            "late_positions": {f"camera_{i}": n for i, n in self.late_positions.items()},
-            "missed_ticks": self.missed_ticks,
             "dropped_position_frames": self.positions.dropped_frames,
-            "round_trip_ms": self.round_trips.summary(),
+            **self.health.statistics(),  # late positions, missed ticks, held frames, round trip
         }
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
         if self.stats_path:

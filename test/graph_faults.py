@@ -1,0 +1,155 @@
+"""The graph fault suite's helpers: a real ``multicam run`` whose nodes are paused or
+joined by an intruder, and what its bag shows (docs/safety.md, "graph faults").
+
+:func:`start_run` starts ``multicam run`` as its own process group (every node its own
+process, DDS on localhost); :func:`node_process_of` finds one of its nodes; :func:`pause`
+SIGSTOPs it for a while. :func:`obedience` reads the bag back and says, frame by frame,
+whether every camera did what the policy commanded (its recorded ``camera_i/cmd``,
+through the joint clamp of the positions it was rendered at), which is how "the cameras
+obey the policy again" is measured. ``python test/graph_faults.py`` prints the table rows.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import psutil
+from driver_probe import node_env
+
+from multicam_common import topics
+from multicam_common.ros import convert
+from multicam_metrics.bagio import BagReader
+from multicam_sim.cameras import clamp_moves
+from multicam_sim.config import SceneConfig
+
+CONFIG = SceneConfig()
+FPS = CONFIG.fps
+
+
+def start_run(out: Path, domain_id: int, *arguments: str) -> subprocess.Popen:
+    """``multicam run ARGUMENTS --out OUT`` in its own session; output in OUT.log."""
+    command = [sys.executable, "-m", "multicam_bringup.cli", "run", *arguments,
+               "--domain-id", str(domain_id), "--out", str(out)]  # fmt: skip
+    log = out.with_suffix(".log").open("w")
+    return subprocess.Popen(command, env=node_env(domain_id), stdout=log, stderr=log,
+                            start_new_session=True)  # fmt: skip
+
+
+def node_process_of(run: subprocess.Popen, module: str, timeout_s: float = 120.0):
+    """The psutil process of the run's node started from ``module``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and run.poll() is None:
+        for child in psutil.Process(run.pid).children(recursive=True):
+            try:
+                if module in " ".join(child.cmdline()):
+                    return child
+            except psutil.NoSuchProcess:
+                continue
+        time.sleep(0.2)
+    raise AssertionError(f"no {module} process in the run")
+
+
+def wait_for_frames(bag: Path, frames: int, run: subprocess.Popen, timeout_s: float = 240.0):
+    """Wait until the run's bag holds ``frames`` tissue clouds (read as it is written)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and run.poll() is None:
+        if any(bag.glob("*.mcap")):
+            with BagReader(bag) as reader:
+                cloud = reader.topics.get(topics.TISSUE_POINTS)
+                if cloud is not None and cloud.message_count >= frames:
+                    return
+        time.sleep(0.3)
+    raise AssertionError(f"{bag} never held {frames} clouds (run exit {run.poll()})")
+
+
+def pause(process: psutil.Process, seconds: float) -> tuple[float, float]:
+    """SIGSTOP ``process`` for ``seconds``; the wall times (time.time) of stop and resume."""
+    stopped = time.time()
+    process.send_signal(signal.SIGSTOP)
+    time.sleep(seconds)
+    process.send_signal(signal.SIGCONT)
+    return stopped, time.time()
+
+
+def finish(run: subprocess.Popen, timeout_s: float = 300.0) -> int:
+    """Wait for the run; interrupt its process group if it does not end."""
+    try:
+        return run.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(run.pid, signal.SIGINT)
+        return run.wait(timeout=120)
+
+
+@dataclass
+class Obedience:
+    """What the cameras did, frame by frame (frames 0 .. T-1 of the bag)."""
+
+    frames: np.ndarray  # (T,) frame indices with poses
+    wall_mm: np.ndarray  # (T, 3, 2) rendered wall positions
+    receive_s: np.ndarray  # (T,) when the recorder got each frame's poses (time.time)
+    obeyed: np.ndarray  # (T - 1,) bool: every camera did frame t's command (clamped)
+    commanded: np.ndarray  # (T - 1,) bool: frame t had all three commands
+    driver_step_mm: float  # the largest per-axis step between two reports of a driver
+
+    def frame_at(self, wall_s: float) -> int:
+        """The first frame the recorder received at or after ``wall_s``."""
+        return int(self.frames[np.searchsorted(self.receive_s, wall_s)])
+
+    def first_obeyed(self, from_frame: int) -> int | None:
+        """The first frame >= ``from_frame`` on which every camera obeyed its command."""
+        hits = np.nonzero(self.obeyed & (self.frames[:-1] >= from_frame))[0]
+        return int(self.frames[hits[0]]) if len(hits) else None
+
+    @property
+    def max_rendered_step_mm(self) -> float:
+        """The largest per-axis step of a rendered camera from one frame to the next."""
+        return float(np.max(np.abs(np.diff(self.wall_mm, axis=0)))) if len(self.frames) > 1 else 0.0
+
+
+def obedience(bag: Path) -> Obedience:
+    """Read the bag's poses, commands and driver positions (:class:`Obedience`)."""
+    poses: dict[int, tuple[np.ndarray, float]] = {}
+    commands: dict[int, dict[int, np.ndarray]] = {}
+    reported: dict[int, dict[int, np.ndarray]] = {i: {} for i in topics.CAMERA_IDS}
+    cmd_topics = {topics.camera_cmd(i): i for i in topics.CAMERA_IDS}
+    position_topics = {topics.magnet_position(i): i for i in topics.CAMERA_IDS}
+    with BagReader(bag) as reader:
+        wanted = [topics.CAMERA_POSES, *cmd_topics, *position_topics]
+        for item in reader.messages([t for t in wanted if t in reader.topics]):
+            message = item.message
+            frame = convert.frame_from_stamp(message.header.stamp, FPS)
+            if item.topic == topics.CAMERA_POSES:
+                wall = [[p.position.x * 1e3, p.position.y * 1e3] for p in message.poses]
+                poses.setdefault(frame, (np.round(np.array(wall), 6), item.log_time_ns / 1e9))
+            elif item.topic in cmd_topics:
+                step = np.array([message.vector.x, message.vector.y]) * 1e3
+                commands.setdefault(frame, {})[cmd_topics[item.topic]] = np.round(step, 6)
+            else:
+                point = np.array([message.point.x, message.point.y]) * 1e3
+                reported[position_topics[item.topic]][frame] = np.round(point, 6)
+    frames = np.array(sorted(poses))
+    wall_mm = np.array([poses[f][0] for f in frames])
+    receive_s = np.maximum.accumulate(np.array([poses[f][1] for f in frames]))
+    obeyed, commanded = [], []
+    for k, frame in enumerate(frames[:-1]):
+        steps = commands.get(int(frame), {})
+        commanded.append(len(steps) == 3 and frames[k + 1] == frame + 1)
+        if not commanded[-1]:
+            obeyed.append(False)
+            continue
+        delta = np.array([steps[i] for i in topics.CAMERA_IDS])
+        expected = clamp_moves(wall_mm[k], delta, CONFIG).positions_mm
+        obeyed.append(bool(np.all(np.abs(expected - wall_mm[k + 1]) < 1e-6)))
+    largest = 0.0
+    for positions in reported.values():
+        known = sorted(positions)
+        for a, b in zip(known, known[1:], strict=False):
+            largest = max(largest, float(np.max(np.abs(positions[b] - positions[a]))))
+    return Obedience(frames, wall_mm, receive_s, np.array(obeyed), np.array(commanded), largest)
