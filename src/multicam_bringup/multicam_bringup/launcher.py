@@ -12,7 +12,8 @@ node) has exited with status 0. Shutdown then signals the remaining nodes, produ
 first and the recorder last: SIGINT, then SIGTERM, then SIGKILL, each after a timeout.
 After a finished episode a node may first exit on its own within its ``exit_grace_s``
 (the recorder closes its bag once the producers are gone and its queue is drained).
-No process outlives :meth:`Launcher.__exit__`.
+No process outlives :meth:`Launcher.__exit__`, and a node that printed nothing leaves
+no (empty) log.
 
 :func:`lease_domain_id` hands out ROS domain ids that no other multicam run or test on
 this machine holds (an advisory lock file per id).
@@ -308,6 +309,11 @@ class Launcher:
                     with contextlib.suppress(subprocess.TimeoutExpired):
                         self.processes[node.name].wait(node.exit_grace_s)
             self._stop([node.name for node in group])
+        for name in self.processes:  # a node that printed nothing leaves no empty log
+            log = self.log_dir / f"{name}.log"
+            with contextlib.suppress(OSError):
+                if log.stat().st_size == 0:
+                    log.unlink()
 
     def _stop(self, names: list[str]) -> None:
         stages = (

@@ -1,25 +1,26 @@
 """What a bag holds, like ``ros2 bag info``, plus what this project knows (``multicam bag info``).
 
 No rclpy: a bag is read with :class:`multicam_metrics.bagio.BagReader`, so a closed bag, a
-bag left unclosed by a crash (SIGKILL) and a bag from another system are all described.
-Readable frames are counted from the header stamps of the tissue cloud and the camera
-poses (read from the CDR bytes; nothing is decoded), the way :func:`bagio.read_run`
-counts them. Docs: docs/recording.md.
+bag left unclosed by a crash (SIGKILL), a damaged one and a bag from another system are
+all described. Readable frames, the run's health (held frames) and the messages that do
+not conform are what :func:`bagio.read_run` finds (:func:`bagio.record_of`: it skips and
+counts those messages). Docs: docs/recording.md.
 """
 
 from __future__ import annotations
 
 import datetime
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rosbags.interfaces import Qos
 
-from multicam_common.messages import frame_from_nanoseconds
-from multicam_common.units import DEFAULT_FPS, NANOSECONDS_PER_SECOND
+from multicam_common.files import format_bytes
+from multicam_common.units import NANOSECONDS_PER_SECOND
 from multicam_metrics import bagio
+from multicam_metrics.health import health_text, summarise_health
 
 _INFINITE_SEC = 0x7FFFFFFF  # rosbag2 writes "infinite" durations as (2^31 - 1) s
 
@@ -38,6 +39,9 @@ class BagSummary:
         episode: ``/multicam/episode/info`` ({} if absent).
         frames_readable: leading frames with both a tissue cloud and camera poses
             (None if the bag lacks either topic).
+        damaged: a CRC failed or a chunk could not be read (``warnings`` say which).
+        health: :func:`multicam_metrics.health.summarise_health` of the run (None
+            without frames).
     """
 
     path: Path
@@ -50,6 +54,8 @@ class BagSummary:
     topics: tuple[bagio.TopicInfo, ...]
     episode: dict[str, Any]
     frames_readable: int | None
+    damaged: bool = False
+    health: dict | None = None
 
     @property
     def message_count(self) -> int:
@@ -81,6 +87,8 @@ class BagSummary:
             "message_count": self.message_count,
             "episode": self.episode,
             "frames_readable": self.frames_readable,
+            "damaged": self.damaged,
+            "health": self.health,
             "topics": [
                 {
                     "name": topic.name,
@@ -98,25 +106,19 @@ def describe_bag(path: Path | str, progress: Callable[[int], Any] | None = None)
 
     Args:
         progress: ``progress(total)`` -> a tqdm-like bar (``update``, ``close``) over the
-            cloud and pose messages read to count the frames (the slow part: every
-            chunk is decompressed).
+            messages read to count the frames (the slow part: every chunk is
+            decompressed).
 
     Raises:
         BagNotFoundError, BagCorruptError: see :class:`bagio.BagReader`.
     """
     with bagio.BagReader(path) as bag:
         episode, warnings = bagio.episode_info(bag)
-        fps = float(episode.get("fps") or episode.get("config", {}).get("fps") or DEFAULT_FPS)
-        frames = None
+        frames = health = None
         if all(name in bag.topics for name in bagio.REQUIRED_TOPICS):
-            total = sum(bag.topics[name].message_count for name in bagio.REQUIRED_TOPICS)
-            bar = progress(total) if progress else None
-            messages = bag.raw_messages(bagio.REQUIRED_TOPICS)
-            try:
-                frames = leading_frames(_counted(messages, bar), fps)
-            finally:
-                if bar is not None:
-                    bar.close()
+            record = bagio.record_of(bag, progress)
+            frames, health = record.frames_present, summarise_health(record)
+            warnings = [w for w in record.warnings if w not in bag.warnings]
         return BagSummary(
             path=bag.path,
             files=tuple((f.name, f.stat().st_size) for f in bag.mcap_files),
@@ -128,30 +130,9 @@ def describe_bag(path: Path | str, progress: Callable[[int], Any] | None = None)
             topics=tuple(bag.topics.values()),
             episode=episode,
             frames_readable=frames,
+            damaged=bag.damaged,
+            health=health,
         )
-
-
-def _counted(messages: Iterable[Any], bar: Any) -> Iterator[Any]:
-    for message in messages:
-        if bar is not None:
-            bar.update(1)
-        yield message
-
-
-def leading_frames(messages: Iterable[tuple[str, str, int, bytes]], fps: float) -> int:
-    """Frames 0, 1, ... for which every topic among ``messages`` has a message."""
-    frames: dict[str, set[int]] = {}
-    for topic, _, _, raw in messages:
-        frames.setdefault(topic, set()).add(
-            frame_from_nanoseconds(bagio.header_stamp_ns(topic, raw), fps)
-        )
-    if not frames:
-        return 0
-    common = set.intersection(*frames.values())
-    count = 0
-    while count in common:
-        count += 1
-    return count
 
 
 def format_qos(qos: Qos) -> str:
@@ -174,16 +155,6 @@ def format_time(nanoseconds: int) -> str:
     return f"{when}.{rest:09d} UTC ({seconds}.{rest:09d})"
 
 
-def format_size(size: int) -> str:
-    """Bytes as B / KiB / MiB / GiB."""
-    value = float(size)
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if value < 1024 or unit == "GiB":
-            return f"{value:.0f} {unit}" if unit == "B" else f"{value:.1f} {unit}"
-        value /= 1024
-    raise AssertionError("unreachable")
-
-
 def format_summary(summary: BagSummary) -> str:
     """The ``multicam bag info`` text."""
     layouts = summary.layouts
@@ -197,13 +168,15 @@ def format_summary(summary: BagSummary) -> str:
         if layouts and all(layout.indexed for layout in layouts)
         else "no summary",
     ]
-    if summary.complete:
+    if summary.damaged:
+        closed = "NO: damaged (a CRC failed); read the chunks that pass their CRC"
+    elif summary.complete:
         closed = "yes"
     else:
         closed = "NO: not closed (left by a crash or SIGKILL); read up to its last complete chunk"
     lines = [
         ("Bag", str(summary.path)),
-        ("Files", ", ".join(f"{name} ({format_size(size)})" for name, size in summary.files)),
+        ("Files", ", ".join(f"{name} ({format_bytes(size)})" for name, size in summary.files)),
         ("Storage", f"mcap ({'; '.join(storage)})"),
         ("Closed", closed),
         ("Duration", f"{summary.duration_s:.3f} s"),
@@ -212,6 +185,7 @@ def format_summary(summary: BagSummary) -> str:
         ("Messages", str(summary.message_count)),
         ("Episode", _episode_text(summary.episode)),
         ("Frames", _frames_text(summary)),
+        ("Health", health_text(summary.health) if summary.health else "-"),
     ]
     text = [f"{label + ':':<11}{value}" for label, value in lines]
     text.append("Topics:")

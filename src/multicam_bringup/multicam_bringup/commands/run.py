@@ -246,7 +246,9 @@ def check_checkpoint(options) -> None:
     try:
         load_checkpoint(path, options.algorithm, scene_config_file(options.config_file))
     except CheckpointError as error:
-        raise RunError(f"--checkpoint: {str(error).splitlines()[0]}") from None
+        text = str(error).splitlines()[0]
+        head, colon, why = text.partition(": ")
+        raise RunError(f"--checkpoint: {head}{colon}{why.split('. ')[0]}") from None
 
 
 def prepare_out_dir(options, run_info: dict) -> None:
@@ -257,7 +259,7 @@ def prepare_out_dir(options, run_info: dict) -> None:
             cannot be created or written (nothing is left behind then).
     """
     out = options.out_dir
-    for folder in (out, options.log_dir):
+    for folder in (options.log_dir, out, *out.parents):
         if folder.exists() and not folder.is_dir():
             raise RunError(f"{folder} is a file, not a folder (choose another --out)")
     created = [parent for parent in (out, *out.parents) if not parent.exists()]
@@ -265,7 +267,8 @@ def prepare_out_dir(options, run_info: dict) -> None:
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "run.json", run_info)
     except OSError as error:
-        (out / "run.json").unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            (out / "run.json").unlink(missing_ok=True)
         for folder in created:  # deepest first: only the empty folders this run made
             with contextlib.suppress(OSError):
                 folder.rmdir()

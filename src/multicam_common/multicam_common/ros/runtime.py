@@ -94,6 +94,16 @@ class NodeFailure(RuntimeError):
     """A node could not go on (a lockstep timeout, an inconsistent message, ...)."""
 
 
+def end_with_failure(node: Node, reason: str, spinning: bool = True) -> None:
+    """End ``node`` (one with a ``finished`` future) with ``reason``: :func:`run_nodes`
+    logs it as one error line and exits with status 1. After the spin (``spinning``
+    False, or the future already done) the reason is logged here instead."""
+    if spinning and not node.finished.done():
+        node.finished.set_exception(NodeFailure(reason))
+    else:
+        node.get_logger().error(reason)
+
+
 class BadInput(ValueError):
     """A message a node cannot use: wrong frame_id, non-finite or out of range (a reason)."""
 

@@ -6,6 +6,7 @@ One concern per module, as rosbags' own ``rosbag2`` package:
 ``writer``   :class:`BagWriter`, :func:`make_qos`: the recorder's crash-safe writer
 ``reader``   :class:`BagReader`: a closed bag through rosbags, a torn one through ``torn``
 ``torn``     reading an MCAP file a crash left without its summary; :func:`mcap_layout`
+``checksums``  the chunk, data-section and summary CRCs (written, and verified)
 ``run``      :func:`read_run`: a bag's per-frame arrays as a ``RunRecord``
 ``errors``   :class:`BagError` and its kinds, each naming the bag and the problem
 ``types``    :class:`TopicInfo`, :class:`BagMessage`, the type store
@@ -22,9 +23,16 @@ from multicam_metrics.bagio.errors import (
     BagExistsError,
     BagMissingTopicError,
     BagNotFoundError,
+    BagWriteError,
 )
 from multicam_metrics.bagio.reader import NOT_CLOSED, BagReader
-from multicam_metrics.bagio.run import REQUIRED_TOPICS, episode_info, header_stamp_ns, read_run
+from multicam_metrics.bagio.run import (
+    REQUIRED_TOPICS,
+    episode_info,
+    header_stamp_ns,
+    read_run,
+    record_of,
+)
 from multicam_metrics.bagio.torn import McapLayout, mcap_layout
 from multicam_metrics.bagio.types import BagMessage, TopicInfo
 from multicam_metrics.bagio.writer import (
@@ -38,6 +46,6 @@ from multicam_metrics.bagio.writer import (
 __all__ = [
     "COMPRESSIONS", "NOT_CLOSED", "REQUIRED_TOPICS", "BagCorruptError", "BagError",
     "BagExistsError", "BagMessage", "BagMissingTopicError", "BagNotFoundError", "BagReader",
-    "BagWriter", "McapLayout", "TopicInfo", "ZSTD_LEVEL", "ZSTD_LEVELS", "episode_info",
-    "header_stamp_ns", "make_qos", "mcap_layout", "read_run",
+    "BagWriteError", "BagWriter", "McapLayout", "TopicInfo", "ZSTD_LEVEL", "ZSTD_LEVELS",
+    "episode_info", "header_stamp_ns", "make_qos", "mcap_layout", "read_run", "record_of",
 ]  # fmt: skip

@@ -28,3 +28,29 @@ class BagCorruptError(BagError):
 
 class BagMissingTopicError(BagError):
     """A topic the run needs is not in the bag."""
+
+
+class BagWriteError(BagError):
+    """A write to the bag failed (a full disk, a file size limit, an I/O error).
+
+    Attributes:
+        error: the OSError.
+        reason: what it means, naming the disk (``no space left on device on ...``).
+        kept: messages per topic on disk, up to the bag's last complete chunk.
+        kept_bytes: the size of the .mcap file, cut back to that chunk.
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        problem: str,
+        error: OSError,
+        reason: str,
+        kept: dict[str, int],
+        kept_bytes: int,
+    ) -> None:
+        super().__init__(path, problem)
+        self.error = error
+        self.reason = reason
+        self.kept = kept
+        self.kept_bytes = kept_bytes

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,28 +42,47 @@ def read_run(bag_dir: Path | str) -> RunRecord:
         BagMissingTopicError: the tissue cloud or camera poses are not in the bag.
     """
     with BagReader(bag_dir) as bag:
-        missing = [name for name in REQUIRED_TOPICS if bag.topics.get(name, None) is None]
-        if missing:
-            raise BagMissingTopicError(
-                bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})"
-            )
-        info, warnings = episode_info(bag)
-        fps = float(info.get("fps") or info.get("config", {}).get("fps") or DEFAULT_FPS)
-        frames = _FrameTables(fps, _grid_shape(info))
-        for topic, type_name, timestamp, raw in bag.raw_messages(
-            [name for name in _RUN_TOPICS if name in bag.topics]
-        ):
+        return record_of(bag)
+
+
+def record_of(bag: BagReader, progress: Callable[[int], Any] | None = None) -> RunRecord:
+    """:func:`read_run` of a bag already open.
+
+    Args:
+        progress: ``progress(total)`` -> a tqdm-like bar (``update``, ``close``) over the
+            messages read.
+
+    Raises:
+        BagCorruptError, BagMissingTopicError: see :func:`read_run`.
+    """
+    missing = [name for name in REQUIRED_TOPICS if bag.topics.get(name, None) is None]
+    if missing:
+        raise BagMissingTopicError(
+            bag.path, f"no {', '.join(missing)} (topics: {sorted(bag.topics)})"
+        )
+    info, warnings = episode_info(bag)
+    fps = float(info.get("fps") or info.get("config", {}).get("fps") or DEFAULT_FPS)
+    frames = _FrameTables(fps, _grid_shape(info))
+    wanted = [name for name in _RUN_TOPICS if name in bag.topics]
+    bar = progress(sum(bag.topics[name].message_count for name in wanted)) if progress else None
+    try:
+        for topic, type_name, timestamp, raw in bag.raw_messages(wanted):
+            if bar is not None:
+                bar.update(1)
             try:
                 message = bag.decode(topic, type_name, timestamp, raw).message
             except BagCorruptError as error:
                 frames.reject(topic, "undecodable", error.problem)
                 continue
             frames.add(topic, message)
-        if info and topics.HEALTH not in bag.topics:
-            warnings.append(f"no {topics.HEALTH} in the bag: held frames were not recorded")
-        record = frames.build(bag.path, info, fps, bag.complete, [*bag.warnings, *warnings])
-        record.topics = dict(bag.topics)
-        return record
+    finally:
+        if bar is not None:
+            bar.close()
+    if info and topics.HEALTH not in bag.topics:
+        warnings.append(f"no {topics.HEALTH} in the bag: held frames were not recorded")
+    record = frames.build(bag.path, info, fps, bag.complete, [*bag.warnings, *warnings])
+    record.topics = dict(bag.topics)
+    return record
 
 
 def _grid_shape(info: Mapping[str, Any]) -> tuple[int, int] | None:
@@ -233,6 +252,14 @@ class _FrameTables:
         count = 0
         while count in self.n_views and count in self.wall_mm:
             count += 1
+        frames_seen = set(self.n_views) | set(self.wall_mm)
+        lost = sorted(
+            set(range(max(frames_seen, default=-1) + 1)) - (set(self.n_views) & set(self.wall_mm))
+        )
+        if lost:
+            warnings.append(
+                f"frames lost (no tissue cloud or no camera poses): {frame_ranges(lost)}"
+            )
         for name, table in (("tissue cloud", self.n_views), ("camera poses", self.wall_mm)):
             extra = sorted(t for t in table if t >= count)
             if extra:
@@ -287,3 +314,17 @@ class _FrameTables:
             complete=complete,
             warnings=warnings + self.problems,
         )
+
+
+def frame_ranges(frames: list[int]) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3..5, 9"`` (sorted frame indices as ranges)."""
+    parts: list[str] = []
+    start = previous = None
+    for frame in [*frames, None]:
+        if start is not None and frame == previous + 1:
+            previous = frame
+            continue
+        if start is not None:
+            parts.append(str(start) if start == previous else f"{start}..{previous}")
+        start = previous = frame
+    return ", ".join(parts)

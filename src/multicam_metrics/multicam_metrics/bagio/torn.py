@@ -5,6 +5,12 @@ so a torn file holds complete chunks followed by at most one partial record. Thi
 walks the records from the magic, keeps every complete chunk (CRC-checked) and ignores the
 trailing bytes; :func:`mcap_layout` tells an indexed file from a torn one. mcap's own
 reader needs the summary, which is why the record walk is written here.
+
+The same walker recovers a damaged file (:class:`TornMcap` with ``recover=True``): a
+chunk that fails its CRC or does not decompress is skipped and listed in ``bad_chunks``
+(its byte offset, its messages' receive times when an index gives them, and why). Given
+the chunk spans of a summary that passed its CRC, it reads exactly those chunks, so a
+damaged record header cannot hide the chunks after it.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from multicam_metrics.bagio.errors import BagCorruptError
 from multicam_metrics.bagio.types import TopicInfo
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+_OPCODES = frozenset(int(opcode) for opcode in Opcode)
 RECORD_HEADER_BYTES = 9  # opcode (1) + length (8)
 
 
@@ -72,7 +79,7 @@ def mcap_layout(path: Path | str) -> McapLayout:
             schema_encodings=tuple(sorted({s.encoding for s in summary.schemas.values()})),
             indexed=True,
         )
-    partial = TornMcap(path)
+    partial = TornMcap(path, recover=True)
     partial.scan()
     return McapLayout(
         chunks=partial.chunk_count,
@@ -82,11 +89,46 @@ def mcap_layout(path: Path | str) -> McapLayout:
     )
 
 
-class TornMcap:
-    """An MCAP file without summary: read record by record, complete chunks only."""
+@dataclass(frozen=True)
+class BadChunk:
+    """A chunk that could not be read: where it is, what it held (if known) and why."""
 
-    def __init__(self, path: Path) -> None:
+    offset: int
+    problem: str
+    log_times_ns: tuple[int, int] | None = None  # first and last receive time, from an index
+
+
+@dataclass(frozen=True)
+class ChunkSpan:
+    """Where a chunk record is (its opcode) and how long it is, with its receive times."""
+
+    offset: int
+    length: int  # the whole record: opcode, length and body
+    log_times_ns: tuple[int, int] | None = None
+
+
+class TornMcap:
+    """An MCAP file read record by record, complete chunks only (see the module docstring).
+
+    Args:
+        path: the .mcap file.
+        spans: the chunks to read (a summary's chunk index); None: walk the records.
+        recover: skip a chunk that cannot be read (``bad_chunks``) instead of raising.
+        summary: a summary that passed its CRC: its schemas and channels are known up
+            front, so a lost first chunk (where the writer puts them) loses only itself.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        spans: list[ChunkSpan] | None = None,
+        recover: bool = False,
+        summary: Any = None,
+    ) -> None:
         self.path = path
+        self.spans = spans
+        self.recover = recover
+        self.bad_chunks: list[BadChunk] = []
         self.message_count = 0
         self.chunk_count = 0
         self.trailing_bytes = 0
@@ -94,8 +136,8 @@ class TornMcap:
         self.last_log_ns = 0
         self.chunk_compressions: set[str] = set()
         self._chunk_offsets: list[tuple[int, int]] = []
-        self._schemas: dict[int, Schema] = {}
-        self._channels: dict[int, Channel] = {}
+        self._schemas: dict[int, Schema] = dict(summary.schemas) if summary else {}
+        self._channels: dict[int, Channel] = dict(summary.channels) if summary else {}
 
     def scan(self) -> dict[str, TopicInfo]:
         """Find the complete chunks, channels and message counts."""
@@ -104,25 +146,23 @@ class TornMcap:
             magic = stream.read(len(MCAP_MAGIC))
             if magic != MCAP_MAGIC[: len(magic)]:  # a shorter file is just torn early
                 raise BagCorruptError(self.path, "not an MCAP file (bad magic)")
-            size = self.path.stat().st_size
-            offset = len(MCAP_MAGIC)
-            while offset + RECORD_HEADER_BYTES <= size:
-                stream.seek(offset)
-                header = stream.read(RECORD_HEADER_BYTES)
-                opcode, length = header[0], int.from_bytes(header[1:], "little")
-                end = offset + RECORD_HEADER_BYTES + length
-                if end > size or opcode == Opcode.DATA_END:
-                    break
-                if opcode == Opcode.CHUNK:
-                    for record in self._chunk_records(stream.read(length), offset):
-                        if isinstance(record, Message):
-                            counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
-                            self.message_count += 1
-                            self._note_log_time(record.log_time)
-                    self._chunk_offsets.append((offset + RECORD_HEADER_BYTES, length))
-                    self.chunk_count += 1
-                offset = end
-            self.trailing_bytes = size - offset
+            for span in self.spans if self.spans is not None else self._walk(stream):
+                stream.seek(span.offset + RECORD_HEADER_BYTES)
+                body = stream.read(span.length - RECORD_HEADER_BYTES)
+                try:
+                    records = self._chunk_records(body, span.offset)
+                except BagCorruptError as error:
+                    if not self.recover:
+                        raise
+                    self.bad_chunks.append(BadChunk(span.offset, error.problem, span.log_times_ns))
+                    continue
+                for record in records:
+                    if isinstance(record, Message):
+                        counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                        self.message_count += 1
+                        self._note_log_time(record.log_time)
+                self._chunk_offsets.append((span.offset + RECORD_HEADER_BYTES, len(body)))
+                self.chunk_count += 1
         topics: dict[str, TopicInfo] = {}
         for channel_id, channel in self._channels.items():
             schema = self._schemas.get(channel.schema_id)
@@ -131,6 +171,23 @@ class TornMcap:
                 channel.topic, type_name, counts.get(channel_id, 0), _channel_qos(channel)
             )
         return topics
+
+    def _walk(self, stream: Any) -> Iterator[ChunkSpan]:
+        """The chunk records from the magic on, up to DataEnd or the first record that
+        does not fit (the torn end; ``trailing_bytes``)."""
+        size = self.path.stat().st_size
+        offset = len(MCAP_MAGIC)
+        while offset + RECORD_HEADER_BYTES <= size:
+            stream.seek(offset)
+            header = stream.read(RECORD_HEADER_BYTES)
+            opcode, length = header[0], int.from_bytes(header[1:], "little")
+            end = offset + RECORD_HEADER_BYTES + length
+            if end > size or opcode == Opcode.DATA_END or opcode not in _OPCODES:
+                break
+            if opcode == Opcode.CHUNK:
+                yield ChunkSpan(offset, end - offset)
+            offset = end
+        self.trailing_bytes = size - offset
 
     @property
     def schemas(self) -> dict[int, Schema]:
@@ -166,7 +223,8 @@ class TornMcap:
             chunk = Chunk.read(ReadDataStream(_Bytes(body)))
             records = breakup_chunk(chunk, validate_crc=True)
             self.chunk_compressions.add(chunk.compression or "none")
-        except (McapError, ValueError, EOFError, IndexError) as error:
+        except Exception as error:  # a CRC mismatch, or whatever damaged bytes make zstd
+            # or the record parser raise (McapError, ZstdError, ValueError, struct.error ...)
             raise BagCorruptError(
                 self.path, f"chunk at byte {offset} is unreadable: {error}"
             ) from error

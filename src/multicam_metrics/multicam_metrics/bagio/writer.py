@@ -8,12 +8,18 @@ chunk is closed and the file flushed to the operating system whenever the chunk 
 :meth:`BagWriter.flush` (the recorder calls it from a timer). After a SIGKILL the
 ``.mcap`` therefore holds every message up to the last closed chunk: at most half a
 second or 256 KiB is lost (:mod:`multicam_metrics.bagio.torn` reads it back).
+
+Every chunk carries its CRC-32, and a closed bag its data-section and summary CRCs
+(:mod:`multicam_metrics.bagio.checksums`), so a reader can tell a corrupt bag. A write
+that fails (a full disk) raises :class:`BagWriteError`; the ``.mcap`` is then cut back to
+its last complete chunk, a clean unclosed bag that reads back like one left by SIGKILL.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,8 +37,10 @@ from rosbags.interfaces import (
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError, storage_mcap
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
+from multicam_common.files import format_bytes, write_failure
 from multicam_common.units import NANOSECONDS_PER_SECOND
-from multicam_metrics.bagio.errors import BagError, BagExistsError
+from multicam_metrics.bagio import checksums
+from multicam_metrics.bagio.errors import BagError, BagExistsError, BagWriteError
 from multicam_metrics.bagio.types import TYPESTORE
 
 ROSBAG2_VERSION = 9  # the format ROS 2 Jazzy's ros2 bag writes
@@ -99,6 +107,8 @@ class BagWriter:
         BagExistsError: ``path`` exists.
         BagError: a bad argument, or the rosbags MCAP writer lacks the chunk interface
             the flush policy uses (pinned rosbags version changed).
+        BagWriteError: from :meth:`write`, :meth:`flush` and :meth:`close`, a write
+            failed; the bag is then closed, cut back to its last complete chunk.
     """
 
     def __init__(
@@ -129,6 +139,8 @@ class BagWriter:
         self.chunk_bytes = chunk_bytes
         self.flush_interval_s = flush_interval_s
         self.counts: dict[str, int] = {}
+        self.kept: dict[str, int] = {}  # counts as of the last complete chunk on disk
+        self.kept_bytes = 0  # the .mcap's size then
         self.chunks_flushed = 0
         self._writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=StoragePlugin.MCAP)
         if compression == "zstd":
@@ -154,9 +166,28 @@ class BagWriter:
             storage.compressor = functools.partial(
                 storage_mcap.zstd.compress, level=self.compression_level
             )
-        storage.bio.flush()  # the MCAP magic and header reach the disk at once
+        try:
+            storage.bio.flush()  # the MCAP magic and header reach the disk at once
+            self.kept_bytes = storage.bio.tell()
+            crc = checksums.file_crc(storage.path, 0, self.kept_bytes)
+        except OSError as error:
+            self._writer.abort()
+            raise BagError(self.path, f"cannot write {storage.path}: {error.strerror}") from error
+        # Every byte of the file goes through the CRC from here on; chunks carry theirs.
+        storage.bio = checksums.CrcFile(storage.bio, crc)
+        storage.close_chunk = functools.partial(checksums.close_chunk, storage)
+        storage.close = functools.partial(self._close_storage, storage, storage.close)
         self._open = True
         return self
+
+    @staticmethod
+    def _close_storage(storage: Any, close: Any, version: int, metadata: str) -> None:
+        """rosbags' storage close (the summary), then the data-section and summary CRCs."""
+        if storage.chunk.bio.tell():
+            storage.close_chunk()
+        offset, crc = storage.bio.tell(), storage.bio.crc
+        close(version, metadata)
+        checksums.seal(storage.path, offset, crc)
 
     def __enter__(self) -> Self:
         return self.open()
@@ -196,7 +227,10 @@ class BagWriter:
         connection = self._connections.get(topic)
         if connection is None:
             raise BagError(self.path, f"topic {topic} was never added")
-        self._writer.write(connection, int(timestamp_ns), data)
+        try:
+            self._writer.write(connection, int(timestamp_ns), data)
+        except OSError as error:  # a full chunk was closed on the way, and could not be
+            raise self._write_failed(error) from error
         self.counts[topic] += 1
         now = time.monotonic()
         if self._chunk_opened_s is None:
@@ -212,10 +246,14 @@ class BagWriter:
         """Close the open chunk (if it holds anything) and push the file to the OS."""
         self._require_open()
         storage = self._writer.storage
-        if storage.chunk.msgs:
-            storage.close_chunk()
-            self.chunks_flushed += 1
-        storage.bio.flush()
+        try:
+            if storage.chunk.msgs:
+                storage.close_chunk()
+                self.chunks_flushed += 1
+            storage.bio.flush()
+        except OSError as error:
+            raise self._write_failed(error) from error
+        self.kept, self.kept_bytes = dict(self.counts), storage.bio.tell()
         self._chunk_opened_s = None
 
     def close(self) -> None:
@@ -225,8 +263,33 @@ class BagWriter:
         self._open = False
         try:
             self._writer.close()
-        except (WriterError, OSError) as error:
+        except OSError as error:
+            self._open = True
+            raise self._write_failed(error) from error
+        except (WriterError, ValueError) as error:
             raise BagError(self.path, f"could not close the bag: {error}") from error
+
+    def _write_failed(self, error: OSError) -> BagWriteError:
+        """Close the file without a summary and cut it back to its last complete chunk."""
+        storage = self._writer.storage
+        path = storage.path if storage is not None else self.path
+        self._open = False
+        if storage is not None:
+            try:
+                storage.bio.close()  # (its buffer cannot be written either)
+            except OSError:
+                pass
+            self._writer.storage = None
+        try:
+            os.truncate(path, self.kept_bytes)
+        except OSError:
+            pass
+        reason = write_failure(error, path)
+        problem = (
+            f"{reason}: cannot write {path.name}; it keeps {format_bytes(self.kept_bytes)} "
+            f"({sum(self.kept.values())} messages) up to its last complete chunk, not closed"
+        )
+        return BagWriteError(self.path, problem, error, reason, dict(self.kept), self.kept_bytes)
 
     def _require_open(self) -> None:
         if not self._open:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,10 +26,17 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool
 
 from multicam_common import topics
+from multicam_common.files import write_failure, write_text_atomic
 from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.runtime import (
+    InputGuard,
+    check_finite,
+    check_frame_id,
+    end_with_failure,
+    run_node,
+)
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_metrics.config import MetricsConfig
@@ -174,10 +180,12 @@ class MetricsNode(Node):
             f"{self.pairs.stale_messages} stale): {json.dumps(summary.get('visual'))}"
         )
         if self.summary_path:
-            path = Path(self.summary_path)
-            temporary = path.with_suffix(".partial")
-            temporary.write_text(json.dumps(summary, indent=2) + "\n")
-            temporary.replace(path)  # readers never see a half-written file
+            try:  # readers never see a half-written file, a full disk leaves none
+                write_text_atomic(self.summary_path, json.dumps(summary, indent=2) + "\n")
+            except OSError as error:
+                why = write_failure(error, self.summary_path)
+                end_with_failure(self, f"cannot write {self.summary_path}: {why}", publish)
+                return
         self.summary_written = True
         if publish:
             self.publish_diagnostics()

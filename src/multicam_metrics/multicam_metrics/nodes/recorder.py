@@ -6,7 +6,10 @@ publishers, takes the messages serialised (``raw=True``: the CDR bytes as they c
 the wire, never decoded) and writes them through :class:`multicam_metrics.bagio.BagWriter`
 stamped with their receive time. SIGINT and SIGTERM close the bag (MCAP summary +
 metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
-``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`.
+``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`. A write
+that fails (a full disk) ends the node with one error line saying where and what the bag
+kept (:class:`~multicam_metrics.bagio.BagWriteError`; the bag is cut back to its last
+complete chunk).
 
 ``ros2 run multicam_metrics recorder --ros-args -p output:=runs/x/bag``
 """
@@ -26,14 +29,16 @@ from std_msgs.msg import String
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
+from multicam_common.files import format_bytes
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
-from multicam_common.ros.runtime import run_node
+from multicam_common.ros.runtime import end_with_failure, run_node
 from multicam_metrics.bagio import (
     COMPRESSIONS,
     ZSTD_LEVEL,
     ZSTD_LEVELS,
     BagError,
+    BagWriteError,
     BagWriter,
     make_qos,
 )
@@ -144,6 +149,7 @@ class Recorder(Node):
         except BagError as error:
             raise ParameterError(f"parameter output={output!r}: {error}") from None
         self.finished = Future()
+        self.stopping = False
         self.lockstep = mode == "lockstep"
         self.record_bridge = record_bridge
         self.frames: int | None = None  # from episode/info
@@ -168,8 +174,9 @@ class Recorder(Node):
 
     def on_message(self, topic: str, data: bytes) -> None:
         if not self.bag.is_open:
-            return  # linger_s closed the bag; the node is about to exit
-        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+            return  # linger_s closed the bag (or a write failed); the node is about to exit
+        if not self.written(self.bag.write, topic, self.get_clock().now().nanoseconds, data):
+            return
         if topic not in QUIET_TOPICS:  # periodic status / stack feedback is not activity
             self.last_message_at = time.monotonic()
         if topic == topics.EPISODE_DONE and self.done_at is None:
@@ -181,9 +188,8 @@ class Recorder(Node):
                 self.get_logger().warning(f"{topics.EPISODE_INFO} without a frame count: {error}")
 
     def on_flush_timer(self) -> None:
-        if not self.bag.is_open:
+        if not self.bag.is_open or not self.written(self.bag.flush):
             return
-        self.bag.flush()
         idle_s = time.monotonic() - self.last_message_at
         # A metrics node publishes one message a frame too, and may lag the sim by seconds
         # on a loaded machine: wait for those as well while it is there.
@@ -197,14 +203,26 @@ class Recorder(Node):
             if not self.finished.done():
                 self.finished.set_result(dict(self.bag.counts))
 
+    def written(self, action, *args) -> bool:
+        """Run a bag write; on failure end the node with its one line (False)."""
+        try:
+            action(*args)
+        except BagWriteError as error:
+            frames = error.kept.get(topics.TISSUE_POINTS, 0)
+            kept = f"{frames} frames ({format_bytes(error.kept_bytes)}"
+            what = f"{error.reason}: {error.path} keeps {kept}, to its last chunk; not closed)"
+            end_with_failure(self, what, spinning=not self.stopping)
+            return False
+        return True
+
     def close_bag(self) -> None:
         """Write the summary and metadata.yaml (idempotent); log the message counts."""
-        if self.bag.is_open:
-            self.bag.close()
+        if self.bag.is_open and self.written(self.bag.close):
             counts = ", ".join(f"{topic} {n}" for topic, n in self.bag.counts.items())
             self.get_logger().info(f"closed {self.bag.path}: {counts}")
 
     def destroy_node(self) -> None:
+        self.stopping = True
         self.close_bag()
         super().destroy_node()
 

@@ -107,7 +107,6 @@ class ObservationBuilder:
             "motion": motion_observation(self._history),
         }
 
-
     def check(self, topic: str, value: np.ndarray) -> None:
         """Raise :class:`ObservationError` unless ``value`` (a decoded ``topic`` message)
         has the shape this scene's observation needs: the (rows, cols, 3) state image,

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +35,7 @@ from std_msgs.msg import Bool, String
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
+from multicam_common.files import write_failure, write_text_atomic
 from multicam_common.names import ALGORITHMS
 from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
@@ -247,7 +247,12 @@ class SimNode(Node):
         }
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
         if self.stats_path:
-            Path(self.stats_path).write_text(json.dumps(stats, indent=2) + "\n")
+            try:
+                write_text_atomic(self.stats_path, json.dumps(stats, indent=2) + "\n")
+            except OSError as error:
+                why = write_failure(error, self.stats_path)
+                self.fail(f"cannot write {self.stats_path}: {why}")
+                return
         self.finished.set_result(stats)
 
     def fail(self, reason: str) -> None:
