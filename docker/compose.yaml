@@ -39,7 +39,9 @@ services:
               "-r", "__node:=recorder",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "output:=/runs/${MULTICAM_RUN:-compose}/bag",
-              "-p", "linger_s:=1.0"]
+              "-p", "linger_s:=1.0",
+              "-p", "observation_source:=/multicam/sim_node",
+              "-p", "command_source:=/multicam/policy_node"]
 
   metrics_node:
     <<: *node
@@ -48,7 +50,8 @@ services:
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "frames:=${MULTICAM_FRAMES:-1000}",
               "-p", "summary_path:=/runs/${MULTICAM_RUN:-compose}/metrics.json",
-              "-p", "exit_when_done:=true", "-p", "metrics_subscribers:=1"]
+              "-p", "exit_when_done:=true", "-p", "metrics_subscribers:=1",
+              "-p", "observation_source:=/multicam/sim_node"]
 
   magnet_driver_1:
     <<: *node
@@ -87,12 +90,13 @@ services:
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "algorithm:=${MULTICAM_ALGORITHM:-static}",
               "-p", "seed:=${MULTICAM_SEED:-1000}",
-              "-p", "command_subscribers:=4"]
+              "-p", "command_subscribers:=4",
+              "-p", "observation_source:=/multicam/sim_node"]
 
   sim:
     <<: *node
     # Started last; frame 0 waits until every reader of an image policy's graph has
-    # matched: the recorder (all six), the metrics node (cloud, poses), the policy (image),
+    # matched: the recorder (all seven), the metrics node (cloud, poses), the policy (image),
     # and every driver is ready (its position topic heard by the sim, its peers and the
     # recorder: position_subscribers 4; the policy likewise waits for command_subscribers).
     depends_on: [net, recorder, metrics_node, magnet_driver_1, magnet_driver_2,
@@ -105,4 +109,4 @@ services:
               "-p", "frames:=${MULTICAM_FRAMES:-1000}",
               "-p", "stats_path:=/runs/${MULTICAM_RUN:-compose}/sim_stats.json",
               "-p", "wait_for_subscribers:=['tissue/points=2', 'cameras/poses=2',
-                    'state/image=2', 'tool/pose=1', 'reward=1', '/clock=1']"]
+                    'state/image=2', 'tool/pose=1', 'reward=1', '/clock=1', 'health=1']"]

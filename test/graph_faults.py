@@ -153,3 +153,77 @@ def obedience(bag: Path) -> Obedience:
         for a, b in zip(known, known[1:], strict=False):
             largest = max(largest, float(np.max(np.abs(positions[b] - positions[a]))))
     return Obedience(frames, wall_mm, receive_s, np.array(obeyed), np.array(commanded), largest)
+
+
+class Intruder:
+    """A foreign node on the graph's domain: for every frame the graph publishes (it
+    follows ``/clock``) it publishes, stamped with that frame, a cloud with the wrong
+    fields and a 50x50 image (malformed), and a well-formed zero cloud and image
+    (copies that only the publisher check can tell from the sim's)."""
+
+    def __init__(self, domain_id: int, mode: str = "lockstep") -> None:
+        import threading
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Image, PointCloud2, PointField
+
+        from multicam_common.ros.qos import topic_qos
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node("intruder", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.sent: dict[str, int] = {}
+        self.cloud = self.node.create_publisher(
+            PointCloud2, topics.TISSUE_POINTS, topic_qos(topics.TISSUE_POINTS, mode)
+        )
+        self.image = self.node.create_publisher(
+            Image, topics.STATE_IMAGE, topic_qos(topics.STATE_IMAGE, mode)
+        )
+        fields = [
+            PointField(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate("abc")
+        ]
+        self.bad_cloud = PointCloud2(height=1, width=2, fields=fields, point_step=12,
+                                     row_step=24, data=bytes(24), is_dense=True)  # fmt: skip
+        self.bad_image = Image(height=50, width=50, encoding="rgb8", step=150, data=bytes(7500))
+        rows, cols = CONFIG.grid_rows, CONFIG.grid_cols
+        cloud = convert.tissue_cloud(np.zeros((rows, cols, 3)), np.zeros((rows, cols), np.uint8),
+                                     np.zeros((rows, cols, 3), np.uint8))  # fmt: skip
+        self.copy_cloud = convert.cloud_to_message(
+            cloud, convert.header(0, FPS, topics.WORLD_FRAME)
+        )
+        self.copy_image = convert.image_to_message(
+            np.zeros((rows, cols, 3), np.uint8), convert.header(0, FPS, topics.WORLD_FRAME)
+        )
+        self.node.create_subscription(Clock, topics.CLOCK, self.on_clock,
+                                      topic_qos(topics.CLOCK, mode))  # fmt: skip
+        self.running = True
+        self.thread = threading.Thread(target=self.spin, daemon=True)
+        self.thread.start()
+
+    def spin(self) -> None:
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def on_clock(self, message) -> None:
+        sends = ((self.cloud, self.bad_cloud), (self.image, self.bad_image),
+                 (self.cloud, self.copy_cloud), (self.image, self.copy_image))  # fmt: skip
+        for publisher, template in sends:
+            template.header.stamp = message.clock
+            template.header.frame_id = topics.WORLD_FRAME
+            publisher.publish(template)
+            self.sent[publisher.topic_name] = self.sent.get(publisher.topic_name, 0) + 1
+
+    def close(self) -> None:
+        self.running = False
+        self.thread.join(timeout=10)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        import rclpy
+
+        rclpy.shutdown(context=self.context)

@@ -29,7 +29,16 @@ from multicam_bringup.cli import main
 from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
-from multicam_metrics.playback import PlaybackError, PlayOptions, Timeline, pace, played_topics
+from multicam_metrics.playback import (
+    DISCOVERY_SETTLE_S,
+    DISCOVERY_TIMEOUT_S,
+    PlaybackError,
+    PlayOptions,
+    Timeline,
+    pace,
+    played_topics,
+    settle_discovery,
+)
 
 
 def play_command(bag: Path, *arguments: str) -> list[str]:
@@ -136,6 +145,45 @@ def test_an_outside_node_with_default_qos_receives_every_recorded_cloud_as_recor
     assert outside.stamps == expected_stamps == [round(f * 1e9 / 30) for f in range(120)]
     assert outside.raw == [raw for _, raw in clouds]  # the recorded bytes, not re-serialised
     assert "played" in (tmp_path / "play.log").read_text()
+
+
+def test_bag_play_into_a_reader_already_running_loses_nothing_by_default(
+    graph_run_120, deep_outside, ros_domain_id, tmp_path
+):
+    outside = deep_outside  # subscribed before the player starts; no --wait-for
+    bag = graph_run_120 / "bag"
+    log = tmp_path / "play.log"
+    player = start_player(bag, ros_domain_id, log, "--rate", "4")
+    try:
+        assert outside.spin_until(lambda: len(outside.stamps) >= 120), log.read_text()[-2000:]
+        assert player.wait(timeout=120) == 0, log.read_text()[-2000:]
+    finally:
+        if player.poll() is None:
+            player.kill()
+    assert outside.stamps == [round(frame * 1e9 / 30) for frame in range(120)]  # 120 of 120
+    text = log.read_text()
+    # It says what it waited for: the outside node's two cloud readers and its clock reader.
+    assert f"for DDS discovery: 2 subscribers of {topics.TISSUE_POINTS}" in text, text
+    assert f"1 of {topics.CLOCK}" in text
+
+
+def test_discovery_settles_when_the_matched_readers_stand_still():
+    wall = [0.0]
+
+    def sleep(seconds: float) -> None:
+        wall[0] += seconds
+
+    def matched() -> dict[str, int]:  # a reader that matches 1.7 s after the start
+        return {topics.TISSUE_POINTS: int(wall[0] >= 1.7), topics.REWARD: 0}
+
+    found = settle_discovery(matched, now=lambda: wall[0], sleep=sleep)
+    assert found.settled and found.subscribers == {topics.TISSUE_POINTS: 1, topics.REWARD: 0}
+    assert found.waited_s == pytest.approx(1.7 + DISCOVERY_SETTLE_S, abs=0.06)
+    assert found.text().endswith(f"1 subscriber of {topics.TISSUE_POINTS}; none on 1 others")
+    wall[0] = 0.0
+    restless = settle_discovery(lambda: {"/t": int(wall[0] * 10)}, now=lambda: wall[0],
+                                sleep=sleep)  # fmt: skip
+    assert not restless.settled and restless.waited_s == pytest.approx(DISCOVERY_TIMEOUT_S, 0.01)
 
 
 def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(

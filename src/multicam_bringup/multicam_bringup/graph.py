@@ -22,6 +22,7 @@ from multicam_common.topics import OBSERVATION_TOPICS
 DRIVER_BACKENDS = ("sim", "bridge")
 RECORDER_LINGER_S = 1.0
 POLICY_NODE = f"{topics.NAMESPACE}/policy_node"  # the drivers' command_source
+SIM_NODE = f"{topics.NAMESPACE}/sim_node"  # the policy's and metrics node's observation_source
 
 
 class GraphOptionsError(ValueError):
@@ -123,11 +124,13 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         # bridge run also records the setpoints and feedback (the audit trail).
         recorder = {"mode": options.mode, "output": str(options.bag_dir),
                     "linger_s": RECORDER_LINGER_S,
-                    "record_bridge": options.driver_backend == "bridge"}  # fmt: skip
+                    "record_bridge": options.driver_backend == "bridge",
+                    "observation_source": SIM_NODE, "command_source": POLICY_NODE}  # fmt: skip
         nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, ends_episode=True,
                            stop_last=True))  # fmt: skip
     metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
-               "exit_when_done": True, "metrics_subscribers": int(options.record)}  # fmt: skip
+               "exit_when_done": True, "metrics_subscribers": int(options.record),
+               "observation_source": SIM_NODE}  # fmt: skip
     nodes.append(
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )
@@ -139,7 +142,8 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
             _node(f"magnet_driver_{camera_id}", "multicam_sim", "magnet_driver_node", driver)
         )
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
-              "checkpoint": options.checkpoint, "command_subscribers": readers}  # fmt: skip
+              "checkpoint": options.checkpoint, "command_subscribers": readers,
+              "observation_source": SIM_NODE}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
     if options.foxglove_port is not None:
         view = {"mode": options.mode, "port": options.foxglove_port}

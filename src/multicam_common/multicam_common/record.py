@@ -44,6 +44,8 @@ class RunRecord:
         health: per frame the ``/multicam/health`` values, ``camera<i>_<reason>`` of each
             camera that held ([]: not recorded, or an in-process run, where none holds).
         rejected: messages a bag reader skipped, topic -> reason -> count ({}: none).
+        node_rejected: what the graph's nodes rejected while it ran (their last
+            ``input_rejected_<topic>_<reason>`` on /diagnostics), node -> key -> count.
         path: the bag the run was read from (None: in-process).
         topics: a bag's topics, name -> ``multicam_metrics.bag.TopicInfo``.
     """
@@ -66,6 +68,7 @@ class RunRecord:
     metrics_online: list[dict[str, float]] = field(default_factory=list)
     health: list[dict[str, float]] = field(default_factory=list)
     rejected: dict[str, dict[str, int]] = field(default_factory=dict)
+    node_rejected: dict[str, dict[str, int]] = field(default_factory=dict)
     path: Path | None = None
     topics: dict[str, Any] = field(default_factory=dict)
 

@@ -34,6 +34,9 @@ EPISODE_INFO = f"{NAMESPACE}/episode/info"
 # What the sim publishes every frame (multicam_sim.nodes.sim_messages.frame_messages).
 OBSERVATION_TOPICS = (TISSUE_POINTS, STATE_IMAGE, CAMERA_POSES, TOOL_POSE, REWARD, CLOCK, HEALTH)
 
+# Everything the sim publishes (its observation_source subscribers take these from it only).
+SIM_TOPICS = (*OBSERVATION_TOPICS, EPISODE_INFO, EPISODE_DONE)
+
 # What the policy subscribes to for each observation kind (multicam_common.names).
 NEEDED_TOPICS = {
     "image_r": (STATE_IMAGE,),

@@ -12,7 +12,9 @@ The sim records, frame by frame, which cameras held and why (``/multicam/health`
 - a reader skipped a message that does not conform (a foreign or malformed publisher).
 
 A lone ``late`` frame (realtime jitter: the driver's answer came after the tick) is
-counted but does not flag the run. No rclpy import.
+counted but does not flag the run, and so are the messages the graph's own nodes
+rejected while it ran (a foreign publisher's, which never reached the run's data; their
+diagnostics in the bag: ``rejected_by_nodes``). No rclpy import.
 """
 
 from __future__ import annotations
@@ -42,9 +44,10 @@ def summarise_health(record: RunRecord) -> dict:
 
     Returns:
         ``{"flagged", "flags", "held_frames", "held_frames_by_reason", "stalled_frames",
-        "longest_hold_frames", "rejected_messages"}``: frames on which any camera held
-        (for each reason, and in stalls), the longest run of consecutive held frames of
-        one camera, and the skipped messages by topic and reason.
+        "longest_hold_frames", "rejected_messages", "rejected_by_nodes"}``: frames on which
+        any camera held (for each reason, and in stalls), the longest run of consecutive
+        held frames of one camera, the messages the reader skipped by topic and reason,
+        and what each node of the graph rejected (``<topic>_<reason>`` -> count).
     """
     stall_frames = max(1, round(STALL_S / record.dt_s))
     by_reason: Counter = Counter()
@@ -80,6 +83,7 @@ def summarise_health(record: RunRecord) -> dict:
         "stalled_frames": len(stalled),
         "longest_hold_frames": longest,
         "rejected_messages": {topic: dict(kinds) for topic, kinds in record.rejected.items()},
+        "rejected_by_nodes": {node: dict(kinds) for node, kinds in record.node_rejected.items()},
     }
 
 
@@ -101,5 +105,9 @@ def health_text(health: dict) -> str:
         )
         total = sum(sum(counts.values()) for counts in rejected.values())
         parts.append(f"skipped {total} messages that do not conform ({kinds})")
+    by_nodes = health.get("rejected_by_nodes", {})
+    if by_nodes:
+        total = sum(sum(counts.values()) for counts in by_nodes.values())
+        parts.append(f"the graph's nodes rejected {total} messages ({', '.join(by_nodes)})")
     verdict = "FLAGGED" if health["flagged"] else "ok"
     return f"{verdict}: {'; '.join(parts)}" if parts else "ok: no camera held, nothing skipped"

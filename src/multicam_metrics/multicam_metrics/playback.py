@@ -4,8 +4,10 @@ No rclpy: :func:`pace` is handed a ``publish`` callable (the player node's, and 
 Foxglove view's) and publishes every message of a bag at the wall time its recorded
 receive time falls due, scaled by ``rate``, starting ``start_offset_s`` into the bag.
 With a clock rate it also calls ``publish_clock`` with the playback time (the recorded
-receive time now being played) at that rate, for ``use_sim_time`` nodes.
-Docs: docs/recording.md.
+receive time now being played) at that rate, for ``use_sim_time`` nodes. Before the first
+message, :func:`settle_discovery` waits until DDS discovery has settled (the subscribers
+matched to the played topics stopped changing), so a reader that is already running
+misses nothing. Docs: docs/recording.md.
 """
 
 from __future__ import annotations
@@ -19,6 +21,12 @@ from multicam_common import topics
 from multicam_metrics.bagio import TopicInfo
 
 RawMessage = tuple[str, str, int, bytes]  # topic, type, receive time ns, CDR bytes
+# A participant already running announces itself every 3 s (Fast DDS's default period),
+# and does not always answer a newcomer's first announcements at once (a reader was seen
+# to match 0.06-2.8 s after the player started): the readers already running have all
+# matched once the counts stood still for longer than that period.
+DISCOVERY_SETTLE_S = 3.5
+DISCOVERY_TIMEOUT_S = 10.0
 
 
 class PlaybackError(ValueError):
@@ -134,3 +142,48 @@ def pace(
         publish(topic, type_name, data)
         count += 1
     return count
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """What :func:`settle_discovery` saw: how long it waited, the matched subscribers of
+    each played topic, and whether they stood still for the settle time (or it timed out)."""
+
+    waited_s: float
+    subscribers: dict[str, int]
+    settled: bool
+
+    def text(self) -> str:
+        """``waited 2.1 s for DDS discovery: 2 subscribers of /t, 1 of /u; none on 14 others``."""
+        matched = {topic: n for topic, n in self.subscribers.items() if n}
+        if not matched:
+            found = "no subscriber on any played topic"
+        else:
+            first, *others = matched.items()
+            parts = [f"{first[1]} subscriber{'s' if first[1] != 1 else ''} of {first[0]}"]
+            parts += [f"{n} of {topic}" for topic, n in others]
+            unmatched = len(self.subscribers) - len(matched)
+            found = ", ".join(parts) + (f"; none on {unmatched} others" if unmatched else "")
+        how = "" if self.settled else f" (still changing after {self.waited_s:.0f} s: going on)"
+        return f"waited {self.waited_s:.1f} s for DDS discovery{how}: {found}"
+
+
+def settle_discovery(
+    subscribers: Callable[[], dict[str, int]],
+    settle_s: float = DISCOVERY_SETTLE_S,
+    timeout_s: float = DISCOVERY_TIMEOUT_S,
+    now: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> Discovery:
+    """Wait until ``subscribers()`` (topic -> matched readers) has not changed for
+    ``settle_s``, at most ``timeout_s``."""
+    started = now()
+    last, since = subscribers(), started
+    while True:
+        current_s = now()
+        if current_s - since >= settle_s or current_s - started >= timeout_s:
+            return Discovery(current_s - started, last, current_s - since >= settle_s)
+        sleep(min(0.05, settle_s))
+        counts = subscribers()
+        if counts != last:
+            last, since = counts, now()

@@ -1,5 +1,6 @@
 """When a lockstep recording is complete (no rclpy): which per-frame topics still hold
-fewer messages than the episode sends, and when the recorder stops waiting for them.
+fewer messages than the episode sends, and when the recorder stops waiting for them; and
+the QoS a bag stores for a topic (:func:`bag_qos`).
 
 Used by :mod:`multicam_metrics.nodes.recorder` (docs/recording.md).
 """
@@ -7,8 +8,10 @@ Used by :mod:`multicam_metrics.nodes.recorder` (docs/recording.md).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 from multicam_common import topics
+from multicam_metrics.bagio import make_qos
 
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
@@ -62,3 +65,18 @@ def recording_finished(
     if not done or linger_s <= 0:
         return False
     return idle_s >= (drain_timeout_s if short else linger_s)
+
+
+def bag_qos(profile: Any) -> Any:
+    """The rosbags description (:func:`~multicam_metrics.bagio.make_qos`) of an rclpy QoS
+    profile: what the bag's metadata stores as the topic's offered QoS."""
+    return make_qos(
+        reliability=profile.reliability.name,
+        durability=profile.durability.name,
+        history=profile.history.name,
+        depth=profile.depth,
+        deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds,
+        liveliness=profile.liveliness.name,
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+    )

@@ -30,6 +30,7 @@ import numpy as np
 from multicam_common.record import RunRecord
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.errors import MetricsError
+from multicam_metrics.health import summarise_health
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.summary import (
     MOTION_NAMES,
@@ -94,6 +95,7 @@ class RunResult:
     summary: dict
     partial: bool = False
     warnings: tuple[str, ...] = ()
+    health: dict = field(default_factory=dict)  # multicam_metrics.health.summarise_health
 
 
 @dataclass(frozen=True)
@@ -165,7 +167,9 @@ def evaluate_records(
     Args:
         records: the runs (in-process or from bags). A run is flagged partial when it
             was cut short (``RunRecord.cut_short``: ``partial``, or a bag that was not
-            closed); its ``warnings`` are carried into the JSON.
+            closed); its ``warnings`` are carried into the JSON. A run whose health is
+            flagged (held frames, skipped messages: :mod:`multicam_metrics.health`) is
+            marked in its row too (``flags``), never silently averaged in.
         comfort_threshold: number(s) overriding the q3d-derived thresholds.
         sources: where each record came from (e.g. its bag path), for the JSON.
 
@@ -222,6 +226,7 @@ def evaluate_records(
                 summary=summary,
                 partial=record.cut_short,
                 warnings=tuple(str(w) for w in record.warnings),
+                health=summarise_health(record),
             )
         )
     return Evaluation(runs=runs, thresholds=thresholds)
@@ -263,6 +268,7 @@ def table_rows(evaluation: Evaluation) -> list[dict]:
                 "runs": len(runs),
                 "seeds": [run.seed for run in runs],
                 "partial": any(run.partial for run in runs),
+                "flags": sorted({flag for run in runs for flag in run.health.get("flags", [])}),
                 "values": means[algorithm],
                 "difference_vs_reference_percent": difference,
                 "comfort": comfort_row,
@@ -357,6 +363,7 @@ def _metric_lines(rows: list[dict], reference: str | None, table: MeanTable) -> 
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for row in rows:
         name = f"{row['algorithm']} ({row['symbol']})" + (" PARTIAL" if row["partial"] else "")
+        name += "".join(f" {flag.upper()}" for flag in row.get("flags", []))
         cells = [table.cell(row, n) for n in TABLE_COLUMNS]
         lines.append("| " + " | ".join([name, table.count(row), *cells]) + " |")
         difference = row["difference_vs_reference_percent"]
@@ -518,6 +525,7 @@ def table_document(evaluation: Evaluation, rows: list[dict]) -> dict:
                 "seed": run.seed,
                 "partial": run.partial,
                 "warnings": list(run.warnings),
+                "health": run.health,
                 "summary": run.summary,
             }
             for run in evaluation.runs

@@ -72,6 +72,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(repeatable)",
     )  # fmt: skip
     play.add_argument(
+        "--no-discovery-wait", action="store_true",
+        help="start at once; by default the first message waits until the subscribers "
+        "matched to the played topics have stood still for 3.5 s (at most 10 s), so readers "
+        "already running miss nothing (it says what it found)",
+    )  # fmt: skip
+    play.add_argument(
         "--wait-timeout", type=float, default=60.0, metavar="S",
         help="give up waiting for --wait-for subscribers after S seconds (default: %(default)s)",
     )  # fmt: skip
@@ -156,7 +162,8 @@ def run_play(args: argparse.Namespace) -> int:
         try:
             play_bag(
                 args.bag, options, wait_for=wait_for, wait_timeout_s=args.wait_timeout,
-                default_qos=args.default_qos, foxglove_port=args.foxglove,
+                default_qos=args.default_qos, discovery_wait=not args.no_discovery_wait,
+                foxglove_port=args.foxglove,
                 progress=progress, say=say, result=result,
             )  # fmt: skip
         except (bagio.BagError, PlaybackError, FoxgloveError) as error:

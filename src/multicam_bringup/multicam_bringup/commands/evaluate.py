@@ -4,7 +4,9 @@ Reads each bag with :func:`multicam_metrics.bagio.read_run`, recomputes every me
 the recorded clouds and positions, and writes ``DIR/table.md``, ``table.csv``,
 ``table.json``, ``DIR/figures/*.png`` and, with ``--per-frame``, every metric frame by
 frame in ``DIR/per_frame/*.csv``. A bad bag, threshold or output directory is
-reported in one line on stderr with exit code 2, never a traceback.
+reported in one line on stderr with exit code 2, never a traceback. A run cut short is
+PARTIAL, one whose health is flagged (held frames, skipped messages) HELD / REJECTED, in
+the table and on stderr.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Evaluate the bags; returns the exit code."""
     from multicam_metrics import bagio, errors, figures, report
+    from multicam_metrics.health import health_text, summarise_health
 
     records = []
     try:
@@ -76,6 +79,10 @@ def run(args: argparse.Namespace) -> int:
                 tqdm.write(
                     f"multicam evaluate: {bag} is PARTIAL (flagged in the table)", file=sys.stderr
                 )
+            health = summarise_health(record)
+            if health["flagged"]:
+                tqdm.write(f"multicam evaluate: {bag}: health {health_text(health)} "
+                           "(flagged in the table)", file=sys.stderr)  # fmt: skip
             records.append(record)
         evaluation = report.evaluate_records(
             records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]

@@ -146,11 +146,14 @@ _SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
         {"integer_range": (0, 2**31 - 1)},
     ),
     "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
+    "observation_source": ("", "take observations only from this node (fully qualified; the "
+                           "graph sets /multicam/sim_node); '' = any publisher", {}),  # fmt: skip
 }
 
 
 def declare_shared(node: Node, *names: str) -> tuple[Any, ...]:
-    """Declare read-only shared parameters (``mode``, ``frames``, ``seed``, ``config_file``).
+    """Declare read-only shared parameters (``mode``, ``frames``, ``seed``, ``config_file``,
+    ``observation_source``).
 
     Returns:
         Their start-up values, in the order asked for.

@@ -206,7 +206,27 @@ def topic_qos(topic: str, mode: str = "lockstep", newest_only: bool = False) -> 
     return _PROFILES[(qos_class, mode)]
 
 
+def message_class(type_name: str) -> type:
+    """``"sensor_msgs/msg/Image"`` -> the rclpy message class."""
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
 def message_type(topic: str) -> type:
     """The message class of a graph topic (e.g. ``sensor_msgs.msg.PointCloud2``)."""
-    package, _, name = topic_spec(topic).type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
+    return message_class(topic_spec(topic).type_name)
+
+
+RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
+
+
+def recording_qos(profile: QoSProfile) -> QoSProfile:
+    """The recorder's subscription profile for a topic offered with ``profile``: the same,
+    but a keep-last history at least :data:`RECORDING_DEPTH` deep. Depth does not enter QoS
+    matching; it is how many received samples wait for the recorder's callback, so a
+    realtime command (offered keep-last 1: a driver wants only the newest) is not lost
+    when a 460 kB cloud holds the recorder up for a moment."""
+    if profile.history != HistoryPolicy.KEEP_LAST or profile.depth >= RECORDING_DEPTH:
+        return profile
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDING_DEPTH,
+                      reliability=profile.reliability, durability=profile.durability)  # fmt: skip

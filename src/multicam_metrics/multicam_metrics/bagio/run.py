@@ -99,8 +99,10 @@ _RUN_TOPICS = (
     topics.REWARD,
     topics.METRICS,
     topics.HEALTH,
+    topics.DIAGNOSTICS,
     *_CMD_TOPICS,
 )
+REJECTED_PREFIX = "input_rejected_"  # multicam_common.ros.runtime.InputGuard's keys
 # The frame_id each run topic's messages carry (the rest have none to check).
 _FRAME_IDS = {
     **dict.fromkeys((topics.TISSUE_POINTS, topics.CAMERA_POSES, topics.TOOL_POSE, topics.REWARD,
@@ -156,6 +158,7 @@ class _FrameTables:
         self.grid_shape = grid_shape  # the clouds' (rows, cols); None: the first cloud's
         self.health: dict[int, dict[str, float]] = {}
         self.commanded: set[tuple[str, int]] = set()  # (cmd topic, frame) taken
+        self.node_rejected: dict[str, dict[str, int]] = {}  # node -> key -> last count
         self.rejected: Counter = Counter()  # (topic, reason) -> messages skipped
         self.rejected_examples: dict[tuple[str, str], str] = {}
         self.n_views: dict[int, np.ndarray] = {}
@@ -175,6 +178,9 @@ class _FrameTables:
     def add(self, topic: str, message: Any) -> None:
         """Take one decoded message into its frame's table, or skip it (:meth:`reject`)."""
         try:
+            if topic == topics.DIAGNOSTICS:
+                self._take_rejections(message)
+                return
             frame_id = _FRAME_IDS.get(topic)
             if frame_id is not None and message.header.frame_id != frame_id:
                 self.reject(topic, "frame_id", f"frame_id {message.header.frame_id!r}")
@@ -231,6 +237,18 @@ class _FrameTables:
             camera = _CMD_TOPICS[topic]
             row[2 * camera - 2 : 2 * camera] = quantise_mm(step_m * MM_PER_M)
         return None
+
+    def _take_rejections(self, message: Any) -> None:
+        """The cumulative ``input_rejected_*`` counts a node reported (the newest wins)."""
+        for status in message.status:
+            counts = {
+                kv.key.removeprefix(REJECTED_PREFIX): int(kv.value)
+                for kv in status.values
+                if kv.key.startswith(REJECTED_PREFIX) and kv.key != REJECTED_PREFIX + "total"
+            }
+            if counts:
+                node = status.name.removesuffix(": input").removesuffix(": metrics")
+                self.node_rejected.setdefault(node, {}).update(counts)
 
     def _table(self, topic: str) -> dict | None:
         return {
@@ -306,6 +324,7 @@ class _FrameTables:
             metrics_online=[self.metrics.get(t, {}) for t in frames] if self.metrics else [],
             health=[self.health.get(t, {}) for t in frames] if self.health else [],
             rejected=self.rejected_by_topic(),
+            node_rejected=self.node_rejected,
             algorithm=str(info.get("algorithm", "unknown")),
             seed=int(info.get("seed", -1)),
             frames_requested=requested or count,

@@ -37,6 +37,7 @@ from multicam_common.ros.runtime import (
     end_with_failure,
     run_node,
 )
+from multicam_common.ros.source import PublisherCheck
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_metrics.config import MetricsConfig
@@ -53,7 +54,9 @@ class MetricsNode(Node):
     def __init__(self, **node_options: Any) -> None:
         # node_options: rclpy Node keywords (a container passes each node its own cli_args).
         super().__init__("metrics_node", namespace=topics.NAMESPACE, **node_options)
-        self.frames, self.mode, config_file = declare_shared(self, "frames", "mode", "config_file")
+        self.frames, self.mode, config_file, source = declare_shared(
+            self, "frames", "mode", "config_file", "observation_source"
+        )
         self.summary_path = declare(self, "summary_path", "", "write the run summary JSON here",
                                     read_only=True)  # fmt: skip
         self.exit_when_done = declare(self, "exit_when_done", False, "exit once the summary is "
@@ -86,6 +89,8 @@ class MetricsNode(Node):
             DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS, self.mode)
         )
         self.guard = InputGuard(self, self.diagnostics)  # bad input: counted, not fatal
+        # Frames from the sim only (the graph's observation_source): foreign ones are counted.
+        self.frames_from = PublisherCheck(self, source, self.guard, "observation_source", 0.1)
         # The start handshake: the sim waits for this node's frame subscriptions, and they
         # are made only once the metrics writer has matched its readers. (Without it a
         # recorder matched the writer at frame 75 of 200 once: 75 metrics never recorded.)
@@ -116,11 +121,11 @@ class MetricsNode(Node):
             (topics.TISSUE_POINTS, PointCloud2),
             (topics.CAMERA_POSES, PoseArray),
         ):
-            self.create_subscription(
+            self.frames_from.subscribe(
                 message_type,
                 topic,
-                self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
                 topic_qos(topic, self.mode),
+                self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
             )
 
     def on_part(self, topic: str, message: PointCloud2 | PoseArray) -> None:

@@ -3,7 +3,9 @@
 Publishes the serialised bytes read from the bag (``Publisher.publish(bytes)``: rclpy
 hands them to the middleware as they are, nothing is decoded or re-encoded) on publishers
 with each topic's recorded offered QoS (or the default profile: reliable, keep-last 10,
-volatile), paced by :func:`multicam_metrics.playback.pace`. ``ROS_DOMAIN_ID`` and
+volatile), paced by :func:`multicam_metrics.playback.pace`, once DDS discovery has settled
+(:func:`~multicam_metrics.playback.settle_discovery`; ``discovery_wait=False`` skips it).
+``ROS_DOMAIN_ID`` and
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` come from the environment. Ctrl-C (SIGINT) stops it
 between two messages; the node and its context are shut down on the way out.
 """
@@ -37,6 +39,7 @@ from multicam_metrics.playback import (
     Timeline,
     pace,
     played_topics,
+    settle_discovery,
 )
 
 DEFAULT_QOS = QoSProfile(depth=10)  # reliable, keep-last 10, volatile: what `ros2 topic` uses
@@ -103,6 +106,13 @@ class Player(Node):
         seconds, rest = divmod(nanoseconds, NANOSECONDS_PER_SECOND)
         self.clock.publish(Clock(clock=Time(sec=seconds, nanosec=rest)))
 
+    def matched(self) -> dict[str, int]:
+        """Matched subscribers of every played topic (and /clock with a clock)."""
+        counts = {topic: p.get_subscription_count() for topic, p in self.outputs.items()}
+        if self.clock is not None:
+            counts[topics.CLOCK] = self.clock.get_subscription_count()
+        return counts
+
     def unmatched(self, wanted: Mapping[str, int]) -> list[str]:
         """``topic (have/want)`` for each topic in ``wanted`` short of subscribers."""
         short = []
@@ -129,6 +139,7 @@ def play_bag(
     wait_for: Mapping[str, int] | None = None,
     wait_timeout_s: float = 60.0,
     default_qos: bool = False,
+    discovery_wait: bool = True,
     foxglove_port: int | None = None,
     progress: Callable[[int, str], Any] | None = None,
     say: Callable[[str], None] = lambda text: None,
@@ -138,6 +149,8 @@ def play_bag(
 
     Args:
         wait_for: topic -> matched subscribers to wait for before the first message.
+        discovery_wait: before the first message, wait until the subscribers matched to
+            the played topics stand still (and say what was found).
         progress: ``progress(total, description)`` -> a tqdm-like bar (``update``,
             ``close``) for each pass.
         say: one-line status messages (the URL of the Foxglove view, ...).
@@ -181,6 +194,8 @@ def play_bag(
                 if len(streamed) < len(played):
                     left_out = ", ".join(t for t in played if t not in streamed)
                     say(f"not streamed to Foxglove (no ros2msg schema): {left_out}")
+            if discovery_wait:
+                say(settle_discovery(node.matched).text())
             _wait_for_subscribers(node, wait_for or {}, wait_timeout_s)
 
             def publish(topic: str, type_name: str, data: bytes) -> None:

@@ -16,13 +16,11 @@ complete chunk).
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
@@ -31,8 +29,16 @@ from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.files import format_bytes
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
-from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
-from multicam_common.ros.runtime import end_with_failure, run_node
+from multicam_common.ros.qos import (
+    BRIDGE_TOPICS,
+    GRAPH_TOPICS,
+    RECORDING_DEPTH,
+    message_class,
+    recording_qos,
+    topic_qos,
+)
+from multicam_common.ros.runtime import InputGuard, end_with_failure, run_node
+from multicam_common.ros.source import PublisherCheck
 from multicam_metrics.bagio import (
     COMPRESSIONS,
     ZSTD_LEVEL,
@@ -40,47 +46,13 @@ from multicam_metrics.bagio import (
     BagError,
     BagWriteError,
     BagWriter,
-    make_qos,
 )
-from multicam_metrics.recording import recording_finished, short_topics
+from multicam_metrics.recording import bag_qos, recording_finished, short_topics
+
+__all__ = ["RECORDING_DEPTH", "Recorder", "main", "message_class", "recording_qos"]
 
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).
 QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
-
-RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
-
-
-def recording_qos(profile: QoSProfile) -> QoSProfile:
-    """The recorder's subscription profile for a topic offered with ``profile``: the same,
-    but a keep-last history at least :data:`RECORDING_DEPTH` deep. Depth does not enter QoS
-    matching; it is how many received samples wait for the recorder's callback, so a
-    realtime command (offered keep-last 1: a driver wants only the newest) is not lost
-    when a 460 kB cloud holds the recorder up for a moment."""
-    if profile.history != HistoryPolicy.KEEP_LAST or profile.depth >= RECORDING_DEPTH:
-        return profile
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDING_DEPTH,
-                      reliability=profile.reliability, durability=profile.durability)  # fmt: skip
-
-
-def message_class(type_name: str) -> type:
-    """``"sensor_msgs/msg/Image"`` -> the rclpy message class."""
-    package, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
-
-
-def bag_qos(profile: QoSProfile):
-    """The rosbags description of an rclpy QoS profile (what the bag's metadata stores)."""
-    return make_qos(
-        reliability=profile.reliability.name,
-        durability=profile.durability.name,
-        history=profile.history.name,
-        depth=profile.depth,
-        deadline_ns=profile.deadline.nanoseconds,
-        lifespan_ns=profile.lifespan.nanoseconds,
-        liveliness=profile.liveliness.name,
-        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
-    )
-
 
 class Recorder(Node):
     """Subscriptions to every graph topic, written to one bag."""
@@ -91,7 +63,10 @@ class Recorder(Node):
         output = declare(
             self, "output", "", "bag directory to create (must not exist)", read_only=True
         )
-        (mode,) = declare_shared(self, "mode")  # it chooses the QoS
+        mode, observation_source = declare_shared(self, "mode", "observation_source")
+        command_source = declare(self, "command_source", "", "record camera_i/cmd only from "
+                                 "this node (the graph sets /multicam/policy_node); '' = any",
+                                 read_only=True)  # fmt: skip
         record_bridge = declare(
             self, "record_bridge", False, "also record magnet setpoints / feedback", read_only=True
         )
@@ -156,19 +131,20 @@ class Recorder(Node):
         self.done_at: float | None = None
         self.last_message_at = time.monotonic()
         specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
-        self.recording = []
+        # The sim's topics from the sim, commands from the policy: a foreign publisher's
+        # messages are counted on /diagnostics, never stored as the graph's.
+        guard = InputGuard(self)
+        sim = PublisherCheck(self, observation_source, guard, "observation_source", 0.1)
+        policy = PublisherCheck(self, command_source, guard, "command_source", 0.1)
+        sources = {**dict.fromkeys(topics.SIM_TOPICS, sim),
+                   **{topics.camera_cmd(i): policy for i in topics.CAMERA_IDS}}  # fmt: skip
         for spec in specs:
             profile = topic_qos(spec.name, mode)
             self.bag.add_topic(spec.name, spec.type_name, [bag_qos(profile)])
-            self.recording.append(
-                self.create_subscription(
-                    message_class(spec.type_name),
-                    spec.name,
-                    lambda data, topic=spec.name: self.on_message(topic, data),
-                    recording_qos(profile),
-                    raw=True,
-                )
-            )
+            sources.get(spec.name, PublisherCheck(self, "", guard)).subscribe(
+                message_class(spec.type_name), spec.name, recording_qos(profile),
+                lambda data, topic=spec.name: self.on_message(topic, data), raw=True,
+            )  # fmt: skip
         self.flush_timer = self.create_timer(flush_interval_s, self.on_flush_timer)
         self.get_logger().info(f"recording {len(specs)} topics to {output}")
 

@@ -33,6 +33,7 @@ from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.source import PublisherCheck
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_policy.algorithms import make_policy
@@ -54,7 +55,9 @@ class PolicyNode(Node):
     def __init__(self, **node_options: Any) -> None:
         # node_options: rclpy Node keywords (a container passes each node its own cli_args).
         super().__init__("policy_node", namespace=topics.NAMESPACE, **node_options)
-        seed, self.mode, config_file = declare_shared(self, "seed", "mode", "config_file")
+        seed, self.mode, config_file, source = declare_shared(
+            self, "seed", "mode", "config_file", "observation_source"
+        )
         algorithm = declare(self, "algorithm", "static", "which policy", choices=ALGORITHMS,
                             read_only=True)  # fmt: skip
         checkpoint = declare(self, "checkpoint", "", "checkpoint of a learned policy ('' = the "
@@ -82,6 +85,9 @@ class PolicyNode(Node):
         }
         self.subscriptions_: list = []
         self.guard = InputGuard(self)
+        # Observations from the sim only (the graph's observation_source): a foreign
+        # publisher's frame is counted, never acted on.
+        self.observations = PublisherCheck(self, source, self.guard, "observation_source", 0.1)
         self.fault: str | None = None
         for i in topics.CAMERA_IDS:
             self.subscriptions_.append(
@@ -112,18 +118,16 @@ class PolicyNode(Node):
         self.ready_timer.cancel()
         for topic in self.builder.topics:
             message_type, decode = _DECODERS[topic]
-            self.subscriptions_.append(
-                self.create_subscription(
-                    message_type,
+            self.observations.subscribe(
+                message_type,
+                topic,
+                topic_qos(topic, self.mode, newest_only=True),
+                self.guard.wrap(
                     topic,
-                    self.guard.wrap(
-                        topic,
-                        lambda message, topic=topic, decode=decode: self.on_message(
-                            topic, decode, message
-                        ),
+                    lambda message, topic=topic, decode=decode: self.on_message(
+                        topic, decode, message
                     ),
-                    topic_qos(topic, self.mode, newest_only=True),
-                )
+                ),
             )
 
     def on_status(self, message: DiagnosticStatus) -> None:

@@ -84,7 +84,8 @@ def _rcl() -> tuple[ctypes.CDLL, ctypes.CDLL]:
 
 
 class SenderSubscription(Waitable):
-    """``callback(message, publisher_gid: bytes)`` for every message on ``topic``."""
+    """``callback(message, publisher_gid: bytes)`` for every message on ``topic`` (with
+    ``raw``: the message's CDR bytes, as ``create_subscription(..., raw=True)`` gives)."""
 
     def __init__(
         self,
@@ -93,9 +94,11 @@ class SenderSubscription(Waitable):
         topic: str,
         qos: QoSProfile,
         callback: Callable[[Any, bytes], None],
+        raw: bool = False,
     ) -> None:
         super().__init__(node.default_callback_group)
         self.node, self.kind, self.topic, self.callback = node, kind, topic, callback
+        self.raw = raw  # hand the callback the CDR bytes, not the deserialized message
         self._rcl, rcutils = _rcl()
         check_is_valid_msg_type(kind)  # imports the type support
         with node.handle:
@@ -136,7 +139,8 @@ class SenderSubscription(Waitable):
         if code != RCL_RET_OK:
             raise SenderError(f"rcl_take_serialized_message on {self.topic} returned {code}")
         data = ctypes.string_at(self._serialized.buffer, self._serialized.buffer_length)
-        return deserialize_message(data, self.kind), bytes(self._info.publisher_gid.data)
+        gid = bytes(self._info.publisher_gid.data)
+        return (data, gid) if self.raw else (deserialize_message(data, self.kind), gid)
 
     async def execute(self, taken: tuple[Any, bytes] | None) -> None:
         if taken is not None:
