@@ -131,20 +131,10 @@ def test_info_of_a_missing_bag_is_one_line_and_exit_2(tmp_path):
     )
 
 
-def test_readable_frames_are_the_leading_ones_every_needed_topic_has():
-    def message(topic: str, frame: int) -> tuple[str, str, int, bytes]:
-        stamp_ns = round(frame * 1e9 / 30.0)
-        header = (
-            bytes([0, 1, 0, 0])
-            + (stamp_ns // 10**9).to_bytes(4, "little")
-            + (stamp_ns % 10**9).to_bytes(4, "little")
-        )
-        return topic, "", 0, header + b"abdomen\x00"
-
-    from multicam_metrics.baginfo import leading_frames
-
-    messages = [message(topics.TISSUE_POINTS, f) for f in (0, 1, 2, 4)]
-    messages += [message(topics.CAMERA_POSES, f) for f in (1, 0, 3)]
-    assert leading_frames(messages, 30.0) == 2
-    assert leading_frames(messages[:4], 30.0) == 3
-    assert leading_frames([], 30.0) == 0
+def test_info_says_the_health_of_a_run_and_that_a_fresh_bag_is_intact(graph_run_120, capsys):
+    text = info_text(graph_run_120 / "bag", capsys)
+    assert "Health:    ok: no camera held, nothing skipped" in text
+    assert main(["bag", "info", str(graph_run_120 / "bag"), "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert document["damaged"] is False and document["health"]["flagged"] is False
+    assert document["health"]["held_frames"] == 0

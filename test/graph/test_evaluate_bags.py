@@ -70,15 +70,15 @@ def test_a_bag_left_unclosed_and_truncated_is_read_and_flagged_partial(run_bag, 
     assert json.loads((out / "table.json").read_text())["rows"][0]["partial"] is True
 
 
-def test_a_closed_bag_with_a_truncated_file_is_a_clear_error(run_bag, tmp_path, capsys):
+def test_a_closed_bag_with_a_truncated_file_is_evaluated_as_partial(run_bag, tmp_path, capsys):
     broken = tmp_path / "cut"
     shutil.copytree(run_bag, broken)
     mcap = next(broken.glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
-    assert main(["evaluate", str(broken), "--out", str(tmp_path / "out")]) == 2
-    error = capsys.readouterr().err
-    assert "multicam evaluate: error:" in error and str(broken) in error
-    assert "Traceback" not in error
+    assert main(["evaluate", str(broken), "--out", str(tmp_path / "out"), "--no-figures"]) == 0
+    captured = capsys.readouterr()
+    assert f"{broken} is PARTIAL" in captured.err and "bag was not closed" in captured.err
+    assert " PARTIAL" in captured.out and "Traceback" not in captured.err
 
 
 def test_a_bag_without_the_tissue_cloud_names_the_missing_topic(tmp_path, capsys):

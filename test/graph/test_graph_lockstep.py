@@ -59,7 +59,8 @@ def test_lockstep_summary_equals_in_process_episode_json(runs):
     graph = json.loads((out / "summary.json").read_text())
     episode = json.loads((out / "episode.json").read_text())
     assert graph == episode
-    assert set(graph) == {"algorithm", "seed", "frames", "visual", "motion", "comfort"}
+    assert set(graph) == {"algorithm", "seed", "frames", "visual", "motion", "comfort", "health"}
+    assert graph["health"]["flagged"] is False and graph["health"]["held_frames"] == 0
 
 
 def test_lockstep_bag_holds_the_in_process_frames_bit_for_bit(runs):

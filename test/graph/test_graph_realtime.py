@@ -40,7 +40,8 @@ def test_realtime_run_publishes_every_frame_and_counts_what_was_late(realtime_ru
     assert all(isinstance(n, int) and 0 <= n <= FRAMES - 1 for n in late.values())
     assert isinstance(stats["missed_ticks"], int) and stats["missed_ticks"] >= 0
     summary = json.loads((realtime_run / "summary.json").read_text())
-    assert set(summary) == {"algorithm", "seed", "frames", "visual", "motion", "comfort"}
+    assert set(summary) == {"algorithm", "seed", "frames", "visual", "motion", "comfort", "health"}
+    assert summary["health"]["stalled_frames"] == 0  # realtime jitter is no stall
     assert 0.0 < summary["visual"]["M_V"] <= 1.0
 
 

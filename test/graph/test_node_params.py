@@ -7,6 +7,7 @@ real rclpy parameter client sets values the way ``ros2 param set`` does.
 from __future__ import annotations
 
 import subprocess
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -158,3 +159,40 @@ def test_bad_start_up_parameter_stops_the_node_with_a_named_error(
     assert status == 2
     message = (tmp_path / f"{bad.name}.log").read_text()
     assert "error:" in message and expected in message, message
+
+
+@pytest.mark.parametrize(
+    ("spec", "parameter", "value", "expected"),
+    [
+        (SIM, "seed", "abc",
+         "error: parameter seed='abc' (a string) must be an integer in [0, 2147483647]"),
+        (DRIVER, "camera_id", "abc",
+         "error: parameter camera_id='abc' (a string) must be an integer in [1, 3]"),
+        (METRICS, "drain_s", 2, "error: parameter drain_s=2 (an integer) must be a number in "
+         "[0.0, 60.0] (write it with a decimal point)"),
+    ],
+)  # fmt: skip
+def test_a_start_up_parameter_of_the_wrong_type_is_one_line_and_exit_2(
+    spec, parameter, value, expected, ros_domain_id, tmp_path
+):
+    bad = NodeSpec(spec.name, spec.package, spec.executable, spec.module,
+                   {**spec.parameters, parameter: value})  # fmt: skip
+    with started(bad, ros_domain_id, tmp_path) as launcher:
+        status = launcher.processes[bad.name].wait(timeout=60)
+    assert status == 2
+    assert (tmp_path / f"{bad.name}.log").read_text().strip() == expected
+
+
+def test_an_unknown_parameter_is_a_warning_naming_it(ros_domain_id, tmp_path):
+    spec = NodeSpec(DRIVER.name, DRIVER.package, DRIVER.executable, DRIVER.module,
+                    {"camera_id": 1, "max_step_mm": 50.0, "fps": -1})  # fmt: skip
+    log = tmp_path / f"{spec.name}.log"
+    with started(spec, ros_domain_id, tmp_path) as launcher:
+        deadline = time.monotonic() + 60
+        while "'max_step_mm'" not in (log.read_text() if log.exists() else ""):
+            assert time.monotonic() < deadline, log.read_text() if log.exists() else "no log"
+            time.sleep(0.2)
+        assert launcher.processes[spec.name].poll() is None  # it goes on, without them
+    text = log.read_text()
+    assert "unknown parameter 'fps' ignored: /multicam/magnet_driver_1 has " in text
+    assert "unknown parameter 'max_step_mm' ignored" in text and "Traceback" not in text

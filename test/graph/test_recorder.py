@@ -90,6 +90,7 @@ def frame_messages(frame: int) -> dict[str, object]:
         ),
         topics.CLOCK: Clock(clock=world.stamp),
         topics.METRICS: convert.named_values_to_message(metrics, world),
+        topics.HEALTH: convert.named_values_to_message({}, world),
     }
     for camera_id in topics.CAMERA_IDS:
         step_m = content["steps_mm"][camera_id - 1] / 1000.0

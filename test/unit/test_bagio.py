@@ -200,3 +200,188 @@ def test_a_bag_without_episode_info_is_read_with_a_warning(tmp_path: Path) -> No
     record = bagio.read_run(path)
     assert record.algorithm == "unknown" and record.frames_present == 1
     assert any(topics.EPISODE_INFO in w for w in record.warnings)
+
+
+def chunk_offsets(mcap: Path) -> list[tuple[int, int]]:
+    """(start, length) of every chunk record, from the file's summary."""
+    from mcap.reader import make_reader
+
+    with mcap.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+def damaged_copy(bag: Path, tmp_path: Path, name: str, offset: int, size: int = 64) -> Path:
+    """A copy of ``bag`` with ``size`` bytes at ``offset`` of its .mcap overwritten."""
+    copy = tmp_path / name
+    shutil.copytree(bag, copy)
+    mcap = copy / f"{bag.name}.mcap"
+    data = bytearray(mcap.read_bytes())
+    data[offset : offset + size] = np.random.default_rng(offset).bytes(size)
+    mcap.write_bytes(bytes(data))
+    return copy
+
+
+def test_the_writer_fills_every_crc_and_the_mcap_reader_checks_them(closed_bag: Path) -> None:
+    from mcap.records import Chunk, DataEnd, Footer
+    from mcap.stream_reader import StreamReader
+
+    with (closed_bag / "closed.mcap").open("rb") as stream:
+        records = list(StreamReader(stream, validate_crcs=True, emit_chunks=True).records)
+    chunks = [r for r in records if isinstance(r, Chunk)]
+    assert len(chunks) >= FRAMES and all(chunk.uncompressed_crc != 0 for chunk in chunks)
+    (data_end,) = [r for r in records if isinstance(r, DataEnd)]
+    (footer,) = [r for r in records if isinstance(r, Footer)]
+    assert data_end.data_section_crc != 0 and footer.summary_crc != 0
+    checks = bagio.checksums.verify(closed_bag / "closed.mcap")
+    assert (checks.data_ok, checks.summary_ok) == (True, True)
+
+
+def test_a_chunk_that_fails_its_crc_is_skipped_and_the_lost_frames_are_named(
+    closed_bag: Path, tmp_path: Path
+) -> None:
+    start, length = chunk_offsets(closed_bag / "closed.mcap")[3]
+    damaged = damaged_copy(closed_bag, tmp_path, "damaged", start + length // 2)
+    record = bagio.read_run(damaged)
+    assert not record.complete and record.cut_short
+    damage = [w for w in record.warnings if w.startswith(bagio.DAMAGED)]
+    assert len(damage) == 1 and f"byte {start}" in damage[0] and "1 chunks skipped" in damage[0]
+    (lost,) = [w for w in record.warnings if w.startswith("frames lost")]
+    missing = sorted(set(range(FRAMES)) - set(range(record.frames_present)))
+    assert record.frames_present < FRAMES and str(record.frames_present) in lost
+    np.testing.assert_array_equal(
+        record.tool_weight, [tool_weight(f) for f in range(record.frames_present)]
+    )
+    assert missing  # the frames the chunk held are not taken for read
+    with bagio.BagReader(damaged) as reader:
+        assert reader.damaged and not reader.complete
+
+
+def test_damage_outside_every_chunk_is_detected_and_every_frame_still_read(
+    closed_bag: Path, tmp_path: Path
+) -> None:
+    mcap = closed_bag / "closed.mcap"
+    start, length = chunk_offsets(mcap)[1]
+    index = damaged_copy(closed_bag, tmp_path, "index", start + length + 12, size=4)
+    summary_start = bagio.checksums.read_end(mcap).summary_start
+    summary = damaged_copy(closed_bag, tmp_path, "summary", summary_start + 20, size=8)
+    for bag, problem in ((index, "data section"), (summary, "summary")):
+        record = bagio.read_run(bag)
+        assert record.frames_present == FRAMES and not record.complete
+        (damage,) = [w for w in record.warnings if w.startswith(bagio.DAMAGED)]
+        assert f"the {problem} fails its CRC" in damage, damage
+
+
+def test_a_truncated_bag_reads_the_same_with_or_without_its_metadata(
+    closed_bag: Path, tmp_path: Path
+) -> None:
+    records = {}
+    for keep in (True, False):
+        bag = tmp_path / f"truncated_{keep}"
+        shutil.copytree(closed_bag, bag)
+        mcap = bag / "closed.mcap"
+        mcap.write_bytes(mcap.read_bytes()[: int(mcap.stat().st_size * 0.9)])
+        if not keep:
+            (bag / "metadata.yaml").unlink()
+        records[keep] = bagio.read_run(bag)
+        assert not records[keep].complete
+        assert records[keep].warnings[0].startswith(bagio.NOT_CLOSED)
+    assert records[True].frames_present == records[False].frames_present >= 0.8 * FRAMES - 1
+    np.testing.assert_array_equal(records[True].tool_weight, records[False].tool_weight)
+
+
+def cloud_with_fields(frame: int, names: str) -> bytes:
+    field = T["sensor_msgs/msg/PointField"]
+    message = T["sensor_msgs/msg/PointCloud2"](
+        header=header(frame), height=1, width=2,
+        fields=[field(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(names)],
+        is_bigendian=False, point_step=4 * len(names), row_step=8 * len(names),
+        data=np.zeros(8 * len(names), np.uint8), is_dense=True,
+    )  # fmt: skip
+    return bytes(STORE.serialize_cdr(message, "sensor_msgs/msg/PointCloud2"))
+
+
+def test_messages_that_do_not_conform_are_skipped_counted_and_flag_the_run(
+    tmp_path: Path, closed_bag: Path
+) -> None:
+    from multicam_metrics.health import summarise_health
+
+    path = tmp_path / "intruded"
+    wrong_frame = T["std_msgs/msg/Header"](stamp=header(3).stamp, frame_id="map")
+    point, quaternion = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+    nan_pose = T["geometry_msgs/msg/Pose"](
+        position=point(x=float("nan"), y=0.0, z=0.1),
+        orientation=quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+    )
+    nan_poses = bytes(STORE.serialize_cdr(
+        T["geometry_msgs/msg/PoseArray"](header=header(4), poses=[nan_pose] * 3),
+        "geometry_msgs/msg/PoseArray",
+    ))  # fmt: skip
+    moved = STORE.deserialize_cdr(cloud_bytes(3, tool_weight(3)), "sensor_msgs/msg/PointCloud2")
+    moved.header = wrong_frame
+    with bagio.BagWriter(path) as bag:
+        bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
+        bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [QOS])
+        bag.add_topic(topics.EPISODE_INFO, "std_msgs/msg/String", [QOS])
+        bag.write(topics.EPISODE_INFO, 1, info_bytes())
+        for frame in range(FRAMES):
+            if frame == 2:  # a foreign cloud with other fields, before the sim's
+                bag.write(topics.TISSUE_POINTS, 9, cloud_with_fields(2, "abc"))
+            if frame == 3:
+                serialised = STORE.serialize_cdr(moved, "sensor_msgs/msg/PointCloud2")
+                bag.write(topics.TISSUE_POINTS, 9, bytes(serialised))
+            if frame == 4:
+                bag.write(topics.CAMERA_POSES, 9, nan_poses)
+            bag.write(topics.TISSUE_POINTS, 10 + frame, cloud_bytes(frame, tool_weight(frame)))
+            bag.write(topics.CAMERA_POSES, 10 + frame, poses_bytes(frame))
+            if frame == 1:  # a second cloud for the frame: the first is the frame's
+                bag.write(topics.TISSUE_POINTS, 11, cloud_bytes(1, tool_weight(5)))
+    record = bagio.read_run(path)
+    plain = bagio.read_run(closed_bag)
+    assert record.frames_present == FRAMES
+    np.testing.assert_array_equal(record.tool_weight, plain.tool_weight)
+    np.testing.assert_array_equal(record.camera_wall_mm, plain.camera_wall_mm)
+    assert record.rejected == {
+        topics.TISSUE_POINTS: {"duplicate": 1, "frame_id": 1, "malformed": 1},
+        topics.CAMERA_POSES: {"not_finite": 1},
+    }
+    assert any(w.startswith("skipped 4 messages that do not conform") for w in record.warnings)
+    health = summarise_health(record)
+    assert health["flagged"] and health["flags"] == ["rejected"]
+    assert summarise_health(plain)["flagged"] is False
+
+
+WRITE_UNTIL_FULL = """
+import resource, sys
+import numpy as np
+sys.path.insert(0, {test_dir!r})
+from test_bagio import cloud_bytes, tool_weight, QOS
+from multicam_common import topics
+from multicam_metrics import bagio
+resource.setrlimit(resource.RLIMIT_FSIZE, (3_000_000, 3_000_000))
+bag = bagio.BagWriter({path!r}).open()
+bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
+try:
+    for frame in range(100):
+        bag.write(topics.TISSUE_POINTS, 10 + frame, cloud_bytes(frame, tool_weight(frame)))
+except bagio.BagWriteError as error:
+    print(error.kept[topics.TISSUE_POINTS], error.kept_bytes)
+    print(error)
+"""
+
+
+def test_a_write_that_fails_cuts_the_bag_back_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    script = WRITE_UNTIL_FULL.format(test_dir=str(Path(__file__).parent), path=str(tmp_path / "b"))
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=300)  # fmt: skip
+    kept_line, message = result.stdout.strip().splitlines()
+    kept, kept_bytes = (int(value) for value in kept_line.split())
+    assert 0 < kept < 100 and "file too large" in message and "not closed" in message, message
+    assert (tmp_path / "b" / "b.mcap").stat().st_size == kept_bytes <= 3_000_000
+    assert not (tmp_path / "b" / "metadata.yaml").exists()
+    with bagio.BagReader(tmp_path / "b") as reader:  # a clean unclosed bag: nothing torn
+        assert reader.topics[topics.TISSUE_POINTS].message_count == kept
+        assert "0 trailing bytes ignored" in reader.warnings[0]

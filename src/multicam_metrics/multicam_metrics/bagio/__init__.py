@@ -17,6 +17,7 @@ The names below are the package's API (``from multicam_metrics import bagio``).
 
 from __future__ import annotations
 
+from multicam_metrics.bagio import checksums
 from multicam_metrics.bagio.errors import (
     BagCorruptError,
     BagError,
@@ -25,7 +26,7 @@ from multicam_metrics.bagio.errors import (
     BagNotFoundError,
     BagWriteError,
 )
-from multicam_metrics.bagio.reader import NOT_CLOSED, BagReader
+from multicam_metrics.bagio.reader import DAMAGED, NOT_CLOSED, BagReader
 from multicam_metrics.bagio.run import (
     REQUIRED_TOPICS,
     episode_info,
@@ -44,8 +45,9 @@ from multicam_metrics.bagio.writer import (
 )
 
 __all__ = [
-    "COMPRESSIONS", "NOT_CLOSED", "REQUIRED_TOPICS", "BagCorruptError", "BagError",
+    "COMPRESSIONS", "DAMAGED", "NOT_CLOSED", "REQUIRED_TOPICS", "BagCorruptError", "BagError",
     "BagExistsError", "BagMessage", "BagMissingTopicError", "BagNotFoundError", "BagReader",
     "BagWriteError", "BagWriter", "McapLayout", "TopicInfo", "ZSTD_LEVEL", "ZSTD_LEVELS",
-    "episode_info", "header_stamp_ns", "make_qos", "mcap_layout", "read_run", "record_of",
+    "checksums", "episode_info", "header_stamp_ns", "make_qos", "mcap_layout", "read_run",
+    "record_of",
 ]  # fmt: skip

@@ -70,21 +70,21 @@ class BagReader:
         if not (self.path / "metadata.yaml").exists():
             self._open_partial_bag(f"{self.path} has no metadata.yaml")
             return self
-        try:
-            self._open_closed_bag()
-        except BagCorruptError as error:
-            if not any(self.path.glob("*.mcap")):
-                raise
-            self._open_partial_bag(f"{self.path} has a metadata.yaml, but {error.problem}")
-            return self
+        self.mcap_files = sorted(self.path.glob("*.mcap"))
         problems = [
             (mcap, problem)
             for mcap in self.mcap_files
             for problem in checksums.verify(mcap).problems()
         ]
         if problems:
-            self.close()
             self._open_damaged_bag(problems)
+            return self
+        try:
+            self._open_closed_bag()
+        except BagCorruptError as error:
+            if not self.mcap_files:
+                raise
+            self._open_partial_bag(f"{self.path} has a metadata.yaml, but {error.problem}")
         return self
 
     def __exit__(
