@@ -3,14 +3,16 @@
 :func:`write_text_atomic` writes through a temporary file that is renamed into place, and
 removed if the write fails (a full disk leaves neither a half-written nor a 0-byte file).
 :func:`describe_disk` names the filesystem holding a path and its free space, for the
-one line a write failure is reported in.
+one line a write failure is reported in (:func:`write_failure`, :func:`write_json_file`).
 """
 
 from __future__ import annotations
 
 import errno
+import json
 import os
 from pathlib import Path
+from typing import Any
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
@@ -67,3 +69,16 @@ def write_failure(error: OSError, path: str | os.PathLike) -> str:
     if error.errno == errno.EFBIG:
         return "file too large (the file size limit of the process, ulimit -f)"
     return f"{error.strerror or error} ({describe_disk(path)})"
+
+
+def write_json_file(path: str | os.PathLike, payload: Any) -> str | None:
+    """Write ``payload`` as indented JSON with :func:`write_text_atomic`.
+
+    Returns:
+        None, or one line saying why it could not be written (naming the disk).
+    """
+    try:
+        write_text_atomic(path, json.dumps(payload, indent=2) + "\n")
+    except OSError as error:
+        return f"cannot write {path}: {write_failure(error, path)}"
+    return None

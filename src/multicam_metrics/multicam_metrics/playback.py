@@ -187,3 +187,27 @@ def settle_discovery(
         counts = subscribers()
         if counts != last:
             last, since = counts, now()
+
+
+def wait_for_subscribers(
+    subscribers: Callable[[], dict[str, int]],
+    wanted: Mapping[str, int],
+    timeout_s: float,
+    now: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
+) -> None:
+    """Wait until each topic in ``wanted`` has that many matched subscribers.
+
+    Raises:
+        PlaybackError: not within ``timeout_s`` (names each topic short of them).
+    """
+    deadline = now() + timeout_s
+    while True:
+        counts = subscribers()
+        short = [f"{topic} ({counts.get(topic, 0)}/{count} subscribers)"
+                 for topic, count in wanted.items() if counts.get(topic, 0) < count]  # fmt: skip
+        if not short:
+            return
+        if now() > deadline:
+            raise PlaybackError(f"no subscribers after {timeout_s:g} s: {', '.join(short)}")
+        sleep(0.05)

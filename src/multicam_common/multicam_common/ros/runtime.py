@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -40,6 +40,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from multicam_common.errors import ParameterError, StartupError
+from multicam_common.ros.convert import diagnostic_array
 from multicam_common.ros.params import warn_unknown_parameters
 from multicam_common.signals import stop_requested
 
@@ -196,16 +197,11 @@ class InputGuard:
                 DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)
             )
         self._published_at = time.monotonic()
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN,
-            name=f"{self.node.get_fully_qualified_name()}: input",
-            hardware_id="multicam",
-            message=f"{sum(self.rejected.values())} messages rejected",
-            values=[KeyValue(key=k, value=v) for k, v in self.values().items()],
-        )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.node.get_clock().now().to_msg()
-        self._publisher.publish(array)
+        name = f"{self.node.get_fully_qualified_name()}: input"
+        total = sum(self.rejected.values())
+        self._publisher.publish(diagnostic_array(
+            self.node, name, DiagnosticStatus.WARN, f"{total} messages rejected", self.values()
+        ))  # fmt: skip
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:

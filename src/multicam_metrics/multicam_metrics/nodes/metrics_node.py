@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from rclpy.task import Future
@@ -26,17 +26,11 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool
 
 from multicam_common import topics
-from multicam_common.files import write_failure, write_text_atomic
-from multicam_common.ros import convert
+from multicam_common.files import write_json_file
+from multicam_common.ros import convert, runtime
 from multicam_common.ros.params import declare, declare_shared
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import (
-    InputGuard,
-    check_finite,
-    check_frame_id,
-    end_with_failure,
-    run_node,
-)
+from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
@@ -184,13 +178,10 @@ class MetricsNode(Node):
             f"summary of {count}/{self.frames} frames ({self.pairs.dropped_frames} dropped, "
             f"{self.pairs.stale_messages} stale): {json.dumps(summary.get('visual'))}"
         )
-        if self.summary_path:
-            try:  # readers never see a half-written file, a full disk leaves none
-                write_text_atomic(self.summary_path, json.dumps(summary, indent=2) + "\n")
-            except OSError as error:
-                why = write_failure(error, self.summary_path)
-                end_with_failure(self, f"cannot write {self.summary_path}: {why}", publish)
-                return
+        # Readers never see a half-written file, and a full disk leaves none.
+        if self.summary_path and (problem := write_json_file(self.summary_path, summary)):
+            runtime.end_with_failure(self, problem, spinning=publish)
+            return
         self.summary_written = True
         if publish:
             self.publish_diagnostics()
@@ -212,16 +203,10 @@ class MetricsNode(Node):
             "stale_messages": self.pairs.stale_messages,
             **self.guard.values(),
         }
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if self.pairs.dropped_frames == 0 else DiagnosticStatus.WARN,
-            name=f"{self.get_fully_qualified_name()}: metrics",
-            hardware_id="multicam",
-            message=f"{self.received}/{self.frames} frames",
-            values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
-        )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics.publish(array)
+        level = DiagnosticStatus.OK if self.pairs.dropped_frames == 0 else DiagnosticStatus.WARN
+        name = f"{self.get_fully_qualified_name()}: metrics"
+        message = f"{self.received}/{self.frames} frames"
+        self.diagnostics.publish(convert.diagnostic_array(self, name, level, message, values))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -40,6 +40,7 @@ from multicam_metrics.playback import (
     pace,
     played_topics,
     settle_discovery,
+    wait_for_subscribers,
 )
 
 DEFAULT_QOS = QoSProfile(depth=10)  # reliable, keep-last 10, volatile: what `ros2 topic` uses
@@ -113,15 +114,6 @@ class Player(Node):
             counts[topics.CLOCK] = self.clock.get_subscription_count()
         return counts
 
-    def unmatched(self, wanted: Mapping[str, int]) -> list[str]:
-        """``topic (have/want)`` for each topic in ``wanted`` short of subscribers."""
-        short = []
-        for topic, count in wanted.items():
-            publisher = self.clock if topic == topics.CLOCK and self.clock else self.outputs[topic]
-            have = publisher.get_subscription_count()
-            if have < count:
-                short.append(f"{topic} ({have}/{count} subscribers)")
-        return short
 
 
 @dataclass
@@ -196,7 +188,7 @@ def play_bag(
                     say(f"not streamed to Foxglove (no ros2msg schema): {left_out}")
             if discovery_wait:
                 say(settle_discovery(node.matched).text())
-            _wait_for_subscribers(node, wait_for or {}, wait_timeout_s)
+            wait_for_subscribers(node.matched, wait_for or {}, wait_timeout_s)
 
             def publish(topic: str, type_name: str, data: bytes) -> None:
                 node.publish(topic, type_name, data)
@@ -234,11 +226,3 @@ def play_bag(
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown(context=context)
-
-
-def _wait_for_subscribers(node: Player, wanted: Mapping[str, int], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while short := node.unmatched(wanted):
-        if time.monotonic() > deadline:
-            raise PlaybackError(f"no subscribers after {timeout_s:g} s: {', '.join(short)}")
-        time.sleep(0.05)

@@ -16,6 +16,7 @@ is a counted rejection (``InputGuard``), not a crash.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from typing import Any
@@ -118,17 +119,9 @@ class PolicyNode(Node):
         self.ready_timer.cancel()
         for topic in self.builder.topics:
             message_type, decode = _DECODERS[topic]
-            self.observations.subscribe(
-                message_type,
-                topic,
-                topic_qos(topic, self.mode, newest_only=True),
-                self.guard.wrap(
-                    topic,
-                    lambda message, topic=topic, decode=decode: self.on_message(
-                        topic, decode, message
-                    ),
-                ),
-            )
+            callback = self.guard.wrap(topic, functools.partial(self.on_message, topic, decode))
+            qos = topic_qos(topic, self.mode, newest_only=True)
+            self.observations.subscribe(message_type, topic, qos, callback)
 
     def on_status(self, message: DiagnosticStatus) -> None:
         values = {entry.key: entry.value for entry in message.values}

@@ -35,7 +35,7 @@ from std_msgs.msg import Bool, String
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
-from multicam_common.files import write_failure, write_text_atomic
+from multicam_common.files import write_json_file
 from multicam_common.names import ALGORITHMS
 from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
@@ -246,13 +246,8 @@ class SimNode(Node):
             **self.health.statistics(),  # late positions, missed ticks, held frames, round trip
         }
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
-        if self.stats_path:
-            try:
-                write_text_atomic(self.stats_path, json.dumps(stats, indent=2) + "\n")
-            except OSError as error:
-                why = write_failure(error, self.stats_path)
-                self.fail(f"cannot write {self.stats_path}: {why}")
-                return
+        if self.stats_path and (problem := write_json_file(self.stats_path, stats)):
+            return self.fail(problem)
         self.finished.set_result(stats)
 
     def fail(self, reason: str) -> None:
