@@ -6,7 +6,7 @@ process, DDS on localhost); :func:`node_process_of` finds one of its nodes; :fun
 SIGSTOPs it for a while. :func:`obedience` reads the bag back and says, frame by frame,
 whether every camera did what the policy commanded (its recorded ``camera_i/cmd``,
 through the joint clamp of the positions it was rendered at), which is how "the cameras
-obey the policy again" is measured. ``python test/graph_faults.py`` prints the table rows.
+obey the policy again" is measured; :class:`Intruder` is the foreign publisher.
 """
 
 from __future__ import annotations

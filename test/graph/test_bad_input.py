@@ -142,9 +142,11 @@ def test_policy_node_survives_a_malformed_message_of_every_observation_type(
             image = convert.image_to_message(np.zeros((120, 160, 3), np.uint8), WORLD)
             image.encoding = "bgr8"
             wrong = convert.image_to_message(np.zeros((120, 160, 3), np.uint8), WRONG)
-            feeder.send(Image, topics.STATE_IMAGE, [image, wrong])
+            small = convert.image_to_message(np.zeros((50, 50, 3), np.uint8), WORLD)
+            feeder.send(Image, topics.STATE_IMAGE, [image, wrong, small])
             expected = {key(topics.STATE_IMAGE, "ConversionError"): 1,
-                        key(topics.STATE_IMAGE, "frame_id"): 1}  # fmt: skip
+                        key(topics.STATE_IMAGE, "frame_id"): 1,
+                        key(topics.STATE_IMAGE, "ObservationError"): 1}  # fmt: skip
         else:
             nan_tool = convert.pose_to_message([math.nan] * 3, [1.0, 0.0, 0.0], WORLD)
             feeder.send(PoseArray, topics.CAMERA_POSES, [NAN_POSES])
