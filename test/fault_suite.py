@@ -225,6 +225,16 @@ class FaultStack:
                     self.publishers[camera_id].publish(message)
 
 
+def logged_error(log_dir: Path, error: str) -> re.Match | None:
+    """The node log line (``[ERROR] [time] [node]: ...``) of the error the run reported."""
+    for log in sorted(log_dir.glob("*.log")):
+        text = log.read_text(errors="replace")
+        for line in re.finditer(r"\[ERROR\] \[(\d+\.\d+)\] \[[^\]]*\]: (.+)", text):
+            if error and line.group(2) in error:
+                return line
+    return None
+
+
 def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> FaultResult:
     """One ``multicam run --driver-backend bridge`` against :class:`FaultStack` (``fault``)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
@@ -259,7 +269,7 @@ def run_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]) -> Fau
         node.destroy_node()
         rclpy.shutdown(context=context)
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
-    logged = re.search(r"\[ERROR\] \[(\d+\.\d+)\]", error)
+    logged = logged_error(out / "logs", error)
     return FaultResult(
         fault=fault,
         returncode=result.returncode,
