@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import json
 import os
-import resource
 import shutil
 import signal
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
+from driver_probe import node_env
 from graph_faults import (
     CONFIG,
     FPS,
@@ -130,49 +132,53 @@ def test_a_foreign_publisher_costs_a_run_nothing_and_is_counted(
         }
 
 
-def full_disk(folder: Path) -> tuple[str, object]:
-    """A 15 MB tmpfs at ``folder`` (root) or else a 15 MB file size limit for the run."""
-    folder.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=15m", "tmpfs", str(folder)],
-                             capture_output=True)  # fmt: skip
-    if mounted.returncode == 0:
-        return "no space left on device on the filesystem at", None
-    size = 15 * 2**20
-    return "file too large", lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (size, size))
+FULL_DISK_BYTES = 15 * 2**20
 
 
 def test_a_full_disk_is_one_line_naming_the_disk_and_what_was_saved(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
+    """A 15 MB tmpfs as the disk (as root), or else a 15 MB file size limit set on the
+    recorder alone (EFBIG, "file too large": a limit on every node would also refuse
+    Fast DDS its shared-memory segments)."""
     disk = tmp_path / "disk"
-    expected, limit = full_disk(disk)
+    disk.mkdir()
+    mount = ["mount", "-t", "tmpfs", "-o", f"size={FULL_DISK_BYTES}", "tmpfs", str(disk)]
+    mounted = subprocess.run(mount, capture_output=True).returncode == 0
+    expected = "no space left on device on the filesystem at" if mounted else "file too large"
     out = disk / "run"
+    run = subprocess.Popen(
+        [*cli_command(), "run", "--algorithm", "random", "--frames", "300",
+         "--domain-id", str(ros_domain_id), "--out", str(out)],
+        env=node_env(ros_domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, start_new_session=True,
+    )  # fmt: skip
     try:
-        result = subprocess.run(
-            [*cli_command(), "run", "--algorithm", "random", "--frames", "300",
-             "--domain-id", str(ros_domain_id), "--out", str(out)],
-            capture_output=True, text=True, timeout=600, preexec_fn=limit,
-        )  # fmt: skip
-        said = [line for line in result.stderr.splitlines() if "ROS_DOMAIN_ID" not in line]
+        if not mounted:
+            recorder = node_process_of(run, "multicam_metrics.nodes.recorder")
+            recorder.rlimit(psutil.RLIMIT_FSIZE, (FULL_DISK_BYTES, FULL_DISK_BYTES))
+        _, stderr = run.communicate(timeout=600)
+        said = [line for line in stderr.splitlines() if "ROS_DOMAIN_ID" not in line]
         print(
-            f"| full disk ({'tmpfs' if limit is None else 'RLIMIT_FSIZE'} 15 MB) | "
-            f"exit {result.returncode}: {said} |"
+            f"| full disk ({'tmpfs' if mounted else 'RLIMIT_FSIZE'} 15 MB) | "
+            f"exit {run.returncode}: {said} |"
         )
-        assert result.returncode == 2 and len(said) == 1, result.stderr
-        assert expected in said[0] and "keeps" in said[0] and "Traceback" not in result.stderr
+        assert run.returncode == 2 and len(said) == 1, stderr
+        assert expected in said[0] and "keeps" in said[0] and "Traceback" not in stderr
         kept = int(said[0].split(" keeps ")[1].split()[0])
         assert kept >= 1 and bagio.read_run(out / "bag").frames_present == kept
         run_info = json.loads((out / "run.json").read_text())
         assert run_info["status"] == "failed" and expected in run_info["error"]
         assert leftovers(out) == [] and tracebacks(out) == []
     finally:
-        if limit is None:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGINT)
+            run.wait(timeout=120)
+        if mounted:
             subprocess.run(["umount", str(disk)], check=False)
 
 
 def cli_command() -> list[str]:
-    import sys
-
     return [sys.executable, "-m", "multicam_bringup.cli"]
 
 
