@@ -180,7 +180,10 @@ def test_a_start_up_parameter_of_the_wrong_type_is_one_line_and_exit_2(
     with started(bad, ros_domain_id, tmp_path) as launcher:
         status = launcher.processes[bad.name].wait(timeout=60)
     assert status == 2
-    assert (tmp_path / f"{bad.name}.log").read_text().strip() == expected
+    lines = (tmp_path / f"{bad.name}.log").read_text().strip().splitlines()
+    # One line of the node's own (the middleware may add its own warnings before it).
+    assert lines[-1] == expected and [line for line in lines if "error:" in line] == [expected]
+    assert not any("Traceback" in line for line in lines)
 
 
 def test_an_unknown_parameter_is_a_warning_naming_it(ros_domain_id, tmp_path):

@@ -36,6 +36,7 @@ from multicam_bringup.commands.common import (
     summary_table,
     write_json,
 )
+from multicam_common.files import write_json_file
 from multicam_common.signals import sigterm_as_interrupt
 
 SUMMARY_KEYS = ("visual", "motion", "comfort")
@@ -215,14 +216,12 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
         run_info["status"] = "interrupted"
         _final_status(options, run_info)
         raise
+    if problem := write_json_file(options.out_dir / "summary.json", summary):
+        run_info.update(status="failed", error=problem)
+        raise RunError(f"{problem}{_final_status(options, run_info)}")
     run_info["status"] = "finished"
     if note := _final_status(options, run_info):
         raise RunError(f"the run finished, but{note.removeprefix(';')}")
-    path = options.out_dir / "summary.json"
-    try:
-        write_json(path, summary)
-    except OSError as error:
-        raise RunError(f"cannot write {path}: {error.strerror}") from None
     return summary
 
 
@@ -277,14 +276,8 @@ def prepare_out_dir(options, run_info: dict) -> None:
 
 def _final_status(options, run_info: dict) -> str:
     """Write the final ``run.json``; '' or a note saying why it could not be written."""
-    path = options.out_dir / "run.json"
-    temporary = path.with_suffix(".partial")
-    try:
-        write_json(temporary, run_info)
-        temporary.replace(path)
-    except OSError as error:
-        temporary.unlink(missing_ok=True)
-        return f"; {path} could not be updated ({error.strerror}): it still says running"
+    if problem := write_json_file(options.out_dir / "run.json", run_info):
+        return f"; {problem}: it still says running"
     return ""
 
 
