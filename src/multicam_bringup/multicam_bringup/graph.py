@@ -23,6 +23,7 @@ DRIVER_BACKENDS = ("sim", "bridge", "ros2_control")
 RECORDER_LINGER_S = 1.0
 POLICY_NODE = f"{topics.NAMESPACE}/policy_node"  # the drivers' command_source
 DRIVER_NAMES = tuple(f"magnet_driver_{camera_id}" for camera_id in topics.CAMERA_IDS)
+SIM_NODE = f"{topics.NAMESPACE}/sim_node"  # the policy's and metrics node's observation_source
 
 
 class GraphOptionsError(ValueError):
@@ -126,11 +127,13 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         # bridge run also records the setpoints and feedback (the audit trail).
         recorder = {"mode": options.mode, "output": str(options.bag_dir),
                     "linger_s": RECORDER_LINGER_S,
-                    "record_bridge": options.driver_backend == "bridge"}  # fmt: skip
+                    "record_bridge": options.driver_backend == "bridge",
+                    "observation_source": SIM_NODE, "command_source": POLICY_NODE}  # fmt: skip
         nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, ends_episode=True,
                            stop_last=True))  # fmt: skip
     metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
-               "exit_when_done": True, "metrics_subscribers": int(options.record)}  # fmt: skip
+               "exit_when_done": True, "metrics_subscribers": int(options.record),
+               "observation_source": SIM_NODE}  # fmt: skip
     nodes.append(
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )
@@ -147,7 +150,7 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
                        {"node_names": managed}))  # fmt: skip
     policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
               "checkpoint": options.checkpoint, "planner_settings": options.planner_settings,
-              "command_subscribers": readers}  # fmt: skip
+              "command_subscribers": readers, "observation_source": SIM_NODE}  # fmt: skip
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
     if options.foxglove_port is not None:
         view = {"mode": options.mode, "port": options.foxglove_port}

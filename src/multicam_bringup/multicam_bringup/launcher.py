@@ -12,7 +12,8 @@ node) has exited with status 0. Shutdown then signals the remaining nodes, produ
 first and the recorder last: SIGINT, then SIGTERM, then SIGKILL, each after a timeout.
 After a finished episode a node may first exit on its own within its ``exit_grace_s``
 (the recorder closes its bag once the producers are gone and its queue is drained).
-No process outlives :meth:`Launcher.__exit__`.
+No process outlives :meth:`Launcher.__exit__`, and a node that printed nothing leaves
+no (empty) log.
 
 :func:`lease_domain_id` hands out ROS domain ids that no other multicam run or test on
 this machine holds (an advisory lock file per id).
@@ -25,6 +26,7 @@ import ctypes
 import fcntl
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -40,6 +42,8 @@ import yaml
 
 DOMAIN_IDS = tuple(d for d in range(1, 100) if d != 42)  # safe on Linux; 42: make; 100+: tests
 PR_SET_PDEATHSIG = 1
+# A node's own error line: run_node's "error: ..." (start-up) or an rclpy "[ERROR] [t] [n]: ..."
+_ERROR_LINE = re.compile(r"^(?:error: |\[ERROR\] \[[\d.]+\] \[[^\]]*\]: )(.+)$", re.MULTILINE)
 
 
 class LaunchError(RuntimeError):
@@ -284,12 +288,7 @@ class Launcher:
             codes = self.returncodes()
             failed = [name for name, code in codes.items() if code not in (None, 0)]
             if failed:
-                raise LaunchError(
-                    "; ".join(
-                        f"{name} exited with status {codes[name]}: {self.log_tail(name)}"
-                        for name in failed
-                    )
-                )
+                raise LaunchError("; ".join(self.failure(name, codes[name]) for name in failed))
             if all(codes[name] == 0 for name in finishers):
                 return time.monotonic() - started
             if time.monotonic() - started > timeout_s:
@@ -315,6 +314,11 @@ class Launcher:
                     with contextlib.suppress(subprocess.TimeoutExpired):
                         self.processes[node.name].wait(node.exit_grace_s)
             self._stop([node.name for node in group])
+        for name in self.processes:  # a node that printed nothing leaves no empty log
+            log = self.log_dir / f"{name}.log"
+            with contextlib.suppress(OSError):
+                if log.stat().st_size == 0:
+                    log.unlink()
 
     def _stop(self, names: list[str]) -> None:
         stages = (
@@ -335,6 +339,18 @@ class Launcher:
             for name in running:
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     self.processes[name].wait(max(0.0, deadline - time.monotonic()))
+
+    def failure(self, name: str, code: int) -> str:
+        """``<name> exited with status N: <why>``: the node's own error line if it logged
+        one (``error: ...`` or an rclpy ``[ERROR]`` line), else the end of its log."""
+        if code < 0:
+            how = f"was killed by {signal.Signals(-code).name}"
+        else:
+            how = f"exited with status {code}"
+        path = self.log_dir / f"{name}.log"
+        text = path.read_text(errors="replace") if path.exists() else ""
+        errors = [match.group(1) for match in _ERROR_LINE.finditer(text)]
+        return f"{name} {how}: {errors[-1] if errors else self.log_tail(name)}"
 
     def log_tail(self, name: str, lines: int = 5) -> str:
         """The last lines of a node's log, on one line."""

@@ -6,76 +6,53 @@ publishers, takes the messages serialised (``raw=True``: the CDR bytes as they c
 the wire, never decoded) and writes them through :class:`multicam_metrics.bagio.BagWriter`
 stamped with their receive time. SIGINT and SIGTERM close the bag (MCAP summary +
 metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
-``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`.
+``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`. A write
+that fails (a full disk) ends the node with one error line saying where and what the bag
+kept (:class:`~multicam_metrics.bagio.BagWriteError`; the bag is cut back to its last
+complete chunk).
 
 ``ros2 run multicam_metrics recorder --ros-args -p output:=runs/x/bag``
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
+from multicam_common.files import format_bytes
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
-from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
-from multicam_common.ros.runtime import run_node
+from multicam_common.ros.qos import (
+    BRIDGE_TOPICS,
+    GRAPH_TOPICS,
+    RECORDING_DEPTH,
+    message_class,
+    recording_qos,
+    topic_qos,
+)
+from multicam_common.ros.runtime import InputGuard, end_with_failure, run_node
+from multicam_common.ros.source import PublisherCheck
 from multicam_metrics.bagio import (
     COMPRESSIONS,
     ZSTD_LEVEL,
     ZSTD_LEVELS,
     BagError,
+    BagWriteError,
     BagWriter,
-    make_qos,
 )
-from multicam_metrics.recording import recording_finished, short_topics
+from multicam_metrics.recording import bag_qos, recording_finished, short_topics
+
+__all__ = ["RECORDING_DEPTH", "Recorder", "main", "message_class", "recording_qos"]
 
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).
 QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
-
-RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
-
-
-def recording_qos(profile: QoSProfile) -> QoSProfile:
-    """The recorder's subscription profile for a topic offered with ``profile``: the same,
-    but a keep-last history at least :data:`RECORDING_DEPTH` deep. Depth does not enter QoS
-    matching; it is how many received samples wait for the recorder's callback, so a
-    realtime command (offered keep-last 1: a driver wants only the newest) is not lost
-    when a 460 kB cloud holds the recorder up for a moment."""
-    if profile.history != HistoryPolicy.KEEP_LAST or profile.depth >= RECORDING_DEPTH:
-        return profile
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDING_DEPTH,
-                      reliability=profile.reliability, durability=profile.durability)  # fmt: skip
-
-
-def message_class(type_name: str) -> type:
-    """``"sensor_msgs/msg/Image"`` -> the rclpy message class."""
-    package, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
-
-
-def bag_qos(profile: QoSProfile):
-    """The rosbags description of an rclpy QoS profile (what the bag's metadata stores)."""
-    return make_qos(
-        reliability=profile.reliability.name,
-        durability=profile.durability.name,
-        history=profile.history.name,
-        depth=profile.depth,
-        deadline_ns=profile.deadline.nanoseconds,
-        lifespan_ns=profile.lifespan.nanoseconds,
-        liveliness=profile.liveliness.name,
-        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
-    )
-
 
 class Recorder(Node):
     """Subscriptions to every graph topic, written to one bag."""
@@ -86,7 +63,10 @@ class Recorder(Node):
         output = declare(
             self, "output", "", "bag directory to create (must not exist)", read_only=True
         )
-        (mode,) = declare_shared(self, "mode")  # it chooses the QoS
+        mode, observation_source = declare_shared(self, "mode", "observation_source")
+        command_source = declare(self, "command_source", "", "record camera_i/cmd only from "
+                                 "this node (the graph sets /multicam/policy_node); '' = any",
+                                 read_only=True)  # fmt: skip
         record_bridge = declare(
             self, "record_bridge", False, "also record magnet setpoints / feedback", read_only=True
         )
@@ -144,32 +124,35 @@ class Recorder(Node):
         except BagError as error:
             raise ParameterError(f"parameter output={output!r}: {error}") from None
         self.finished = Future()
+        self.stopping = False
         self.lockstep = mode == "lockstep"
         self.record_bridge = record_bridge
         self.frames: int | None = None  # from episode/info
         self.done_at: float | None = None
         self.last_message_at = time.monotonic()
         specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
-        self.recording = []
+        # The sim's topics from the sim, commands from the policy: a foreign publisher's
+        # messages are counted on /diagnostics, never stored as the graph's.
+        guard = InputGuard(self)
+        sim = PublisherCheck(self, observation_source, guard, "observation_source", 0.1)
+        policy = PublisherCheck(self, command_source, guard, "command_source", 0.1)
+        sources = {**dict.fromkeys(topics.SIM_TOPICS, sim),
+                   **{topics.camera_cmd(i): policy for i in topics.CAMERA_IDS}}  # fmt: skip
         for spec in specs:
             profile = topic_qos(spec.name, mode)
             self.bag.add_topic(spec.name, spec.type_name, [bag_qos(profile)])
-            self.recording.append(
-                self.create_subscription(
-                    message_class(spec.type_name),
-                    spec.name,
-                    lambda data, topic=spec.name: self.on_message(topic, data),
-                    recording_qos(profile),
-                    raw=True,
-                )
-            )
+            sources.get(spec.name, PublisherCheck(self, "", guard)).subscribe(
+                message_class(spec.type_name), spec.name, recording_qos(profile),
+                lambda data, topic=spec.name: self.on_message(topic, data), raw=True,
+            )  # fmt: skip
         self.flush_timer = self.create_timer(flush_interval_s, self.on_flush_timer)
         self.get_logger().info(f"recording {len(specs)} topics to {output}")
 
     def on_message(self, topic: str, data: bytes) -> None:
         if not self.bag.is_open:
-            return  # linger_s closed the bag; the node is about to exit
-        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+            return  # linger_s closed the bag (or a write failed); the node is about to exit
+        if not self.written(self.bag.write, topic, self.get_clock().now().nanoseconds, data):
+            return
         if topic not in QUIET_TOPICS:  # periodic status / stack feedback is not activity
             self.last_message_at = time.monotonic()
         if topic == topics.EPISODE_DONE and self.done_at is None:
@@ -181,9 +164,8 @@ class Recorder(Node):
                 self.get_logger().warning(f"{topics.EPISODE_INFO} without a frame count: {error}")
 
     def on_flush_timer(self) -> None:
-        if not self.bag.is_open:
+        if not self.bag.is_open or not self.written(self.bag.flush):
             return
-        self.bag.flush()
         idle_s = time.monotonic() - self.last_message_at
         # A metrics node publishes one message a frame too, and may lag the sim by seconds
         # on a loaded machine: wait for those as well while it is there.
@@ -197,14 +179,26 @@ class Recorder(Node):
             if not self.finished.done():
                 self.finished.set_result(dict(self.bag.counts))
 
+    def written(self, action, *args) -> bool:
+        """Run a bag write; on failure end the node with its one line (False)."""
+        try:
+            action(*args)
+        except BagWriteError as error:
+            frames = error.kept.get(topics.TISSUE_POINTS, 0)
+            kept = f"{frames} frames ({format_bytes(error.kept_bytes)}"
+            what = f"{error.reason}: {error.path} keeps {kept}, to its last chunk; not closed)"
+            end_with_failure(self, what, spinning=not self.stopping)
+            return False
+        return True
+
     def close_bag(self) -> None:
         """Write the summary and metadata.yaml (idempotent); log the message counts."""
-        if self.bag.is_open:
-            self.bag.close()
+        if self.bag.is_open and self.written(self.bag.close):
             counts = ", ".join(f"{topic} {n}" for topic, n in self.bag.counts.items())
             self.get_logger().info(f"closed {self.bag.path}: {counts}")
 
     def destroy_node(self) -> None:
+        self.stopping = True
         self.close_bag()
         super().destroy_node()
 
