@@ -46,19 +46,26 @@ import numpy as np
 
 from multicam_common.units import MM_PER_M, quantise_mm
 from multicam_policy.planner_config import PlannerConfig, PlannerConfigError, parse_settings
-from multicam_sim.cameras import N_CAMERAS, camera_poses
+from multicam_sim.cameras import N_CAMERAS, camera_poses, wall_breathing_mm
 from multicam_sim.config import SceneConfig
-from multicam_sim.visibility import visibility_masks
+from multicam_sim.visibility import camera_bases, visibility_masks
 
 
-def normals_from_grid(points_mm: np.ndarray) -> np.ndarray:
-    """Unit upward normals (rows, cols, 3) of a regular height grid from central
-    differences (one-sided at the edges), as the scene computes them."""
+def normals_from_grid(points_mm: np.ndarray, stride: int = 1) -> np.ndarray:
+    """Unit upward normals of a regular height grid from central differences (one-sided
+    at the edges), as the scene computes them, at every ``stride``-th point along each
+    axis: (ceil(rows / stride), ceil(cols / stride), 3)."""
     z = points_mm[..., 2]
+    rows, cols = z.shape
+    r = np.arange(0, rows, stride)
+    c = np.arange(0, cols, stride)
+    r0, r1 = np.maximum(r - 1, 0), np.minimum(r + 1, rows - 1)
+    c0, c1 = np.maximum(c - 1, 0), np.minimum(c + 1, cols - 1)
     pitch_x = float(points_mm[0, 1, 0] - points_mm[0, 0, 0])
     pitch_y = float(points_mm[1, 0, 1] - points_mm[0, 0, 1])
-    gradient_y, gradient_x = np.gradient(z, pitch_y, pitch_x)
-    normals = np.stack([-gradient_x, -gradient_y, np.ones_like(z)], axis=-1)
+    gradient_x = (z[np.ix_(r, c1)] - z[np.ix_(r, c0)]) / ((c1 - c0) * pitch_x)[None, :]
+    gradient_y = (z[np.ix_(r1, c)] - z[np.ix_(r0, c)]) / ((r1 - r0) * pitch_y)[:, None]
+    normals = np.stack([-gradient_x, -gradient_y, np.ones_like(gradient_x)], axis=-1)
     return normals / np.linalg.norm(normals, axis=-1, keepdims=True)
 
 
@@ -114,6 +121,7 @@ class ScenePlanner:
         self._frames_without_progress = 0
         self._action = np.zeros((N_CAMERAS, 2))
         self._last_wall: np.ndarray | None = None
+        self._axes: dict[tuple[float, float], tuple[np.ndarray, ...]] = {}
         self.plans = 0
         self.moves = 0
 
@@ -172,12 +180,11 @@ class ScenePlanner:
     def _snapshot(self, frame: int, observation: dict[str, Any]) -> _Snapshot:
         stride = self.settings.grid_stride
         tissue_mm = np.asarray(observation["tissue_m"], dtype=np.float64) * MM_PER_M
-        normals = normals_from_grid(tissue_mm)
         return _Snapshot(
             frame=frame,
             time_s=frame / self.config.fps,
             points_mm=np.ascontiguousarray(tissue_mm[::stride, ::stride]),
-            normals=np.ascontiguousarray(normals[::stride, ::stride]),
+            normals=normals_from_grid(tissue_mm, stride),
             tool_pivot_mm=np.asarray(observation["tool_pivot_m"], dtype=np.float64) * MM_PER_M,
             tool_tip_mm=np.asarray(observation["tool_tip_m"], dtype=np.float64) * MM_PER_M,
         )
@@ -190,12 +197,17 @@ class ScenePlanner:
         return newest is None or frame - newest >= self.settings.memory_every_frames
 
     def _masks(self, snapshot: _Snapshot, positions_mm: np.ndarray) -> np.ndarray:
-        """(n, points) visibility from wall positions (n, 2), cached per snapshot."""
-        keys = [(float(x), float(y)) for x, y in positions_mm]
+        """(n, bytes) visibility bits (:func:`numpy.packbits` of the points) from wall
+        positions (n, 2), cached per snapshot."""
+        keys = list(map(tuple, positions_mm.tolist()))
         missing = [i for i, key in enumerate(keys) if key not in snapshot.masks]
         if missing:
             walls = positions_mm[missing]
-            cameras, axes = camera_poses(walls, snapshot.time_s, self.config)
+            axes, firsts, seconds = self._geometry([keys[i] for i in missing])
+            config = self.config
+            lift = float(wall_breathing_mm(snapshot.time_s, config))
+            heights = config.wall_height_mm - (walls**2).sum(axis=1) / (2.0 * config.wall_radius_mm)
+            cameras = np.column_stack([walls, heights + lift])
             masks = visibility_masks(
                 snapshot.points_mm,
                 snapshot.normals,
@@ -203,12 +215,25 @@ class ScenePlanner:
                 axes,
                 snapshot.tool_pivot_mm,
                 snapshot.tool_tip_mm,
-                self.config,
+                config,
                 regular_grid=True,
+                bases=(firsts, seconds),
             ).reshape(len(missing), -1)
-            for i, mask in zip(missing, masks, strict=True):
+            for i, mask in zip(missing, np.packbits(masks, axis=1), strict=True):
                 snapshot.masks[keys[i]] = mask
         return np.stack([snapshot.masks[key] for key in keys])
+
+    def _geometry(self, keys: list[tuple[float, float]]) -> tuple[np.ndarray, ...]:
+        """Optical axes and depth-buffer bases of wall positions, which do not change with
+        time (only the wall's height breathes): computed once per position."""
+        new = [key for key in keys if key not in self._axes]
+        if new:
+            _, axes = camera_poses(np.array(new), 0.0, self.config)
+            firsts, seconds = camera_bases(axes)
+            for key, axis, first, second in zip(new, axes, firsts, seconds, strict=True):
+                self._axes[key] = (axis, first, second)
+        parts = [self._axes[key] for key in keys]
+        return tuple(np.array([part[index] for part in parts]) for index in range(3))
 
     def _plan(self, wall_mm: np.ndarray, present: _Snapshot) -> None:
         self.plans += 1
@@ -218,15 +243,16 @@ class ScenePlanner:
         inside = np.all(np.abs(candidates) <= limit + 1e-9, axis=-1)
         snapshots = self._memory + [present]
         flat = candidates.reshape(-1, 2)
+        # Visibility bits, 8 points a byte: the arrangement scores are counts of set bits.
         masks = np.concatenate([self._masks(s, flat) for s in snapshots], axis=1)
         masks = masks.reshape(N_CAMERAS, len(self._offsets), -1)
         weight = self.settings.reconstruct_weight
-        points = masks.shape[-1]
+        points = sum(s.points_mm.shape[0] * s.points_mm.shape[1] for s in snapshots)
 
         def score(first: np.ndarray, second: np.ndarray, third: np.ndarray) -> np.ndarray:
-            seen = (first | second | third).sum(axis=-1)
-            twice = ((first & second) | (first & third) | (second & third)).sum(axis=-1)
-            return (seen + weight * twice) / points
+            seen = np.bitwise_count(first | second | third).sum(axis=-1, dtype=np.int64)
+            twice = (first & second) | (third & (first | second))
+            return (seen + weight * np.bitwise_count(twice).sum(axis=-1, dtype=np.int64)) / points
 
         choice = [self._hold] * N_CAMERAS
         separation_sq = (config.min_separation_mm + self.settings.separation_margin_mm) ** 2

@@ -272,6 +272,16 @@ def _cone_constants(config: SceneConfig) -> tuple[float, float, float, int]:
 _CONE_CONSTANTS: dict[int, tuple[SceneConfig, tuple[float, float, float, int]]] = {}
 
 
+def camera_bases(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(firsts, seconds), each (n, 3): two unit vectors spanning the plane perpendicular to
+    each of n unit optical axes (the depth buffer's tangent plane), as the masks use them.
+    A caller that asks for the masks of the same axes many times can compute them once."""
+    bases = [_perpendicular_basis(axis) for axis in np.asarray(axes, dtype=np.float64)]
+    firsts = np.array([first for first, _ in bases]).reshape(-1, 3)
+    seconds = np.array([second for _, second in bases]).reshape(-1, 3)
+    return firsts, seconds
+
+
 def _grid_masks(
     points: np.ndarray,
     normals: np.ndarray,
@@ -281,12 +291,12 @@ def _grid_masks(
     tool_tip: np.ndarray,
     config: SceneConfig,
     windowed: bool,
+    bases: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     as_float = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
     cameras, axes = as_float(cameras).reshape(-1, 3), as_float(axes).reshape(-1, 3)
-    bases = [_perpendicular_basis(axis) for axis in axes]
-    firsts = np.array([first for first, _ in bases]).reshape(-1, 3)
-    seconds = np.array([second for _, second in bases]).reshape(-1, 3)
+    firsts, seconds = camera_bases(axes) if bases is None else bases
+    firsts, seconds = as_float(firsts).reshape(-1, 3), as_float(seconds).reshape(-1, 3)
     half_angle, cos_half, extent, bins = _cone_constants(config)
     cone = (
         cos_half,
@@ -358,12 +368,14 @@ def visibility_masks(
     tool_tip_mm: np.ndarray,
     config: SceneConfig,
     regular_grid: bool | None = None,
+    bases: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """(n_cameras, rows, cols) visibility of the tissue grid from every camera.
 
     On a regular grid (the scene's tissue: x along columns, y along rows, as checked
     unless ``regular_grid`` says so) each camera only examines the window of the grid
-    its cone can reach; the result is the same as examining every point.
+    its cone can reach; the result is the same as examining every point. ``bases`` are
+    the axes' :func:`camera_bases`, computed here when not given.
     """
     if regular_grid is None:
         regular_grid = _is_regular_grid(points_mm)
@@ -376,4 +388,5 @@ def visibility_masks(
         tool_tip_mm,
         config,
         windowed=bool(regular_grid),
+        bases=bases,
     )
