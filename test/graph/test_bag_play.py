@@ -26,6 +26,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import PointCloud2
 
 from multicam_bringup.cli import main
+from multicam_bringup.launcher import PROFILE_VARIABLES
 from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
@@ -314,7 +315,10 @@ def test_a_type_not_installed_here_is_named(tmp_path, capsys):
         bag.write("/tf", 1, bytes(store.serialize_cdr(message, "tf2_msgs/msg/TFMessage")))
     assert main(["bag", "info", str(tmp_path / "tf")]) == 0
     assert "tf2_msgs/msg/TFMessage" in capsys.readouterr().out
+    before = {name: os.environ.get(name) for name in PROFILE_VARIABLES}
     assert main(["bag", "play", str(tmp_path / "tf")]) == 2
     error = capsys.readouterr().err
     assert "/tf: message type 'tf2_msgs/msg/TFMessage' is not installed here" in error
     assert "Traceback" not in error
+    # The scratch profile of an in-process play is not left named for later graphs.
+    assert {name: os.environ.get(name) for name in PROFILE_VARIABLES} == before

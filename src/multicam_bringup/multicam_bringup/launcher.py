@@ -196,9 +196,51 @@ def graph_environment(
         PYTHONUNBUFFERED="1",
     )
     env.pop("ROS_STATIC_PEERS", None)
-    if profile is not None and not any(env.get(name) for name in PROFILE_VARIABLES):
+    named = {env[name] for name in PROFILE_VARIABLES if env.get(name)}
+    missing = sorted(path for path in named if not Path(path).is_file())
+    if missing:
+        raise LaunchError(
+            f"the Fast DDS profile {missing[0]} (named by {' or '.join(PROFILE_VARIABLES)}) "
+            "does not exist; name an existing file or unset the variables"
+        )
+    if profile is not None and not named:
         env.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))
     return env
+
+
+@contextlib.contextmanager
+def this_process_on_the_graph_s_dds(
+    profile_text: str = "", domain_id: int | None = None
+) -> Iterator[tuple[str, str]]:
+    """This process's own DDS like the graph's while the block runs (start rclpy inside).
+
+    The domain is ``domain_id`` if given, else the user's ``ROS_DOMAIN_ID``; the discovery
+    range the user's, else LOCALHOST; unless the user names a Fast DDS profile,
+    ``profile_text`` (default :data:`FASTDDS_PROFILE`) is written to a scratch file and
+    named. On the way out the variables are as they were and the file is gone, so that an
+    in-process command leaves nothing behind that a later graph would inherit.
+
+    Yields:
+        (the ROS_DOMAIN_ID, the discovery range) in force.
+    """
+    names = (*PROFILE_VARIABLES, "ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
+    saved = {name: os.environ.get(name) for name in names}
+    try:
+        with tempfile.TemporaryDirectory(prefix="multicam-dds-") as scratch:
+            if domain_id is not None:
+                os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+            os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+            if not any(os.environ.get(name) for name in PROFILE_VARIABLES):
+                profile = Path(scratch) / "fastdds_localhost.xml"
+                profile.write_text(profile_text or FASTDDS_PROFILE)
+                os.environ.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))
+            yield os.environ.get("ROS_DOMAIN_ID", "0"), os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec

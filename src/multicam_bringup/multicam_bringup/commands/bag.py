@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from multicam_bringup.commands.common import add_foxglove_argument
@@ -153,8 +151,9 @@ def run_play(args: argparse.Namespace) -> int:
     def progress(total: int, description: str) -> tqdm:
         return tqdm(total=total, desc=description, unit="msg", file=sys.stderr)
 
-    with tempfile.TemporaryDirectory(prefix="multicam-play-") as scratch:
-        domain, discovery = dds_environment(Path(scratch))
+    from multicam_bringup.launcher import this_process_on_the_graph_s_dds
+
+    with this_process_on_the_graph_s_dds() as (domain, discovery):
         say(f"ROS_DOMAIN_ID={domain}, discovery range {discovery}")
         from multicam_metrics.nodes.player import PlayResult, play_bag
 
@@ -174,20 +173,3 @@ def run_play(args: argparse.Namespace) -> int:
             return EXIT_INTERRUPTED
     say(f"played {result.messages} messages in {result.passes} pass(es)")
     return 0
-
-
-def dds_environment(scratch: Path) -> tuple[str, str]:
-    """Set up this process's DDS like the graph's (before rclpy starts); what it is on.
-
-    ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` are the user's (the range
-    defaults to LOCALHOST); unless a Fast DDS profile is named, the launcher's localhost
-    profile (loopback UDP and a shared-memory segment that holds a tissue cloud) is used.
-    """
-    from multicam_bringup.launcher import FASTDDS_PROFILE, PROFILE_VARIABLES
-
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if not any(os.environ.get(name) for name in PROFILE_VARIABLES):
-        profile = scratch / "fastdds_localhost.xml"
-        profile.write_text(FASTDDS_PROFILE)
-        os.environ.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))
-    return os.environ.get("ROS_DOMAIN_ID", "0"), os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]

@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
-from pathlib import Path
 
 ACTIONS = ("get", "configure", "activate", "deactivate", "cleanup", "shutdown")
 
@@ -60,7 +58,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"multicam lifecycle: unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}",
               file=sys.stderr)  # fmt: skip
         return 2
-    localhost_dds(args.domain_id)
+    from multicam_bringup.launcher import (
+        SMALL_SEGMENT_MB,
+        fastdds_profile,
+        this_process_on_the_graph_s_dds,
+    )
+
+    with this_process_on_the_graph_s_dds(fastdds_profile(SMALL_SEGMENT_MB), args.domain_id):
+        return call_the_services(target, actions, args.timeout)
+
+
+def call_the_services(target: str, actions: list[str], timeout: float) -> int:
+    """Do ``actions`` on ``target``'s lifecycle services; print each state reached."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -75,14 +84,14 @@ def run(args: argparse.Namespace) -> int:
     executor.add_node(node)
     try:
         client = LifecycleClient(node, target)
-        if not wait_for(executor, client.ready, args.timeout):
+        if not wait_for(executor, client.ready, timeout):
             domain = os.environ.get("ROS_DOMAIN_ID", "0")
             print(f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
-                  f"(waited {args.timeout:g} s)", file=sys.stderr)  # fmt: skip
+                  f"(waited {timeout:g} s)", file=sys.stderr)  # fmt: skip
             return 2
         for action in actions:
             answer = client.get_state() if action == "get" else client.change_state(action)
-            if not wait_for(executor, answer.done, args.timeout):
+            if not wait_for(executor, answer.done, timeout):
                 print(f"multicam lifecycle: {target} did not answer {action}", file=sys.stderr)
                 return 2
             if action != "get" and not answer.result().success:
@@ -91,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
                 return 1
             state, transitions = client.get_state(), client.available_transitions()
             done = (state, transitions)
-            wait_for(executor, lambda done=done: all(f.done() for f in done), args.timeout)
+            wait_for(executor, lambda done=done: all(f.done() for f in done), timeout)
             current = state.result().current_state
             possible = sorted(
                 {t.transition.label for t in transitions.result().available_transitions}
@@ -102,16 +111,3 @@ def run(args: argparse.Namespace) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
-
-
-def localhost_dds(domain_id: int | None) -> None:
-    """The domain, and DDS on this host (as ``multicam run``'s nodes) unless the user chose."""
-    from multicam_bringup.launcher import PROFILE_VARIABLES, SMALL_SEGMENT_MB, fastdds_profile
-
-    if domain_id is not None:
-        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    if not any(os.environ.get(name) for name in PROFILE_VARIABLES):
-        profile = Path(tempfile.gettempdir()) / f"multicam_lifecycle_{os.getpid()}.xml"
-        profile.write_text(fastdds_profile(SMALL_SEGMENT_MB))
-        os.environ.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))

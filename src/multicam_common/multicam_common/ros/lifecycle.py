@@ -66,6 +66,7 @@ class ManagedNode(LifecycleNode):
         self.lifecycle = "unconfigured"
         self.problem: str | None = None
         self._error: str | None = None  # an error that the running transition must report
+        self._cause: str | None = None  # why the last transition did not succeed, as raised
 
     # ---- what a subclass implements ----------------------------------------------------
     def configure(self) -> None:
@@ -114,6 +115,7 @@ class ManagedNode(LifecycleNode):
         try:
             action()
         except StartupError as error:
+            self._cause = str(error)
             self.problem = f"{label} failed: {error}"
             self.get_logger().error(self.problem)
             self.report()
@@ -121,6 +123,7 @@ class ManagedNode(LifecycleNode):
         except Exception as error:
             self._error = self._error or f"{label}: {type(error).__name__}: {error}"
         if self._error is not None:
+            self._cause = self._error
             self.problem = f"error: {self._error}"
             self.get_logger().error(self.problem)
             return ERROR
@@ -147,12 +150,14 @@ class ManagedNode(LifecycleNode):
         """configure, then activate (the ``autostart`` of ``ros2 run`` users).
 
         Raises:
-            TransitionError: a transition failed (the message has the reason).
+            TransitionError: a transition failed; the message is its reason as raised (e.g.
+                the bad parameter), the one line a node that is not managed would print.
         """
         for label, trigger in (("configure", self.trigger_configure),
                                ("activate", self.trigger_activate)):  # fmt: skip
+            self._cause = None
             if trigger() != SUCCESS:
-                raise TransitionError(self.problem or f"{label} failed")
+                raise TransitionError(self._cause or self.problem or f"{label} failed")
 
 
 class LifecycleClient:

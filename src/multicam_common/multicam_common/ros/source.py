@@ -26,7 +26,7 @@ from multicam_common.ros.runtime import InputGuard
 from multicam_common.ros.sender import SenderSubscription
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not known yet
-MAX_PENDING = 32  # messages from not-yet-named publishers kept for a re-check
+MAX_PENDING = 256  # messages from not-yet-named publishers kept for a re-check (a few s of a graph)
 
 
 def split_node_name(source: str, parameter: str = "command_source") -> tuple[str, str]:
