@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -293,9 +294,6 @@ def test_a_checkpoint_from_before_the_entropy_anneal_keeps_its_constant_entropy(
     assert config.entropy_anneal_frames == 0
     assert config.entropy_coef_at(10**6) == config.entropy_coef == 0.02
     assert default_config("c1").entropy_anneal_frames == 400_000
-    shipped = load_checkpoint(shipped_checkpoint_path("jerk"))  # trained in round 1
-    assert shipped.training_config.entropy_anneal_frames == 0
-    assert shipped.training_config.learning_rate == 1e-4
 
 
 # --- warm starts across algorithms (jerk from c3) and training snapshots ---------------
@@ -408,7 +406,6 @@ def test_the_shipped_jerk_checkpoints_recorded_command_reproduces_its_configs():
 
     from multicam_bringup.cli import build_parser
     from multicam_bringup.commands.train import configs_from_args
-    from multicam_policy.checkpoint import shipped_checkpoint_path
     from multicam_sim.config import SceneConfig
 
     shipped = load_checkpoint(shipped_checkpoint_path("jerk"), algorithm="jerk")
@@ -418,4 +415,12 @@ def test_the_shipped_jerk_checkpoints_recorded_command_reproduces_its_configs():
     config, scene = configs_from_args(args)
     assert (config or default_config("jerk")) == shipped.training_config
     assert SceneConfig.from_dict(scene or {}) == SceneConfig.from_dict(shipped.scene_config or {})
-    assert args.frames <= shipped.frames + 2 * 4 * shipped.training_config.n_steps
+    source = shipped.run["exported_from"]["path"]
+    if "_snapshots/" in source:  # a snapshot the run wrote on its way (round 6: 30051 frames)
+        assert int(Path(source).stem.rsplit("_", 1)[1]) == shipped.frames <= args.frames
+    else:
+        assert args.frames <= shipped.frames + 2 * 4 * shipped.training_config.n_steps
+    # the warm start it came from is recorded with the command that made it
+    if args.init_from is not None:
+        assert shipped.run["init_from"]["path"] == str(args.init_from)
+        assert shipped.run["init_from"]["commands"][-1].startswith("multicam train jerk ")
