@@ -46,6 +46,7 @@ class RunOptions:
     compose: bool = False  # the sim, the drivers and the policy in one process
     foxglove_port: int | None = None  # a live view node on ws://127.0.0.1:PORT
     driver_parameters: str = ""  # a ROS parameters YAML for the drivers (--params-file)
+    study: bool = False  # a study graph: episodes from multicam_bringup.study
 
     @property
     def until_stopped(self) -> bool:
@@ -152,11 +153,15 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     if options.foxglove_port is not None:
         view = {"mode": options.mode, "port": options.foxglove_port}
         nodes.append(_node("live_view", "multicam_metrics", "live_view", view))
+    if options.study:  # each episode's settings come from the study controller
+        nodes = [replace(node, parameters={**node.parameters, "study": True})
+                 if node.name in STUDY_FOLLOWERS else node for node in nodes]  # fmt: skip
     if options.compose:
         return compose_core(nodes)
     return nodes
 
 
+STUDY_FOLLOWERS = ("sim_node", "policy_node", "metrics_node", "recorder", *DRIVER_NAMES)
 COMPOSED = ("sim_node", "magnet_driver_1", "magnet_driver_2", "magnet_driver_3", "policy_node")
 
 

@@ -197,6 +197,28 @@ def graph_environment(
     return env
 
 
+@contextlib.contextmanager
+def localhost_participant() -> Iterator[None]:
+    """While this process makes a DDS participant of its own (a command's node, e.g. the
+    study controller): DDS on this host with the graph's profile, unless the environment
+    chose a range or a profile. The environment is restored afterwards (rcl and Fast DDS
+    read it when the participant is made), so graphs started later are not affected."""
+    saved = dict(os.environ)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    profile = None
+    try:
+        if not any(os.environ.get(name) for name in PROFILE_VARIABLES):
+            with tempfile.NamedTemporaryFile("w", suffix=".xml", delete=False) as profile:
+                profile.write(fastdds_profile(SMALL_SEGMENT_MB))
+            os.environ.update(dict.fromkeys(PROFILE_VARIABLES, profile.name))
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+        if profile is not None:  # read when the participant was made
+            Path(profile.name).unlink(missing_ok=True)
+
+
 def _die_with_parent() -> None:  # runs in the child between fork and exec
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from multicam_common import topics
+from multicam_common.messages import frame_from_nanoseconds
 
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
@@ -62,3 +63,19 @@ def recording_finished(
     if not done or linger_s <= 0:
         return False
     return idle_s >= (drain_timeout_s if short else linger_s)
+
+
+def episode_answered(
+    counts: Mapping[str, int], frames: int | None, fps: float | None, newest_ns: Mapping[str, int]
+) -> bool:
+    """A study graph's lockstep episode of ``frames`` frames holds every command (the
+    policy answers the last frame too: ``frames`` per camera) and each driver's answer to
+    the last one (``newest_ns``: the newest position stamp per camera, ns; ``frames``).
+    What a freshly started graph's recorder holds once its ``linger_s`` is over."""
+    if frames is None or fps is None:
+        return False
+    cameras = topics.CAMERA_IDS
+    commands = all(counts.get(topics.camera_cmd(i), 0) >= frames for i in cameras)
+    newest = [newest_ns.get(topics.magnet_position(i)) for i in cameras]
+    return commands and all(n is not None and frame_from_nanoseconds(n, fps) >= frames
+                            for n in newest)  # fmt: skip

@@ -1,10 +1,15 @@
 """``multicam compare``: every algorithm on every seed through the ROS graph, then Table I.
 
-Each (algorithm, seed) is one ``multicam run`` (:func:`~multicam_bringup.commands.run.
-run_graph`: every node its own process, DDS on localhost; ``--compose``: the sim, drivers
-and policy in one) into
-``DIR/runs/<algorithm>-seed<seed>/`` (``bag/``, ``summary.json``, ``run.json``,
-``logs/``). Then every bag is read back and evaluated together
+Each (algorithm, seed) is one lockstep episode through the graph (every node its own
+process, DDS on localhost; ``--compose``: the sim, drivers and policy in one) into
+``DIR/runs/<algorithm>-seed<seed>/`` (``bag/``, ``summary.json``, ``metrics.json``,
+``sim_stats.json``, ``run.json``), with the bag and summary a ``multicam run`` of it
+writes. The episodes run one after another through one started graph
+(:class:`~multicam_bringup.study.StudyGraph`: the node start-up and shutdown are paid once;
+its logs in ``DIR/graph_logs/``); after a failed run the rest go on in a new one.
+``--fresh-graph`` (and ``--mode realtime``) starts a graph per run instead, as ``multicam
+run`` does (:func:`~multicam_bringup.commands.run.run_graph`; its ``logs/`` in the run's
+folder). Every bag is read back once and evaluated together
 (:func:`multicam_metrics.report.evaluate_records`) into Table I with the mean over seeds
 and its 95% confidence interval (:mod:`multicam_metrics.comparison`:
 ``DIR/table.md``, ``table.csv``, ``table.json``) and the paper's figures, one set per
@@ -27,7 +32,7 @@ Learned algorithms (q3d, c1, c2, c3, jerk) use the shipped checkpoints
 (``multicam_policy/checkpoints/<algorithm>.pt``) or ``--checkpoint-dir DIR/<algorithm>.pt``;
 every one is checked before the first run starts.
 
-Why one module of some 430 lines: planning, the resume check, running and evaluating are
+Why one module of some 490 lines: planning, the resume check, running and evaluating are
 the steps of one command, each a function of a few dozen lines over the same
 :class:`PlannedRun`; the Ray path (``ray_tasks``) and Table I (``multicam_metrics``) are
 already elsewhere.
@@ -52,9 +57,10 @@ from multicam_bringup.commands.common import (
     add_seeds_argument,
     record_settings,
     sha256_file,
+    write_json,
 )
 from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
-from multicam_bringup.commands.run import RunError, run_graph
+from multicam_bringup.commands.run import RunError, run_graph, write_results
 from multicam_bringup.distributed import (
     RayConnectError,
     RayUnavailableError,
@@ -111,6 +117,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--compose", action="store_true",
         help="run each graph's sim, drivers and policy in one process, as `multicam run "
         "--compose` does: the same results in lockstep, faster runs on few cores",
+    )  # fmt: skip
+    parser.add_argument(
+        "--fresh-graph", action="store_true",
+        help="start a new graph for every run, as `multicam run` does (default: one started "
+        "graph runs the episodes one after another; realtime always starts one per run)",
     )  # fmt: skip
     parser.add_argument(
         "--checkpoint-dir", type=Path, default=None, metavar="DIR",
@@ -263,14 +274,18 @@ def finished_record(run: PlannedRun):
         record = read_run(options.bag_dir)
     except (OSError, json.JSONDecodeError, BagError):
         return None
+    return record if _finished(run, summary, record) else None
+
+
+def _finished(run: PlannedRun, summary: dict, record) -> bool:
+    """Whether a run's summary and bag record are those of a finished run (finished_record)."""
+    options = run.options
     names = (run.algorithm, run.seed)
     same_run = (summary.get("algorithm"), summary.get("seed")) == names
     if not (same_run and record.complete and (record.algorithm, record.seed) == names):
-        return None
+        return False
     every_frame = (summary.get("frames"), record.frames_present) == (options.frames, options.frames)
-    if options.mode == "lockstep" and not every_frame:
-        return None
-    return record
+    return options.mode != "lockstep" or every_frame
 
 
 def _run_one(run: PlannedRun, domain_id: int | None, timeout_s: float | None):
@@ -299,14 +314,83 @@ def _run_one(run: PlannedRun, domain_id: int | None, timeout_s: float | None):
     return record, time.monotonic() - started
 
 
+STUDY_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "bag/")
+
+
+def _run_in_study(run: PlannedRun, study, timeout_s: float | None):
+    """Run one episode in a started study graph from a clean folder; its record and
+    wall time. The folder holds what ``multicam run`` writes, but the node logs (in the
+    graph's).
+
+    Raises:
+        CompareError: the episode failed or its bag is not complete.
+    """
+    from multicam_bringup.study import StudyError
+    from multicam_metrics.bagio import BagError, read_run
+
+    options = run.options
+    if options.out_dir.exists():  # an interrupted or failed earlier attempt
+        shutil.rmtree(options.out_dir)
+    started = time.monotonic()
+    write_json(options.out_dir / "run.json", {"status": "running", "files": list(STUDY_FILES)})
+    timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
+    try:
+        phases_s = study.run_episode(options, timeout_s)
+        record = read_run(options.bag_dir)
+        run_info = {"files": list(STUDY_FILES), "domain_id": study.domain_id,
+                    "mode": options.mode, "episode_s": phases_s.pop("episode"),
+                    "total_s": time.monotonic() - started, "phases_s": phases_s,
+                    "graph_logs": str(study.log_dir),
+                    "episode_in_graph": study.episodes - 1}  # fmt: skip
+        summary = write_results(options, run_info, record)
+    except (StudyError, RunError, BagError) as error:
+        raise CompareError(f"{run.name}: {error}") from None
+    if not _finished(run, summary, record):
+        raise CompareError(f"{run.name}: the bag did not read back complete ({record.warnings}; "
+                           f"logs in {study.log_dir})")  # fmt: skip
+    return record, time.monotonic() - started
+
+
+def _study_runs(todo: list[PlannedRun], domain_id: int | None, timeout_s: float | None):
+    """Run ``todo`` through started study graphs (a new one after a failed run).
+
+    Yields:
+        ``(run, (record, seconds))`` of each finished run, ``(run, CompareError)`` of a
+        failed one.
+    """
+    from multicam_bringup.launcher import lease_domain_id
+    from multicam_bringup.study import StudyError, StudyGraph
+
+    remaining = list(todo)
+    while remaining:
+        first = remaining[0]
+        graphs = first.options.out_dir.parent.parent / "graph_logs"
+        log_dir = graphs / f"{len(list(graphs.glob('*'))) if graphs.exists() else 0}-{first.name}"
+        try:
+            with lease_domain_id(domain_id) as domain, StudyGraph(first.options, domain,
+                                                                 log_dir) as study:  # fmt: skip
+                while remaining:
+                    run = remaining.pop(0)
+                    try:
+                        yield run, _run_in_study(run, study, timeout_s)
+                    except CompareError as error:
+                        yield run, error
+                        break  # the rest in a new graph
+        except StudyError as error:  # the graph did not start
+            run = remaining.pop(0)
+            yield run, CompareError(f"{run.name}: {error}")
+
+
 def execute(
     plan: list[PlannedRun],
     domain_id: int | None,
     timeout_s: float | None,
     ray_address: str | None = None,
+    fresh_graph: bool = False,
 ):
-    """Skip finished runs, run the others with a progress bar (as Ray tasks with
-    ``ray_address``).
+    """Skip finished runs, run the others with a progress bar: through one started graph
+    (lockstep), a graph per run (``fresh_graph`` or realtime), or as Ray tasks with
+    ``ray_address``.
 
     Returns:
         ``(records, ran_s, skipped, failures)``: the record of every finished run by run
@@ -334,20 +418,30 @@ def execute(
         ran_s, failures = compare_on_ray(ray_address, todo, records, timeout_s, len(plan))
         ordered = {run.name: records[run.name] for run in plan if run.name in records}
         return ordered, ran_s, skipped, failures
+    todo = [run for run in plan if run.name not in records]
+    if fresh_graph or any(run.options.mode != "lockstep" for run in todo):
+        outcomes = ((run, _attempt(_run_one, run, domain_id, timeout_s)) for run in todo)
+    else:
+        outcomes = _study_runs(todo, domain_id, timeout_s)
     with tqdm(total=len(plan), initial=skipped, desc="compare", unit="run", file=sys.stderr) as bar:
-        for run in plan:
-            if run.name in records:
-                continue
-            bar.set_postfix_str(run.name)
-            try:
-                records[run.name], ran_s[run.name] = _run_one(run, domain_id, timeout_s)
+        for run, outcome in outcomes:
+            if isinstance(outcome, CompareError):
+                failures[run.name] = str(outcome)
+                tqdm.write(f"multicam compare: FAILED {outcome}", file=sys.stderr)
+            else:
+                records[run.name], ran_s[run.name] = outcome
                 tqdm.write(f"{run.name}: done in {ran_s[run.name]:.1f} s", file=sys.stderr)
-            except CompareError as error:
-                failures[run.name] = str(error)
-                tqdm.write(f"multicam compare: FAILED {error}", file=sys.stderr)
             bar.update(1)
     ordered = {run.name: records[run.name] for run in plan if run.name in records}
     return ordered, ran_s, skipped, failures
+
+
+def _attempt(function, *args):
+    """``function(*args)``, or the CompareError it raised."""
+    try:
+        return function(*args)
+    except CompareError as error:
+        return error
 
 
 def evaluate(plan: list[PlannedRun], records: dict, args: argparse.Namespace) -> list[Path]:
@@ -400,7 +494,7 @@ def run(args: argparse.Namespace) -> int:
             out_dir.mkdir(parents=True, exist_ok=True)
             check_settings(out_dir, settings)
             records, ran_s, skipped, failures = execute(
-                plan, args.domain_id, args.timeout, args.ray
+                plan, args.domain_id, args.timeout, args.ray, args.fresh_graph
             )
             if failures:
                 raise CompareError(

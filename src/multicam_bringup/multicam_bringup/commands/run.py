@@ -267,7 +267,19 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
         "returncodes": launcher.returncodes(),
         "escalations": launcher.escalations,
     }
-    summary = _summary(options, run_info)
+    return write_results(options, run_info)
+
+
+def write_results(options, run_info: dict, record=None) -> dict:
+    """Write ``run.json`` (``run_info``) and ``summary.json`` of a finished episode.
+
+    Args:
+        record: the run's bag, already read (else it is read here).
+
+    Returns:
+        The summary (from the bag, or from the metrics node if there is no usable bag).
+    """
+    summary = _summary(options, run_info, record)
     write_json(options.out_dir / "run.json", run_info)
     write_json(options.out_dir / "summary.json", summary)
     return summary
@@ -290,8 +302,9 @@ def choose_domain(domain_id: int | None) -> tuple[int | None, str]:
     return int(text), "from the environment"
 
 
-def _summary(options, run_info: dict) -> dict:
-    """The run summary from the bag, or from the metrics node if there is no usable bag."""
+def _summary(options, run_info: dict, record=None) -> dict:
+    """The run summary from the bag (``record``: the bag already read), or from the
+    metrics node if there is no usable bag."""
     head = {"algorithm": options.algorithm, "seed": options.seed, "frames": options.frames}
     if not options.metrics_path.exists():
         raise RunError(f"the metrics node wrote no {options.metrics_path} (see {options.log_dir})")
@@ -301,7 +314,7 @@ def _summary(options, run_info: dict) -> dict:
         from multicam_metrics.bagio import read_run
         from multicam_metrics.summary import summarise
 
-        record = read_run(options.bag_dir)
+        record = read_run(options.bag_dir) if record is None else record
         run_info["bag"] = {
             "frames": record.frames_present,
             "complete": record.complete,

@@ -9,6 +9,10 @@ Foxglove / PlotJuggler). ``/diagnostics`` carries the node's frame counts once a
 After ``frames`` frames, or in realtime (where frames may be lost) at the latest
 ``drain_s`` after episode/done, it summarises the run with ``multicam_metrics.summary.summarise``
 — the same numbers as the in-process episode — and writes them to ``summary_path``.
+
+With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) each episode the
+study controller sends gives ``frames`` and ``summary_path``: the node starts fresh
+metrics, reports ``ready``, and ``done`` once that episode's summary is written.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_metrics.config import MetricsConfig
@@ -61,18 +66,8 @@ class MetricsNode(Node):
         )  # fmt: skip
         fps = scene_config_file(config_file).fps
         self.config = MetricsConfig(fps=fps)
-        self.online = OnlineMetrics(self.config)
         self.finished = Future()
-        # Lockstep: every frame comes, however far the clouds lag the poses (a 900-frame run
-        # on a loaded machine had them > 256 frames apart: 92 frames dropped, and the run
-        # waited for ever). Realtime keeps the newest 256 frames waiting at most.
-        self.pairs = FrameAssembler(
-            (topics.TISSUE_POINTS, topics.CAMERA_POSES),
-            max_pending=None if self.mode == "lockstep" else 256,
-        )
-        self.series = SeriesRecorder(self.config)  # per-frame values only: flat memory
-        self.done_at: float | None = None
-        self.summary_written = False
+        self.begin_episode(self.frames, self.summary_path)
         self.publisher = self.create_publisher(
             JointState, topics.METRICS, topic_qos(topics.METRICS, self.mode)
         )
@@ -84,6 +79,7 @@ class MetricsNode(Node):
         # are made only once the metrics writer has matched its readers. (Without it a
         # recorder matched the writer at frame 75 of 200 once: 75 metrics never recorded.)
         self.waiting_since = time.monotonic()
+        self.study = StudyFollower(self, prepare=self.prepare) if declare_study(self) else None
         self.ready_timer = self.create_timer(0.05, self.subscribe_when_heard)
         self.subscribe_when_heard()
         self.create_subscription(
@@ -93,6 +89,27 @@ class MetricsNode(Node):
             topic_qos(topics.EPISODE_DONE),
         )
         self.create_timer(1.0, self.publish_diagnostics)
+
+    def begin_episode(self, frames: int, summary_path: str) -> None:
+        """Fresh metrics for an episode of ``frames`` frames."""
+        self.frames, self.summary_path = frames, summary_path
+        self.online = OnlineMetrics(self.config)
+        # Lockstep: every frame comes, however far the clouds lag the poses (a 900-frame run
+        # on a loaded machine had them > 256 frames apart: 92 frames dropped, and the run
+        # waited for ever). Realtime keeps the newest 256 frames waiting at most.
+        self.pairs = FrameAssembler(
+            (topics.TISSUE_POINTS, topics.CAMERA_POSES),
+            max_pending=None if self.mode == "lockstep" else 256,
+        )
+        self.series = SeriesRecorder(self.config)  # per-frame values only: flat memory
+        self.done_at: float | None = None
+        self.summary_written = False
+
+    def prepare(self, spec: dict[str, Any]) -> None:
+        """A study graph's next episode (:mod:`multicam_common.ros.study`)."""
+        self.begin_episode(spec["frames"], spec["summary_path"])
+        if self.ready_timer.is_canceled():  # subscribed to the frames: ready now
+            self.study.report(READY)
 
     def subscribe_when_heard(self) -> None:
         """Subscribe to the frames once ``metrics_subscribers`` readers have matched."""
@@ -116,6 +133,8 @@ class MetricsNode(Node):
                 self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
                 topic_qos(topic, self.mode),
             )
+        if self.study is not None and self.study.index is not None:
+            self.study.report(READY)
 
     def on_part(self, topic: str, message: PointCloud2 | PoseArray) -> None:
         check_frame_id(message, topics.WORLD_FRAME)
@@ -132,7 +151,7 @@ class MetricsNode(Node):
         frame = convert.frame_from_stamp(message.header.stamp, self.config.fps)
         parts = self.pairs.add(frame, topic, value)
         wanted = self.frames == 0 or frame < self.frames  # frames = 0: until stopped
-        if parts is not None and wanted and not self.finished.done():
+        if parts is not None and wanted and not self.summarised:
             self.add_frame(message.header, *parts[topics.TISSUE_POINTS], parts[topics.CAMERA_POSES])
 
     def add_frame(
@@ -157,13 +176,18 @@ class MetricsNode(Node):
 
     def drain(self) -> None:
         if (
-            not self.finished.done()
+            not self.summarised
             and time.monotonic() - self.done_at >= self.get_parameter("drain_s").value
         ):
             self.write_summary()
 
+    @property
+    def summarised(self) -> bool:
+        """The episode is summarised and over (a study graph's: until its next episode)."""
+        return self.finished.done() or (self.study is not None and self.summary_written)
+
     def write_summary(self, publish: bool = True) -> None:
-        if self.finished.done():
+        if self.summarised:
             return
         count = self.received
         summary = {"frames_received": count, "frames_missing": max(self.frames - count, 0)}
@@ -181,13 +205,15 @@ class MetricsNode(Node):
         self.summary_written = True
         if publish:
             self.publish_diagnostics()
-        if self.exit_when_done:
+        if self.study is not None:
+            self.study.report(DONE)
+        elif self.exit_when_done:
             self.finished.set_result(summary)
 
     def destroy_node(self) -> None:
         # Stopped before the summary (frames = 0, or Ctrl-C): summarise what came in. The
         # context is gone by now, so nothing is published.
-        if not self.summary_written and self.summary_path:
+        if not self.summary_written and self.summary_path and self.received:
             self.write_summary(publish=False)
         super().destroy_node()
 

@@ -8,6 +8,11 @@ stamped with their receive time. SIGINT and SIGTERM close the bag (MCAP summary 
 metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
 ``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`.
 
+With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) ``output`` is not
+used: each episode the study controller sends names its bag, which the node opens (then
+``ready``) and closes as soon as it holds every message of the episode (``done``: every
+per-frame topic of every frame, every command, and each driver's answer to the last one).
+
 ``ros2 run multicam_metrics recorder --ros-args -p output:=runs/x/bag``
 """
 
@@ -29,6 +34,7 @@ from multicam_common.errors import ParameterError
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
 from multicam_common.ros.runtime import run_node
+from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_metrics.bagio import (
     COMPRESSIONS,
     ZSTD_LEVEL,
@@ -37,10 +43,14 @@ from multicam_metrics.bagio import (
     BagWriter,
     make_qos,
 )
-from multicam_metrics.recording import recording_finished, short_topics
+from multicam_metrics.bagio.run import header_stamp_ns
+from multicam_metrics.recording import episode_answered, recording_finished, short_topics
 
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).
 QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
+
+# A study graph's episode ends with each driver's answer to the last frame's commands.
+ANSWER_TOPICS = frozenset(topics.magnet_position(camera_id) for camera_id in topics.CAMERA_IDS)
 
 RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
 
@@ -132,28 +142,22 @@ class Recorder(Node):
             read_only=True,
         )
         install_choice_check(self, {"compression": COMPRESSIONS})
-        if not output:
+        study = declare_study(self)
+        if not output and not study:
             raise ParameterError("parameter output: the bag directory is required")
-        try:
-            self.bag = BagWriter(
-                output,
-                compression=compression,
-                compression_level=compression_level,
-                flush_interval_s=flush_interval_s,
-            ).open()
-        except BagError as error:
-            raise ParameterError(f"parameter output={output!r}: {error}") from None
         self.finished = Future()
         self.lockstep = mode == "lockstep"
         self.record_bridge = record_bridge
-        self.frames: int | None = None  # from episode/info
-        self.done_at: float | None = None
-        self.last_message_at = time.monotonic()
-        specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
+        self.writer_options = {"compression": compression, "compression_level": compression_level,
+                               "flush_interval_s": flush_interval_s}  # fmt: skip
+        self.specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
+        self.profiles = {spec.name: topic_qos(spec.name, mode) for spec in self.specs}
+        self.bag = None
+        if not study:
+            self.open_bag(output)
         self.recording = []
-        for spec in specs:
-            profile = topic_qos(spec.name, mode)
-            self.bag.add_topic(spec.name, spec.type_name, [bag_qos(profile)])
+        for spec in self.specs:
+            profile = self.profiles[spec.name]
             self.recording.append(
                 self.create_subscription(
                     message_class(spec.type_name),
@@ -164,11 +168,38 @@ class Recorder(Node):
                 )
             )
         self.flush_timer = self.create_timer(flush_interval_s, self.on_flush_timer)
-        self.get_logger().info(f"recording {len(specs)} topics to {output}")
+        self.study = StudyFollower(self, prepare=self.prepare) if study else None
+        where = "each study episode's bag" if study else output
+        self.get_logger().info(f"recording {len(self.specs)} topics to {where}")
+
+    def open_bag(self, output: str) -> None:
+        """Create the bag ``output`` with every recorded topic; reset the episode's state.
+
+        Raises:
+            ParameterError: the bag cannot be created (it exists, ...).
+        """
+        try:
+            self.bag = BagWriter(output, **self.writer_options).open()
+        except BagError as error:
+            raise ParameterError(f"parameter output={output!r}: {error}") from None
+        for spec in self.specs:
+            self.bag.add_topic(spec.name, spec.type_name, [bag_qos(self.profiles[spec.name])])
+        self.frames: int | None = None  # from episode/info
+        self.fps: float | None = None
+        self.done_at: float | None = None
+        self.last_message_at = time.monotonic()
+        self.newest_stamps_ns: dict[str, int] = {}  # a study graph's: per position topic
+
+    def prepare(self, spec: dict) -> None:
+        """A study graph's next episode: its bag (:mod:`multicam_common.ros.study`)."""
+        self.close_bag()
+        self.open_bag(spec["bag"])
+        self.frames = int(spec["frames"])
+        self.study.report(READY)
 
     def on_message(self, topic: str, data: bytes) -> None:
-        if not self.bag.is_open:
-            return  # linger_s closed the bag; the node is about to exit
+        if self.bag is None or not self.bag.is_open:
+            return  # linger_s closed the bag (the node is about to exit), or between episodes
         self.bag.write(topic, self.get_clock().now().nanoseconds, data)
         if topic not in QUIET_TOPICS:  # periodic status / stack feedback is not activity
             self.last_message_at = time.monotonic()
@@ -176,19 +207,44 @@ class Recorder(Node):
             self.done_at = self.last_message_at
         if topic == topics.EPISODE_INFO and self.lockstep:
             try:
-                self.frames = int(json.loads(deserialize_message(data, String).data)["frames"])
+                info = json.loads(deserialize_message(data, String).data)
+                self.frames, self.fps = int(info["frames"]), float(info["fps"])
             except (ValueError, KeyError, TypeError) as error:  # JSONDecodeError is a ValueError
                 self.get_logger().warning(f"{topics.EPISODE_INFO} without a frame count: {error}")
+        if self.study is not None:
+            if topic in ANSWER_TOPICS:
+                stamp_ns = header_stamp_ns(topic, data)
+                self.newest_stamps_ns[topic] = max(stamp_ns, self.newest_stamps_ns.get(topic, -1))
+            if self.done_at is not None:
+                self.close_when_answered()
 
-    def on_flush_timer(self) -> None:
-        if not self.bag.is_open:
-            return
-        self.bag.flush()
+    def close_when_answered(self) -> None:
+        """A study graph's episode: close the bag once it holds every message of it."""
+        short = short_topics(self.bag.counts, self.frames, self.metrics_topics())
+        answered = episode_answered(self.bag.counts, self.frames, self.fps, self.newest_stamps_ns)
         idle_s = time.monotonic() - self.last_message_at
+        if (not short and answered) or idle_s >= self.drain_timeout_s:
+            if short or not answered:
+                self.get_logger().warning(f"closing with fewer than {self.frames} of {short}")
+            self.close_bag()
+            self.study.report(DONE)
+
+    def metrics_topics(self) -> tuple[str, ...]:
         # A metrics node publishes one message a frame too, and may lag the sim by seconds
         # on a loaded machine: wait for those as well while it is there.
-        metrics = (topics.METRICS,) if self.count_publishers(topics.METRICS) else ()
-        short = short_topics(self.bag.counts, self.frames, metrics, self.record_bridge)
+        return (topics.METRICS,) if self.count_publishers(topics.METRICS) else ()
+
+    def on_flush_timer(self) -> None:
+        if self.bag is None or not self.bag.is_open:
+            return
+        self.bag.flush()
+        if self.study is not None:
+            if self.done_at is not None:
+                self.close_when_answered()
+            return
+        idle_s = time.monotonic() - self.last_message_at
+        short = short_topics(self.bag.counts, self.frames, self.metrics_topics(),
+                             self.record_bridge)  # fmt: skip
         done = self.done_at is not None
         if recording_finished(done, idle_s, self.linger_s, self.drain_timeout_s, short):
             if short:
@@ -199,7 +255,7 @@ class Recorder(Node):
 
     def close_bag(self) -> None:
         """Write the summary and metadata.yaml (idempotent); log the message counts."""
-        if self.bag.is_open:
+        if self.bag is not None and self.bag.is_open:
             self.bag.close()
             counts = ", ".join(f"{topic} {n}" for topic, n in self.bag.counts.items())
             self.get_logger().info(f"closed {self.bag.path}: {counts}")

@@ -12,6 +12,11 @@ recorder), so a sim that sees this node subscribed knows commands will arrive (t
 handshake: the command topics are volatile). A driver fault on ``camera_i/magnet/status``
 stops the policy (no more commands). A malformed, wrong-frame or non-finite observation
 is a counted rejection (``InputGuard``), not a crash.
+
+With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) the algorithm, seed,
+checkpoint and planner settings come from each episode the study controller sends: the
+node loads that episode's policy, subscribes to what it observes (dropping what it no
+longer needs) once the drivers listen, and reports ``ready``.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.study import READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_policy.algorithms import make_policy
@@ -68,6 +74,37 @@ class PolicyNode(Node):
         )  # fmt: skip
         install_choice_check(self, {"algorithm": ALGORITHMS})
         self.config = scene_config_file(config_file)
+        self.commands = {
+            i: self.create_publisher(
+                Vector3Stamped, topics.camera_cmd(i), topic_qos(topics.camera_cmd(i), self.mode)
+            )
+            for i in topics.CAMERA_IDS
+        }
+        self.subscriptions_: list = []
+        self.observing: dict[str, Any] = {}  # topic -> its subscription
+        self.guard = InputGuard(self)
+        self.fault: str | None = None
+        for i in topics.CAMERA_IDS:
+            self.subscriptions_.append(
+                self.create_subscription(
+                    DiagnosticStatus,
+                    topics.magnet_status(i),
+                    self.guard.wrap(topics.magnet_status(i), self.on_status),
+                    topic_qos(topics.magnet_status(i)),
+                )
+            )
+        self.acted = 0
+        self.ready_timer = None
+        self.study = StudyFollower(self, prepare=self.prepare) if declare_study(self) else None
+        if self.study is None:
+            self.load(algorithm, seed, checkpoint, planner_settings)
+
+    def load(self, algorithm: str, seed: int, checkpoint: str, planner_settings: str) -> None:
+        """The episode's policy; its observations are subscribed once the drivers listen.
+
+        Raises:
+            ParameterError: a bad checkpoint or planner setting.
+        """
         try:
             self.policy = make_policy(
                 algorithm,
@@ -84,29 +121,17 @@ class PolicyNode(Node):
         self.policy.reset()
         self.builder = ObservationBuilder(self.policy.observation_kind, self.config)
         self.frames = FrameAssembler(self.builder.topics)
-        self.commands = {
-            i: self.create_publisher(
-                Vector3Stamped, topics.camera_cmd(i), topic_qos(topics.camera_cmd(i), self.mode)
-            )
-            for i in topics.CAMERA_IDS
-        }
-        self.subscriptions_: list = []
-        self.guard = InputGuard(self)
-        self.fault: str | None = None
-        for i in topics.CAMERA_IDS:
-            self.subscriptions_.append(
-                self.create_subscription(
-                    DiagnosticStatus,
-                    topics.magnet_status(i),
-                    self.guard.wrap(topics.magnet_status(i), self.on_status),
-                    topic_qos(topics.magnet_status(i)),
-                )
-            )
         self.acted = 0
         self.act_times: list[float] = []  # seconds per act (p50 / p99 in the closing line)
         self.waiting_since = time.monotonic()
+        if self.ready_timer is not None:  # the last episode's (cancelled)
+            self.destroy_timer(self.ready_timer)
         self.ready_timer = self.create_timer(0.05, self.subscribe_when_drivers_listen)
         self.get_logger().info(f"policy {algorithm} (seed {seed}) observes {self.builder.kind}")
+
+    def prepare(self, spec: dict[str, Any]) -> None:
+        """A study graph's next episode (:mod:`multicam_common.ros.study`)."""
+        self.load(spec["algorithm"], spec["seed"], spec["checkpoint"], spec["planner_settings"])
 
     def subscribe_when_drivers_listen(self) -> None:
         silent = [
@@ -120,21 +145,25 @@ class PolicyNode(Node):
                 self.waiting_since = time.monotonic()
             return
         self.ready_timer.cancel()
+        for topic in set(self.observing) - set(self.builder.topics):  # the last episode's
+            self.destroy_subscription(self.observing.pop(topic))
         for topic in self.builder.topics:
+            if topic in self.observing:
+                continue
             message_type, decode = _DECODERS[topic]
-            self.subscriptions_.append(
-                self.create_subscription(
-                    message_type,
+            self.observing[topic] = self.create_subscription(
+                message_type,
+                topic,
+                self.guard.wrap(
                     topic,
-                    self.guard.wrap(
-                        topic,
-                        lambda message, topic=topic, decode=decode: self.on_message(
-                            topic, decode, message
-                        ),
+                    lambda message, topic=topic, decode=decode: self.on_message(
+                        topic, decode, message
                     ),
-                    topic_qos(topic, self.mode, newest_only=True),
-                )
+                ),
+                topic_qos(topic, self.mode, newest_only=True),
             )
+        if self.study is not None:
+            self.study.report(READY)
 
     def on_status(self, message: DiagnosticStatus) -> None:
         values = {entry.key: entry.value for entry in message.values}

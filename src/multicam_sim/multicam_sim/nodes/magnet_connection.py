@@ -9,6 +9,8 @@ after every frame it answers, and runs one timer (watchdog, timeouts, realtime d
 1 Hz diagnostics). A malformed message is a counted rejection
 (:class:`~multicam_common.ros.runtime.InputGuard`), never a crash; any other exception in
 a callback is an error of the managed node (``fail``: ErrorProcessing, the magnet holds).
+:meth:`DriverConnection.restart` starts afresh on the same topics (a study graph's next
+episode, :mod:`multicam_common.ros.study`).
 """
 
 from __future__ import annotations
@@ -100,27 +102,14 @@ class DriverConnection:
             self.transports.append(RosJointTransport(node, backend_settings, self.guard.wrap))
             return self.transports[-1]
 
-        context = BackendContext(
+        self.context = BackendContext(
             camera_id=self.camera_id, config=self.config, synchronous=self.mode == "lockstep",
             lag_time_constant_s=settings.lag_time_constant_s, transport=self.transports[0],
             notify=lambda: self.run(self.driver.on_measurement, time.monotonic()),
             parameters=settings.backend_parameters, joint_transport=joint_transport,
         )  # fmt: skip
-        try:
-            backend = load_backend(settings.backend, context)
-            self._destroy.append(backend.close)
-            domain = os.environ.get("ROS_DOMAIN_ID", "0")
-            silent = getattr(backend, "silent_description", None) or (
-                f"no actuation stack answers on {topics.magnet_setpoint(self.camera_id)}"
-            )
-            self.driver = MagnetDriver(
-                self.camera_id, backend, self.config, mode=self.mode,
-                watchdog_s=settings.watchdog_s, feedback_timeout_s=settings.feedback_timeout_s,
-                backend_name=settings.backend, silent_backend=f"{silent} (domain {domain})",
-                active=False,
-            )  # fmt: skip
-        except MagnetError as error:
-            raise ParameterError(f"parameter backend={settings.backend!r}: {error}") from None
+        self._make_driver()
+        self._destroy.append(lambda: self.driver.backend.close())
         own = topics.magnet_position(self.camera_id)
         qos = topic_qos(own, self.mode)
         self.position_publisher = node.create_publisher(PointStamped, own, qos)
@@ -140,10 +129,47 @@ class DriverConnection:
         timer = node.create_timer(tick_s, self.on_tick)
         self._destroy.append(lambda: node.destroy_timer(timer))
         self.diagnostics_due = 0.0
-        self.last_status: tuple[str, bool, str] = ("", False, "")
+        self.last_status: tuple[str, bool, str] | None = ("", False, "")
         self.frame0: PositionReport | None = None
         self.heard = False  # every reader of the position topic has matched
+        self.on_ready: Callable[[], None] | None = None  # once, when it announces ready
         self.publish(self.driver.start(time.monotonic()))
+
+    def _make_driver(self) -> None:
+        """Load the backend and make the driver core (inactive until activated)."""
+        settings = self.settings
+        try:
+            backend = load_backend(settings.backend, self.context)
+        except MagnetError as error:
+            raise ParameterError(f"parameter backend={settings.backend!r}: {error}") from None
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        silent = getattr(backend, "silent_description", None) or (
+            f"no actuation stack answers on {topics.magnet_setpoint(self.camera_id)}"
+        )
+        try:
+            self.driver = MagnetDriver(
+                self.camera_id, backend, self.config, mode=self.mode,
+                watchdog_s=settings.watchdog_s, feedback_timeout_s=settings.feedback_timeout_s,
+                backend_name=settings.backend, silent_backend=f"{silent} (domain {domain})",
+                active=False,
+            )  # fmt: skip
+        except MagnetError as error:
+            backend.close()
+            raise ParameterError(f"parameter backend={settings.backend!r}: {error}") from None
+
+    def restart(self, on_ready: Callable[[], None]) -> None:
+        """Start afresh on the same topics: a new backend and driver core, the magnet read
+        again and walked to the start triangle, frame 0 again (as a fresh configure and
+        activate); ``on_ready()`` once the driver announces ready again."""
+        active = self.driver.active
+        self.driver.backend.close()
+        self._make_driver()
+        self.frame0 = None
+        self.last_status = None  # the next status is news (not ready yet)
+        self.on_ready = on_ready
+        self.publish(self.driver.start(time.monotonic()))
+        if active:
+            self.activate()
 
     def subscribe(self, kind: type, topic: str, callback: Callable[[Any], None]) -> None:
         """A guarded subscription with the topic's QoS for this mode, destroyed on close."""
@@ -249,6 +275,9 @@ class DriverConnection:
                        self.status if changed else None)  # fmt: skip
         if changed and status.values["fault"]:
             self.node.get_logger().error(f"fault: {status.values['fault']}")
+        if changed and key[1] and self.on_ready is not None:
+            on_ready, self.on_ready = self.on_ready, None
+            on_ready()
 
 
 def publish_status(

@@ -15,6 +15,10 @@ A lifecycle node (``rclpy.lifecycle``: ``~/change_state``, ``~/get_state``,
 - an error in any state: ErrorProcessing, the magnet holds, the cause on diagnostics, then
   unconfigured.
 
+With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) an active driver
+starts afresh at each episode's ``drivers`` phase (same topics, a new backend and core: the
+start triangle, frame 0) and reports ``ready`` once it announces ready again.
+
 With ``autostart`` (the default) the node configures and activates itself, so ``ros2 run
 multicam_sim magnet_driver_node`` runs at once; a bad parameter then ends it with status 2
 and the reason. Run one per camera, each with its own node name:
@@ -34,6 +38,7 @@ from multicam_common.ros.lifecycle import ManagedNode
 from multicam_common.ros.params import declare_all, install_choice_check, shared_table
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import run_node
+from multicam_common.ros.study import READY, StudyFollower, declare_study
 from multicam_sim.magnet import available_backends, ros2_control
 from multicam_sim.nodes.magnet_connection import (
     DIAGNOSTICS_PERIOD_S,
@@ -101,6 +106,7 @@ class MagnetDriverNode(ManagedNode):
             )
         self.connection: DriverConnection | None = None
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.report_unconfigured)
+        self.study = StudyFollower(self, drivers=self.restart) if declare_study(self) else None
         if self.values["autostart"]:
             self.bring_up()
         else:
@@ -125,6 +131,13 @@ class MagnetDriverNode(ManagedNode):
         connection, self.connection = self.connection, None
         if connection is not None:
             connection.close(hold)
+
+    def restart(self, spec: dict[str, Any]) -> None:
+        """A study graph's next episode: start afresh (module docstring)."""
+        if self.connection is None or self.lifecycle != "active":
+            self.get_logger().error(f"study episode {spec['index']}: not active ({self.lifecycle})")
+            return
+        self.connection.restart(lambda: self.study.report(READY))
 
     def report(self) -> None:
         """The state on /diagnostics and ``camera_i/magnet/status`` (after a transition)."""

@@ -12,6 +12,12 @@ episode/done after the last frame. Subscribes to camera_i/magnet/position.
   the sim could not make (the wall clock a whole period ahead of the frame) as missed.
   Neither blocks.
 
+With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`; lockstep only) the
+episode's ``seed``, ``frames``, ``algorithm``, ``wait_for_subscribers`` and ``stats_path``
+come from each episode the study controller sends instead, and the node runs one episode
+after another: a fresh ``Simulation`` for each, ``ready`` once it is prepared, ``done``
+once the last frame is out and the statistics are written.
+
 Before frame 0 the node waits (up to ``start_timeout_s``) until the subscribers named in
 ``wait_for_subscribers`` (``"<topic>=<count>"``) have matched and, in lockstep, every
 driver has announced ``ready`` on ``camera_i/magnet/status`` (the start handshake). A
@@ -46,6 +52,7 @@ from multicam_common.ros.runtime import (
     check_frame_id,
     run_node,
 )
+from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
 from multicam_sim.config import scene_config_file
@@ -70,29 +77,17 @@ class SimNode(Node):
                 float_range=(0.1, 3600.0))  # fmt: skip
         declare(self, "step_timeout_s", 10.0, "lockstep: wait for the drivers at most this long",
                 float_range=(0.01, 3600.0))  # fmt: skip
-        self.stats_path = declare(self, "stats_path", "", "write run statistics JSON here",
-                                  read_only=True)  # fmt: skip
+        stats_path = declare(self, "stats_path", "", "write run statistics JSON here",
+                             read_only=True)  # fmt: skip
         install_choice_check(self, {"algorithm": ALGORITHMS})
-        self.wait_for = parse_wait_for([entry for entry in wait_for if entry])
         # Any length: past config.frames the scene goes on (multicam_sim.scene).
         self.config = scene_config_file(config_file)
-        if self.frames == 0 and self.mode != "realtime":
-            raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
         self.fps = self.config.fps
-        self.simulation = Simulation(self.config, self.seed, motion_penalty=algorithm == "jerk")
-        # First-call costs (kernels, a step, the packing) are paid while DDS discovery runs,
-        # not after the graph is ready. try_start resets again; reset() is a fresh start.
-        frame_messages(self.simulation.warm_up(), self.fps)
+        study = declare_study(self)
+        if study and self.mode != "lockstep":
+            raise ParameterError("parameter study=true (a study graph) needs mode lockstep")
         self.finished = Future()
-        self.positions = FrameAssembler(topics.CAMERA_IDS)
-        self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
-        self.missed_ticks = 0
-        self.round_trips = LatencyHistogram()  # frame t published -> all positions of t + 1 in
-        self.published_at = 0.0
-        self.started_at = 0.0
-        self.started_at_unix_s = 0.0
-        self.running = False  # frame 0 is out
-        self.waiting_since = time.monotonic()
+        self.begin_episode(self.seed, self.frames, algorithm, wait_for, stats_path)
         self.outputs = {
             t: self.create_publisher(message_type(t), t, topic_qos(t, self.mode))
             for t in (*topics.OBSERVATION_TOPICS, topics.EPISODE_DONE, topics.EPISODE_INFO)
@@ -117,16 +112,56 @@ class SimNode(Node):
             )
             for i in topics.CAMERA_IDS
         ]
-        info = {"algorithm": algorithm, "seed": self.seed, "frames": self.frames, "fps": self.fps,
-                "mode": self.mode, "config": self.config.to_dict()}  # fmt: skip
-        self.outputs[topics.EPISODE_INFO].publish(String(data=json.dumps(info)))
         self.watchdog = self.create_timer(0.25, self.check_progress)
         # Realtime: one timer at fps from the start, which also publishes frame 0, so that
         # frame k goes out k periods after it. (A timer created in a callback first fired
         # 2-3 periods late under the EventsExecutor: one missed tick per run.)
         realtime = self.mode == "realtime"
-        self.start_timer = None if realtime else self.create_timer(0.05, self.try_start)
+        self.start_timer = None
         self.tick_timer = self.create_timer(1.0 / self.fps, self.on_tick) if realtime else None
+        self.study = StudyFollower(self, prepare=self.prepare, start=self.start) if study else None
+        if self.study is None:
+            self.start()
+
+    def begin_episode(
+        self, seed: int, frames: int, algorithm: str, wait_for: list[str], stats_path: str
+    ) -> None:
+        """The state of one episode: its settings and a fresh ``Simulation``."""
+        if frames == 0 and self.mode != "realtime":
+            raise ParameterError("parameter frames=0 (run until stopped) needs mode realtime")
+        self.seed, self.frames, self.algorithm = seed, frames, algorithm
+        self.stats_path = stats_path
+        self.wait_for = parse_wait_for([entry for entry in wait_for if entry])
+        self.simulation = Simulation(self.config, seed, motion_penalty=algorithm == "jerk")
+        # First-call costs (kernels, a step, the packing) are paid while DDS discovery runs,
+        # not after the graph is ready. try_start resets again; reset() is a fresh start.
+        frame_messages(self.simulation.warm_up(), self.fps)
+        self.positions = FrameAssembler(topics.CAMERA_IDS)
+        self.late_positions = dict.fromkeys(topics.CAMERA_IDS, 0)
+        self.missed_ticks = 0
+        self.round_trips = LatencyHistogram()  # frame t published -> all positions of t + 1 in
+        self.published_at = 0.0
+        self.started_at = 0.0
+        self.started_at_unix_s = 0.0
+        self.running = False  # frame 0 is out
+        self.waiting_since = time.monotonic()
+
+    def prepare(self, spec: dict[str, Any]) -> None:
+        """A study graph's next episode (:mod:`multicam_common.ros.study`)."""
+        self.begin_episode(spec["seed"], spec["frames"], spec["algorithm"],
+                           spec["wait_for_subscribers"], spec["stats_path"])  # fmt: skip
+        self.study.report(READY)
+
+    def start(self, spec: dict[str, Any] | None = None) -> None:
+        """Announce the episode (episode/info) and, in lockstep, wait for the graph."""
+        info = {"algorithm": self.algorithm, "seed": self.seed, "frames": self.frames,
+                "fps": self.fps, "mode": self.mode, "config": self.config.to_dict()}  # fmt: skip
+        self.outputs[topics.EPISODE_INFO].publish(String(data=json.dumps(info)))
+        self.waiting_since = time.monotonic()
+        if self.mode == "lockstep":
+            if self.start_timer is not None:  # the last episode's (cancelled)
+                self.destroy_timer(self.start_timer)
+            self.start_timer = self.create_timer(0.05, self.try_start)
 
     # --- start-up -------------------------------------------------------------------------
     def missing_readers(self) -> list[str]:
@@ -170,6 +205,8 @@ class SimNode(Node):
         limit_m = 2.0 * max(self.config.workspace_x_mm, self.config.workspace_y_mm) / MM_PER_M
         position_m = check_finite(convert.point_from_message(message)[:2], "position", limit_m)
         frame = convert.frame_from_stamp(message.header.stamp, self.fps)
+        if 0 < self.frames <= frame:
+            return  # the answer to the last frame: no frame follows it
         complete = self.positions.add(frame, camera_id, position_m)
         current = self.simulation.frame if self.running else None
         if not complete or current is None or self.episode_over or frame != current.index + 1:
@@ -212,7 +249,7 @@ class SimNode(Node):
 
     def check_progress(self) -> None:
         current = self.simulation.frame if self.running else None
-        if self.mode != "lockstep" or current is None or self.finished.done():
+        if self.mode != "lockstep" or current is None or self.finished.done() or self.episode_over:
             return
         waited = time.monotonic() - self.waiting_since
         if waited > self.get_parameter("step_timeout_s").value:
@@ -250,7 +287,10 @@ class SimNode(Node):
         self.get_logger().info(f"episode done: {json.dumps(stats)}")
         if self.stats_path:
             Path(self.stats_path).write_text(json.dumps(stats, indent=2) + "\n")
-        self.finished.set_result(stats)
+        if self.study is not None:
+            self.study.report(DONE)
+        else:
+            self.finished.set_result(stats)
 
     def fail(self, reason: str) -> None:
         if not self.finished.done():
