@@ -65,6 +65,12 @@ def test_compare_writes_one_bag_and_summary_per_algorithm_and_seed(compared):
         assert f"{summary['algorithm']}-seed{summary['seed']}" == name
         assert summary["frames"] == FRAMES
         assert (compared / "runs" / name / "bag" / "metadata.yaml").is_file()
+    # one started graph ran the four episodes, in plan order
+    graphs = [p.name for p in (compared / "graph_logs").iterdir()]
+    assert graphs == [f"0-{RUN_NAMES[0]}"]
+    order = [json.loads((compared / "runs" / name / "run.json").read_text())["episode_in_graph"]
+             for name in RUN_NAMES]  # fmt: skip
+    assert order == [0, 1, 2, 3]
 
 
 def test_compare_table_holds_both_algorithms_with_mean_and_ci_columns(compared):
@@ -114,8 +120,10 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
         assert (now != stamps[name]) == (name == broken), name
     assert (compared / "runs" / broken / "bag" / "metadata.yaml").is_file()
     assert (compared / "table.json").stat().st_mtime_ns > table_stamp
-    logs = {p.stem for p in (compared / "runs" / broken / "logs").glob("*.log")}
+    run_info = json.loads((compared / "runs" / broken / "run.json").read_text())
+    logs = {p.stem for p in Path(run_info["graph_logs"]).glob("*.log")}  # its graph's
     assert "core" in logs and "sim_node" not in logs, logs
+    assert run_info["episode_in_graph"] == 0
     after = _summary(compared, broken)
     assert (after["visual"], after["motion"]) == (before["visual"], before["motion"])
 

@@ -317,68 +317,89 @@ def _run_one(run: PlannedRun, domain_id: int | None, timeout_s: float | None):
 STUDY_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "bag/")
 
 
-def _run_in_study(run: PlannedRun, study, timeout_s: float | None):
-    """Run one episode in a started study graph from a clean folder; its record and
-    wall time. The folder holds what ``multicam run`` writes, but the node logs (in the
-    graph's).
+def _episode_in_study(run: PlannedRun, study, timeout_s: float | None) -> dict:
+    """Run one episode in a started study graph, from a clean folder; its ``run.json``.
 
     Raises:
-        CompareError: the episode failed or its bag is not complete.
+        CompareError: the episode failed (the graph is no longer to be trusted).
     """
     from multicam_bringup.study import StudyError
-    from multicam_metrics.bagio import BagError, read_run
 
     options = run.options
     if options.out_dir.exists():  # an interrupted or failed earlier attempt
         shutil.rmtree(options.out_dir)
-    started = time.monotonic()
     write_json(options.out_dir / "run.json", {"status": "running", "files": list(STUDY_FILES)})
     timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
     try:
         phases_s = study.run_episode(options, timeout_s)
-        record = read_run(options.bag_dir)
-        run_info = {"files": list(STUDY_FILES), "domain_id": study.domain_id,
-                    "mode": options.mode, "episode_s": phases_s.pop("episode"),
-                    "total_s": time.monotonic() - started, "phases_s": phases_s,
-                    "graph_logs": str(study.log_dir),
-                    "episode_in_graph": study.episodes - 1}  # fmt: skip
-        summary = write_results(options, run_info, record)
-    except (StudyError, RunError, BagError) as error:
+    except StudyError as error:
+        raise CompareError(f"{run.name}: {error}") from None
+    return {"files": list(STUDY_FILES), "domain_id": study.domain_id, "mode": options.mode,
+            "episode_s": phases_s.pop("episode"), "phases_s": phases_s,
+            "graph_logs": str(study.log_dir), "episode_in_graph": study.episodes - 1}  # fmt: skip
+
+
+def _read_back(run: PlannedRun, run_info: dict):
+    """Read a study episode's bag once: write its summary and ``run.json`` (as ``multicam
+    run`` does); its record and the seconds of the episode and of this.
+
+    Raises:
+        CompareError: the bag cannot be read or is not complete.
+    """
+    from multicam_metrics.bagio import BagError, read_run
+
+    started = time.monotonic()
+    try:
+        record = read_run(run.options.bag_dir)
+        run_info["total_s"] = run_info["episode_s"] + time.monotonic() - started
+        summary = write_results(run.options, run_info, record)
+    except (RunError, BagError) as error:
         raise CompareError(f"{run.name}: {error}") from None
     if not _finished(run, summary, record):
         raise CompareError(f"{run.name}: the bag did not read back complete ({record.warnings}; "
-                           f"logs in {study.log_dir})")  # fmt: skip
-    return record, time.monotonic() - started
+                           f"logs in {run_info['graph_logs']})")  # fmt: skip
+    return record, run_info["episode_s"] + time.monotonic() - started
 
 
 def _study_runs(todo: list[PlannedRun], domain_id: int | None, timeout_s: float | None):
-    """Run ``todo`` through started study graphs (a new one after a failed run).
+    """Run ``todo`` through started study graphs (a new one after a failed episode); each
+    bag is read back while the next episode runs.
 
     Yields:
         ``(run, (record, seconds))`` of each finished run, ``(run, CompareError)`` of a
-        failed one.
+        failed one, in the order of ``todo``.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from multicam_bringup.launcher import lease_domain_id
     from multicam_bringup.study import StudyError, StudyGraph
 
     remaining = list(todo)
-    while remaining:
-        first = remaining[0]
-        graphs = first.options.out_dir.parent.parent / "graph_logs"
-        log_dir = graphs / f"{len(list(graphs.glob('*'))) if graphs.exists() else 0}-{first.name}"
-        try:
-            with lease_domain_id(domain_id) as domain, StudyGraph(first.options, domain,
-                                                                 log_dir) as study:  # fmt: skip
-                while remaining:
-                    run = remaining.pop(0)
-                    try:
-                        yield run, _run_in_study(run, study, timeout_s)
-                    except CompareError as error:
-                        yield run, error
-                        break  # the rest in a new graph
-        except StudyError as error:  # the graph did not start
-            run = remaining.pop(0)
-            yield run, CompareError(f"{run.name}: {error}")
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="read_back") as reading:
+        reads = []  # (run, future of its read-back), at most one not yet yielded
+        while remaining:
+            first = remaining[0]
+            graphs = first.options.out_dir.parent.parent / "graph_logs"
+            index = len(list(graphs.iterdir())) if graphs.is_dir() else 0
+            try:
+                with lease_domain_id(domain_id) as domain, StudyGraph(
+                    first.options, domain, graphs / f"{index}-{first.name}"
+                ) as study:
+                    while remaining:
+                        run = remaining.pop(0)
+                        outcome = _attempt(_episode_in_study, run, study, timeout_s)
+                        while reads:
+                            done, future = reads.pop(0)
+                            yield done, future.result()
+                        if isinstance(outcome, CompareError):
+                            yield run, outcome
+                            break  # the rest in a new graph
+                        reads.append((run, reading.submit(_attempt, _read_back, run, outcome)))
+            except StudyError as error:  # the graph did not start
+                run = remaining.pop(0)
+                yield run, CompareError(f"{run.name}: {error}")
+        for done, future in reads:
+            yield done, future.result()
 
 
 def execute(
