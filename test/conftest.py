@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import signal
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -35,6 +36,39 @@ TEST_DOMAIN_IDS = tuple(range(100, 230))
 # The test process's own nodes get a leased domain too, held until it exits.
 _PROCESS_DOMAIN = lease_domain_id(domain_ids=TEST_DOMAIN_IDS)
 os.environ["ROS_DOMAIN_ID"] = str(_PROCESS_DOMAIN.__enter__())
+
+
+def _use_the_graph_s_dds_profile() -> None:
+    """The test process's own participants (the probes, in-process commands) take the
+    graph's Fast DDS profile: DDS on loopback and shared memory, and participants that
+    announce themselves 30 times 50 ms apart, so that a probe and a graph find each other
+    within a second, not at the next 3 s announcement. Fast DDS reads the default profile
+    file once, when the process makes its first participant: one is made here with the
+    variable set, and the variable is removed again, so that no graph a test starts
+    inherits it (the launcher gives each node its own)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    from multicam_bringup.launcher import FASTDDS_PROFILE, PROFILE_VARIABLES
+
+    if any(os.environ.get(name) for name in PROFILE_VARIABLES):
+        return  # the tester's own profile
+    profile = Path(tempfile.gettempdir()) / f"multicam_tests_{os.getpid()}.xml"
+    profile.write_text(FASTDDS_PROFILE)
+    os.environ.update(dict.fromkeys(PROFILE_VARIABLES, str(profile)))
+    context = Context()
+    try:
+        rclpy.init(context=context)
+        Node("test_process_profile", context=context).destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        for name in PROFILE_VARIABLES:
+            del os.environ[name]
+        profile.unlink()
+
+
+_use_the_graph_s_dds_profile()
 
 
 KINDS = ("unit", "graph")

@@ -32,7 +32,7 @@ from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes.command_source import CommandSource, split_node_name
 
-FRAMES = 2400  # outlasts the probe's discovery: a plain process re-announces itself every 3 s
+FRAMES = 150  # outlasts the probe's discovery (it announces itself as the graph's nodes do)
 FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)
 
 
@@ -96,11 +96,11 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
         diagnostics = {i: driver_diagnostics(probe, i) for i in topics.CAMERA_IDS}
         rejections = {i: driver_diagnostics(probe, i, input_too=True) for i in topics.CAMERA_IDS}
         probe.close()
+    print(f"the probe commanded {len(sent)} of {FRAMES} frames, from frame {min(sent, default=None)}")
     logs = {path.name: path.read_text() for path in (out / "logs").glob("*.log")}
     assert status == 0, {name: text[-500:] for name, text in logs.items()}
-    # Commanded on enough frames to mean something. The probe's writers match the drivers
-    # only after discovery, which took until frame 235-636 (a composed run of 900 frames
-    # could end before the probe's next announcement).
+    # Commanded on enough frames to mean something: from the frame its writers had matched
+    # every driver (test/conftest.py gives the probe the graph's fast announcements).
     assert len(sent) >= 10, (sorted(reported)[:3], sorted(sent)[:3])
 
     # Not obeyed: the run equals the in-process episode.
