@@ -1,5 +1,6 @@
 """When a lockstep recording is complete (no rclpy): which per-frame topics still hold
-fewer messages than the episode sends, and when the recorder stops waiting for them.
+fewer messages than the episode sends, and when the recorder stops waiting for them; and
+the QoS a bag stores for a topic (:func:`bag_qos`).
 
 Used by :mod:`multicam_metrics.nodes.recorder` (docs/recording.md).
 """
@@ -7,15 +8,17 @@ Used by :mod:`multicam_metrics.nodes.recorder` (docs/recording.md).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 from multicam_common import topics
 from multicam_common.messages import frame_from_nanoseconds
+from multicam_metrics.bagio import make_qos
 
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
 SIM_FRAME_TOPICS = (
     topics.TISSUE_POINTS, topics.STATE_IMAGE, topics.CAMERA_POSES, topics.TOOL_POSE,
-    topics.REWARD, topics.CLOCK,
+    topics.REWARD, topics.CLOCK, topics.HEALTH,
 )  # fmt: skip
 
 # Lockstep control traffic, as (topic, how many fewer than `frames` it holds at least): the
@@ -79,3 +82,18 @@ def episode_answered(
     newest = [newest_ns.get(topics.magnet_position(i)) for i in cameras]
     return commands and all(n is not None and frame_from_nanoseconds(n, fps) >= frames
                             for n in newest)  # fmt: skip
+
+
+def bag_qos(profile: Any) -> Any:
+    """The rosbags description (:func:`~multicam_metrics.bagio.make_qos`) of an rclpy QoS
+    profile: what the bag's metadata stores as the topic's offered QoS."""
+    return make_qos(
+        reliability=profile.reliability.name,
+        durability=profile.durability.name,
+        history=profile.history.name,
+        depth=profile.depth,
+        deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds,
+        liveliness=profile.liveliness.name,
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+    )

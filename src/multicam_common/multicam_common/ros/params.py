@@ -27,8 +27,10 @@ from rclpy.parameter import Parameter
 from multicam_common.errors import ParameterError
 from multicam_common.names import MODES, TEST_SEED
 
-__all__ = ["ParameterError", "declare", "declare_all", "declare_shared", "install_choice_check",
-           "shared_table"]  # fmt: skip
+__all__ = [
+    "ParameterError", "declare", "declare_all", "declare_shared", "install_choice_check",
+    "shared_table", "warn_unknown_parameters",
+]  # fmt: skip
 
 
 def declare(
@@ -57,8 +59,8 @@ def declare(
         ignore_override: take ``default`` whatever the command line or a params file says.
 
     Raises:
-        ParameterError: the start-up value is outside the range or choices, or of another
-            type than ``default``.
+        ParameterError: the start-up value is of another type, or outside the range or
+            choices (one line naming the parameter, the value and what it must be).
     """
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     constraints = []
@@ -78,9 +80,17 @@ def declare(
     descriptor.additional_constraints = "; ".join(constraints)
     try:
         value = node.declare_parameter(name, default, descriptor, ignore_override).value
-    except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+    except InvalidParameterValueException as error:
         raise ParameterError(
             f"parameter {name}: {descriptor.additional_constraints} ({error})"
+        ) from None
+    except InvalidParameterTypeException:
+        given = node._parameter_overrides[name].value  # what -p / a params file set
+        expected = descriptor.additional_constraints or _TYPE_NAMES.get(type(default), "")
+        hint = " (write it with a decimal point)" if isinstance(default, float) else ""
+        raise ParameterError(
+            f"parameter {name}={given!r} ({_TYPE_NAMES.get(type(given), type(given).__name__)}) "
+            f"must be {_article(expected)}{hint}"
         ) from None
     if choices is not None and value not in choices:
         raise ParameterError(f"parameter {name}={value!r} must be one of {', '.join(choices)}")
@@ -116,6 +126,27 @@ def declare_all(
                 declare(node, full, default, description, ignore_override=True, **options)
             values[name] = node.get_parameter(full).value
     return values, problems
+_TYPE_NAMES = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+               list: "a list"}  # fmt: skip
+
+
+def _article(constraint: str) -> str:
+    """``"integer in [0, 9]"`` -> ``"an integer in [0, 9]"`` (already-phrased kept)."""
+    if constraint.startswith(("a ", "an ", "one of")):
+        return constraint
+    return ("an " if constraint[:1] in "aeiou" else "a ") + constraint
+
+
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Log a warning naming every parameter set for ``node`` (``-p``, a params file) that
+    it does not have (rclpy ignores them silently); returns their names."""
+    unknown = sorted(set(getattr(node, "_parameter_overrides", {})) - set(node._parameters))
+    for name in unknown:
+        node.get_logger().warning(
+            f"unknown parameter {name!r} ignored: {node.get_fully_qualified_name()} has "
+            f"{', '.join(sorted(node._parameters))}"
+        )
+    return unknown
 
 
 def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
@@ -146,6 +177,8 @@ _SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
         {"integer_range": (0, 2**31 - 1)},
     ),
     "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
+    "observation_source": ("", "take observations only from this node (fully qualified; the "
+                           "graph sets /multicam/sim_node); '' = any publisher", {}),  # fmt: skip
 }
 
 
@@ -156,7 +189,8 @@ def shared_table(*names: str) -> list[tuple[str, Any, str, dict[str, Any]]]:
 
 
 def declare_shared(node: Node, *names: str) -> tuple[Any, ...]:
-    """Declare read-only shared parameters (``mode``, ``frames``, ``seed``, ``config_file``).
+    """Declare read-only shared parameters (``mode``, ``frames``, ``seed``, ``config_file``,
+    ``observation_source``).
 
     Returns:
         Their start-up values, in the order asked for.

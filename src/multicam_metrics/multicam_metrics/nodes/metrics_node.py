@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import json
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from rclpy.task import Future
@@ -31,10 +30,12 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Bool
 
 from multicam_common import topics
-from multicam_common.ros import convert
+from multicam_common.files import write_json_file
+from multicam_common.ros import convert, runtime
 from multicam_common.ros.params import declare, declare_shared
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
@@ -52,7 +53,9 @@ class MetricsNode(Node):
     def __init__(self, **node_options: Any) -> None:
         # node_options: rclpy Node keywords (a container passes each node its own cli_args).
         super().__init__("metrics_node", namespace=topics.NAMESPACE, **node_options)
-        self.frames, self.mode, config_file = declare_shared(self, "frames", "mode", "config_file")
+        self.frames, self.mode, config_file, source = declare_shared(
+            self, "frames", "mode", "config_file", "observation_source"
+        )
         self.summary_path = declare(self, "summary_path", "", "write the run summary JSON here",
                                     read_only=True)  # fmt: skip
         self.exit_when_done = declare(self, "exit_when_done", False, "exit once the summary is "
@@ -75,6 +78,8 @@ class MetricsNode(Node):
             DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS, self.mode)
         )
         self.guard = InputGuard(self, self.diagnostics)  # bad input: counted, not fatal
+        # Frames from the sim only (the graph's observation_source): foreign ones are counted.
+        self.frames_from = PublisherCheck(self, source, self.guard, "observation_source", 0.1)
         # The start handshake: the sim waits for this node's frame subscriptions, and they
         # are made only once the metrics writer has matched its readers. (Without it a
         # recorder matched the writer at frame 75 of 200 once: 75 metrics never recorded.)
@@ -127,11 +132,11 @@ class MetricsNode(Node):
             (topics.TISSUE_POINTS, PointCloud2),
             (topics.CAMERA_POSES, PoseArray),
         ):
-            self.create_subscription(
+            self.frames_from.subscribe(
                 message_type,
                 topic,
-                self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
                 topic_qos(topic, self.mode),
+                self.guard.wrap(topic, lambda message, topic=topic: self.on_part(topic, message)),
             )
         if self.study is not None and self.study.index is not None:
             self.study.report(READY)
@@ -197,11 +202,10 @@ class MetricsNode(Node):
             f"summary of {count}/{self.frames} frames ({self.pairs.dropped_frames} dropped, "
             f"{self.pairs.stale_messages} stale): {json.dumps(summary.get('visual'))}"
         )
-        if self.summary_path:
-            path = Path(self.summary_path)
-            temporary = path.with_suffix(".partial")
-            temporary.write_text(json.dumps(summary, indent=2) + "\n")
-            temporary.replace(path)  # readers never see a half-written file
+        # Readers never see a half-written file, and a full disk leaves none.
+        if self.summary_path and (problem := write_json_file(self.summary_path, summary)):
+            runtime.end_with_failure(self, problem, spinning=publish)
+            return
         self.summary_written = True
         if publish:
             self.publish_diagnostics()
@@ -213,7 +217,7 @@ class MetricsNode(Node):
     def destroy_node(self) -> None:
         # Stopped before the summary (frames = 0, or Ctrl-C): summarise what came in. The
         # context is gone by now, so nothing is published.
-        if not self.summary_written and self.summary_path and self.received:
+        if not self.summary_written and self.summary_path:
             self.write_summary(publish=False)
         super().destroy_node()
 
@@ -225,16 +229,10 @@ class MetricsNode(Node):
             "stale_messages": self.pairs.stale_messages,
             **self.guard.values(),
         }
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if self.pairs.dropped_frames == 0 else DiagnosticStatus.WARN,
-            name=f"{self.get_fully_qualified_name()}: metrics",
-            hardware_id="multicam",
-            message=f"{self.received}/{self.frames} frames",
-            values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
-        )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics.publish(array)
+        level = DiagnosticStatus.OK if self.pairs.dropped_frames == 0 else DiagnosticStatus.WARN
+        name = f"{self.get_fully_qualified_name()}: metrics"
+        message = f"{self.received}/{self.frames} frames"
+        self.diagnostics.publish(convert.diagnostic_array(self, name, level, message, values))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -6,7 +6,10 @@ publishers, takes the messages serialised (``raw=True``: the CDR bytes as they c
 the wire, never decoded) and writes them through :class:`multicam_metrics.bagio.BagWriter`
 stamped with their receive time. SIGINT and SIGTERM close the bag (MCAP summary +
 metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
-``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`.
+``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`. A write
+that fails (a full disk) ends the node with one error line saying where and what the bag
+kept (:class:`~multicam_metrics.bagio.BagWriteError`; the bag is cut back to its last
+complete chunk).
 
 With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) ``output`` is not
 used: each episode the study controller sends names its bag, which the node opens (then
@@ -18,74 +21,52 @@ per-frame topic of every frame, every command, and each driver's answer to the l
 
 from __future__ import annotations
 
-import importlib
 import json
 import time
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import String
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
+from multicam_common.files import format_bytes
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
-from multicam_common.ros.qos import BRIDGE_TOPICS, GRAPH_TOPICS, topic_qos
-from multicam_common.ros.runtime import run_node
+from multicam_common.ros.qos import (
+    BRIDGE_TOPICS,
+    GRAPH_TOPICS,
+    RECORDING_DEPTH,
+    message_class,
+    recording_qos,
+    topic_qos,
+)
+from multicam_common.ros.runtime import InputGuard, end_with_failure, run_node
+from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_metrics.bagio import (
     COMPRESSIONS,
     ZSTD_LEVEL,
     ZSTD_LEVELS,
     BagError,
+    BagWriteError,
     BagWriter,
-    make_qos,
 )
 from multicam_metrics.bagio.run import header_stamp_ns
-from multicam_metrics.recording import episode_answered, recording_finished, short_topics
+from multicam_metrics.recording import (
+    bag_qos,
+    episode_answered,
+    recording_finished,
+    short_topics,
+)
+
+__all__ = ["RECORDING_DEPTH", "Recorder", "main", "message_class", "recording_qos"]
 
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).
 QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOPICS)])
-
 # A study graph's episode ends with each driver's answer to the last frame's commands.
 ANSWER_TOPICS = frozenset(topics.magnet_position(camera_id) for camera_id in topics.CAMERA_IDS)
-
-RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
-
-
-def recording_qos(profile: QoSProfile) -> QoSProfile:
-    """The recorder's subscription profile for a topic offered with ``profile``: the same,
-    but a keep-last history at least :data:`RECORDING_DEPTH` deep. Depth does not enter QoS
-    matching; it is how many received samples wait for the recorder's callback, so a
-    realtime command (offered keep-last 1: a driver wants only the newest) is not lost
-    when a 460 kB cloud holds the recorder up for a moment."""
-    if profile.history != HistoryPolicy.KEEP_LAST or profile.depth >= RECORDING_DEPTH:
-        return profile
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDING_DEPTH,
-                      reliability=profile.reliability, durability=profile.durability)  # fmt: skip
-
-
-def message_class(type_name: str) -> type:
-    """``"sensor_msgs/msg/Image"`` -> the rclpy message class."""
-    package, _, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
-
-
-def bag_qos(profile: QoSProfile):
-    """The rosbags description of an rclpy QoS profile (what the bag's metadata stores)."""
-    return make_qos(
-        reliability=profile.reliability.name,
-        durability=profile.durability.name,
-        history=profile.history.name,
-        depth=profile.depth,
-        deadline_ns=profile.deadline.nanoseconds,
-        lifespan_ns=profile.lifespan.nanoseconds,
-        liveliness=profile.liveliness.name,
-        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
-    )
-
 
 class Recorder(Node):
     """Subscriptions to every graph topic, written to one bag."""
@@ -96,7 +77,10 @@ class Recorder(Node):
         output = declare(
             self, "output", "", "bag directory to create (must not exist)", read_only=True
         )
-        (mode,) = declare_shared(self, "mode")  # it chooses the QoS
+        mode, observation_source = declare_shared(self, "mode", "observation_source")
+        command_source = declare(self, "command_source", "", "record camera_i/cmd only from "
+                                 "this node (the graph sets /multicam/policy_node); '' = any",
+                                 read_only=True)  # fmt: skip
         record_bridge = declare(
             self, "record_bridge", False, "also record magnet setpoints / feedback", read_only=True
         )
@@ -146,31 +130,34 @@ class Recorder(Node):
         if not output and not study:
             raise ParameterError("parameter output: the bag directory is required")
         self.finished = Future()
+        self.stopping = False
         self.lockstep = mode == "lockstep"
         self.record_bridge = record_bridge
         self.writer_options = {"compression": compression, "compression_level": compression_level,
                                "flush_interval_s": flush_interval_s}  # fmt: skip
-        self.specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
-        self.profiles = {spec.name: topic_qos(spec.name, mode) for spec in self.specs}
-        self.bag = None
+        specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
+        self.topics = {spec.name: (spec.type_name, bag_qos(topic_qos(spec.name, mode)))
+                       for spec in specs}  # fmt: skip
+        self.bag: BagWriter | None = None
         if not study:
             self.open_bag(output)
-        self.recording = []
-        for spec in self.specs:
-            profile = self.profiles[spec.name]
-            self.recording.append(
-                self.create_subscription(
-                    message_class(spec.type_name),
-                    spec.name,
-                    lambda data, topic=spec.name: self.on_message(topic, data),
-                    recording_qos(profile),
-                    raw=True,
-                )
-            )
+        # The sim's topics from the sim, commands from the policy: a foreign publisher's
+        # messages are counted on /diagnostics, never stored as the graph's.
+        guard = InputGuard(self)
+        sim = PublisherCheck(self, observation_source, guard, "observation_source", 0.1)
+        policy = PublisherCheck(self, command_source, guard, "command_source", 0.1)
+        sources = {**dict.fromkeys(topics.SIM_TOPICS, sim),
+                   **{topics.camera_cmd(i): policy for i in topics.CAMERA_IDS}}  # fmt: skip
+        for spec in specs:
+            profile = topic_qos(spec.name, mode)
+            sources.get(spec.name, PublisherCheck(self, "", guard)).subscribe(
+                message_class(spec.type_name), spec.name, recording_qos(profile),
+                lambda data, topic=spec.name: self.on_message(topic, data), raw=True,
+            )  # fmt: skip
         self.flush_timer = self.create_timer(flush_interval_s, self.on_flush_timer)
         self.study = StudyFollower(self, prepare=self.prepare) if study else None
         where = "each study episode's bag" if study else output
-        self.get_logger().info(f"recording {len(self.specs)} topics to {where}")
+        self.get_logger().info(f"recording {len(specs)} topics to {where}")
 
     def open_bag(self, output: str) -> None:
         """Create the bag ``output`` with every recorded topic; reset the episode's state.
@@ -182,15 +169,15 @@ class Recorder(Node):
             self.bag = BagWriter(output, **self.writer_options).open()
         except BagError as error:
             raise ParameterError(f"parameter output={output!r}: {error}") from None
-        for spec in self.specs:
-            self.bag.add_topic(spec.name, spec.type_name, [bag_qos(self.profiles[spec.name])])
+        for name, (type_name, qos) in self.topics.items():
+            self.bag.add_topic(name, type_name, [qos])
         self.frames: int | None = None  # from episode/info
         self.fps: float | None = None
         self.done_at: float | None = None
         self.last_message_at = time.monotonic()
         self.newest_stamps_ns: dict[str, int] = {}  # a study graph's: per position topic
 
-    def prepare(self, spec: dict) -> None:
+    def prepare(self, spec: dict[str, Any]) -> None:
         """A study graph's next episode: its bag (:mod:`multicam_common.ros.study`)."""
         self.close_bag()
         self.open_bag(spec["bag"])
@@ -199,8 +186,9 @@ class Recorder(Node):
 
     def on_message(self, topic: str, data: bytes) -> None:
         if self.bag is None or not self.bag.is_open:
-            return  # linger_s closed the bag (the node is about to exit), or between episodes
-        self.bag.write(topic, self.get_clock().now().nanoseconds, data)
+            return  # linger_s closed the bag (or a write failed), or between study episodes
+        if not self.written(self.bag.write, topic, self.get_clock().now().nanoseconds, data):
+            return
         if topic not in QUIET_TOPICS:  # periodic status / stack feedback is not activity
             self.last_message_at = time.monotonic()
         if topic == topics.EPISODE_DONE and self.done_at is None:
@@ -235,9 +223,8 @@ class Recorder(Node):
         return (topics.METRICS,) if self.count_publishers(topics.METRICS) else ()
 
     def on_flush_timer(self) -> None:
-        if self.bag is None or not self.bag.is_open:
+        if self.bag is None or not self.bag.is_open or not self.written(self.bag.flush):
             return
-        self.bag.flush()
         if self.study is not None:
             if self.done_at is not None:
                 self.close_when_answered()
@@ -253,14 +240,26 @@ class Recorder(Node):
             if not self.finished.done():
                 self.finished.set_result(dict(self.bag.counts))
 
+    def written(self, action, *args) -> bool:
+        """Run a bag write; on failure end the node with its one line (False)."""
+        try:
+            action(*args)
+        except BagWriteError as error:
+            frames = error.kept.get(topics.TISSUE_POINTS, 0)
+            kept = f"{frames} frames ({format_bytes(error.kept_bytes)}"
+            what = f"{error.reason}: {error.path} keeps {kept}, to its last chunk; not closed)"
+            end_with_failure(self, what, spinning=not self.stopping)
+            return False
+        return True
+
     def close_bag(self) -> None:
         """Write the summary and metadata.yaml (idempotent); log the message counts."""
-        if self.bag is not None and self.bag.is_open:
-            self.bag.close()
+        if self.bag is not None and self.bag.is_open and self.written(self.bag.close):
             counts = ", ".join(f"{topic} {n}" for topic, n in self.bag.counts.items())
             self.get_logger().info(f"closed {self.bag.path}: {counts}")
 
     def destroy_node(self) -> None:
+        self.stopping = True
         self.close_bag()
         super().destroy_node()
 

@@ -21,6 +21,7 @@ longer needs) once the drivers listen, and reports ``ready``.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from typing import Any
@@ -38,6 +39,7 @@ from multicam_common.ros import convert
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
@@ -61,7 +63,9 @@ class PolicyNode(Node):
     def __init__(self, **node_options: Any) -> None:
         # node_options: rclpy Node keywords (a container passes each node its own cli_args).
         super().__init__("policy_node", namespace=topics.NAMESPACE, **node_options)
-        seed, self.mode, config_file = declare_shared(self, "seed", "mode", "config_file")
+        seed, self.mode, config_file, source = declare_shared(
+            self, "seed", "mode", "config_file", "observation_source"
+        )
         algorithm = declare(self, "algorithm", "static", "which policy", choices=ALGORITHMS,
                             read_only=True)  # fmt: skip
         checkpoint = declare(self, "checkpoint", "", "checkpoint of a learned policy ('' = the "
@@ -83,6 +87,9 @@ class PolicyNode(Node):
         self.subscriptions_: list = []
         self.observing: dict[str, Any] = {}  # topic -> its subscription
         self.guard = InputGuard(self)
+        # Observations from the sim only (the graph's observation_source): a foreign
+        # publisher's frame is counted, never acted on.
+        self.observations = PublisherCheck(self, source, self.guard, "observation_source", 0.1)
         self.fault: str | None = None
         for i in topics.CAMERA_IDS:
             self.subscriptions_.append(
@@ -146,22 +153,14 @@ class PolicyNode(Node):
             return
         self.ready_timer.cancel()
         for topic in set(self.observing) - set(self.builder.topics):  # the last episode's
-            self.destroy_subscription(self.observing.pop(topic))
+            self.observations.unsubscribe(self.observing.pop(topic))
         for topic in self.builder.topics:
             if topic in self.observing:
                 continue
             message_type, decode = _DECODERS[topic]
-            self.observing[topic] = self.create_subscription(
-                message_type,
-                topic,
-                self.guard.wrap(
-                    topic,
-                    lambda message, topic=topic, decode=decode: self.on_message(
-                        topic, decode, message
-                    ),
-                ),
-                topic_qos(topic, self.mode, newest_only=True),
-            )
+            callback = self.guard.wrap(topic, functools.partial(self.on_message, topic, decode))
+            qos = topic_qos(topic, self.mode, newest_only=True)
+            self.observing[topic] = self.observations.subscribe(message_type, topic, qos, callback)
         if self.study is not None:
             self.study.report(READY)
 
@@ -175,6 +174,7 @@ class PolicyNode(Node):
         check_frame_id(message, topics.WORLD_FRAME)
         stamp = message.header.stamp
         value = decode(message)
+        self.builder.check(topic, value)  # a foreign image of another size is counted too
         if topic != topics.STATE_IMAGE:  # (an image is uint8: always finite)
             cloud = topic == topics.TISSUE_POINTS
             check_finite([value[c] for c in "xyz"] if cloud else value, topic)
