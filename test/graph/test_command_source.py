@@ -96,7 +96,6 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
         diagnostics = {i: driver_diagnostics(probe, i) for i in topics.CAMERA_IDS}
         rejections = {i: driver_diagnostics(probe, i, input_too=True) for i in topics.CAMERA_IDS}
         probe.close()
-    print(f"the probe commanded {len(sent)} of {FRAMES} frames, from frame {min(sent, default=None)}")
     logs = {path.name: path.read_text() for path in (out / "logs").glob("*.log")}
     assert status == 0, {name: text[-500:] for name, text in logs.items()}
     # Commanded on enough frames to mean something: from the frame its writers had matched

@@ -121,6 +121,35 @@ def test_a_flushed_message_is_on_disk_before_the_bag_is_closed(tmp_path: Path) -
             assert [m.log_time_ns for m in reader.messages()] == [5]
 
 
+def test_chunks_are_compressed_off_the_writer_s_thread_in_order(tmp_path: Path) -> None:
+    import threading
+    import time
+
+    path = tmp_path / "worker"
+    threads = []
+    with bagio.BagWriter(path, compression="zstd") as bag:
+        storage = bag._writer.storage
+        compress = storage.compressor
+
+        def slow(data: bytes) -> bytes:  # a slow zstd: chunks wait for the worker
+            threads.append(threading.get_ident())
+            time.sleep(0.02)
+            return compress(data)
+
+        storage.compressor = slow
+        bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
+        for frame in range(12):  # a cloud fills a chunk: one chunk a frame
+            bag.write(topics.TISSUE_POINTS, 10 + frame, cloud_bytes(frame, tool_weight(frame)))
+    assert len(threads) >= 12 and threading.get_ident() not in threads
+    verified = bagio.checksums.verify(path / "worker.mcap")
+    assert (verified.data_ok, verified.summary_ok) == (True, True)
+    with bagio.BagReader(path) as reader:
+        assert reader.complete and reader.warnings == []
+        stamps = [m.log_time_ns for m in reader.messages()]
+    assert stamps == list(range(10, 22))
+    assert bagio.mcap_layout(path / "worker.mcap").compressions == ("zstd",)
+
+
 @settings(
     max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )

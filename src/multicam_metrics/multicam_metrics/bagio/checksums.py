@@ -86,7 +86,19 @@ def close_chunk(storage: Any) -> None:
     The same records in the same order (chunk, message indexes, and the chunk index kept
     for the summary); only the CRC field differs from rosbags' 0.
     """
-    chunk = storage.chunk
+    chunk, storage.chunk = storage.chunk, empty_chunk()
+    write_chunk(storage, chunk)
+
+
+def empty_chunk() -> Any:
+    """A new open chunk for rosbags' MCAP storage (as rosbags makes one)."""
+    return PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
+
+def write_chunk(storage: Any, chunk: Any) -> None:
+    """Write one closed chunk (a rosbags ``PendingChunk``) to ``storage``'s file, as
+    :func:`close_chunk` does: the chunk with its CRC, its message indexes, and its entry
+    in the summary's chunk index."""
     uncompressed = chunk.bio.getvalue()
     record = BytesIO()
     write_uint64(record, chunk.message_start_time)
@@ -124,7 +136,6 @@ def close_chunk(storage: Any) -> None:
     write_uint64(summary, len(compressed))
     write_uint64(summary, chunk.bio.tell())
     storage.chunks.append(summary)
-    storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
 
 @dataclass(frozen=True)

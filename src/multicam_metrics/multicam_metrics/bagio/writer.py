@@ -3,11 +3,15 @@ hands this module serialised CDR bytes.
 
 A rosbag2 directory (``metadata.yaml`` + ``<name>.mcap``, rosbag2 format version 9)
 written by rosbags, every topic with its offered QoS profiles. For crash safety the open
-chunk is closed and the file flushed to the operating system whenever the chunk holds
-``chunk_bytes`` (256 KiB) or is ``flush_interval_s`` (0.5 s) old, and on
-:meth:`BagWriter.flush` (the recorder calls it from a timer). After a SIGKILL the
-``.mcap`` therefore holds every message up to the last closed chunk: at most half a
-second or 256 KiB is lost (:mod:`multicam_metrics.bagio.torn` reads it back).
+chunk is closed whenever it holds ``chunk_bytes`` (256 KiB) or is ``flush_interval_s``
+(0.5 s) old. A closed chunk is compressed and written, then the file flushed to the
+operating system, on a thread of its own (:class:`~multicam_metrics.bagio.chunks.
+ChunkWorker`: zstd is off the caller's message loop), at most two closed chunks waiting;
+:meth:`BagWriter.flush` (the recorder calls it from a timer) and :meth:`BagWriter.close`
+wait until every closed chunk is on disk. After a SIGKILL the ``.mcap`` therefore holds
+every message up to the last chunk written: at most half a second or 256 KiB, and the
+chunks still waiting (at most two, ~1 MB of a graph bag), is lost
+(:mod:`multicam_metrics.bagio.torn` reads it back).
 
 Every chunk carries its CRC-32, and a closed bag its data-section and summary CRCs
 (:mod:`multicam_metrics.bagio.checksums`), so a reader can tell a corrupt bag. A write
@@ -40,6 +44,7 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from multicam_common.files import format_bytes, write_failure
 from multicam_common.units import NANOSECONDS_PER_SECOND
 from multicam_metrics.bagio import checksums
+from multicam_metrics.bagio.chunks import ChunkWorker
 from multicam_metrics.bagio.errors import BagError, BagExistsError, BagWriteError
 from multicam_metrics.bagio.types import TYPESTORE
 
@@ -147,6 +152,7 @@ class BagWriter:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._connections: dict[str, Any] = {}
         self._chunk_opened_s: float | None = None
+        self._chunks: ChunkWorker | None = None
         self._open = False
 
     def open(self) -> BagWriter:
@@ -175,16 +181,28 @@ class BagWriter:
             raise BagError(self.path, f"cannot write {storage.path}: {error.strerror}") from error
         # Every byte of the file goes through the CRC from here on; chunks carry theirs.
         storage.bio = checksums.CrcFile(storage.bio, crc)
-        storage.close_chunk = functools.partial(checksums.close_chunk, storage)
+        self._chunks = ChunkWorker(storage, self.kept, self.kept_bytes)
+        storage.close_chunk = self._submit_chunk  # (rosbags also calls it when a chunk is full)
         storage.close = functools.partial(self._close_storage, storage, storage.close)
         self._open = True
         return self
 
-    @staticmethod
-    def _close_storage(storage: Any, close: Any, version: int, metadata: str) -> None:
-        """rosbags' storage close (the summary), then the data-section and summary CRCs."""
+    def _submit_chunk(self) -> None:
+        """Hand the open chunk to the chunk worker and open the next one.
+
+        Raises:
+            OSError: an earlier chunk could not be written.
+        """
+        storage = self._writer.storage
+        chunk, storage.chunk = storage.chunk, checksums.empty_chunk()
+        self._chunks.submit(chunk, self.counts)
+
+    def _close_storage(self, storage: Any, close: Any, version: int, metadata: str) -> None:
+        """The last chunk and every waiting one written, then rosbags' storage close (the
+        summary), then the data-section and summary CRCs."""
         if storage.chunk.bio.tell():
             storage.close_chunk()
+        self._chunks.drain()
         offset, crc = storage.bio.tell(), storage.bio.crc
         close(version, metadata)
         checksums.seal(storage.path, offset, crc)
@@ -240,20 +258,27 @@ class BagWriter:
             storage.chunk.bio.tell() >= self.chunk_bytes
             or now - self._chunk_opened_s >= self.flush_interval_s
         ):
-            self.flush()
+            self._close_chunk()
 
     def flush(self) -> None:
-        """Close the open chunk (if it holds anything) and push the file to the OS."""
+        """Close the open chunk (if it holds anything) and wait until every closed chunk
+        is written and the file pushed to the OS."""
         self._require_open()
+        self._close_chunk()
+        try:
+            self._chunks.drain()
+        except OSError as error:
+            raise self._write_failed(error) from error
+
+    def _close_chunk(self) -> None:
+        """Hand the open chunk (if it holds anything) to the chunk worker."""
         storage = self._writer.storage
         try:
             if storage.chunk.msgs:
                 storage.close_chunk()
                 self.chunks_flushed += 1
-            storage.bio.flush()
         except OSError as error:
             raise self._write_failed(error) from error
-        self.kept, self.kept_bytes = dict(self.counts), storage.bio.tell()
         self._chunk_opened_s = None
 
     def close(self) -> None:
@@ -268,12 +293,17 @@ class BagWriter:
             raise self._write_failed(error) from error
         except (WriterError, ValueError) as error:
             raise BagError(self.path, f"could not close the bag: {error}") from error
+        finally:
+            self._chunks.stop()
 
     def _write_failed(self, error: OSError) -> BagWriteError:
         """Close the file without a summary and cut it back to its last complete chunk."""
         storage = self._writer.storage
         path = storage.path if storage is not None else self.path
         self._open = False
+        if self._chunks is not None:  # what the file holds up to its last complete chunk
+            self._chunks.stop()
+            self.kept, self.kept_bytes = self._chunks.kept, self._chunks.kept_bytes
         if storage is not None:
             try:
                 storage.bio.close()  # (its buffer cannot be written either)
