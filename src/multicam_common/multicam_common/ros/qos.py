@@ -51,7 +51,7 @@ Why:
 - **Realtime never blocks.** A keep-last writer overwrites its oldest sample instead of
   waiting for a slow reader, so the sim's 30 Hz never waits on anyone. Observations are
   published reliable with keep-last 30: the recorder and the metrics node get every frame
-  unless they fall a second (30 frames) behind (a 460 kB cloud travels in UDP fragments, and a
+  unless they fall a second (30 frames) behind (a 460 kB cloud travels in 8 fragments, and a
   best-effort reader loses the whole cloud with one fragment). The policy reads them as
   sensor data (best effort): a late frame is worth nothing once the next exists, and a
   reliable reader would hold newer frames back until a lost one is repaired. Commands

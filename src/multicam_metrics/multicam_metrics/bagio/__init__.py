@@ -4,6 +4,7 @@ One concern per module, as rosbags' own ``rosbag2`` package:
 
 ===========  ===========================================================================
 ``writer``   :class:`BagWriter`, :func:`make_qos`: the recorder's crash-safe writer
+``chunks``   the writer's worker thread: closed chunks compressed and written in order
 ``reader``   :class:`BagReader`: a closed bag through rosbags, a torn one through ``torn``
 ``torn``     reading an MCAP file a crash left without its summary; :func:`mcap_layout`
 ``checksums``  the chunk, data-section and summary CRCs (written, and verified)
