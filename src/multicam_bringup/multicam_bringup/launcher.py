@@ -125,8 +125,8 @@ def encode_parameter(value: Any) -> str:
 # but costs no less CPU per cloud (docs/performance.md). With the default 512 kB segment
 # the fragments went over UDP, and one lost fragment stalled a reliable topic until the
 # next heartbeat (3 s). A writer's segment holds every sample its readers have not taken
-# yet, and Fast DDS touches all of it: the writers of clouds (the sim, the composed core, bag play) get
-# 128 MB, ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
+# yet, and Fast DDS touches all of it: the writers of clouds (the sim, the composed core,
+# bag play) get 128 MB, ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
 # behind a fast lockstep sim (at 16 MB, ~34 clouds, a composed sim outran a loaded metrics
 # node and 98 clouds never reached it); every other node, whose messages are small, 16 MB
 # (docs/performance.md; Docker needs --shm-size). Each participant announces itself 30
