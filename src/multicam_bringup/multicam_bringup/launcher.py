@@ -117,22 +117,23 @@ def encode_parameter(value: Any) -> str:
 
 
 # Fast DDS on this host only: UDP on the loopback interface, and a shared-memory segment
-# for each process's samples. Data between processes goes through shared memory, the 460 kB
-# cloud in 8 fragments of at most 65,500 bytes: with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-# rmw_fastrtps (Jazzy) adds a default SHM and a default UDPv4 transport to the profile's,
-# and a participant fragments by the smallest largest message of its transports (UDP's
-# 65,500). A profile of SHM alone at 1 MB (possible only outside LOCALHOST) sends it whole,
-# but costs no less CPU per cloud (docs/performance.md). With the default 512 kB segment
-# the fragments went over UDP, and one lost fragment stalled a reliable topic until the
-# next heartbeat (3 s). A writer's segment holds every sample its readers have not taken
-# yet, and Fast DDS touches all of it: the writers of clouds (the sim, the composed core,
-# bag play) get 128 MB, ~280 clouds of slack for a reader (the metrics node, the recorder) that falls
-# behind a fast lockstep sim (at 16 MB, ~34 clouds, a composed sim outran a loaded metrics
-# node and 98 clouds never reached it); every other node, whose messages are small, 16 MB
+# for each process's samples. Data between processes goes through shared memory, the 460
+# kB cloud in 8 fragments of at most 65,500 bytes: with
+# ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST rmw_fastrtps (Jazzy) adds a default SHM and a
+# default UDPv4 transport to the profile's, and a participant fragments by the smallest
+# largest message of its transports (UDP's 65,500). A profile of SHM alone at 1 MB
+# (possible only outside LOCALHOST) sends it whole, but costs no less CPU per cloud
+# (docs/performance.md). With the default 512 kB segment the fragments went over UDP, and
+# one lost fragment stalled a reliable topic until the next heartbeat (3 s). A writer's
+# segment holds every sample its readers have not taken yet, and Fast DDS touches all of
+# it: the writers of clouds (the sim, the composed core, bag play) get 128 MB, ~280 clouds
+# of slack for a reader (the metrics node, the recorder) that falls behind a fast lockstep
+# sim (at 16 MB, ~34 clouds, a composed sim outran a loaded metrics node and 98 clouds
+# never reached it); every other node, whose messages are small, 16 MB
 # (docs/performance.md; Docker needs --shm-size). Each participant announces itself 30
 # times 50 ms apart when it starts (Fast DDS: 5 times, 100 ms apart), so seven processes
-# starting together find each other in well under a second instead of waiting for the
-# 3 s periodic announcement. Used unless the user names a profile of their own.
+# starting together find each other in well under a second instead of waiting for the 3 s
+# periodic announcement. Used unless the user names a profile of their own.
 _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
