@@ -8,7 +8,9 @@ node and composed), the ratio new / old of each pair, the graph / floor ratio of
 checkout, and their medians.
 
     git worktree add /tmp/old <commit>
-    .venv/bin/python benchmarks/bench_graph_ab.py --baseline /tmp/old [--pairs 3]
+    .venv/bin/python benchmarks/ab_graph.py --baseline /tmp/old [--pairs 3]
+
+(Not a ``bench_*`` script: ``make bench`` does not run it, it needs a second checkout.)
 
 The machine is usually shared: read the ratios of pairs, never one absolute figure.
 """
