@@ -30,7 +30,12 @@ from types import TracebackType
 from typing import Any
 
 from multicam_bringup.graph import DRIVER_NAMES, RunOptions, graph_nodes, subscriber_counts
-from multicam_bringup.launcher import Launcher, localhost_participant
+from multicam_bringup.launcher import (
+    SMALL_SEGMENT_MB,
+    Launcher,
+    fastdds_profile,
+    this_process_on_the_graph_s_dds,
+)
 from multicam_common import topics
 
 READY, DONE = "ready", "done"  # multicam_common.ros.study's (which needs rclpy)
@@ -118,7 +123,7 @@ class StudyGraph:
         from multicam_common.ros.study import STATUS_READER_QOS, STUDY_QOS, encode
 
         self.rclpy, self.context, self.encode = rclpy, Context(), encode
-        with localhost_participant():  # (the participant is made with the first node)
+        with this_process_on_the_graph_s_dds(fastdds_profile(SMALL_SEGMENT_MB)):  # (made here)
             rclpy.init(context=self.context, domain_id=self.domain_id)
             self.node = Node("study_controller", namespace=topics.NAMESPACE, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
