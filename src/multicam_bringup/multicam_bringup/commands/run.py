@@ -256,6 +256,21 @@ def run_graph(options, domain_id: int | None = None, timeout_s: float | None = N
         run_info["status"] = "interrupted"
         _final_status(options, run_info)
         raise
+    return _write_finished(options, run_info, summary)
+
+
+def write_results(options, run_info: dict, record=None) -> dict:
+    """The summary of a finished episode (from ``record``, its bag already read, or read
+    here), written as :func:`run_graph` writes it: ``summary.json``, then ``run.json``
+    (``run_info``, status ``finished``).
+
+    Raises:
+        RunError: the bag cannot be read, or a file cannot be written.
+    """
+    return _write_finished(options, run_info, _summary(options, run_info, record))
+
+
+def _write_finished(options, run_info: dict, summary: dict) -> dict:
     if problem := write_json_file(options.out_dir / "summary.json", summary):
         run_info.update(status="failed", error=problem)
         raise RunError(f"{problem}{_final_status(options, run_info)}")
@@ -376,9 +391,10 @@ def choose_domain(domain_id: int | None) -> tuple[int | None, str]:
     return int(text), "from the environment"
 
 
-def _summary(options, run_info: dict) -> dict:
-    """The run summary from the bag, or from the metrics node if there is no usable bag;
-    its ``health`` is the bag's (held frames, skipped messages: multicam_metrics.health).
+def _summary(options, run_info: dict, record=None) -> dict:
+    """The run summary from the bag (``record``: the bag already read), or from the
+    metrics node if there is no usable bag; its ``health`` is the bag's (held frames,
+    skipped messages: multicam_metrics.health).
 
     Raises:
         RunError: the metrics node wrote no summary, or the bag cannot be read.
@@ -396,7 +412,7 @@ def _summary(options, run_info: dict) -> dict:
         from multicam_metrics.summary import summarise
 
         try:
-            record = read_run(options.bag_dir)
+            record = read_run(options.bag_dir) if record is None else record
         except BagError as error:
             raise RunError(f"cannot read the run's bag: {error}") from None
         health = summarise_health(record)

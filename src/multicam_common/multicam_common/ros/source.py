@@ -88,12 +88,11 @@ class PublisherCheck:
         qos: QoSProfile,
         callback: Callable[[Any], None],
         raw: bool = False,
-    ) -> None:
+    ) -> Any:
         """``callback(message)`` (already guarded) for the messages of ``topic`` to take
-        (``raw``: their CDR bytes)."""
+        (``raw``: their CDR bytes); the subscription (for :meth:`unsubscribe`)."""
         if self.accepts_any:
-            self.node.create_subscription(kind, topic, callback, qos, raw=raw)
-            return
+            return self.node.create_subscription(kind, topic, callback, qos, raw=raw)
         self.topics.append(topic)
         self.subscriptions.append(
             SenderSubscription(
@@ -101,6 +100,16 @@ class PublisherCheck:
                 raw,
             )  # fmt: skip
         )
+        return self.subscriptions[-1]
+
+    def unsubscribe(self, subscription: Any) -> None:
+        """Destroy a subscription :meth:`subscribe` made."""
+        if subscription in self.subscriptions:
+            self.subscriptions.remove(subscription)
+            self.topics.remove(subscription.topic)
+            subscription.destroy()
+        else:
+            self.node.destroy_subscription(subscription)
 
     def admit(self, topic: str, message: Any, gid: bytes, callback: Callable[[Any], None]) -> None:
         """Take, drop (counted) or hold back one message by its publisher."""
