@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup.launcher import lease_domain_id
 
@@ -27,11 +28,6 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # SIG_IGN) is reset to the default in every child at exec, so they see Ctrl-C again.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
-
-# Domain ids 100-229 for graph tests, each held under the same machine-wide lock as
-# `multicam run`'s, so that two test runs on one machine (two checkouts, CI beside a
-# session) never share a domain.
-TEST_DOMAIN_IDS = tuple(range(100, 230))
 
 # The test process's own nodes get a leased domain too, held until it exits.
 _PROCESS_DOMAIN = lease_domain_id(domain_ids=TEST_DOMAIN_IDS)

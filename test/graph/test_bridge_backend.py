@@ -17,7 +17,6 @@ import threading
 from pathlib import Path
 
 import numpy as np
-import pytest
 from driver_probe import FPS, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
@@ -77,13 +76,6 @@ class StandInStack:
     def publish_all(self) -> None:
         for camera_id in self.feedback:
             self.publish(camera_id)
-
-
-@pytest.fixture
-def probe(ros_domain_id: int):
-    probe = Probe(ros_domain_id, drivers=(1,))
-    yield probe
-    probe.close()
 
 
 def bridge_driver(domain_id: int, tmp_path: Path, **parameters: object):

@@ -12,11 +12,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from processes import processes_naming, wait_until_recorded
 
 from multicam_bringup import cli
 from multicam_bringup.commands.compare import (
@@ -182,19 +182,6 @@ def test_more_frames_than_the_sequence_is_refused_before_any_run(tmp_path, ros_d
     assert not out.exists()
 
 
-def _processes_naming(text: str) -> list[int]:
-    found = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if text.encode() in (entry / "cmdline").read_bytes():
-                found.append(int(entry.name))
-        except OSError:
-            continue
-    return found
-
-
 def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path, ros_domain_id):
     out = tmp_path / "out"
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
@@ -204,22 +191,14 @@ def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path,
             "--out", str(out)]  # fmt: skip
     mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
     with subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline and _size(mcap) < 2_000_000:  # a few frames in
-            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
-            time.sleep(0.2)
-        assert _processes_naming(str(out)), "the graph never started"
+        wait_until_recorded(mcap, proc)  # a few frames in
+        assert processes_naming(str(out)), "the graph never started"
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err.decode()[-2000:]
     assert "interrupted" in err.decode()
-    assert _processes_naming(str(out)) == []  # every node process is gone
+    assert processes_naming(str(out)) == []  # every node process is gone
     (plan,) = plan_runs(["static"], [1000], out, 1000, "lockstep", {})
     assert isinstance(plan, PlannedRun) and finished_record(plan) is None
 
 
-def _size(path: Path) -> int:
-    try:
-        return path.stat().st_size
-    except OSError:
-        return 0

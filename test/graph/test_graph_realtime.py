@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import TEST_DOMAIN_IDS
+from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id

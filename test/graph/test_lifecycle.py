@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 import rclpy
 from driver_probe import START_MM, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
@@ -61,13 +60,6 @@ class Operator:
         future = self.client.available_transitions()
         assert self.spin_until(future.done, 30.0)
         return {t.transition.label for t in future.result().available_transitions}
-
-
-@pytest.fixture
-def probe(ros_domain_id: int):
-    probe = Probe(ros_domain_id, drivers=(1,))
-    yield probe
-    probe.close()
 
 
 def test_an_outside_node_takes_a_driver_through_every_transition_and_finds_each_state(

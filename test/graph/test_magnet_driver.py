@@ -28,13 +28,6 @@ START_MM = start_positions(SceneConfig())
 STILL = (0.0, 0.0)
 
 
-@pytest.fixture
-def probe(ros_domain_id: int):
-    probe = Probe(ros_domain_id, drivers=(1,))
-    yield probe
-    probe.close()
-
-
 def diagnostics_when(probe: Probe, condition) -> dict[str, str]:
     assert probe.spin_until(lambda: condition(probe.latest_diagnostics(1)), timeout_s=30.0), (
         f"diagnostics never matched; last: {probe.latest_diagnostics(1)}"

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from processes import processes_naming, wait_until_recorded
 
 from multicam_bringup import cli
 from multicam_policy.checkpoint import shipped_checkpoint_path
@@ -142,17 +143,6 @@ def test_the_ray_head_listens_on_loopback_only(ray_head):
     assert {ip.removeprefix("::ffff:") for _, ip in listening} == {"127.0.0.1"}, listening
 
 
-def _processes_naming(text: str) -> list[psutil.Process]:
-    found = []
-    for process in psutil.process_iter():
-        try:
-            if text in " ".join(process.cmdline()):
-                found.append(process)
-        except psutil.Error:
-            continue
-    return found
-
-
 def _compare_argv(out: Path, frames: int, address: str) -> list[str]:
     """A static seed-1000 compare on Ray as its own process."""
     return [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
@@ -165,11 +155,8 @@ def _started_graph(argv: list[str], out: Path):
     """The command's process, once its graph has recorded a few frames."""
     mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
     with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
-        deadline = time.monotonic() + 180.0
-        while time.monotonic() < deadline and (mcap.stat().st_size if mcap.exists() else 0) < 2e6:
-            assert proc.poll() is None, proc.stderr.read().decode()[-3000:]
-            time.sleep(0.2)
-        assert _processes_naming(str(out / "runs")), "the graph never started"
+        wait_until_recorded(mcap, proc, timeout_s=180.0)
+        assert processes_naming(str(out / "runs")), "the graph never started"
         yield proc
 
 
@@ -177,7 +164,7 @@ def test_a_killed_task_is_reported_and_run_again_by_the_same_command(ray_head, t
     out = tmp_path / "out"
     argv = _compare_argv(out, 300, ray_head["address"])
     with _started_graph(argv, out) as proc:
-        nodes = _processes_naming(str(out / "runs"))
+        nodes = processes_naming(str(out / "runs"))
         assert nodes, "the graph never started"
         worker = nodes[0].parent()  # the Ray worker that runs the launcher
         assert os.getsid(worker.pid) == ray_head["sid"]
@@ -188,9 +175,9 @@ def test_a_killed_task_is_reported_and_run_again_by_the_same_command(ray_head, t
     assert "FAILED static-seed1000" in err and "1 of 1 runs failed" in err
     assert str(out / "ray_logs" / "static-seed1000.log") in err
     deadline = time.monotonic() + 30.0
-    while _processes_naming(str(out / "runs")) and time.monotonic() < deadline:
+    while processes_naming(str(out / "runs")) and time.monotonic() < deadline:
         time.sleep(0.5)
-    assert not _processes_naming(str(out / "runs")), "graph nodes outlived their worker"
+    assert not processes_naming(str(out / "runs")), "graph nodes outlived their worker"
 
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -208,9 +195,9 @@ def test_ctrl_c_on_ray_stops_the_graph_and_the_same_command_resumes(ray_head, tm
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted; the running graph was shut down" in err
     deadline = time.monotonic() + 30.0
-    while _processes_naming(str(out / "runs")) and time.monotonic() < deadline:
+    while processes_naming(str(out / "runs")) and time.monotonic() < deadline:
         time.sleep(0.5)
-    assert not _processes_naming(str(out / "runs")), "graph nodes outlived Ctrl-C"
+    assert not processes_naming(str(out / "runs")), "graph nodes outlived Ctrl-C"
     assert not (out / "table.json").exists()
     from multicam_bringup.commands.compare import finished_record, plan_runs
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TEST_DOMAIN_IDS
+from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup.commands.compare import CompareError, _study_runs, plan_runs
 from multicam_bringup.commands.run import write_results

@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
+
 COMMANDS = ("episode", "run", "evaluate", "bag", "train", "select", "compare", "sweep",
             "train-sweep", "checkpoint", "lifecycle")
 
@@ -39,7 +41,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except MulticamError as error:  # a named error the command did not turn into a line
+        print(f"multicam {args.command}: error: {error}", file=sys.stderr)
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":

@@ -29,17 +29,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from multicam_common.errors import MulticamError
+
 RAY_REQUIREMENT = "ray==2.61.0"
 LOCAL = "local"
 CANCEL_GRACE_S = 20.0  # after Ctrl-C, how long running tasks get to shut their graph down
 
 
-class RayUnavailableError(RuntimeError):
+class RayUnavailableError(MulticamError, RuntimeError):
     """``--ray`` was given but the ``ray`` package is not installed (the message says what
     to install)."""
 
 
-class RayConnectError(RuntimeError):
+class RayConnectError(MulticamError, RuntimeError):
     """Ray could not be started or reached at the given address (the message names it)."""
 
 

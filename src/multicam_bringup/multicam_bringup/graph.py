@@ -16,6 +16,7 @@ from pathlib import Path
 
 from multicam_bringup.launcher import LARGE_SEGMENT_MB, NodeSpec
 from multicam_common import topics
+from multicam_common.errors import MulticamError
 from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND, TEST_SEED
 from multicam_common.topics import OBSERVATION_TOPICS
 
@@ -26,7 +27,7 @@ DRIVER_NAMES = tuple(f"magnet_driver_{camera_id}" for camera_id in topics.CAMERA
 SIM_NODE = f"{topics.NAMESPACE}/sim_node"  # the policy's and metrics node's observation_source
 
 
-class GraphOptionsError(ValueError):
+class GraphOptionsError(MulticamError, ValueError):
     """A run option is out of range (the message names it)."""
 
 

@@ -40,13 +40,15 @@ from typing import Any
 
 import yaml
 
+from multicam_common.errors import MulticamError
+
 DOMAIN_IDS = tuple(d for d in range(1, 100) if d != 42)  # safe on Linux; 42: make; 100+: tests
 PR_SET_PDEATHSIG = 1
 # A node's own error line: run_node's "error: ..." (start-up) or an rclpy "[ERROR] [t] [n]: ..."
 _ERROR_LINE = re.compile(r"^(?:error: |\[ERROR\] \[[\d.]+\] \[[^\]]*\]: )(.+)$", re.MULTILINE)
 
 
-class LaunchError(RuntimeError):
+class LaunchError(MulticamError, RuntimeError):
     """A node failed to start, exited with an error, or the episode did not finish in time."""
 
 

@@ -37,6 +37,7 @@ from multicam_bringup.launcher import (
     this_process_on_the_graph_s_dds,
 )
 from multicam_common import topics
+from multicam_common.errors import MulticamError
 
 READY, DONE = "ready", "done"  # multicam_common.ros.study's (which needs rclpy)
 
@@ -49,7 +50,7 @@ PHASE_REPORTS = (
 POLL_S = 0.05
 
 
-class StudyError(RuntimeError):
+class StudyError(MulticamError, RuntimeError):
     """An episode of a study graph failed or timed out (the message says where)."""
 
 

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from multicam_common import topics
+from multicam_common.errors import MulticamError
 from multicam_common.units import MM_PER_M, NANOSECONDS_PER_SECOND, quantise_mm
 
 CLOUD_DTYPE = np.dtype([(name, np.float32) for name in topics.TISSUE_FIELDS])
@@ -46,7 +47,7 @@ Z_AXIS = (0.0, 0.0, 1.0)  # a camera's optical axis (REP 105 *_optical frame)
 X_AXIS = (1.0, 0.0, 0.0)  # the tool's shaft, pivot to tip
 
 
-class ConversionError(ValueError):
+class ConversionError(MulticamError, ValueError):
     """A message does not have the layout the multicam graph expects."""
 
 

@@ -26,6 +26,7 @@ from typing import Any, Self
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_common import topics
+from multicam_common.errors import MulticamError
 from multicam_metrics.online import METRIC_NAMES
 
 HOST = "127.0.0.1"
@@ -35,7 +36,7 @@ SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk's server speaks (the succes
 _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
-class FoxgloveError(RuntimeError):
+class FoxgloveError(MulticamError, RuntimeError):
     """The view cannot start (SDK missing, port taken) or a type has no schema."""
 
 

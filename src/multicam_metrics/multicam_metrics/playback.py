@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 from multicam_common import topics
+from multicam_common.errors import MulticamError
 from multicam_metrics.bagio import TopicInfo
 
 RawMessage = tuple[str, str, int, bytes]  # topic, type, receive time ns, CDR bytes
@@ -29,7 +30,7 @@ DISCOVERY_SETTLE_S = 3.5
 DISCOVERY_TIMEOUT_S = 10.0
 
 
-class PlaybackError(ValueError):
+class PlaybackError(MulticamError, ValueError):
     """A bad play option (the message names it) or a topic the bag does not hold."""
 
 

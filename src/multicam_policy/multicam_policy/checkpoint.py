@@ -27,6 +27,7 @@ from typing import Any
 
 import torch
 
+from multicam_common.errors import MulticamError
 from multicam_policy.config import (
     PENALISED_ALGORITHM,
     TrainingConfig,
@@ -44,7 +45,7 @@ SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
 _SCENE_KEYS_IGNORED = ("frames",)
 
 
-class CheckpointError(ValueError):
+class CheckpointError(MulticamError, ValueError):
     """A checkpoint is missing, unreadable, too large or does not match what was asked for."""
 
 

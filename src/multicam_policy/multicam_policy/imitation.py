@@ -42,6 +42,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from multicam_common.errors import MulticamError
 from multicam_policy.a3c import training_seed
 from multicam_policy.checkpoint import Checkpoint, save_checkpoint
 from multicam_policy.config import TrainingConfig, TrainingConfigError, default_config
@@ -51,7 +52,7 @@ from multicam_policy.models import CHOICES, observation_layout, observation_to_t
 TEACHERS = ("planner",)
 
 
-class ImitationError(ValueError):
+class ImitationError(MulticamError, ValueError):
     """Behaviour cloning cannot start: a bad setting, teacher or output folder."""
 
 

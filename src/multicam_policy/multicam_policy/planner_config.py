@@ -10,8 +10,10 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from multicam_common.errors import MulticamError
 
-class PlannerConfigError(ValueError):
+
+class PlannerConfigError(MulticamError, ValueError):
     """A planner setting is unknown, of the wrong type or out of range."""
 
     def __init__(self, name: str, value: Any, reason: str) -> None:

@@ -39,6 +39,7 @@ import torch
 import torch.multiprocessing as mp
 from tqdm import tqdm
 
+from multicam_common.errors import MulticamError
 from multicam_common.signals import sigterm_as_interrupt
 from multicam_policy.a3c import (
     EnvFactory,
@@ -79,7 +80,7 @@ LOG_COLUMNS = (
 _STAT_COLUMNS = LOG_COLUMNS[5:]  # the per-update statistics, r_e to grad_norm
 
 
-class TrainingError(RuntimeError):
+class TrainingError(MulticamError, RuntimeError):
     """Training cannot start or a worker failed."""
 
 

@@ -16,9 +16,7 @@ import sys
 from pathlib import Path
 
 from multicam_bringup.commands.common import add_foxglove_argument
-
-EXIT_ERROR = 2
-EXIT_INTERRUPTED = 130
+from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-EXIT_ERROR = 2
+from multicam_common.errors import EXIT_ERROR
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

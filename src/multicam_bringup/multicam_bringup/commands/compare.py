@@ -59,7 +59,7 @@ from multicam_bringup.commands.common import (
     sha256_file,
     write_json,
 )
-from multicam_bringup.commands.evaluate import EXIT_ERROR, parse_threshold
+from multicam_bringup.commands.evaluate import parse_threshold
 from multicam_bringup.commands.run import RunError, run_graph, write_results
 from multicam_bringup.distributed import (
     RayConnectError,
@@ -68,14 +68,14 @@ from multicam_bringup.distributed import (
     import_ray,
 )
 from multicam_bringup.graph import GraphOptionsError, RunOptions
+from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
 
 SETTINGS_FILE = "compare.json"
-EXIT_INTERRUPTED = 130
 
 
-class CompareError(RuntimeError):
+class CompareError(MulticamError, RuntimeError):
     """The comparison cannot start or finish (the message names the run, file or option)."""
 
 

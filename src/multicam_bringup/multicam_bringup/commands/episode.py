@@ -12,6 +12,7 @@ from multicam_bringup.commands.common import (
     summary_table,
     write_json,
 )
+from multicam_common.errors import EXIT_ERROR
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         record = run_episode(policy, args.seed, args.frames, progress=not args.quiet)
     except (ConfigError, ValueError, OSError) as error:
         print(f"multicam episode: {error}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     summary = episode_summary(record, algorithm=args.algorithm, seed=args.seed)
     print(summary_table(summary))
     if args.json:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-EXIT_ERROR = 2
+from multicam_common.errors import EXIT_ERROR
 
 
 def parse_threshold(text: str) -> float | dict[str, float]:

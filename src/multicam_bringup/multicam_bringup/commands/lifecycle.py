@@ -20,6 +20,8 @@ import argparse
 import os
 import sys
 
+from multicam_common.errors import EXIT_ERROR
+
 ACTIONS = ("get", "configure", "activate", "deactivate", "cleanup", "shutdown")
 
 
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         print(f"multicam lifecycle: unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}",
               file=sys.stderr)  # fmt: skip
-        return 2
+        return EXIT_ERROR
     from multicam_bringup.launcher import (
         SMALL_SEGMENT_MB,
         fastdds_profile,
@@ -88,12 +90,12 @@ def call_the_services(target: str, actions: list[str], timeout: float) -> int:
             domain = os.environ.get("ROS_DOMAIN_ID", "0")
             print(f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
                   f"(waited {timeout:g} s)", file=sys.stderr)  # fmt: skip
-            return 2
+            return EXIT_ERROR
         for action in actions:
             answer = client.get_state() if action == "get" else client.change_state(action)
             if not wait_for(executor, answer.done, timeout):
                 print(f"multicam lifecycle: {target} did not answer {action}", file=sys.stderr)
-                return 2
+                return EXIT_ERROR
             if action != "get" and not answer.result().success:
                 print(f"multicam lifecycle: {target} refused {action} (see its diagnostics)",
                       file=sys.stderr)  # fmt: skip

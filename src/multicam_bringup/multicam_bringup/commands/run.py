@@ -37,6 +37,7 @@ from multicam_bringup.commands.common import (
     summary_table,
     write_json,
 )
+from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
 from multicam_common.files import write_json_file
 from multicam_common.names import ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
@@ -45,7 +46,7 @@ SUMMARY_KEYS = ("visual", "motion", "comfort")
 RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "overview.png")
 
 
-class RunError(RuntimeError):
+class RunError(MulticamError, RuntimeError):
     """The graph run could not produce its results (the message says why)."""
 
 
@@ -140,10 +141,10 @@ def run(args: argparse.Namespace) -> int:
         summary = run_graph(options, args.domain_id, args.timeout)
     except (GraphOptionsError, RunError, ParameterError, ConfigError) as error:
         print(f"multicam run: {error}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print("multicam run: interrupted; every node was shut down", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     if options.until_stopped:
         print(f"multicam run: stopped after {summary['frames']} frames", file=sys.stderr)
     print(summary_table(summary))

@@ -34,6 +34,7 @@ import numpy as np
 
 from multicam_bringup.commands.common import add_learned_algorithm_argument, sha256_file, write_json
 from multicam_bringup.distributed import add_ray_argument
+from multicam_common.errors import EXIT_ERROR
 from multicam_common.names import REWARD_TERMS, REWARD_TOTAL_COLUMN
 
 SELECTION_SEEDS = (2003, 2004, 902)
@@ -353,7 +354,7 @@ def run(args: argparse.Namespace) -> int:
                     reference_jerk = float(reference[COLUMNS.index("M_J")])
     except (CheckpointError, ConfigError, ValueError, OSError, RuntimeError) as error:
         print(f"multicam select: {error}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     reasons = dict.fromkeys(paths, "")
     if args.rule == "settle":
         ranking, reasons = settle_ranking(rows, reference_jerk, args.max_jerk_fraction)

@@ -35,18 +35,18 @@ from multicam_bringup.commands.common import (
     sha256_file,
     write_json,
 )
-from multicam_bringup.commands.evaluate import EXIT_ERROR
 from multicam_bringup.distributed import (
     RayConnectError,
     RayUnavailableError,
     add_ray_argument,
     import_ray,
 )
+from multicam_common.errors import EXIT_ERROR, MulticamError
 
 SWEEP_ALGORITHMS = ("c3", "jerk")
 
 
-class SweepCommandError(RuntimeError):
+class SweepCommandError(MulticamError, RuntimeError):
     """The sweep cannot run (the message names the checkpoint or option)."""
 
 

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, Any
 
+from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
+
 if TYPE_CHECKING:  # the policy package is imported when a command runs, not at start-up
     from multicam_policy.train import TrainSpec
 
@@ -104,7 +106,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="with --imitate planner: a planner setting (docs/metrics.md); repeatable",
+        help="with --imitate planner: a planner setting (docs/spec.md, 'The planner'); repeatable",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -219,7 +221,7 @@ def run_imitation(args: argparse.Namespace) -> int:
         )
     except (ConfigError, ValueError) as error:  # the imitation, training and planner errors
         print(f"multicam train: {error}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     print(f"cloned {args.imitate} into {path}")
     return 0
 
@@ -250,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except (TrainingError, CheckpointError, TrainingConfigError, ConfigError, ValueError) as error:
         print(f"multicam train: {error}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
     state = "interrupted at" if result.interrupted else "trained"
     print(f"{state} {result.frames} frames: {result.checkpoint}, {result.log}, {result.curve}")
-    return 130 if result.interrupted else 0
+    return EXIT_INTERRUPTED if result.interrupted else EXIT_OK

@@ -43,12 +43,13 @@ from multicam_bringup.distributed import (
     add_ray_argument,
     import_ray,
 )
+from multicam_common.errors import EXIT_ERROR, EXIT_FAILED, EXIT_INTERRUPTED, MulticamError
 
 SETTINGS_FILE = "train_sweep.json"
-EXIT_ERROR, EXIT_NONE_ELIGIBLE, EXIT_INTERRUPTED = 2, 1, 130
+EXIT_NONE_ELIGIBLE = EXIT_FAILED
 
 
-class TrainSweepError(RuntimeError):
+class TrainSweepError(MulticamError, RuntimeError):
     """The sweep cannot start (the message names the option, value or file)."""
 
 

@@ -76,6 +76,7 @@ from rclpy.qos import (
 )
 
 from multicam_common import topics
+from multicam_common.errors import MulticamError
 from multicam_common.names import MODES
 
 OBSERVATION = "observation"
@@ -84,7 +85,7 @@ STATUS = "status"
 LATCHED = "latched"
 
 
-class QosError(ValueError):
+class QosError(MulticamError, ValueError):
     """An unknown topic or mode was asked for."""
 
 

@@ -39,7 +39,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from multicam_common.errors import ParameterError, StartupError
+from multicam_common.errors import MulticamError, ParameterError, StartupError
 from multicam_common.ros.convert import diagnostic_array
 from multicam_common.ros.params import warn_unknown_parameters
 from multicam_common.signals import stop_requested
@@ -91,7 +91,7 @@ def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> 
         executor.spin_once(timeout_sec=SPIN_PERIOD_S)
 
 
-class NodeFailure(RuntimeError):
+class NodeFailure(MulticamError, RuntimeError):
     """A node could not go on (a lockstep timeout, an inconsistent message, ...)."""
 
 
@@ -105,7 +105,7 @@ def end_with_failure(node: Node, reason: str, spinning: bool = True) -> None:
         node.get_logger().error(reason)
 
 
-class BadInput(ValueError):
+class BadInput(MulticamError, ValueError):
     """A message a node cannot use: wrong frame_id, non-finite or out of range (a reason)."""
 
     def __init__(self, reason: str, detail: str) -> None:

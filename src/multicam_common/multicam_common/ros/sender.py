@@ -22,13 +22,15 @@ from rclpy.serialization import deserialize_message
 from rclpy.type_support import check_is_valid_msg_type
 from rclpy.waitable import NumberOfEntities, Waitable
 
+from multicam_common.errors import MulticamError
+
 GID_SIZE = 16  # RMW_GID_STORAGE_SIZE in Jazzy's rmw/types.h
 RCL_RET_OK = 0
 RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401  # nothing to take (another take got it first)
 INITIAL_BUFFER_BYTES = 256  # grown by the middleware when a message is larger
 
 
-class SenderError(RuntimeError):
+class SenderError(MulticamError, RuntimeError):
     """rcl could not be reached or a take failed (the message names the call and code)."""
 
 

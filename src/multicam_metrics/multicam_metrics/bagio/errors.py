@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from multicam_common.errors import MulticamError
 
-class BagError(Exception):
+
+class BagError(MulticamError):
     """A bag cannot be written or read; the message names the path and the problem."""
 
     def __init__(self, path: Path | str, problem: str) -> None:

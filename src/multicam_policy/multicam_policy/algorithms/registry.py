@@ -7,6 +7,7 @@ its settings from ``planner_settings``).
 
 from __future__ import annotations
 
+from multicam_common.errors import MulticamError
 from multicam_common.names import (
     ALGORITHMS,
     BASELINE_ALGORITHMS,
@@ -19,7 +20,7 @@ from multicam_sim.config import SceneConfig
 BASELINES = dict(zip(BASELINE_ALGORITHMS, (StaticPolicy, RandomPolicy), strict=True))
 
 
-class UnknownAlgorithmError(ValueError):
+class UnknownAlgorithmError(MulticamError, ValueError):
     """The algorithm id is not one of :data:`ALGORITHMS`."""
 
 
