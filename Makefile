@@ -52,6 +52,7 @@ $(WS_STAMP): $(VENV_STAMP) $(PACKAGE_FILES) $(wildcard src/multicam_bringup/laun
 
 lint:
 	$(BIN)/ruff check src test benchmarks
+	$(BIN)/ruff format --check src test benchmarks
 
 bench: build
 	for bench in benchmarks/bench_*.py; do echo "== $$bench"; $(BIN)/python $$bench || exit 1; done

@@ -28,8 +28,13 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
-PACKAGES = ("multicam_common", "multicam_sim", "multicam_policy", "multicam_metrics",
-            "multicam_bringup")  # fmt: skip
+PACKAGES = (
+    "multicam_common",
+    "multicam_sim",
+    "multicam_policy",
+    "multicam_metrics",
+    "multicam_bringup",
+)
 LAYOUTS = ("processes", "composed")
 # "== skeleton, a process per node, ..." / "== lockstep graph (sim + drivers + policy in one ..."
 HEADINGS = ("== skeleton", "== lockstep graph")
@@ -77,13 +82,17 @@ def main() -> None:
     parser.add_argument("--graph-frames", type=int, default=1000)
     args = parser.parse_args()
     old, new = args.baseline.resolve(), REPO
-    print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, load {os.getloadavg()[0]:.2f}; old {old}, new {new}")
+    print(
+        f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, load {os.getloadavg()[0]:.2f}; old {old}, new {new}"
+    )
     rows = []  # per pair: {(checkout, kind, layout): frames/s}
     for pair in range(args.pairs):
         row = {}
-        for kind, script, frames in (("floor", "bench_graph_floor.py", args.floor_frames),
-                                     ("graph", "bench_graph.py", args.graph_frames)):  # fmt: skip
+        for kind, script, frames in (
+            ("floor", "bench_graph_floor.py", args.floor_frames),
+            ("graph", "bench_graph.py", args.graph_frames),
+        ):
             for name, checkout in (("old", old), ("new", new)):
                 for layout, fps in bench(checkout, script, frames).items():
                     row[(name, kind, layout)] = fps
@@ -92,25 +101,31 @@ def main() -> None:
         for kind in ("floor", "graph"):
             for layout in LAYOUTS:
                 o, n = row[("old", kind, layout)], row[("new", kind, layout)]
-                print(f"  {kind} {layout:<9} old {o:7.1f}  new {n:7.1f} frames/s  "
-                      f"new/old {n / o:.2f}")
+                print(
+                    f"  {kind} {layout:<9} old {o:7.1f}  new {n:7.1f} frames/s  new/old {n / o:.2f}"
+                )
         for name in ("old", "new"):
             ratios = [row[(name, "graph", lay)] / row[(name, "floor", lay)] for lay in LAYOUTS]
-            print(f"  {name} graph / floor: {ratios[0]:.2f} (processes), {ratios[1]:.2f} "
-                  "(composed)")
+            print(
+                f"  {name} graph / floor: {ratios[0]:.2f} (processes), {ratios[1]:.2f} (composed)"
+            )
     print("medians over the pairs:")
     for kind in ("floor", "graph"):
         for layout in LAYOUTS:
             ratio = [r[("new", kind, layout)] / r[("old", kind, layout)] for r in rows]
             olds = [r[("old", kind, layout)] for r in rows]
             news = [r[("new", kind, layout)] for r in rows]
-            print(f"  {kind} {layout:<9} old {np.median(olds):7.1f}  new {np.median(news):7.1f}"
-                  f"  new/old {np.median(ratio):.2f} (pairs {min(ratio):.2f}-{max(ratio):.2f})")
+            print(
+                f"  {kind} {layout:<9} old {np.median(olds):7.1f}  new {np.median(news):7.1f}"
+                f"  new/old {np.median(ratio):.2f} (pairs {min(ratio):.2f}-{max(ratio):.2f})"
+            )
     for name in ("old", "new"):
         for layout in LAYOUTS:
             ratio = [r[(name, "graph", layout)] / r[(name, "floor", layout)] for r in rows]
-            print(f"  {name} graph / floor, {layout:<9} {np.median(ratio):.2f} "
-                  f"(pairs {min(ratio):.2f}-{max(ratio):.2f})")
+            print(
+                f"  {name} graph / floor, {layout:<9} {np.median(ratio):.2f} "
+                f"(pairs {min(ratio):.2f}-{max(ratio):.2f})"
+            )
 
 
 if __name__ == "__main__":

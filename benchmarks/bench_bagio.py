@@ -35,16 +35,29 @@ def frame_messages(frame: int, rng: np.random.Generator) -> dict[str, tuple[str,
         cloud[name] = rng.random((120, 160), dtype=np.float32)
     cloud["n_views"] = rng.integers(0, 4, (120, 160))
     field = T["sensor_msgs/msg/PointField"]
-    fields = [field(name=n, offset=4 * i, datatype=7, count=1)
-              for i, n in enumerate(topics.TISSUE_FIELDS)]  # fmt: skip
+    fields = [
+        field(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(topics.TISSUE_FIELDS)
+    ]
     points = T["sensor_msgs/msg/PointCloud2"](
-        header=header, height=120, width=160, fields=fields, is_bigendian=False, point_step=24,
-        row_step=24 * 160, data=np.frombuffer(cloud.tobytes(), np.uint8), is_dense=True,
-    )  # fmt: skip
+        header=header,
+        height=120,
+        width=160,
+        fields=fields,
+        is_bigendian=False,
+        point_step=24,
+        row_step=24 * 160,
+        data=np.frombuffer(cloud.tobytes(), np.uint8),
+        is_dense=True,
+    )
     image = T["sensor_msgs/msg/Image"](
-        header=header, height=120, width=160, encoding="rgb8", is_bigendian=0, step=480,
+        header=header,
+        height=120,
+        width=160,
+        encoding="rgb8",
+        is_bigendian=0,
+        step=480,
         data=rng.integers(0, 256, 120 * 160 * 3).astype(np.uint8),
-    )  # fmt: skip
+    )
     pose = T["geometry_msgs/msg/Pose"](
         position=T["geometry_msgs/msg/Point"](x=0.001 * frame, y=0.0, z=0.1),
         orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
@@ -81,9 +94,11 @@ def main() -> None:
             path = Path(tmp) / f"bag_{compression}"
             seconds = write(path, frames, compression)
             size_mb = sum(p.stat().st_size for p in path.iterdir()) / 1e6
-            print(f"write {compression:5s}: {payload_mb / seconds:7.1f} MB/s "
-                  f"({args.frames / seconds:6.0f} frames/s), bag {size_mb:.1f} MB "
-                  f"for {payload_mb:.1f} MB of messages")  # fmt: skip
+            print(
+                f"write {compression:5s}: {payload_mb / seconds:7.1f} MB/s "
+                f"({args.frames / seconds:6.0f} frames/s), bag {size_mb:.1f} MB "
+                f"for {payload_mb:.1f} MB of messages"
+            )
         closed = Path(tmp) / "bag_none"
         started = time.perf_counter()
         record = bagio.read_run(closed)
@@ -96,8 +111,10 @@ def main() -> None:
         started = time.perf_counter()
         record = bagio.read_run(torn)
         seconds = time.perf_counter() - started
-        print(f"read_run torn (90% of the file): {record.frames_present} of {args.frames} frames, "
-              f"{record.frames_present / seconds:6.0f} frames/s")  # fmt: skip
+        print(
+            f"read_run torn (90% of the file): {record.frames_present} of {args.frames} frames, "
+            f"{record.frames_present / seconds:6.0f} frames/s"
+        )
         shutil.rmtree(torn)
 
 

@@ -30,9 +30,22 @@ SEEDS = ("1000", "1001")
 
 def compare(out: Path, frames: int, fresh: bool) -> float:
     """Seconds of one ``multicam compare`` (its table in ``out``)."""
-    command = [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms",
-               *ALGORITHMS, "--seeds", *SEEDS, "--frames", str(frames), "--no-figures",
-               "--out", str(out), *(["--fresh-graph"] if fresh else [])]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "compare",
+        "--algorithms",
+        *ALGORITHMS,
+        "--seeds",
+        *SEEDS,
+        "--frames",
+        str(frames),
+        "--no-figures",
+        "--out",
+        str(out),
+        *(["--fresh-graph"] if fresh else []),
+    ]
     started = time.monotonic()
     done = subprocess.run(command, capture_output=True, text=True)
     seconds = time.monotonic() - started
@@ -53,18 +66,24 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000)
     args = parser.parse_args()
     runs = len(ALGORITHMS) * len(SEEDS)
-    print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, load {os.getloadavg()[0]:.2f}")  # fmt: skip
-    print(f"== compare {' '.join(ALGORITHMS)} x seeds {' '.join(SEEDS)}, {args.frames} frames "
-          f"({runs} runs)")  # fmt: skip
+    print(
+        f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, load {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"== compare {' '.join(ALGORITHMS)} x seeds {' '.join(SEEDS)}, {args.frames} frames "
+        f"({runs} runs)"
+    )
     with tempfile.TemporaryDirectory(prefix="bench_compare_") as scratch:
         for pair in range(args.pairs):
             seconds = {}
             for label, fresh in (("study graph", False), ("fresh graphs", True)):
                 out = Path(scratch) / f"{pair}-{'fresh' if fresh else 'study'}"
                 seconds[label] = compare(out, args.frames, fresh)
-                print(f"  {label:<12} {seconds[label]:7.1f} s = {seconds[label] / runs:5.1f} s "
-                      f"per run (load {os.getloadavg()[0]:.2f})")  # fmt: skip
+                print(
+                    f"  {label:<12} {seconds[label]:7.1f} s = {seconds[label] / runs:5.1f} s "
+                    f"per run (load {os.getloadavg()[0]:.2f})"
+                )
             same = table_of(Path(scratch) / f"{pair}-study") == table_of(
                 Path(scratch) / f"{pair}-fresh"
             )

@@ -150,27 +150,36 @@ def report_delivery(options: RunOptions, result: dict) -> None:
         dtype=np.int64,
     )
     clouds = counts.get(topics.TISSUE_POINTS, 0)
-    print(f"  clouds recorded: {clouds} / {frames} ({100.0 * clouds / frames:.2f} %; "
-          f"goal >= 99.5 %)")  # fmt: skip
+    print(
+        f"  clouds recorded: {clouds} / {frames} ({100.0 * clouds / frames:.2f} %; goal >= 99.5 %)"
+    )
     commands = {i: counts.get(topics.camera_cmd(i), 0) for i in topics.CAMERA_IDS}
-    print("  commands recorded per camera: "
-          + ", ".join(f"camera {i}: {n} ({100.0 * n / frames:.1f} %)" for i, n in commands.items())
-          + " (goal >= 99 %)")  # fmt: skip
-    print(f"  missed ticks: {stats['missed_ticks']} (goal 0); late positions per camera: "
-          f"{stats['late_positions']}")  # fmt: skip
+    print(
+        "  commands recorded per camera: "
+        + ", ".join(f"camera {i}: {n} ({100.0 * n / frames:.1f} %)" for i, n in commands.items())
+        + " (goal >= 99 %)"
+    )
+    print(
+        f"  missed ticks: {stats['missed_ticks']} (goal 0); late positions per camera: "
+        f"{stats['late_positions']}"
+    )
     if cloud_times.size > 2:
         gaps_ms = np.diff(np.sort(cloud_times)) / 1e6
         p50, p99 = np.percentile(gaps_ms, [50, 99])
-        print(f"  cloud gaps at the recorder: p50 {p50:.2f} ms, p99 {p99:.2f} ms, max "
-              f"{gaps_ms.max():.2f} ms (goal p50 within 10 % of 33.3, p99 <= 45)")  # fmt: skip
+        print(
+            f"  cloud gaps at the recorder: p50 {p50:.2f} ms, p99 {p99:.2f} ms, max "
+            f"{gaps_ms.max():.2f} ms (goal p50 within 10 % of 33.3, p99 <= 45)"
+        )
 
 
 def report_round_trip(result: dict, goal: str) -> None:
     trip = result["stats"]["round_trip_ms"]
     if trip.get("count"):
-        print(f"  round trip publish -> 3 positions: p50 {trip['p50']:.2f} ms, p99 "
-              f"{trip['p99']:.2f} ms, max {trip['max']:.2f} ms over {trip['count']} frames "
-              f"({goal})")  # fmt: skip
+        print(
+            f"  round trip publish -> 3 positions: p50 {trip['p50']:.2f} ms, p99 "
+            f"{trip['p99']:.2f} ms, max {trip['max']:.2f} ms over {trip['count']} frames "
+            f"({goal})"
+        )
 
 
 def report_memory(result: dict) -> None:
@@ -181,10 +190,14 @@ def report_memory(result: dict) -> None:
     for name in sorted(sampler.samples):
         first, last = sampler.rss_at(name, early), sampler.rss_at(name, end)
         first_total, last_total = first_total + first, last_total + last
-        print(f"  RSS {name:<18} {first:7.1f} MiB at 10 % of the run -> {last:7.1f} MiB at its "
-              f"end ({100.0 * (last / first - 1.0):+.1f} %)")  # fmt: skip
-    print(f"  RSS whole graph        {first_total:7.1f} MiB -> {last_total:7.1f} MiB "
-          f"({100.0 * (last_total / first_total - 1.0):+.1f} %; goal <= +5 %)")  # fmt: skip
+        print(
+            f"  RSS {name:<18} {first:7.1f} MiB at 10 % of the run -> {last:7.1f} MiB at its "
+            f"end ({100.0 * (last / first - 1.0):+.1f} %)"
+        )
+    print(
+        f"  RSS whole graph        {first_total:7.1f} MiB -> {last_total:7.1f} MiB "
+        f"({100.0 * (last_total / first_total - 1.0):+.1f} %; goal <= +5 %)"
+    )
 
 
 def main() -> None:
@@ -192,18 +205,29 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--algorithm", default="random")
     parser.add_argument("--modes", default="lockstep,realtime")
-    parser.add_argument("--compose", default="no", choices=("no", "yes", "both"),
-                        help="sim, drivers, policy in one process (both: side by side)")
-    parser.add_argument("--soak-frames", type=int, default=0,
-                        help="also a realtime run this long (18000: 10 min); 0: none")  # fmt: skip
+    parser.add_argument(
+        "--compose",
+        default="no",
+        choices=("no", "yes", "both"),
+        help="sim, drivers, policy in one process (both: side by side)",
+    )
+    parser.add_argument(
+        "--soak-frames",
+        type=int,
+        default=0,
+        help="also a realtime run this long (18000: 10 min); 0: none",
+    )
     args = parser.parse_args()
     executor = os.environ.get("MULTICAM_EXECUTOR", "events")
     load = os.getloadavg()[0]
-    print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, executor {executor}, load {load:.2f}")  # fmt: skip
+    print(
+        f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, executor {executor}, load {load:.2f}"
+    )
     core_fps = in_process_fps(args.algorithm, args.frames)
-    print(f"\n== in-process episode ({args.algorithm}, {args.frames} frames): "
-          f"{core_fps:.1f} frames/s")  # fmt: skip
+    print(
+        f"\n== in-process episode ({args.algorithm}, {args.frames} frames): {core_fps:.1f} frames/s"
+    )
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as scratch:
         composes = {"no": [False], "yes": [True], "both": [False, True]}[args.compose]
         runs = [(mode, args.frames, c) for mode in args.modes.split(",") if mode for c in composes]
@@ -211,18 +235,27 @@ def main() -> None:
             runs += [("realtime", args.soak_frames, c) for c in composes]
         for mode, frames, compose in runs:
             label = f"{mode}-{frames}" + ("-composed" if compose else "")
-            options = RunOptions(Path(scratch) / label, algorithm=args.algorithm, frames=frames,
-                                 mode=mode, compose=compose)  # fmt: skip
+            options = RunOptions(
+                Path(scratch) / label,
+                algorithm=args.algorithm,
+                frames=frames,
+                mode=mode,
+                compose=compose,
+            )
             options.out_dir.mkdir(parents=True)
             result = graph_run(options)
             stats = result["stats"]
             layout = "sim + drivers + policy in one process" if compose else "a process per node"
-            print(f"\n== {mode} graph ({layout}), {frames} frames: {stats['wall_time_s']:.2f} s "
-                  f"of episode, frame 0 {result['startup_s']:.2f} s after launch")  # fmt: skip
+            print(
+                f"\n== {mode} graph ({layout}), {frames} frames: {stats['wall_time_s']:.2f} s "
+                f"of episode, frame 0 {result['startup_s']:.2f} s after launch"
+            )
             if mode == "lockstep":
                 fps = frames / stats["wall_time_s"]
-                print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
-                      f"in-process episode (goal >= 0.6x)")  # fmt: skip
+                print(
+                    f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
+                    f"in-process episode (goal >= 0.6x)"
+                )
                 report_round_trip(result, "the lockstep frame time's floor")
             else:
                 report_delivery(options, result)

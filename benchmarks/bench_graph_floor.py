@@ -48,8 +48,9 @@ def make_sim(node, frames: int, done) -> None:
     config = scene_config_file("")
     fps = config.fps
     messages = frame_messages(Simulation(config, 1000).reset(), fps)
-    writers = {t: node.create_publisher(message_type(t), t, topic_qos(t, "lockstep"))
-               for t in messages}  # fmt: skip
+    writers = {
+        t: node.create_publisher(message_type(t), t, topic_qos(t, "lockstep")) for t in messages
+    }
     state = {"frame": -1, "answers": {}, "t0": 0.0, "started": False, "ready_at": None}
 
     def publish(frame: int) -> None:
@@ -79,8 +80,9 @@ def make_sim(node, frames: int, done) -> None:
 
     for i in topics.CAMERA_IDS:
         t = topics.magnet_position(i)
-        node.create_subscription(message_type(t), t, lambda m, i=i: on_position(i, m),
-                                 topic_qos(t, "lockstep"))  # fmt: skip
+        node.create_subscription(
+            message_type(t), t, lambda m, i=i: on_position(i, m), topic_qos(t, "lockstep")
+        )
 
     def try_start() -> None:
         if state["started"]:
@@ -103,9 +105,14 @@ def make_policy(node) -> None:
     from multicam_common.ros import convert
     from multicam_common.ros.qos import message_type, topic_qos
 
-    writers = {i: node.create_publisher(message_type(topics.camera_cmd(i)), topics.camera_cmd(i),
-                                        topic_qos(topics.camera_cmd(i), "lockstep"))
-               for i in topics.CAMERA_IDS}  # fmt: skip
+    writers = {
+        i: node.create_publisher(
+            message_type(topics.camera_cmd(i)),
+            topics.camera_cmd(i),
+            topic_qos(topics.camera_cmd(i), "lockstep"),
+        )
+        for i in topics.CAMERA_IDS
+    }
 
     def on_image(message) -> None:
         header = message.header
@@ -140,8 +147,9 @@ def make_driver(node, camera_id: int) -> None:
 
     for i in topics.CAMERA_IDS:
         cmd = topics.camera_cmd(i)
-        node.create_subscription(message_type(cmd), cmd, lambda m, i=i: on_command(i, m),
-                                 topic_qos(cmd, "lockstep"))  # fmt: skip
+        node.create_subscription(
+            message_type(cmd), cmd, lambda m, i=i: on_command(i, m), topic_qos(cmd, "lockstep")
+        )
         if i != camera_id:
             peer = topics.magnet_position(i)
             node.create_subscription(message_type(peer), peer, on_peer, topic_qos(peer, "lockstep"))
@@ -167,11 +175,17 @@ def make_recorder(node, counts: dict) -> None:
     from multicam_common.ros.qos import GRAPH_TOPICS, message_type, topic_qos
 
     for spec in GRAPH_TOPICS:
+
         def on_message(data, name=spec.name) -> None:
             counts[name] = counts.get(name, 0) + 1
 
-        node.create_subscription(message_type(spec.name), spec.name, on_message,
-                                 topic_qos(spec.name, "lockstep"), raw=True)  # fmt: skip
+        node.create_subscription(
+            message_type(spec.name),
+            spec.name,
+            on_message,
+            topic_qos(spec.name, "lockstep"),
+            raw=True,
+        )
 
 
 def run_role(role: str, frames: int) -> None:
@@ -232,8 +246,11 @@ def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> d
         segment = LARGE_SEGMENT_MB if role in ("sim", "core") else SMALL_SEGMENT_MB
         processes[role] = subprocess.Popen(
             [sys.executable, __file__, "--role", role, "--frames", str(frames)],
-            env=envs[segment], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            env=envs[segment],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
     lead = processes["core" if compose else "sim"]
     cpu_start: dict[str, float] = {}
     result = None
@@ -242,8 +259,10 @@ def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> d
             cpu_start = {role: cpu_seconds(p.pid) for role, p in processes.items()}
         elif line.startswith("RESULT"):
             cpu_end = {role: cpu_seconds(p.pid) for role, p in processes.items()}
-            result = {"wall_s": float(line.split()[1]),
-                      "cpu_s": {role: cpu_end[role] - cpu_start[role] for role in cpu_end}}
+            result = {
+                "wall_s": float(line.split()[1]),
+                "cpu_s": {role: cpu_end[role] - cpu_start[role] for role in cpu_end},
+            }
             break
     for process in processes.values():
         process.terminate()
@@ -258,8 +277,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000)
     parser.add_argument("--compose", default="both", choices=("no", "yes", "both"))
-    parser.add_argument("--role", choices=ROLES + ("driver1", "driver2", "driver3"),
-                        help=argparse.SUPPRESS)  # fmt: skip
+    parser.add_argument(
+        "--role", choices=ROLES + ("driver1", "driver2", "driver3"), help=argparse.SUPPRESS
+    )
     args = parser.parse_args()
     if args.frames < 2:
         parser.error(f"--frames must be at least 2, got {args.frames}")
@@ -272,9 +292,11 @@ def main() -> None:
     from multicam_bringup.launcher import lease_domain_id
 
     load = os.getloadavg()[0]
-    print(f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, executor {os.environ.get('MULTICAM_EXECUTOR', 'events')}"
-          f", load {load:.2f}")  # fmt: skip
+    print(
+        f"machine: {platform.machine()} {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, executor {os.environ.get('MULTICAM_EXECUTOR', 'events')}"
+        f", load {load:.2f}"
+    )
     core_fps = in_process_fps("random", 1000)
     print(f"\n== in-process episode (random, 1000 frames): {core_fps:.1f} frames/s")
     composes = {"no": [False], "yes": [True], "both": [False, True]}[args.compose]
@@ -285,12 +307,15 @@ def main() -> None:
             fps = (args.frames - 1) / result["wall_s"]
             layout = "sim + policy + drivers in one process" if compose else "a process per node"
             print(f"\n== skeleton, {layout}, {args.frames} frames")
-            print(f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
-                  "in-process episode (messaging alone: the real graph's upper bound)")
+            print(
+                f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
+                "in-process episode (messaging alone: the real graph's upper bound)"
+            )
             for role, seconds in sorted(result["cpu_s"].items()):
                 print(f"  CPU {role:<10} {1000 * seconds / (args.frames - 1):6.2f} ms per frame")
             total = sum(result["cpu_s"].values())
             print(f"  CPU whole    {1000 * total / (args.frames - 1):6.2f} ms per frame")
+
 
 if __name__ == "__main__":
     main()

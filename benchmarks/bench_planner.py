@@ -63,8 +63,21 @@ def graph(seed: int, frames: int) -> None:
 
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "run"
-        status = cli.main(["run", "--algorithm", "planner", "--mode", "realtime", "--seed",
-                           str(seed), "--frames", str(frames), "--out", str(out)])  # fmt: skip
+        status = cli.main(
+            [
+                "run",
+                "--algorithm",
+                "planner",
+                "--mode",
+                "realtime",
+                "--seed",
+                str(seed),
+                "--frames",
+                str(frames),
+                "--out",
+                str(out),
+            ]
+        )
         log = (out / "logs" / "policy_node.log").read_text()
         closing = re.search(r"policy_node: acted on .*", log)
         sim_log = (out / "logs" / "sim_node.log").read_text()

@@ -49,10 +49,24 @@ def stream_of_a_run(algorithm: str, frames: int) -> FoxgloveClient:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     with tempfile.TemporaryDirectory(prefix="foxglove-figure-") as out:
         run = subprocess.Popen(
-            [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", algorithm,
-             "--frames", str(frames), "--foxglove", str(port), "--out", out],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "multicam_bringup.cli",
+                "run",
+                "--algorithm",
+                algorithm,
+                "--frames",
+                str(frames),
+                "--foxglove",
+                str(port),
+                "--out",
+                out,
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         client = FoxgloveClient(port, gave_up=lambda: run.poll() is not None)
         try:
             while run.poll() is None:
@@ -89,9 +103,15 @@ def draw(client: FoxgloveClient, path: Path, algorithm: str) -> None:
     step = 3  # every 3rd point each way: 2,000 of the 19,200
     points = cloud[::step, ::step]
     dots = scene.scatter(
-        points["x"].ravel() * 1000, points["y"].ravel() * 1000, points["z"].ravel() * 1000,
-        c=n_views[::step, ::step].ravel(), cmap="turbo", vmin=0, vmax=3, s=4,
-    )  # fmt: skip
+        points["x"].ravel() * 1000,
+        points["y"].ravel() * 1000,
+        points["z"].ravel() * 1000,
+        c=n_views[::step, ::step].ravel(),
+        cmap="turbo",
+        vmin=0,
+        vmax=3,
+        s=4,
+    )
     scene.quiver(*(positions * 1000).T, *(axes * 25).T, color="k", linewidth=2)
     scene.scatter(*(positions * 1000).T, color="k", s=30, depthshade=False)
     for index, position in enumerate(positions * 1000, start=1):

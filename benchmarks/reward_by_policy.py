@@ -47,9 +47,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[2000, 2001, 2002, 900, 901])
     parser.add_argument(
-        "--checkpoint", action="append", default=[], metavar="ALGO=PATH",
+        "--checkpoint",
+        action="append",
+        default=[],
+        metavar="ALGO=PATH",
         help="a learned policy to add (repeatable), e.g. c3=runs/train/c3.pt",
-    )  # fmt: skip
+    )
     args = parser.parse_args()
     if 1000 in args.seeds:
         parser.error("seed 1000 is the test sequence; this analysis stays off it")

@@ -93,8 +93,9 @@ def graph_run_120(tmp_path_factory: pytest.TempPathFactory):
     from multicam_bringup import cli
 
     out = tmp_path_factory.mktemp("graph_run_120")
-    status = cli.main(["run", "--algorithm", "random", "--seed", "1000", "--frames", "120",
-                       "--out", str(out)])  # fmt: skip
+    status = cli.main(
+        ["run", "--algorithm", "random", "--seed", "1000", "--frames", "120", "--out", str(out)]
+    )
     logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
     assert status == 0, logs
     return out

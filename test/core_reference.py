@@ -128,8 +128,12 @@ def _float_summary(observation, frame) -> list[float]:
     parts = _parts(observation)
     floats = [np.asarray(p, dtype=np.float64).ravel() for p in parts if _is_float(np.asarray(p))]
     joined = np.concatenate(floats) if floats else np.zeros(0)
-    return [*points.sum(axis=0), float(np.square(points).sum()), float(joined.sum()),
-            float(np.square(joined).sum())]  # fmt: skip
+    return [
+        *points.sum(axis=0),
+        float(np.square(points).sum()),
+        float(joined.sum()),
+        float(np.square(joined).sum()),
+    ]
 
 
 def _digest(observation, info: dict, frame) -> np.uint64:
@@ -148,8 +152,15 @@ def _digest(observation, info: dict, frame) -> np.uint64:
 def record(algorithm: str, seed: int, frames: int, overrides: dict) -> dict[str, np.ndarray]:
     """Run one episode of the env and return its per-frame values (reset frame first)."""
     env = MulticamEnv(algorithm, seed=seed, frames=frames, config=SceneConfig(**overrides))
-    values = {"M_V": [], "M_R": [], "reward": [], "terms": [], "digest": [], "exact": [],
-              "floats": []}  # fmt: skip
+    values = {
+        "M_V": [],
+        "M_R": [],
+        "reward": [],
+        "terms": [],
+        "digest": [],
+        "exact": [],
+        "floats": [],
+    }
 
     def keep(observation, reward: float, info: dict) -> None:
         values["M_V"].append(info["M_V"])
@@ -193,6 +204,7 @@ def main() -> None:
         REFERENCE_PATH.parent.mkdir(exist_ok=True)
         np.savez_compressed(REFERENCE_PATH, **arrays)
         print(f"wrote {REFERENCE_PATH} ({kind} digests)")
+
 
 if __name__ == "__main__":
     main()

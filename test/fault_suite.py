@@ -121,10 +121,12 @@ class FaultStack:
             setpoint = topics.magnet_setpoint(i)
             self.subscriptions.append(
                 self.node.create_subscription(
-                    PointStamped, setpoint, lambda m, i=i: self.on_setpoint(i, m),
+                    PointStamped,
+                    setpoint,
+                    lambda m, i=i: self.on_setpoint(i, m),
                     topic_qos(setpoint, self.mode),
                 )
-            )  # fmt: skip
+            )
 
     def disconnect(self) -> None:
         for publisher in self.publishers.values():
@@ -211,8 +213,10 @@ class FaultStack:
 
     def periodic(self) -> None:
         with self.lock:
-            if self.fault == "mm_not_m" and self.fault_at is None and all(
-                p.get_subscription_count() > 0 for p in self.publishers.values()
+            if (
+                self.fault == "mm_not_m"
+                and self.fault_at is None
+                and all(p.get_subscription_count() > 0 for p in self.publishers.values())
             ):  # the drivers are up and hear only implausible measurements from now on
                 self.fault_at, self.fault_wall = time.monotonic(), time.time()
             for camera_id in list(self.publishers):
@@ -251,13 +255,33 @@ def run_fault(
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
     with spinning_node(domain_id, "fault_stack", lambda n: make_stack(n, fault, mode)) as stack:
         result = subprocess.run(
-            [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
-             "--seed", "1000", "--mode", mode,
-             "--frames", str(FRAMES_REALTIME if mode == "realtime" else FRAMES),
-             "--driver-backend", backend, "--domain-id", str(domain_id), "--out", str(out),
-             *extra_arguments],
-            check=False, env=env, capture_output=True, text=True, timeout=600,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "multicam_bringup.cli",
+                "run",
+                "--algorithm",
+                "random",
+                "--seed",
+                "1000",
+                "--mode",
+                mode,
+                "--frames",
+                str(FRAMES_REALTIME if mode == "realtime" else FRAMES),
+                "--driver-backend",
+                backend,
+                "--domain-id",
+                str(domain_id),
+                "--out",
+                str(out),
+                *extra_arguments,
+            ],
+            check=False,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         ended = time.monotonic()
         time.sleep(0.5)  # the drivers' last diagnostics
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
@@ -334,10 +358,13 @@ def driver_summary(result: FaultResult) -> str:
         counts = {
             key.removeprefix("feedback_rejected_").removeprefix("limited_"): value
             for key, value in values.items()
-            if (key.startswith("feedback_rejected_") or key.startswith("limited_")
-                or key in ("faults", "feedback_timeouts"))
+            if (
+                key.startswith("feedback_rejected_")
+                or key.startswith("limited_")
+                or key in ("faults", "feedback_timeouts")
+            )
             and value not in ("0", "")
-        }  # fmt: skip
+        }
         state = values.get("state", "?")
         text = ", ".join(f"{k} {v}" for k, v in counts.items())
         parts.append(f"c{camera} {state}" + (f" ({text})" if text else ""))
@@ -382,8 +409,11 @@ def print_table(faults: list[str], run=run_fault, descriptions: dict[str, str] =
     with tempfile.TemporaryDirectory() as folder:
         for fault in faults:
             with lease_domain_id(domain_ids=tuple(range(100, 230))) as domain_id:
-                env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id),
-                       "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}  # fmt: skip
+                env = {
+                    **os.environ,
+                    "ROS_DOMAIN_ID": str(domain_id),
+                    "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                }
                 result = run(fault, Path(folder) / fault, domain_id, env)
             rows.append(table_row(result, descriptions))
             print(rows[-1], file=sys.stderr, flush=True)

@@ -11,6 +11,7 @@ obey the policy again" is measured; :class:`Intruder` is the foreign publisher.
 
 from __future__ import annotations
 
+import bisect
 import os
 import signal
 import subprocess
@@ -35,11 +36,21 @@ FPS = CONFIG.fps
 
 def start_run(out: Path, domain_id: int, *arguments: str) -> subprocess.Popen:
     """``multicam run ARGUMENTS --out OUT`` in its own session; output in OUT.log."""
-    command = [sys.executable, "-m", "multicam_bringup.cli", "run", *arguments,
-               "--domain-id", str(domain_id), "--out", str(out)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "run",
+        *arguments,
+        "--domain-id",
+        str(domain_id),
+        "--out",
+        str(out),
+    ]
     log = out.with_suffix(".log").open("w")
-    return subprocess.Popen(command, env=node_env(domain_id), stdout=log, stderr=log,
-                            start_new_session=True)  # fmt: skip
+    return subprocess.Popen(
+        command, env=node_env(domain_id), stdout=log, stderr=log, start_new_session=True
+    )
 
 
 def node_process_of(run: subprocess.Popen, module: str, timeout_s: float = 120.0):
@@ -97,6 +108,7 @@ class Obedience:
     obeyed: np.ndarray  # (T - 1,) bool: every camera did frame t's command (clamped)
     commanded: np.ndarray  # (T - 1,) bool: frame t had all three commands
     driver_step_mm: float  # the largest per-axis step between two reports of a driver
+    reported_mm: dict[int, dict[int, np.ndarray]]  # camera -> frame -> the driver's position
 
     def frame_at(self, wall_s: float) -> int:
         """The first frame the recorder received at or after ``wall_s``."""
@@ -111,6 +123,33 @@ class Obedience:
     def max_rendered_step_mm(self) -> float:
         """The largest per-axis step of a rendered camera from one frame to the next."""
         return float(np.max(np.abs(np.diff(self.wall_mm, axis=0)))) if len(self.frames) > 1 else 0.0
+
+    def render_sources(self) -> np.ndarray:
+        """(T, 3) int: for each frame and camera, the newest driver report at or before the
+        frame whose position is the rendered one (-1: the sim rendered a position its
+        driver never reported; before a driver's first report, the frame itself)."""
+        sources = np.full((len(self.frames), len(topics.CAMERA_IDS)), -1)
+        for c, camera in enumerate(topics.CAMERA_IDS):
+            positions = self.reported_mm[camera]
+            known = sorted(positions)
+            for k, frame in enumerate(self.frames):
+                earlier = known[: bisect.bisect_right(known, int(frame))]
+                if not earlier:  # before the driver's first report in the bag: the start
+                    sources[k, c] = frame
+                for f in reversed(earlier):
+                    if np.all(np.abs(positions[f] - self.wall_mm[k, c]) < 1e-6):
+                        sources[k, c] = f
+                        break
+        return sources
+
+    def max_rendered_speed_mm(self, sources: np.ndarray) -> float:
+        """The largest rendered per-axis step per frame of driver time between the two
+        reports rendered (a late answer caught up spreads over the frames it was late)."""
+        if len(self.frames) < 2:
+            return 0.0
+        steps = np.max(np.abs(np.diff(self.wall_mm, axis=0)), axis=2)  # (T - 1, 3)
+        elapsed = np.maximum(np.diff(sources, axis=0), 1)
+        return float(np.max(steps / elapsed))
 
 
 def obedience(bag: Path) -> Obedience:
@@ -152,7 +191,9 @@ def obedience(bag: Path) -> Obedience:
         known = sorted(positions)
         for a, b in zip(known, known[1:], strict=False):
             largest = max(largest, float(np.max(np.abs(positions[b] - positions[a]))))
-    return Obedience(frames, wall_mm, receive_s, np.array(obeyed), np.array(commanded), largest)
+    return Obedience(
+        frames, wall_mm, receive_s, np.array(obeyed), np.array(commanded), largest, reported
+    )
 
 
 class Intruder:
@@ -188,20 +229,31 @@ class Intruder:
         fields = [
             PointField(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate("abc")
         ]
-        self.bad_cloud = PointCloud2(height=1, width=2, fields=fields, point_step=12,
-                                     row_step=24, data=bytes(24), is_dense=True)  # fmt: skip
+        self.bad_cloud = PointCloud2(
+            height=1,
+            width=2,
+            fields=fields,
+            point_step=12,
+            row_step=24,
+            data=bytes(24),
+            is_dense=True,
+        )
         self.bad_image = Image(height=50, width=50, encoding="rgb8", step=150, data=bytes(7500))
         rows, cols = CONFIG.grid_rows, CONFIG.grid_cols
-        cloud = convert.tissue_cloud(np.zeros((rows, cols, 3)), np.zeros((rows, cols), np.uint8),
-                                     np.zeros((rows, cols, 3), np.uint8))  # fmt: skip
+        cloud = convert.tissue_cloud(
+            np.zeros((rows, cols, 3)),
+            np.zeros((rows, cols), np.uint8),
+            np.zeros((rows, cols, 3), np.uint8),
+        )
         self.copy_cloud = convert.cloud_to_message(
             cloud, convert.header(0, FPS, topics.WORLD_FRAME)
         )
         self.copy_image = convert.image_to_message(
             np.zeros((rows, cols, 3), np.uint8), convert.header(0, FPS, topics.WORLD_FRAME)
         )
-        self.node.create_subscription(Clock, topics.CLOCK, self.on_clock,
-                                      topic_qos(topics.CLOCK, mode))  # fmt: skip
+        self.node.create_subscription(
+            Clock, topics.CLOCK, self.on_clock, topic_qos(topics.CLOCK, mode)
+        )
         self.running = True
         self.thread = threading.Thread(target=self.spin, daemon=True)
         self.thread.start()
@@ -211,8 +263,12 @@ class Intruder:
             self.executor.spin_once(timeout_sec=0.05)
 
     def on_clock(self, message) -> None:
-        sends = ((self.cloud, self.bad_cloud), (self.image, self.bad_image),
-                 (self.cloud, self.copy_cloud), (self.image, self.copy_image))  # fmt: skip
+        sends = (
+            (self.cloud, self.bad_cloud),
+            (self.image, self.bad_image),
+            (self.cloud, self.copy_cloud),
+            (self.image, self.copy_image),
+        )
         for publisher, template in sends:
             template.header.stamp = message.clock
             template.header.frame_id = topics.WORLD_FRAME

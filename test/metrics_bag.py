@@ -93,8 +93,13 @@ def write_run_bag(
             messages[topics.METRICS] = convert.named_values_to_message(
                 online_values(online, messages), messages[topics.TISSUE_POINTS].header
             )
-            for topic in (topics.TISSUE_POINTS, topics.CAMERA_POSES, topics.TOOL_POSE,
-                          topics.REWARD, topics.METRICS):  # fmt: skip
+            for topic in (
+                topics.TISSUE_POINTS,
+                topics.CAMERA_POSES,
+                topics.TOOL_POSE,
+                topics.REWARD,
+                topics.METRICS,
+            ):
                 write(topic, index, messages[topic])
             if index == frames - 1:
                 break

@@ -93,26 +93,59 @@ class Gantry:
 
 
 GANTRIES = (
-    Gantry(1, "/gantry_1_position_controller", "gantry_1_lift", "gantry_1_prismatic_x",
-           "gantry_1_prismatic_y", "m", (1.0, 1.0), (0.0, 0.0)),
-    Gantry(2, "/gantry_2_position_controller", "gantry_2_lift", "gantry_2_prismatic_x",
-           "gantry_2_prismatic_y", "mm", (-1.0, 1.0), (0.0, 0.0)),
-    Gantry(3, "/gantry_3_position_controller", "gantry_3_lift", "gantry_3_prismatic_x",
-           "gantry_3_prismatic_y", "m", (1.0, -1.0), (5.0, -2.5)),
-)  # fmt: skip
+    Gantry(
+        1,
+        "/gantry_1_position_controller",
+        "gantry_1_lift",
+        "gantry_1_prismatic_x",
+        "gantry_1_prismatic_y",
+        "m",
+        (1.0, 1.0),
+        (0.0, 0.0),
+    ),
+    Gantry(
+        2,
+        "/gantry_2_position_controller",
+        "gantry_2_lift",
+        "gantry_2_prismatic_x",
+        "gantry_2_prismatic_y",
+        "mm",
+        (-1.0, 1.0),
+        (0.0, 0.0),
+    ),
+    Gantry(
+        3,
+        "/gantry_3_position_controller",
+        "gantry_3_lift",
+        "gantry_3_prismatic_x",
+        "gantry_3_prismatic_y",
+        "m",
+        (1.0, -1.0),
+        (5.0, -2.5),
+    ),
+)
 
 
 def driver_parameters(path: Path, controller_type: str = "forward_command", **extra) -> Path:
     """Write the drivers' ROS parameters file for :data:`GANTRIES`; return its path."""
     document = {
-        f"/multicam/magnet_driver_{g.camera_id}": {"ros__parameters": {"ros2_control": {
-            "controller_type": controller_type, "controller_name": g.controller,
-            "joints": g.joints, "x_joint": g.x_joint, "y_joint": g.y_joint,
-            "joint_units": g.joint_units, "axis_signs": list(g.axis_signs),
-            "axis_offsets_mm": list(g.axis_offsets_mm), **extra,
-        }}}
+        f"/multicam/magnet_driver_{g.camera_id}": {
+            "ros__parameters": {
+                "ros2_control": {
+                    "controller_type": controller_type,
+                    "controller_name": g.controller,
+                    "joints": g.joints,
+                    "x_joint": g.x_joint,
+                    "y_joint": g.y_joint,
+                    "joint_units": g.joint_units,
+                    "axis_signs": list(g.axis_signs),
+                    "axis_offsets_mm": list(g.axis_offsets_mm),
+                    **extra,
+                }
+            }
+        }
         for g in GANTRIES
-    }  # fmt: skip
+    }
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     return path
 
@@ -130,8 +163,9 @@ class Ros2ControlStack:
         self.joints = dict(OTHER_JOINTS)
         for gantry, start in zip(GANTRIES, quantise_mm(START_MM + offset), strict=True):
             x_value, y_value = gantry.axis_values(start)
-            self.joints.update({gantry.lift: 0.02, gantry.x_joint: x_value,
-                                gantry.y_joint: y_value})  # fmt: skip
+            self.joints.update(
+                {gantry.lift: 0.02, gantry.x_joint: x_value, gantry.y_joint: y_value}
+            )
         self.goals: dict[int, tuple] = {}  # (since, start, target, duration_s, lift)
         self.received = dict.fromkeys(topics.CAMERA_IDS, 0)
         self.commands: dict[int, list[tuple[float, np.ndarray, np.ndarray]]] = {
@@ -145,13 +179,18 @@ class Ros2ControlStack:
         self.rng = np.random.default_rng(7)
         self.previous: JointState | None = None
         self.published = 0
-        kind, leaf = ((Float64MultiArray, "commands") if controller_type == "forward_command"
-                      else (JointTrajectory, "joint_trajectory"))  # fmt: skip
+        kind, leaf = (
+            (Float64MultiArray, "commands")
+            if controller_type == "forward_command"
+            else (JointTrajectory, "joint_trajectory")
+        )
         for gantry in GANTRIES:
             node.create_subscription(
-                kind, f"{gantry.controller}/{leaf}",
-                lambda m, g=gantry: self.on_command(g, m), QoSProfile(depth=10),
-            )  # fmt: skip
+                kind,
+                f"{gantry.controller}/{leaf}",
+                lambda m, g=gantry: self.on_command(g, m),
+                QoSProfile(depth=10),
+            )
         self.states = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=10))
         node.create_timer(UPDATE_S, self.update)
         node.create_subscription(
@@ -209,8 +248,9 @@ class Ros2ControlStack:
                 real = self.real_mm(gantry)
                 goal = real + np.clip(goal - real, -RATE_LIMIT_MM, RATE_LIMIT_MM)
             x_value, y_value = gantry.axis_values(quantise_mm(goal))
-            self.joints.update({gantry.x_joint: x_value, gantry.y_joint: y_value,
-                                gantry.lift: lift})  # fmt: skip
+            self.joints.update(
+                {gantry.x_joint: x_value, gantry.y_joint: y_value, gantry.lift: lift}
+            )
         self.min_separation_mm = min(self.min_separation_mm, self.separation())
         self.broadcast()
 
@@ -236,8 +276,11 @@ class Ros2ControlStack:
         if self.fault == "out_of_order" and self.previous is not None:
             self.states.publish(self.previous)
         self.previous = message
-        if (self.fault in ("mm_not_m", "joints_missing") and self.fault_at is None
-                and self.states.get_subscription_count() >= len(GANTRIES)):  # fmt: skip
+        if (
+            self.fault in ("mm_not_m", "joints_missing")
+            and self.fault_at is None
+            and self.states.get_subscription_count() >= len(GANTRIES)
+        ):
             # the drivers are up and hear only unusable states from now on
             self.fault_at, self.fault_wall = time.monotonic(), time.time()
 
@@ -248,17 +291,23 @@ def run_ros2_control_fault(fault: str, out: Path, domain_id: int, env: dict[str,
 
     parameters = driver_parameters(out.parent / f"{out.name}_drivers.yaml")
     return run_fault(
-        fault, out, domain_id, env, make_stack=lambda node, _, mode: Ros2ControlStack(node, fault),
-        backend="ros2_control", extra_arguments=["--driver-params", str(parameters)],
-    )  # fmt: skip
+        fault,
+        out,
+        domain_id,
+        env,
+        make_stack=lambda node, _, mode: Ros2ControlStack(node, fault),
+        backend="ros2_control",
+        extra_arguments=["--driver-params", str(parameters)],
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python test/ros2_control_stand_in.py [FAULT ...]``: run the faults, print the table."""
     from fault_suite import print_table
 
-    return print_table((argv if argv is not None else sys.argv[1:]) or list(FAULTS),
-                       run_ros2_control_fault, FAULTS)  # fmt: skip
+    return print_table(
+        (argv if argv is not None else sys.argv[1:]) or list(FAULTS), run_ros2_control_fault, FAULTS
+    )
 
 
 if __name__ == "__main__":

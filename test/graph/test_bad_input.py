@@ -120,13 +120,19 @@ def survives(process, feeder: Feeder) -> None:
 
 def test_sim_node_survives_malformed_positions(feeder, ros_domain_id, tmp_path: Path) -> None:
     parameters = {"mode": "lockstep", "start_timeout_s": 3600.0}
-    with node_process("multicam_sim.nodes.sim_node", parameters, ros_domain_id, tmp_path,
-                      "sim_node") as sim:  # fmt: skip
+    with node_process(
+        "multicam_sim.nodes.sim_node", parameters, ros_domain_id, tmp_path, "sim_node"
+    ) as sim:
         topic = topics.magnet_position(1)
         feeder.send(PointStamped, topic, bad_points())
-        values = feeder.counted("sim_node: input", {
-            key(topic, "not_finite"): 1, key(topic, "frame_id"): 1, key(topic, "out_of_range"): 1,
-        })  # fmt: skip
+        values = feeder.counted(
+            "sim_node: input",
+            {
+                key(topic, "not_finite"): 1,
+                key(topic, "frame_id"): 1,
+                key(topic, "out_of_range"): 1,
+            },
+        )
         assert values["input_rejected_total"] == "3"
         survives(sim, feeder)
 
@@ -136,46 +142,65 @@ def test_policy_node_survives_a_malformed_message_of_every_observation_type(
     feeder, ros_domain_id, tmp_path: Path, algorithm: str
 ) -> None:
     parameters = {"algorithm": algorithm, "command_subscribers": 0}
-    with node_process("multicam_policy.nodes.policy_node", parameters, ros_domain_id,
-                      tmp_path, "policy_node") as policy:  # fmt: skip
+    with node_process(
+        "multicam_policy.nodes.policy_node", parameters, ros_domain_id, tmp_path, "policy_node"
+    ) as policy:
         if algorithm == "static":
             image = convert.image_to_message(np.zeros((120, 160, 3), np.uint8), WORLD)
             image.encoding = "bgr8"
             wrong = convert.image_to_message(np.zeros((120, 160, 3), np.uint8), WRONG)
             small = convert.image_to_message(np.zeros((50, 50, 3), np.uint8), WORLD)
             feeder.send(Image, topics.STATE_IMAGE, [image, wrong, small])
-            expected = {key(topics.STATE_IMAGE, "ConversionError"): 1,
-                        key(topics.STATE_IMAGE, "frame_id"): 1,
-                        key(topics.STATE_IMAGE, "ObservationError"): 1}  # fmt: skip
+            expected = {
+                key(topics.STATE_IMAGE, "ConversionError"): 1,
+                key(topics.STATE_IMAGE, "frame_id"): 1,
+                key(topics.STATE_IMAGE, "ObservationError"): 1,
+            }
         else:
             nan_tool = convert.pose_to_message([math.nan] * 3, [1.0, 0.0, 0.0], WORLD)
             feeder.send(PoseArray, topics.CAMERA_POSES, [NAN_POSES])
             feeder.send(PoseStamped, topics.TOOL_POSE, [nan_tool])
             feeder.send(PointCloud2, topics.TISSUE_POINTS, [PointCloud2(header=WORLD)])
-            expected = {key(topics.CAMERA_POSES, "not_finite"): 1,
-                        key(topics.TOOL_POSE, "not_finite"): 1,
-                        key(topics.TISSUE_POINTS, "ConversionError"): 1}  # fmt: skip
+            expected = {
+                key(topics.CAMERA_POSES, "not_finite"): 1,
+                key(topics.TOOL_POSE, "not_finite"): 1,
+                key(topics.TISSUE_POINTS, "ConversionError"): 1,
+            }
         feeder.counted("policy_node: input", expected)
         survives(policy, feeder)
 
 
 def test_metrics_node_survives_malformed_clouds_and_poses(feeder, ros_domain_id, tmp_path):
-    with node_process("multicam_metrics.nodes.metrics_node", {"frames": 10}, ros_domain_id,
-                      tmp_path, "metrics_node") as metrics:  # fmt: skip
+    with node_process(
+        "multicam_metrics.nodes.metrics_node",
+        {"frames": 10},
+        ros_domain_id,
+        tmp_path,
+        "metrics_node",
+    ) as metrics:
         feeder.send(PointCloud2, topics.TISSUE_POINTS, [PointCloud2(header=WORLD)])
         wrong = convert.poses_to_message(np.zeros((3, 3)), np.tile([0, 0, -1.0], (3, 1)), WRONG)
         feeder.send(PoseArray, topics.CAMERA_POSES, [NAN_POSES, wrong])
-        values = feeder.counted("metrics_node: metrics", {
-            key(topics.TISSUE_POINTS, "ConversionError"): 1,
-            key(topics.CAMERA_POSES, "not_finite"): 1, key(topics.CAMERA_POSES, "frame_id"): 1,
-        })  # fmt: skip
+        values = feeder.counted(
+            "metrics_node: metrics",
+            {
+                key(topics.TISSUE_POINTS, "ConversionError"): 1,
+                key(topics.CAMERA_POSES, "not_finite"): 1,
+                key(topics.CAMERA_POSES, "frame_id"): 1,
+            },
+        )
         assert values["frames_received"] == "0"  # nothing bad was taken for a frame
         survives(metrics, feeder)
 
 
 def test_driver_survives_malformed_commands_and_peer_positions(feeder, ros_domain_id, tmp_path):
-    with node_process("multicam_sim.nodes.magnet_driver_node", {"camera_id": 1},
-                      ros_domain_id, tmp_path, "magnet_driver_1") as driver:  # fmt: skip
+    with node_process(
+        "multicam_sim.nodes.magnet_driver_node",
+        {"camera_id": 1},
+        ros_domain_id,
+        tmp_path,
+        "magnet_driver_1",
+    ) as driver:
         feeder.send(PointStamped, topics.magnet_position(2), bad_points())
         command = convert.vector_to_message([1e-3, 0.0], convert.header(0, FPS, "map"))
         feeder.send(Vector3Stamped, topics.camera_cmd(1), [command])
@@ -184,8 +209,11 @@ def test_driver_survives_malformed_commands_and_peer_positions(feeder, ros_domai
 
         def counted() -> bool:
             values = feeder.values.get("multicam/magnet_driver_1", {})
-            return (values.get("rejected_wrong_frame_id") == "1"
-                    and values.get("peer_rejected") == "2" and values.get(nan) == "1")  # fmt: skip
+            return (
+                values.get("rejected_wrong_frame_id") == "1"
+                and values.get("peer_rejected") == "2"
+                and values.get(nan) == "1"
+            )
 
         assert feeder.spin_until(counted), feeder.values.get("multicam/magnet_driver_1")
         survives(driver, feeder)

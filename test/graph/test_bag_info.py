@@ -79,14 +79,28 @@ def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readabl
     tmp_path, ros_domain_id, capsys
 ):
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
-               "--frames", "1000", "--domain-id", str(ros_domain_id),
-               "--out", str(out)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "run",
+        "--algorithm",
+        "random",
+        "--frames",
+        "1000",
+        "--domain-id",
+        str(ros_domain_id),
+        "--out",
+        str(out),
+    ]
     with (tmp_path / "run.log").open("w") as log:
         run = subprocess.Popen(
-            command, env=node_env(ros_domain_id), stdout=log, stderr=subprocess.STDOUT,
+            command,
+            env=node_env(ros_domain_id),
+            stdout=log,
+            stderr=subprocess.STDOUT,
             start_new_session=True,
-        )  # fmt: skip
+        )
     try:
         bag = out / "bag"
         deadline = time.monotonic() + 240
@@ -123,8 +137,10 @@ def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readabl
 def test_info_of_a_missing_bag_is_one_line_and_exit_2(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "multicam_bringup.cli", "bag", "info", str(tmp_path / "none")],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2
     assert result.stderr.strip() == (
         f"multicam bag info: error: {tmp_path / 'none'}: no such bag directory"

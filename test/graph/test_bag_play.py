@@ -50,9 +50,12 @@ def start_player(bag: Path, domain_id: int, log: Path, *arguments: str) -> subpr
     """The player as a terminal starts it: its own process group, SIGINT at its default."""
     with log.open("w") as handle:
         return subprocess.Popen(
-            play_command(bag, *arguments), env=node_env(domain_id), stdout=handle,
-            stderr=subprocess.STDOUT, start_new_session=True,
-        )  # fmt: skip
+            play_command(bag, *arguments),
+            env=node_env(domain_id),
+            stdout=handle,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
 
 class Outside:
@@ -182,8 +185,7 @@ def test_discovery_settles_when_the_matched_readers_stand_still():
     assert found.waited_s == pytest.approx(1.7 + DISCOVERY_SETTLE_S, abs=0.06)
     assert found.text().endswith(f"1 subscriber of {topics.TISSUE_POINTS}; none on 1 others")
     wall[0] = 0.0
-    restless = settle_discovery(lambda: {"/t": int(wall[0] * 10)}, now=lambda: wall[0],
-                                sleep=sleep)  # fmt: skip
+    restless = settle_discovery(lambda: {"/t": int(wall[0] * 10)}, now=lambda: wall[0], sleep=sleep)
     assert not restless.settled and restless.waited_s == pytest.approx(DISCOVERY_TIMEOUT_S, 0.01)
 
 
@@ -204,10 +206,23 @@ def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
     span_s = (clouds[-1][0] - first_ns) / 1e9
     rate = max(min(2.0, span_s / 0.5), 1e-3)
     play_to(
-        outside, len(expected), bag, ros_domain_id, tmp_path / "play.log", "--clock", "50",
-        "--rate", repr(rate), "--start-offset", repr(offset_s),
-        "--topics", topics.TISSUE_POINTS, topics.CLOCK, "--wait-for", topics.CLOCK,
-    )  # fmt: skip
+        outside,
+        len(expected),
+        bag,
+        ros_domain_id,
+        tmp_path / "play.log",
+        "--clock",
+        "50",
+        "--rate",
+        repr(rate),
+        "--start-offset",
+        repr(offset_s),
+        "--topics",
+        topics.TISSUE_POINTS,
+        topics.CLOCK,
+        "--wait-for",
+        topics.CLOCK,
+    )
     assert outside.raw == expected
     # /clock is the player's (recorded receive time being played), not the bag's sim time.
     # (play_to stops spinning once the clouds are in: clock samples may still be queued.)
@@ -256,10 +271,14 @@ def test_pace_publishes_at_the_recorded_spacing_over_rate_with_clock_ticks():
     messages = [("/a", "t", 10**9 + k * 250_000_000, b"%d" % k) for k in range(5)]
     timeline = Timeline(first_ns=10**9 + 250_000_000, wall_start_s=100.0, rate=2.0)
     count = pace(
-        messages, timeline, lambda topic, _, data: published.append((wall[0], data)),
-        clock_hz=10.0, publish_clock=lambda ns: ticks.append((wall[0], ns)),
-        now=lambda: wall[0], sleep=sleep,
-    )  # fmt: skip
+        messages,
+        timeline,
+        lambda topic, _, data: published.append((wall[0], data)),
+        clock_hz=10.0,
+        publish_clock=lambda ns: ticks.append((wall[0], ns)),
+        now=lambda: wall[0],
+        sleep=sleep,
+    )
     assert count == 4  # the first message is before the start offset
     assert [data for _, data in published] == [b"1", b"2", b"3", b"4"]
     assert [t for t, _ in published] == pytest.approx([100.0, 100.125, 100.25, 100.375])
@@ -271,8 +290,9 @@ def test_played_topics_and_options_are_checked():
     bag_topics = {name: None for name in (topics.TISSUE_POINTS, topics.CLOCK, topics.REWARD)}
     assert played_topics(bag_topics, PlayOptions()) == list(bag_topics)
     assert played_topics(bag_topics, PlayOptions(clock_hz=40.0)) == [
-        topics.TISSUE_POINTS, topics.REWARD
-    ]  # fmt: skip
+        topics.TISSUE_POINTS,
+        topics.REWARD,
+    ]
     assert played_topics(bag_topics, PlayOptions(topics=(topics.REWARD,))) == [topics.REWARD]
     with pytest.raises(PlaybackError, match="/x"):
         played_topics(bag_topics, PlayOptions(topics=("/x",)))
@@ -286,8 +306,10 @@ def test_recorded_qos_is_what_the_player_offers():
     latched = bagio.make_qos("reliable", "transient_local", "keep_last", 1)
     profile = rclpy_qos([keep_all])
     assert (profile.reliability, profile.durability, profile.history) == (
-        ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_ALL
-    )  # fmt: skip
+        ReliabilityPolicy.RELIABLE,
+        DurabilityPolicy.VOLATILE,
+        HistoryPolicy.KEEP_ALL,
+    )
     profile = rclpy_qos([latched])
     assert (profile.durability, profile.depth) == (DurabilityPolicy.TRANSIENT_LOCAL, 1)
     assert rclpy_qos([]) == DEFAULT_QOS == QoSProfile(depth=10)

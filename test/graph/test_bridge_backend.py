@@ -54,9 +54,11 @@ class StandInStack:
             topic = topics.magnet_feedback(i)
             self.feedback[i] = node.create_publisher(PointStamped, topic, topic_qos(topic, mode))
             node.create_subscription(
-                PointStamped, topics.magnet_setpoint(i), lambda m, i=i: self.on_setpoint(i, m),
+                PointStamped,
+                topics.magnet_setpoint(i),
+                lambda m, i=i: self.on_setpoint(i, m),
                 topic_qos(topics.magnet_setpoint(i), mode),
-            )  # fmt: skip
+            )
         node.create_timer(0.1, self.publish_all)
 
     def on_setpoint(self, camera_id: int, message: PointStamped) -> None:
@@ -132,11 +134,28 @@ def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
 def multicam_run(out: Path, domain_id: int, backend: str, frames: int, check: bool = True):
     """``multicam run`` as a user starts it, with ROS_DOMAIN_ID exported (no --domain-id)."""
     result = subprocess.run(
-        [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
-         "--seed", "1000", "--frames", str(frames), "--driver-backend", backend,
-         "--out", str(out)],
-        check=False, env=node_env(domain_id), capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "multicam_bringup.cli",
+            "run",
+            "--algorithm",
+            "random",
+            "--seed",
+            "1000",
+            "--frames",
+            str(frames),
+            "--driver-backend",
+            backend,
+            "--out",
+            str(out),
+        ],
+        check=False,
+        env=node_env(domain_id),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if not check:
         return result
     assert result.returncode == 0, result.stderr[-3000:]

@@ -352,10 +352,16 @@ def test_a_warm_started_run_counts_from_zero_and_records_its_source(tmp_path):
     source_path = save_checkpoint(tmp_path / "c3.pt", _trained_checkpoint("c3"))
     config = default_config("jerk").replace(**SMALL)
     result = train(
-        "jerk", workers=1, frames=300, out_dir=tmp_path / "run", config=config,
-        init_from=source_path, env_factory=make_match_target_env, progress=False,
+        "jerk",
+        workers=1,
+        frames=300,
+        out_dir=tmp_path / "run",
+        config=config,
+        init_from=source_path,
+        env_factory=make_match_target_env,
+        progress=False,
         command_line=command_line,
-    )  # fmt: skip
+    )
     assert 300 <= result.frames < 400
     loaded = load_checkpoint(result.checkpoint, algorithm="jerk")
     assert loaded.frames == result.frames
@@ -365,23 +371,40 @@ def test_a_warm_started_run_counts_from_zero_and_records_its_source(tmp_path):
     assert f"--init-from {source_path}" in loaded.run["command"]
     # resuming the warm-started run keeps the record of where it began
     resumed = train(
-        "jerk", workers=1, frames=500, out_dir=tmp_path / "run", resume=True,
-        env_factory=make_match_target_env, progress=False,
-    )  # fmt: skip
+        "jerk",
+        workers=1,
+        frames=500,
+        out_dir=tmp_path / "run",
+        resume=True,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
     assert load_checkpoint(resumed.checkpoint).run["init_from"] == source
     with pytest.raises(TrainingError, match="cannot be combined with --resume"):
         train(
-            "jerk", workers=1, frames=700, out_dir=tmp_path / "run", resume=True,
-            init_from=source_path, env_factory=make_match_target_env, progress=False,
-        )  # fmt: skip
+            "jerk",
+            workers=1,
+            frames=700,
+            out_dir=tmp_path / "run",
+            resume=True,
+            init_from=source_path,
+            env_factory=make_match_target_env,
+            progress=False,
+        )
 
 
 def test_snapshots_are_kept_at_each_multiple_and_are_loadable(tmp_path):
     config = default_config("c2").replace(**SMALL)
     result = train(
-        "c2", workers=1, frames=1000, out_dir=tmp_path, config=config, snapshot_every=300,
-        env_factory=make_match_target_env, progress=False,
-    )  # fmt: skip
+        "c2",
+        workers=1,
+        frames=1000,
+        out_dir=tmp_path,
+        config=config,
+        snapshot_every=300,
+        env_factory=make_match_target_env,
+        progress=False,
+    )
     snapshots = sorted((tmp_path / "c2_snapshots").glob("*.pt"))
     frames = [load_checkpoint(path, algorithm="c2").frames for path in snapshots]
     # one per crossing of 300, 600, 900, then the final state

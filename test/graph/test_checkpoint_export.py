@@ -125,8 +125,9 @@ def test_a_full_checkpoint_resumes_with_its_adam_moments(trained, tmp_path):
     shutil.copy(trained, tmp_path / "c3.pt")
     resumed = _train(tmp_path, checkpoint.frames + 200, resume=True)
     assert resumed.frames >= checkpoint.frames + 200
-    assert load_checkpoint(resumed.checkpoint).run["previous_commands"][-1] == (
-        checkpoint.run["command"]
+    assert (
+        load_checkpoint(resumed.checkpoint).run["previous_commands"][-1]
+        == (checkpoint.run["command"])
     )
 
 
@@ -185,4 +186,3 @@ def test_the_shipped_checkpoint_is_lean_and_traces_to_its_training_run(algorithm
     assert shipped.run["command"].startswith(f"multicam train {algorithm} ")
     # still a full network: every tensor the policy needs is there
     LearnedPolicy(algorithm, seed=0, checkpoint=path)
-

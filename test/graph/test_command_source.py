@@ -87,9 +87,19 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
     spinner.start()
     try:
         status = cli.main(
-            ["run", "--algorithm", "static", "--frames", str(FRAMES), "--domain-id",
-             str(ros_domain_id), "--out", str(out), *(["--compose"] if compose else [])]
-        )  # fmt: skip
+            [
+                "run",
+                "--algorithm",
+                "static",
+                "--frames",
+                str(FRAMES),
+                "--domain-id",
+                str(ros_domain_id),
+                "--out",
+                str(out),
+                *(["--compose"] if compose else []),
+            ]
+        )
     finally:
         spinning.set()
         spinner.join(timeout=10)
@@ -104,15 +114,30 @@ def test_a_foreign_node_s_current_frame_commands_do_not_move_a_live_lockstep_gra
 
     # Not obeyed: the run equals the in-process episode.
     episode = out / "episode.json"
-    assert cli.main(["episode", "--algorithm", "static", "--frames", str(FRAMES), "--quiet",
-                     "--json", str(episode)]) == 0  # fmt: skip
+    assert (
+        cli.main(
+            [
+                "episode",
+                "--algorithm",
+                "static",
+                "--frames",
+                str(FRAMES),
+                "--quiet",
+                "--json",
+                str(episode),
+            ]
+        )
+        == 0
+    )
     summary, alone = json.loads((out / "summary.json").read_text()), json.loads(episode.read_text())
     health = summary.pop("health")
     assert summary == {key: value for key, value in alone.items() if key != "health"}
     # The run's health counts what the drivers rejected; nothing was held for it.
     assert not health["flagged"] and health["held_frames"] == 0
-    assert any(foreign_key(1).removeprefix("input_rejected_") in kinds
-               for kinds in health["rejected_by_nodes"].values())  # fmt: skip
+    assert any(
+        foreign_key(1).removeprefix("input_rejected_") in kinds
+        for kinds in health["rejected_by_nodes"].values()
+    )
     record = run_episode(make_policy("static", 1000), 1000, FRAMES)
     np.testing.assert_array_equal(read_run(out / "bag").camera_wall_mm, record.camera_wall_mm)
 

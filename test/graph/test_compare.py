@@ -35,8 +35,20 @@ _COMPARED: dict[str, Path] = {}
 
 
 def _compare(out: Path, domain_id: int, *extra: str) -> int:
-    argv = ["compare", "--algorithms", *ALGORITHMS, "--seeds", *SEEDS, "--frames", str(FRAMES),
-            "--domain-id", str(domain_id), "--out", str(out), *extra]  # fmt: skip
+    argv = [
+        "compare",
+        "--algorithms",
+        *ALGORITHMS,
+        "--seeds",
+        *SEEDS,
+        "--frames",
+        str(FRAMES),
+        "--domain-id",
+        str(domain_id),
+        "--out",
+        str(out),
+        *extra,
+    ]
     return cli.main(argv)
 
 
@@ -47,8 +59,10 @@ def compared(tmp_path_factory, ros_domain_id, capsys) -> Path:
         out = tmp_path_factory.mktemp("compare")
         status = _compare(out, ros_domain_id)
         captured = capsys.readouterr()
-        logs = {p.parent.parent.name + "/" + p.name: p.read_text()[-300:]
-                for p in out.glob("runs/*/logs/*.log")}  # fmt: skip
+        logs = {
+            p.parent.parent.name + "/" + p.name: p.read_text()[-300:]
+            for p in out.glob("runs/*/logs/*.log")
+        }
         assert status == 0, (captured.err[-2000:], logs)
         _COMPARED["out"] = out
     return _COMPARED["out"]
@@ -68,8 +82,10 @@ def test_compare_writes_one_bag_and_summary_per_algorithm_and_seed(compared):
     # one started graph ran the four episodes, in plan order
     graphs = [p.name for p in (compared / "graph_logs").iterdir()]
     assert graphs == [f"0-{RUN_NAMES[0]}"]
-    order = [json.loads((compared / "runs" / name / "run.json").read_text())["episode_in_graph"]
-             for name in RUN_NAMES]  # fmt: skip
+    order = [
+        json.loads((compared / "runs" / name / "run.json").read_text())["episode_in_graph"]
+        for name in RUN_NAMES
+    ]
     assert order == [0, 1, 2, 3]
 
 
@@ -102,8 +118,9 @@ def test_compare_draws_the_papers_figures_for_each_seed(compared):
 def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
     compared, ros_domain_id, capsys
 ):
-    stamps = {name: (compared / "runs" / name / "summary.json").stat().st_mtime_ns
-              for name in RUN_NAMES}  # fmt: skip
+    stamps = {
+        name: (compared / "runs" / name / "summary.json").stat().st_mtime_ns for name in RUN_NAMES
+    }
     broken = "random-seed1001"
     before = _summary(compared, broken)
     (compared / "runs" / broken / "bag" / "metadata.yaml").unlink()  # as if killed mid-run
@@ -129,8 +146,19 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
 
 
 def test_compare_into_a_folder_made_with_other_frames_is_refused(compared, ros_domain_id, capsys):
-    argv = ["compare", "--algorithms", "static", "--seeds", "1000", "--frames", "80",
-            "--domain-id", str(ros_domain_id), "--out", str(compared)]  # fmt: skip
+    argv = [
+        "compare",
+        "--algorithms",
+        "static",
+        "--seeds",
+        "1000",
+        "--frames",
+        "80",
+        "--domain-id",
+        str(ros_domain_id),
+        "--out",
+        str(compared),
+    ]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "other settings" in err and "frames: recorded 60, now 80" in err
@@ -138,8 +166,12 @@ def test_compare_into_a_folder_made_with_other_frames_is_refused(compared, ros_d
 
 
 def test_a_retrained_checkpoint_is_refused_and_a_new_algorithm_is_added(tmp_path):
-    settings = {"frames": 60, "mode": "lockstep", "config_sha256": None,
-                "checkpoints": {"c3": "aaa"}}  # fmt: skip
+    settings = {
+        "frames": 60,
+        "mode": "lockstep",
+        "config_sha256": None,
+        "checkpoints": {"c3": "aaa"},
+    }
     check_settings(tmp_path, settings)
     with pytest.raises(CompareError, match="checkpoint of c3: recorded aaa, now bbb"):
         check_settings(tmp_path, {**settings, "checkpoints": {"c3": "bbb"}})
@@ -152,9 +184,21 @@ def test_missing_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, cap
     checkpoints = tmp_path / "checkpoints"
     checkpoints.mkdir()
     out = tmp_path / "out"
-    argv = ["compare", "--algorithms", "static", "c3", "jerk", "--frames", str(FRAMES),
-            "--checkpoint-dir", str(checkpoints), "--domain-id", str(ros_domain_id),
-            "--out", str(out)]  # fmt: skip
+    argv = [
+        "compare",
+        "--algorithms",
+        "static",
+        "c3",
+        "jerk",
+        "--frames",
+        str(FRAMES),
+        "--checkpoint-dir",
+        str(checkpoints),
+        "--domain-id",
+        str(ros_domain_id),
+        "--out",
+        str(out),
+    ]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert str(checkpoints / "c3.pt") in err and str(checkpoints / "jerk.pt") in err
@@ -165,8 +209,18 @@ def test_missing_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, cap
 def test_a_file_that_is_no_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, capsys):
     (tmp_path / "c1.pt").write_bytes(b"not a checkpoint")
     out = tmp_path / "out"
-    argv = ["compare", "--algorithms", "static", "c1", "--checkpoint-dir", str(tmp_path),
-            "--domain-id", str(ros_domain_id), "--out", str(out)]  # fmt: skip
+    argv = [
+        "compare",
+        "--algorithms",
+        "static",
+        "c1",
+        "--checkpoint-dir",
+        str(tmp_path),
+        "--domain-id",
+        str(ros_domain_id),
+        "--out",
+        str(out),
+    ]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "checkpoint for c1" in err and str(tmp_path / "c1.pt") in err
@@ -175,8 +229,17 @@ def test_a_file_that_is_no_checkpoint_is_named_before_any_run(tmp_path, ros_doma
 
 def test_more_frames_than_the_sequence_is_refused_before_any_run(tmp_path, ros_domain_id, capsys):
     out = tmp_path / "out"
-    argv = ["compare", "--algorithms", "static", "--frames", "1001",
-            "--domain-id", str(ros_domain_id), "--out", str(out)]  # fmt: skip
+    argv = [
+        "compare",
+        "--algorithms",
+        "static",
+        "--frames",
+        "1001",
+        "--domain-id",
+        str(ros_domain_id),
+        "--out",
+        str(out),
+    ]
     assert cli.main(argv) == 2
     assert "--frames 1001 exceeds the sequence's 1000 frames" in capsys.readouterr().err
     assert not out.exists()
@@ -184,11 +247,27 @@ def test_more_frames_than_the_sequence_is_refused_before_any_run(tmp_path, ros_d
 
 def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path, ros_domain_id):
     out = tmp_path / "out"
-    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-           "ROS_DOMAIN_ID": str(ros_domain_id)}  # fmt: skip
-    argv = [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
-            "--seeds", "1000", "--frames", "1000", "--domain-id", str(ros_domain_id),
-            "--out", str(out)]  # fmt: skip
+    env = {
+        **os.environ,
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_DOMAIN_ID": str(ros_domain_id),
+    }
+    argv = [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "compare",
+        "--algorithms",
+        "static",
+        "--seeds",
+        "1000",
+        "--frames",
+        "1000",
+        "--domain-id",
+        str(ros_domain_id),
+        "--out",
+        str(out),
+    ]
     mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
     with subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         wait_until_recorded(mcap, proc)  # a few frames in
@@ -200,5 +279,3 @@ def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path,
     assert processes_naming(str(out)) == []  # every node process is gone
     (plan,) = plan_runs(["static"], [1000], out, 1000, "lockstep", {})
     assert isinstance(plan, PlannedRun) and finished_record(plan) is None
-
-

@@ -28,8 +28,12 @@ def test_a_composed_graph_is_one_core_process_beside_the_recorder_and_metrics(tm
     core = nodes[0]
     assert core.ends_episode
     assert [m.name for m in core.members] == [
-        "sim_node", "magnet_driver_1", "magnet_driver_2", "magnet_driver_3", "policy_node",
-    ]  # fmt: skip
+        "sim_node",
+        "magnet_driver_1",
+        "magnet_driver_2",
+        "magnet_driver_3",
+        "policy_node",
+    ]
     members = json.loads(core.command()[-1])
     assert members[0]["module"] == "multicam_sim.nodes.sim_node"
     assert "__node:=policy_node" in members[-1]["ros_args"]
@@ -44,15 +48,20 @@ def test_the_container_finds_each_module_s_node_class_and_refuses_bad_members():
         makers('[{"module": "multicam_sim.nodes.sim_node"}]')
     with pytest.raises(ContainerError, match="at least one"):
         makers("[]")
-    result = subprocess.run([sys.executable, "-m", "multicam_bringup.container", "not json"],
-                            capture_output=True, text=True, timeout=60)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "multicam_bringup.container", "not json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2 and "error: members must be" in result.stderr
 
 
 def test_a_composed_lockstep_run_equals_the_in_process_episode(tmp_path):
     out = tmp_path / "run"
-    status = cli.main(["run", "--algorithm", "random", "--frames", str(FRAMES), "--compose",
-                       "--out", str(out)])  # fmt: skip
+    status = cli.main(
+        ["run", "--algorithm", "random", "--frames", str(FRAMES), "--compose", "--out", str(out)]
+    )
     logs = {path.name: path.read_text()[-400:] for path in (out / "logs").glob("*.log")}
     assert status == 0, logs
     assert set(logs) == {"core.log", "recorder.log", "metrics_node.log", "lifecycle_manager.log"}

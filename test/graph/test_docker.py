@@ -26,11 +26,13 @@ ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 NODE_EXECUTABLES = {
-    ("multicam_sim", "sim_node"), ("multicam_sim", "magnet_driver_node"),
+    ("multicam_sim", "sim_node"),
+    ("multicam_sim", "magnet_driver_node"),
     ("multicam_sim", "lifecycle_manager"),
-    ("multicam_policy", "policy_node"), ("multicam_metrics", "metrics_node"),
+    ("multicam_policy", "policy_node"),
+    ("multicam_metrics", "metrics_node"),
     ("multicam_metrics", "recorder"),
-}  # fmt: skip
+}
 
 
 def pinned(path: Path) -> dict[str, str]:
@@ -51,8 +53,11 @@ def compose_services() -> dict[str, dict]:
 def test_hadolint_passes_on_the_dockerfile() -> None:
     result = subprocess.run(
         [str(Path(sys.executable).parent / "hadolint"), str(DOCKERFILE)],
-        check=False, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
 
 
@@ -91,14 +96,19 @@ def test_compose_has_a_service_per_node_on_one_localhost_domain() -> None:
         command = service["command"]
         assert command[:2] == ["ros2", "run"], name
         runs[name] = (command[2], command[3])
-        scripts = {ep.name for ep in entry_points(group="console_scripts")
-                   if ep.value.startswith(f"{command[2]}.")}  # fmt: skip
+        scripts = {
+            ep.name
+            for ep in entry_points(group="console_scripts")
+            if ep.value.startswith(f"{command[2]}.")
+        }
         assert command[3] in scripts, f"{name}: no executable {command[3]} in {command[2]}"
     assert set(runs.values()) == NODE_EXECUTABLES
     drivers = [s["command"] for s in services.values() if "magnet_driver_node" in s["command"]]
     assert sorted(c[c.index("-p") + 1] for c in drivers) == [
-        "camera_id:=1", "camera_id:=2", "camera_id:=3"
-    ]  # fmt: skip
+        "camera_id:=1",
+        "camera_id:=2",
+        "camera_id:=3",
+    ]
     # They obey the graph's policy only, as in every other starter (docs/safety.md), and
     # come up through the lifecycle manager's transitions.
     assert all(f"command_source:={POLICY_NODE}" in c for c in drivers), drivers
@@ -133,9 +143,12 @@ def test_the_compose_graph_runs_an_episode_and_records_it(ros_domain_id: int, tm
             command = local_command(services[name]["command"], variables, tmp_path)
             with (logs / f"{name}.log").open("w") as log:
                 processes[name] = subprocess.Popen(
-                    command, env=node_env(ros_domain_id), stdout=log, stderr=subprocess.STDOUT,
+                    command,
+                    env=node_env(ros_domain_id),
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
                     start_new_session=True,
-                )  # fmt: skip
+                )
         for name in ("sim", "metrics_node", "recorder"):  # each ends by itself
             assert processes[name].wait(timeout=180) == 0, (logs / f"{name}.log").read_text()
     finally:

@@ -92,10 +92,19 @@ def test_a_bag_without_the_tissue_cloud_names_the_missing_topic(tmp_path, capsys
 
 def test_evaluate_of_a_missing_bag_exits_2_without_a_traceback(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "multicam_bringup.cli", "evaluate", str(tmp_path / "nothing"),
-         "--out", str(tmp_path / "out")],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "multicam_bringup.cli",
+            "evaluate",
+            str(tmp_path / "nothing"),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2
     assert "multicam evaluate: error:" in result.stderr and "no such bag" in result.stderr
     assert "Traceback" not in result.stderr

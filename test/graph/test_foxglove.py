@@ -52,9 +52,12 @@ def free_port() -> int:
 def start(command: list[str], domain_id: int, log: Path) -> subprocess.Popen:
     with log.open("w") as handle:
         return subprocess.Popen(
-            [sys.executable, "-m", "multicam_bringup.cli", *command], env=node_env(domain_id),
-            stdout=handle, stderr=subprocess.STDOUT, start_new_session=True,
-        )  # fmt: skip
+            [sys.executable, "-m", "multicam_bringup.cli", *command],
+            env=node_env(domain_id),
+            stdout=handle,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
 
 
 def stop(process: subprocess.Popen) -> int:
@@ -79,9 +82,23 @@ def test_run_with_foxglove_streams_every_graph_topic_within_5_s_of_the_first_fra
 ):
     port = free_port()
     log = tmp_path / "run.log"
-    run = start(["run", "--algorithm", "random", "--frames", "1000", "--foxglove", str(port),
-                 "--domain-id", str(ros_domain_id), "--out", str(tmp_path / "run")],
-                ros_domain_id, log)  # fmt: skip
+    run = start(
+        [
+            "run",
+            "--algorithm",
+            "random",
+            "--frames",
+            "1000",
+            "--foxglove",
+            str(port),
+            "--domain-id",
+            str(ros_domain_id),
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        ros_domain_id,
+        log,
+    )
     client = None
     try:
         client = FoxgloveClient(port, gave_up=lambda: run.poll() is not None)
@@ -125,8 +142,9 @@ def test_bag_play_with_foxglove_streams_the_recorded_bytes(graph_run_120, ros_do
             recorded.setdefault(topic, set()).add(raw)
     port = free_port()
     log = tmp_path / "play.log"
-    player = start(["bag", "play", str(bag), "--rate", "0.25", "--foxglove", str(port)],
-                   ros_domain_id, log)  # fmt: skip
+    player = start(
+        ["bag", "play", str(bag), "--rate", "0.25", "--foxglove", str(port)], ros_domain_id, log
+    )
     client = None
     try:
         client = FoxgloveClient(port, gave_up=lambda: player.poll() is not None)

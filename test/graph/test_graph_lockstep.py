@@ -41,13 +41,34 @@ def runs(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(f"graph_{algorithm}")
     with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:  # a domain of its own
         graph_status = cli.main(
-            ["run", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
-             "--domain-id", str(domain_id), "--out", str(out)]
-        )  # fmt: skip
+            [
+                "run",
+                "--algorithm",
+                algorithm,
+                "--seed",
+                "1000",
+                "--frames",
+                str(FRAMES),
+                "--domain-id",
+                str(domain_id),
+                "--out",
+                str(out),
+            ]
+        )
     episode_status = cli.main(
-        ["episode", "--algorithm", algorithm, "--seed", "1000", "--frames", str(FRAMES),
-         "--quiet", "--json", str(out / "episode.json")]
-    )  # fmt: skip
+        [
+            "episode",
+            "--algorithm",
+            algorithm,
+            "--seed",
+            "1000",
+            "--frames",
+            str(FRAMES),
+            "--quiet",
+            "--json",
+            str(out / "episode.json"),
+        ]
+    )
     logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
     assert (graph_status, episode_status) == (0, 0), logs
     record = run_episode(make_policy(algorithm, 1000), 1000, FRAMES)
@@ -113,8 +134,14 @@ def test_lockstep_run_leaves_its_statistics_and_every_node_exits_cleanly(runs):
 
 
 def test_lockstep_sim_without_drivers_fails_naming_what_it_waited_for(ros_domain_id, tmp_path):
-    sim = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
-                   {"mode": "lockstep", "start_timeout_s": 0.5}, ends_episode=True)  # fmt: skip
+    sim = NodeSpec(
+        "sim_node",
+        "multicam_sim",
+        "sim_node",
+        "multicam_sim.nodes.sim_node",
+        {"mode": "lockstep", "start_timeout_s": 0.5},
+        ends_episode=True,
+    )
     with Launcher([sim], ros_domain_id, tmp_path) as launcher:
         status = launcher.processes["sim_node"].wait(timeout=120)
     assert status == 1
@@ -141,8 +168,16 @@ def test_lockstep_learned_policy_equals_in_process_episode(algorithm, tmp_path, 
     """The motion-history (jerk) and key-point (q3d) observations cross the wire exactly."""
     checkpoint = small_untrained_checkpoint(algorithm, tmp_path / f"{algorithm}.pt")
     frames = "60"
-    common = ["--algorithm", algorithm, "--seed", "1000", "--frames", frames,
-              "--checkpoint", str(checkpoint)]  # fmt: skip
+    common = [
+        "--algorithm",
+        algorithm,
+        "--seed",
+        "1000",
+        "--frames",
+        frames,
+        "--checkpoint",
+        str(checkpoint),
+    ]
     domain = ["--domain-id", str(ros_domain_id)]
     assert cli.main(["run", *common, *domain, "--out", str(tmp_path / "graph")]) == 0
     assert cli.main(["episode", *common, "--quiet", "--json", str(tmp_path / "episode.json")]) == 0

@@ -24,9 +24,20 @@ def realtime_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("realtime")
     with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:  # a domain of its own
         status = cli.main(
-            ["run", "--algorithm", "random", "--mode", "realtime", "--frames", str(FRAMES),
-             "--domain-id", str(domain_id), "--out", str(out)]
-        )  # fmt: skip
+            [
+                "run",
+                "--algorithm",
+                "random",
+                "--mode",
+                "realtime",
+                "--frames",
+                str(FRAMES),
+                "--domain-id",
+                str(domain_id),
+                "--out",
+                str(out),
+            ]
+        )
     logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
     assert status == 0, logs
     return out
@@ -81,9 +92,14 @@ def test_realtime_drivers_keep_their_speed_limit(realtime_run):
 
 def test_realtime_sim_finishes_on_its_own_when_no_driver_answers(ros_domain_id, tmp_path):
     stats_path = tmp_path / "stats.json"
-    sim = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
-                   {"mode": "realtime", "frames": 30, "stats_path": str(stats_path)},
-                   ends_episode=True)  # fmt: skip
+    sim = NodeSpec(
+        "sim_node",
+        "multicam_sim",
+        "sim_node",
+        "multicam_sim.nodes.sim_node",
+        {"mode": "realtime", "frames": 30, "stats_path": str(stats_path)},
+        ends_episode=True,
+    )
     with Launcher([sim], ros_domain_id, tmp_path / "logs") as launcher:
         launcher.wait_for_episode(timeout_s=120)
     stats = json.loads(stats_path.read_text())
@@ -94,8 +110,24 @@ def test_realtime_sim_finishes_on_its_own_when_no_driver_answers(ros_domain_id, 
 
 def test_a_static_realtime_graph_holds_the_start_positions(tmp_path, ros_domain_id):
     out = tmp_path / "static"
-    assert cli.main(["run", "--algorithm", "static", "--mode", "realtime", "--frames", "30",
-                     "--domain-id", str(ros_domain_id), "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        cli.main(
+            [
+                "run",
+                "--algorithm",
+                "static",
+                "--mode",
+                "realtime",
+                "--frames",
+                "30",
+                "--domain-id",
+                str(ros_domain_id),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     frames, wall_mm = recorded_wall_mm(out / "bag")
     assert len(frames) >= 15
     start = start_positions(SceneConfig())

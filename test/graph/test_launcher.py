@@ -30,8 +30,14 @@ from multicam_common import topics
 from multicam_metrics.bagio import BagReader
 
 ROOT = Path(__file__).resolve().parents[2]
-WAITING_SIM = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
-                       {"start_timeout_s": 3600.0}, ends_episode=True)  # fmt: skip
+WAITING_SIM = NodeSpec(
+    "sim_node",
+    "multicam_sim",
+    "sim_node",
+    "multicam_sim.nodes.sim_node",
+    {"start_timeout_s": 3600.0},
+    ends_episode=True,
+)
 
 
 def alive(processes: list[psutil.Process]) -> list[psutil.Process]:
@@ -65,17 +71,30 @@ def test_parameters_are_encoded_as_the_yaml_that_ros_args_parses():
         "[/multicam/state/image=2, /clock=1]"
     )
     assert encode_parameter(Path("/tmp/a b")) == "/tmp/a b"
-    spec = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
-                    {"seed": 7, "mode": "realtime"})  # fmt: skip
+    spec = NodeSpec(
+        "sim_node",
+        "multicam_sim",
+        "sim_node",
+        "multicam_sim.nodes.sim_node",
+        {"seed": 7, "mode": "realtime"},
+    )
     assert spec.command("python")[2:] == [
-        "multicam_sim.nodes.sim_node", "--ros-args", "-r", "__node:=sim_node",
-        "-p", "seed:=7", "-p", "mode:=realtime",
-    ]  # fmt: skip
+        "multicam_sim.nodes.sim_node",
+        "--ros-args",
+        "-r",
+        "__node:=sim_node",
+        "-p",
+        "seed:=7",
+        "-p",
+        "mode:=realtime",
+    ]
 
 
 def test_every_node_gets_localhost_discovery_and_the_run_domain():
-    env = graph_environment(17, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "PATH": "/bin",
-                                 "ROS_STATIC_PEERS": "10.0.0.1"})  # fmt: skip
+    env = graph_environment(
+        17,
+        {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "PATH": "/bin", "ROS_STATIC_PEERS": "10.0.0.1"},
+    )
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert env["ROS_DOMAIN_ID"] == "17"
     assert "ROS_STATIC_PEERS" not in env and env["PATH"] == "/bin"
@@ -91,8 +110,13 @@ def test_fast_dds_profile_keeps_udp_on_loopback_unless_the_user_brings_one(tmp_p
     assert profile.find(".//dds:useBuiltinTransports", namespace).text == "false"
     ours = graph_environment(5, {}, profile=tmp_path / "p.xml")
     assert ours["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(tmp_path / "p.xml")
-    theirs = graph_environment(5, {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}, tmp_path)
-    assert theirs["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"
+    mine = tmp_path / "mine.xml"
+    mine.write_text(FASTDDS_PROFILE)
+    theirs = graph_environment(5, {"FASTRTPS_DEFAULT_PROFILES_FILE": str(mine)}, tmp_path)
+    assert theirs["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(mine)
+    # a profile named but not there is a clear error, not Fast DDS's defaults in silence
+    with pytest.raises(LaunchError, match="/etc/mine.xml .* does not exist"):
+        graph_environment(5, {"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}, tmp_path)
 
 
 def test_only_the_writers_of_clouds_get_the_large_shared_memory_segment(tmp_path):
@@ -143,15 +167,21 @@ def test_launch_file_parses_and_builds_its_nodes_from_the_same_graph():
     tree = ast.parse(source)
     functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in functions
-    imported = {alias.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
-                for alias in n.names}  # fmt: skip
+    imported = {
+        alias.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for alias in n.names
+    }
     assert {"graph_nodes", "RunOptions", "Node", "LaunchDescription"} <= imported
     assert "launch/*.launch.py" in (ROOT / "src/multicam_bringup/setup.py").read_text()  # installed
 
 
 def test_a_failing_node_is_named_and_the_rest_of_the_graph_is_shut_down(ros_domain_id, tmp_path):
-    bad_policy = NodeSpec("policy_node", "multicam_policy", "policy_node",
-                          "multicam_policy.nodes.policy_node", {"algorithm": "nope"})  # fmt: skip
+    bad_policy = NodeSpec(
+        "policy_node",
+        "multicam_policy",
+        "policy_node",
+        "multicam_policy.nodes.policy_node",
+        {"algorithm": "nope"},
+    )
     launcher = Launcher([WAITING_SIM, bad_policy], ros_domain_id, tmp_path)
     with pytest.raises(LaunchError, match="policy_node exited with status 2") as raised, launcher:
         launcher.wait_for_episode(timeout_s=120)
@@ -178,8 +208,9 @@ def test_a_node_ignoring_sigint_and_sigterm_is_killed(ros_domain_id, tmp_path, m
     )
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     stubborn = NodeSpec("stubborn", "none", "none", "stubborn")
-    launcher = Launcher([stubborn], ros_domain_id, tmp_path / "logs", sigint_timeout_s=0.5,
-                        sigterm_timeout_s=0.5)  # fmt: skip
+    launcher = Launcher(
+        [stubborn], ros_domain_id, tmp_path / "logs", sigint_timeout_s=0.5, sigterm_timeout_s=0.5
+    )
     with launcher:
         wait_until(lambda: "ready" in launcher.log_tail("stubborn"), 30, "the stub to start")
     assert launcher.escalations == {"stubborn": "SIGKILL"}
@@ -188,8 +219,18 @@ def test_a_node_ignoring_sigint_and_sigterm_is_killed(ros_domain_id, tmp_path, m
 
 def start_run(out: Path, domain_id: int, frames: int = 1000) -> subprocess.Popen:
     """``multicam run`` in its own process, as a user starts it (ROS_DOMAIN_ID exported)."""
-    command = [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
-               "--frames", str(frames), "--out", str(out)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "run",
+        "--algorithm",
+        "random",
+        "--frames",
+        str(frames),
+        "--out",
+        str(out),
+    ]
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     return subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env

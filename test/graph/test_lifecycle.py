@@ -41,9 +41,11 @@ class Operator:
         self.spin_until = spin_until
         self.events: list[tuple[str, str]] = []
         node.create_subscription(
-            TransitionEvent, f"{name}/transition_event",
-            lambda m: self.events.append((m.start_state.label, m.goal_state.label)), 10,
-        )  # fmt: skip
+            TransitionEvent,
+            f"{name}/transition_event",
+            lambda m: self.events.append((m.start_state.label, m.goal_state.label)),
+            10,
+        )
         assert spin_until(self.client.ready, 60.0), f"no lifecycle services of {name}"
 
     def state(self) -> str:
@@ -67,14 +69,27 @@ def test_an_outside_node_takes_a_driver_through_every_transition_and_finds_each_
 ) -> None:
     stack = Ros2ControlStack(probe.node)
     parameters = driver_parameters(tmp_path / "drivers.yaml")
-    arguments = {"camera_id": 1, "backend": "ros2_control", "autostart": "false",
-                 "watchdog_s": 30.0}  # fmt: skip
-    command = [sys.executable, "-m", DRIVER, "--ros-args", "--params-file", str(parameters),
-               "-r", "__node:=magnet_driver_1",
-               *[a for k, v in arguments.items() for a in ("-p", f"{k}:={v}")]]  # fmt: skip
+    arguments = {
+        "camera_id": 1,
+        "backend": "ros2_control",
+        "autostart": "false",
+        "watchdog_s": 30.0,
+    }
+    command = [
+        sys.executable,
+        "-m",
+        DRIVER,
+        "--ros-args",
+        "--params-file",
+        str(parameters),
+        "-r",
+        "__node:=magnet_driver_1",
+        *[a for k, v in arguments.items() for a in ("-p", f"{k}:={v}")],
+    ]
     with (tmp_path / "driver.log").open("w") as log:
-        process = subprocess.Popen(command, env=node_env(ros_domain_id), stdout=log,
-                                   stderr=subprocess.STDOUT)  # fmt: skip
+        process = subprocess.Popen(
+            command, env=node_env(ros_domain_id), stdout=log, stderr=subprocess.STDOUT
+        )
     try:
         operator = Operator(probe.node, probe.spin_until, "/multicam/magnet_driver_1")
         assert operator.state() == "unconfigured"
@@ -114,8 +129,15 @@ def test_an_outside_node_takes_a_driver_through_every_transition_and_finds_each_
         assert probe.spin_until(lambda: probe.node.count_publishers(controller) == 0)
         assert operator.change("shutdown") and operator.state() == "finalized"
         goals = [goal for _, goal in operator.events if goal in STATES]
-        assert goals == ["inactive", "active", "inactive", "active", "inactive",
-                         "unconfigured", "finalized"]  # fmt: skip
+        assert goals == [
+            "inactive",
+            "active",
+            "inactive",
+            "active",
+            "inactive",
+            "unconfigured",
+            "finalized",
+        ]
         assert process.poll() is None  # finalized, not dead: it waits to be stopped
     finally:
         process.terminate()
@@ -125,8 +147,12 @@ def test_an_outside_node_takes_a_driver_through_every_transition_and_finds_each_
 def test_a_bad_parameter_fails_configure_with_the_reason_and_the_driver_stays_up(
     probe: Probe, ros_domain_id: int, tmp_path: Path
 ) -> None:
-    parameters = {"camera_id": 1, "backend": "ros2_control", "autostart": "false",
-                  "ros2_control.joint_units": "inch"}  # fmt: skip
+    parameters = {
+        "camera_id": 1,
+        "backend": "ros2_control",
+        "autostart": "false",
+        "ros2_control.joint_units": "inch",
+    }
     with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1") as process:
         operator = Operator(probe.node, probe.spin_until, "/multicam/magnet_driver_1")
         assert not operator.change("configure")
@@ -148,11 +174,14 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     stack = Ros2ControlStack(node, "ideal")
     positions: dict[int, np.ndarray] = {}
     node.create_subscription(
-        PointStamped, topics.magnet_position(2),
-        lambda m: positions.__setitem__(convert.frame_from_stamp(m.header.stamp, CONFIG.fps),
-                                        convert.point_from_message(m)[:2] * 1000.0),
+        PointStamped,
+        topics.magnet_position(2),
+        lambda m: positions.__setitem__(
+            convert.frame_from_stamp(m.header.stamp, CONFIG.fps),
+            convert.point_from_message(m)[:2] * 1000.0,
+        ),
         QoSProfile(depth=100),
-    )  # fmt: skip
+    )
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     lock = threading.Lock()
@@ -176,11 +205,29 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     spinner = threading.Thread(target=spin)
     spinner.start()
     run = subprocess.Popen(
-        [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
-         "--mode", "realtime", "--frames", "300", "--driver-backend", "ros2_control",
-         "--driver-params", str(parameters), "--out", str(tmp_path / "run")],
-        env=node_env(ros_domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "multicam_bringup.cli",
+            "run",
+            "--algorithm",
+            "random",
+            "--mode",
+            "realtime",
+            "--frames",
+            "300",
+            "--driver-backend",
+            "ros2_control",
+            "--driver-params",
+            str(parameters),
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        env=node_env(ros_domain_id),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         with lock:
             operator = Operator(node, spin_until, "/multicam/magnet_driver_2")
@@ -306,8 +353,11 @@ def test_multicam_lifecycle_gets_and_changes_a_driver_s_state_from_the_command_l
     def lifecycle(*arguments: str) -> subprocess.CompletedProcess:
         return subprocess.run(
             [sys.executable, "-m", "multicam_bringup.cli", "lifecycle", *arguments],
-            env=node_env(ros_domain_id), capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
+            env=node_env(ros_domain_id),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
 
     parameters = {"camera_id": 1, "autostart": "false"}
     with node_process(DRIVER, parameters, ros_domain_id, tmp_path, "magnet_driver_1"):

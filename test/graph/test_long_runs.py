@@ -141,8 +141,19 @@ def test_bad_frames_are_refused_before_any_node_starts(tmp_path, capsys):
 def test_lockstep_graph_past_the_sequence_equals_the_in_process_episode(tmp_path):
     (tmp_path / "short.yaml").write_text("frames: 40\n")  # a 40-frame sequence, run for 70
     out = tmp_path / "run"
-    status = cli.main(["run", "--algorithm", "random", "--frames", "70", "--config",
-                       str(tmp_path / "short.yaml"), "--out", str(out)])  # fmt: skip
+    status = cli.main(
+        [
+            "run",
+            "--algorithm",
+            "random",
+            "--frames",
+            "70",
+            "--config",
+            str(tmp_path / "short.yaml"),
+            "--out",
+            str(out),
+        ]
+    )
     assert status == 0, [p.read_text()[-400:] for p in (out / "logs").glob("*.log")]
     bag = read_run(out / "bag")
     record = run_episode(make_policy("random", 1000), 1000, 70, config=SceneConfig(frames=40))
@@ -154,11 +165,24 @@ def test_lockstep_graph_past_the_sequence_equals_the_in_process_episode(tmp_path
 
 def test_realtime_frames_0_runs_until_sigint_and_leaves_a_closed_bag(tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "multicam_bringup.cli", "run", "--mode", "realtime",
-               "--algorithm", "random", "--frames", "0", "--out", str(out)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "run",
+        "--mode",
+        "realtime",
+        "--algorithm",
+        "random",
+        "--frames",
+        "0",
+        "--out",
+        str(out),
+    ]
     # As a terminal does it: the command leads its own process group, SIGINT at its default.
-    run = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                           start_new_session=True)  # fmt: skip
+    run = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+    )
     deadline = time.monotonic() + 120
     while sum(p.stat().st_size for p in (out / "bag").glob("*.mcap")) < 20_000_000:
         assert run.poll() is None, run.communicate()[0]

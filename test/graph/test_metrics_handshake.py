@@ -42,8 +42,13 @@ def test_the_metrics_node_subscribes_to_the_frames_only_once_its_metrics_have_a_
 
     try:
         parameters = {"frames": 10, "metrics_subscribers": 1}
-        with node_process("multicam_metrics.nodes.metrics_node", parameters, ros_domain_id,
-                          tmp_path, "metrics_node") as metrics:  # fmt: skip
+        with node_process(
+            "multicam_metrics.nodes.metrics_node",
+            parameters,
+            ros_domain_id,
+            tmp_path,
+            "metrics_node",
+        ) as metrics:
             # The node is up (its metrics writer is discovered) but has no reader yet.
             assert spin_for(60.0, lambda: node.count_publishers(topics.METRICS) == 1)
             spin_for(QUIET_S)

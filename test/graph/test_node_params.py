@@ -23,14 +23,34 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from multicam_bringup.launcher import Launcher, NodeSpec
 
-SIM = NodeSpec("sim_node", "multicam_sim", "sim_node", "multicam_sim.nodes.sim_node",
-               {"start_timeout_s": 3600.0, "frames": 50})  # fmt: skip
-POLICY = NodeSpec("policy_node", "multicam_policy", "policy_node",
-                  "multicam_policy.nodes.policy_node", {"algorithm": "random"})  # fmt: skip
-METRICS = NodeSpec("metrics_node", "multicam_metrics", "metrics_node",
-                   "multicam_metrics.nodes.metrics_node", {"frames": 50})  # fmt: skip
-DRIVER = NodeSpec("magnet_driver_1", "multicam_sim", "magnet_driver_node",
-                  "multicam_sim.nodes.magnet_driver_node", {"camera_id": 1})  # fmt: skip
+SIM = NodeSpec(
+    "sim_node",
+    "multicam_sim",
+    "sim_node",
+    "multicam_sim.nodes.sim_node",
+    {"start_timeout_s": 3600.0, "frames": 50},
+)
+POLICY = NodeSpec(
+    "policy_node",
+    "multicam_policy",
+    "policy_node",
+    "multicam_policy.nodes.policy_node",
+    {"algorithm": "random"},
+)
+METRICS = NodeSpec(
+    "metrics_node",
+    "multicam_metrics",
+    "metrics_node",
+    "multicam_metrics.nodes.metrics_node",
+    {"frames": 50},
+)
+DRIVER = NodeSpec(
+    "magnet_driver_1",
+    "multicam_sim",
+    "magnet_driver_node",
+    "multicam_sim.nodes.magnet_driver_node",
+    {"camera_id": 1},
+)
 
 
 class ParameterClient:
@@ -149,8 +169,9 @@ def started(spec: NodeSpec, domain_id: int, log_dir: Path) -> Iterator[Launcher]
 def test_bad_start_up_parameter_stops_the_node_with_a_named_error(
     spec, parameter, value, expected, ros_domain_id, tmp_path
 ):
-    bad = NodeSpec(spec.name, spec.package, spec.executable, spec.module,
-                   {**spec.parameters, parameter: value})  # fmt: skip
+    bad = NodeSpec(
+        spec.name, spec.package, spec.executable, spec.module, {**spec.parameters, parameter: value}
+    )
     with started(bad, ros_domain_id, tmp_path) as launcher:
         try:
             status = launcher.processes[bad.name].wait(timeout=60)
@@ -164,19 +185,33 @@ def test_bad_start_up_parameter_stops_the_node_with_a_named_error(
 @pytest.mark.parametrize(
     ("spec", "parameter", "value", "expected"),
     [
-        (SIM, "seed", "abc",
-         "error: parameter seed='abc' (a string) must be an integer in [0, 2147483647]"),
-        (DRIVER, "camera_id", "abc",
-         "error: parameter camera_id='abc' (a string) must be an integer in [1, 3]"),
-        (METRICS, "drain_s", 2, "error: parameter drain_s=2 (an integer) must be a number in "
-         "[0.0, 60.0] (write it with a decimal point)"),
+        (
+            SIM,
+            "seed",
+            "abc",
+            "error: parameter seed='abc' (a string) must be an integer in [0, 2147483647]",
+        ),
+        (
+            DRIVER,
+            "camera_id",
+            "abc",
+            "error: parameter camera_id='abc' (a string) must be an integer in [1, 3]",
+        ),
+        (
+            METRICS,
+            "drain_s",
+            2,
+            "error: parameter drain_s=2 (an integer) must be a number in "
+            "[0.0, 60.0] (write it with a decimal point)",
+        ),
     ],
-)  # fmt: skip
+)
 def test_a_start_up_parameter_of_the_wrong_type_is_one_line_and_exit_2(
     spec, parameter, value, expected, ros_domain_id, tmp_path
 ):
-    bad = NodeSpec(spec.name, spec.package, spec.executable, spec.module,
-                   {**spec.parameters, parameter: value})  # fmt: skip
+    bad = NodeSpec(
+        spec.name, spec.package, spec.executable, spec.module, {**spec.parameters, parameter: value}
+    )
     with started(bad, ros_domain_id, tmp_path) as launcher:
         status = launcher.processes[bad.name].wait(timeout=60)
     assert status == 2
@@ -187,8 +222,13 @@ def test_a_start_up_parameter_of_the_wrong_type_is_one_line_and_exit_2(
 
 
 def test_an_unknown_parameter_is_a_warning_naming_it(ros_domain_id, tmp_path):
-    spec = NodeSpec(DRIVER.name, DRIVER.package, DRIVER.executable, DRIVER.module,
-                    {"camera_id": 1, "max_step_mm": 50.0, "fps": -1})  # fmt: skip
+    spec = NodeSpec(
+        DRIVER.name,
+        DRIVER.package,
+        DRIVER.executable,
+        DRIVER.module,
+        {"camera_id": 1, "max_step_mm": 50.0, "fps": -1},
+    )
     log = tmp_path / f"{spec.name}.log"
     with started(spec, ros_domain_id, tmp_path) as launcher:
         deadline = time.monotonic() + 60

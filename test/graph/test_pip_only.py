@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCRIPT = r'''
+SCRIPT = r"""
 import importlib.abc, json, sys
 
 ROS = {"rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "diagnostic_msgs",
@@ -87,7 +87,7 @@ statuses = [
 ]
 hidden = sorted(name for name in sys.modules if name.split(".")[0] in ROS)
 print(json.dumps({"frames": record.frames_present, "statuses": statuses, "hidden": hidden}))
-'''
+"""
 
 
 def test_bag_info_evaluate_and_episode_run_without_any_ros_package(tmp_path: Path):

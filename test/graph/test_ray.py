@@ -55,19 +55,33 @@ def ray_head():
     """``host:port`` of a Ray head on 127.0.0.1 (stopped when the module ends)."""
     temp_dir = tempfile.mkdtemp(prefix="ray-")  # short: Ray's socket paths have a limit
     port = _free_port()
-    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
-           "RAY_USAGE_STATS_ENABLED": "0"}  # fmt: skip
+    env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
     # Ray 2.61 starts a head only once an authentication token exists (~/.ray/auth_token;
     # `ray.init()` of --ray local makes one too): on a new machine this is the first.
-    subprocess.run([str(RAY), "get-auth-token", "--generate"], env=env, check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    argv = [str(RAY), "start", "--head", "--block", "--node-ip-address=127.0.0.1",
-            f"--port={port}", f"--dashboard-agent-listen-port={_free_port()}",
-            f"--num-cpus={CPUS}", "--include-dashboard=false", "--disable-usage-stats",
-            f"--temp-dir={temp_dir}"]  # fmt: skip
+    subprocess.run(
+        [str(RAY), "get-auth-token", "--generate"],
+        env=env,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    argv = [
+        str(RAY),
+        "start",
+        "--head",
+        "--block",
+        "--node-ip-address=127.0.0.1",
+        f"--port={port}",
+        f"--dashboard-agent-listen-port={_free_port()}",
+        f"--num-cpus={CPUS}",
+        "--include-dashboard=false",
+        "--disable-usage-stats",
+        f"--temp-dir={temp_dir}",
+    ]
     log = open(Path(temp_dir) / "head.log", "wb")
-    head = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)  # fmt: skip
+    head = subprocess.Popen(
+        argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
     address = f"127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 180.0
@@ -92,8 +106,19 @@ def ray_head():
 
 
 def _compare(out: Path, *extra: str, frames: int = FRAMES) -> int:
-    argv = ["compare", "--algorithms", *ALGORITHMS, "--seeds", *SEEDS, "--frames", str(frames),
-            "--no-figures", "--out", str(out), *extra]  # fmt: skip
+    argv = [
+        "compare",
+        "--algorithms",
+        *ALGORITHMS,
+        "--seeds",
+        *SEEDS,
+        "--frames",
+        str(frames),
+        "--no-figures",
+        "--out",
+        str(out),
+        *extra,
+    ]
     return cli.main(argv)
 
 
@@ -118,8 +143,11 @@ def test_compare_on_ray_writes_the_same_table_as_without(ray_head, tmp_path, ros
         str(on_ray / "runs" / f"{a}-seed{s}" / "bag") for a in ALGORITHMS for s in SEEDS
     }
     # every run leased a domain of its own on the worker, none the one the plain runs had
-    domains = [json.loads((on_ray / "runs" / f"{a}-seed{s}" / "run.json").read_text())
-               ["domain_id"] for a in ALGORITHMS for s in SEEDS]  # fmt: skip
+    domains = [
+        json.loads((on_ray / "runs" / f"{a}-seed{s}" / "run.json").read_text())["domain_id"]
+        for a in ALGORITHMS
+        for s in SEEDS
+    ]
     assert len(set(domains)) >= 2 and ros_domain_id not in domains
     assert "bag_locations" not in json.loads((on_ray / "compare.json").read_text())
 
@@ -137,17 +165,34 @@ def test_the_ray_head_listens_on_loopback_only(ray_head):
             connections = process.net_connections(kind="inet")
         except psutil.Error:
             continue
-        listening += [(process.name(), c.laddr.ip) for c in connections
-                      if c.status == psutil.CONN_LISTEN or not c.raddr]  # fmt: skip
+        listening += [
+            (process.name(), c.laddr.ip)
+            for c in connections
+            if c.status == psutil.CONN_LISTEN or not c.raddr
+        ]
     assert listening, "no Ray server found"
     assert {ip.removeprefix("::ffff:") for _, ip in listening} == {"127.0.0.1"}, listening
 
 
 def _compare_argv(out: Path, frames: int, address: str) -> list[str]:
     """A static seed-1000 compare on Ray as its own process."""
-    return [sys.executable, "-m", "multicam_bringup.cli", "compare", "--algorithms", "static",
-            "--seeds", "1000", "--frames", str(frames), "--no-figures", "--out", str(out),
-            "--ray", address]  # fmt: skip
+    return [
+        sys.executable,
+        "-m",
+        "multicam_bringup.cli",
+        "compare",
+        "--algorithms",
+        "static",
+        "--seeds",
+        "1000",
+        "--frames",
+        str(frames),
+        "--no-figures",
+        "--out",
+        str(out),
+        "--ray",
+        address,
+    ]
 
 
 @contextlib.contextmanager
@@ -219,12 +264,29 @@ def test_sweep_and_select_on_ray_give_the_numbers_of_the_sequential_loop(
         f"{m}-seed{s}.log" for m in ("c3", "kappa5") for s in (900, 901)
     )
 
-    select = ["select", "jerk", str(jerk), "--rule", "smooth", "--seeds", "902", "2005",
-              "--frames", "40", "--quiet", "--max-jerk-fraction", "100", "--min-path-mm", "0",
-              "--min-late-path-mm", "0"]  # fmt: skip
+    select = [
+        "select",
+        "jerk",
+        str(jerk),
+        "--rule",
+        "smooth",
+        "--seeds",
+        "902",
+        "2005",
+        "--frames",
+        "40",
+        "--quiet",
+        "--max-jerk-fraction",
+        "100",
+        "--min-path-mm",
+        "0",
+        "--min-late-path-mm",
+        "0",
+    ]
     assert cli.main([*select, "--json", str(tmp_path / "r1.json")]) == 0
-    assert cli.main([*select, "--json", str(tmp_path / "r2.json"),
-                     "--ray", ray_head["address"]]) == 0  # fmt: skip
+    assert (
+        cli.main([*select, "--json", str(tmp_path / "r2.json"), "--ray", ray_head["address"]]) == 0
+    )
     first, second = (json.loads((tmp_path / f"r{i}.json").read_text()) for i in (1, 2))
     assert second == first and second["jerk_reference_M_J"] > 0
 
@@ -239,8 +301,10 @@ def test_ray_options_are_checked_before_anything_is_written(tmp_path, capsys):
 def test_without_ray_installed_the_message_names_what_to_install(tmp_path):
     # `import ray` fails as it does where the extra is not installed
     argv = ["compare", "--algorithms", "static", "--out", str(tmp_path / "o"), "--ray", "local"]
-    code = ("import sys; sys.modules['ray'] = None; from multicam_bringup import cli; "
-            f"sys.exit(cli.main({argv!r}))")  # fmt: skip
+    code = (
+        "import sys; sys.modules['ray'] = None; from multicam_bringup import cli; "
+        f"sys.exit(cli.main({argv!r}))"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 2
     assert "--ray needs the ray package" in result.stderr and "ray==" in result.stderr
@@ -249,7 +313,9 @@ def test_without_ray_installed_the_message_names_what_to_install(tmp_path):
 
 
 def test_the_multicam_command_never_imports_ray_without_ray():
-    code = ("import sys; from multicam_bringup import cli; cli.build_parser(); "
-            "print('ray' in sys.modules)")  # fmt: skip
+    code = (
+        "import sys; from multicam_bringup import cli; cli.build_parser(); "
+        "print('ray' in sys.modules)"
+    )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.stdout.strip() == "False", result.stderr

@@ -50,8 +50,19 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
     graph_run_120, ros_domain_id, tmp_path, capsys
 ):
     bag = real_system_bag(graph_run_120 / "bag", tmp_path / "real_system")
-    assert main(["evaluate", str(bag), "--out", str(tmp_path / "offline"), "--per-frame",
-                 "--no-figures"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "evaluate",
+                str(bag),
+                "--out",
+                str(tmp_path / "offline"),
+                "--per-frame",
+                "--no-figures",
+            ]
+        )
+        == 0
+    )
     assert "no /multicam/episode/info" in capsys.readouterr().err  # said, not fatal
     with (tmp_path / "offline" / "per_frame" / "unknown_-1.csv").open() as handle:
         offline = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
@@ -75,10 +86,20 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
     logs.mkdir()
     with (logs / "metrics_node.log").open("w") as log:
         metrics = subprocess.Popen(
-            [str(metrics_node), "--ros-args", "-p", f"frames:={FRAMES}",
-             "-p", f"summary_path:={summary_path}", "-p", "exit_when_done:=true"],
-            env=node_env(ros_domain_id), stdout=log, stderr=subprocess.STDOUT,
-        )  # fmt: skip
+            [
+                str(metrics_node),
+                "--ros-args",
+                "-p",
+                f"frames:={FRAMES}",
+                "-p",
+                f"summary_path:={summary_path}",
+                "-p",
+                "exit_when_done:=true",
+            ],
+            env=node_env(ros_domain_id),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
     player = None
     try:
         deadline = time.monotonic() + 120
@@ -87,10 +108,19 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
         assert subscription.get_publisher_count() == 1, (logs / "metrics_node.log").read_text()
         with (logs / "play.log").open("w") as log:
             player = subprocess.Popen(
-                [sys.executable, "-m", "multicam_bringup.cli", "bag", "play", str(bag),
-                 *(f"--wait-for={name}" for name in NEEDED)],
-                env=node_env(ros_domain_id), stdout=log, stderr=subprocess.STDOUT,
-            )  # fmt: skip
+                [
+                    sys.executable,
+                    "-m",
+                    "multicam_bringup.cli",
+                    "bag",
+                    "play",
+                    str(bag),
+                    *(f"--wait-for={name}" for name in NEEDED),
+                ],
+                env=node_env(ros_domain_id),
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
         while len(online) < FRAMES and time.monotonic() < deadline + 120:
             executor.spin_once(timeout_sec=0.05)
         assert player.wait(timeout=120) == 0, (logs / "play.log").read_text()[-2000:]

@@ -44,10 +44,27 @@ STOPPING = {
 
 def multicam_run(out: Path, domain_id: int, *arguments: str) -> dict:
     result = subprocess.run(
-        [sys.executable, "-m", "multicam_bringup.cli", "run", "--algorithm", "random",
-         "--seed", "1000", "--frames", str(FRAMES), "--out", str(out), *arguments],
-        check=False, env=node_env(domain_id), capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "multicam_bringup.cli",
+            "run",
+            "--algorithm",
+            "random",
+            "--seed",
+            "1000",
+            "--frames",
+            str(FRAMES),
+            "--out",
+            str(out),
+            *arguments,
+        ],
+        check=False,
+        env=node_env(domain_id),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())
 
@@ -69,15 +86,22 @@ def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
 ) -> None:
     # A trajectory passes within 1 um of its point a moment before it reaches it; an
     # ideal stack's magnets are exactly there, so the tolerance can be the 1 nm grid.
-    parameters = driver_parameters(tmp_path / "drivers.yaml", controller_type,
-                                   position_tolerance_mm=1e-6)  # fmt: skip
+    parameters = driver_parameters(
+        tmp_path / "drivers.yaml", controller_type, position_tolerance_mm=1e-6
+    )
 
     def make(node: Node) -> Ros2ControlStack:
         return Ros2ControlStack(node, "ideal", controller_type)
 
     with spinning_node(ros_domain_id, "controller_manager", make) as stack:
-        summary = multicam_run(tmp_path / "run", ros_domain_id, "--driver-backend",
-                               "ros2_control", "--driver-params", str(parameters))  # fmt: skip
+        summary = multicam_run(
+            tmp_path / "run",
+            ros_domain_id,
+            "--driver-backend",
+            "ros2_control",
+            "--driver-params",
+            str(parameters),
+        )
     reference = json.loads((sim_run / "summary.json").read_text())
     ours, sims = bagio.read_run(tmp_path / "run" / "bag"), bagio.read_run(sim_run / "bag")
     for name in ("M_V", "M_R", "M_TR", "M_AR"):
@@ -99,15 +123,17 @@ def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
 def test_no_hostile_ros2_control_stack_moves_a_magnet_beyond_the_limits_and_every_run_ends(
     fault: str, ros_domain_id: int, tmp_path: Path
 ) -> None:
-    result = run_ros2_control_fault(fault, tmp_path / "run", ros_domain_id,
-                                    node_env(ros_domain_id))  # fmt: skip
+    result = run_ros2_control_fault(fault, tmp_path / "run", ros_domain_id, node_env(ros_domain_id))
     print(table_row(result, FAULTS))
     check_limits_and_end(result, STOPPING)
     if result.finished:
         assert result.setpoints > 0, result
-    rejected = {"nan": "feedback_rejected_not_finite", "out_of_order":
-                "feedback_rejected_out_of_order", "mm_not_m": "feedback_rejected_out_of_range",
-                "joints_missing": "feedback_rejected_missing_joint"}  # fmt: skip
+    rejected = {
+        "nan": "feedback_rejected_not_finite",
+        "out_of_order": "feedback_rejected_out_of_order",
+        "mm_not_m": "feedback_rejected_out_of_range",
+        "joints_missing": "feedback_rejected_missing_joint",
+    }
     if fault in rejected:  # the stale or implausible states were counted
         counts = [int(d.get(rejected[fault], "0")) for d in result.driver.values()]
         assert max(counts) > 0, result.driver

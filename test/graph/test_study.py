@@ -30,10 +30,18 @@ EPISODES = (("jerk", 1000, 60), ("q3d", 1001, 60), ("random", 1000, 120))
 LEARNED = ("jerk", "q3d")
 # Messages a run sends once per frame (or once): the same bytes in a warm and a fresh bag.
 FRAME_TOPICS = (
-    topics.TISSUE_POINTS, topics.STATE_IMAGE, topics.CAMERA_POSES, topics.TOOL_POSE,
-    topics.REWARD, topics.CLOCK, topics.METRICS, topics.EPISODE_INFO, topics.EPISODE_DONE,
-    topics.ESTOP, *(topics.camera_cmd(i) for i in topics.CAMERA_IDS),
-)  # fmt: skip
+    topics.TISSUE_POINTS,
+    topics.STATE_IMAGE,
+    topics.CAMERA_POSES,
+    topics.TOOL_POSE,
+    topics.REWARD,
+    topics.CLOCK,
+    topics.METRICS,
+    topics.EPISODE_INFO,
+    topics.EPISODE_DONE,
+    topics.ESTOP,
+    *(topics.camera_cmd(i) for i in topics.CAMERA_IDS),
+)
 # A driver repeats its frame 0 position until frame 0 comes (once a second): the same
 # messages, some more than once.
 POSITION_TOPICS = tuple(topics.magnet_position(i) for i in topics.CAMERA_IDS)
@@ -41,8 +49,13 @@ POSITION_TOPICS = tuple(topics.magnet_position(i) for i in topics.CAMERA_IDS)
 
 def options_of(out: Path, algorithm: str, seed: int, frames: int) -> RunOptions:
     checkpoint = str(shipped_checkpoint_path(algorithm)) if algorithm in LEARNED else ""
-    return RunOptions(out / f"{algorithm}-seed{seed}", algorithm=algorithm, seed=seed,
-                      frames=frames, checkpoint=checkpoint)  # fmt: skip
+    return RunOptions(
+        out / f"{algorithm}-seed{seed}",
+        algorithm=algorithm,
+        seed=seed,
+        frames=frames,
+        checkpoint=checkpoint,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -75,8 +88,10 @@ def test_a_study_episode_s_bag_and_summary_are_those_of_a_fresh_run(study, graph
         (fresh / "summary.json").read_text()
     )
     with BagReader(warm / "bag") as a, BagReader(fresh / "bag") as b:
-        described = [{name: (info.type_name, info.offered_qos) for name, info in bag.topics.items()}
-                     for bag in (a, b)]  # fmt: skip
+        described = [
+            {name: (info.type_name, info.offered_qos) for name, info in bag.topics.items()}
+            for bag in (a, b)
+        ]
     assert described[0] == described[1]
     ours, theirs = raw_messages(warm / "bag"), raw_messages(fresh / "bag")
     for topic in FRAME_TOPICS:  # the same bytes (stamps and all), once each, in order
@@ -94,8 +109,11 @@ def test_every_study_episode_equals_its_in_process_episode(study):
         expected = run_episode(policy, seed, frames)
         bag = read_run(options.bag_dir)
         assert (bag.algorithm, bag.seed, bag.frames_present, bag.complete) == (
-            algorithm, seed, frames, True
-        )  # fmt: skip
+            algorithm,
+            seed,
+            frames,
+            True,
+        )
         assert bag.warnings == []
         for name in ("camera_wall_mm", "n_views", "tool_weight", "reward"):
             np.testing.assert_array_equal(getattr(bag, name), getattr(expected, name), name)
@@ -119,8 +137,14 @@ def test_one_graph_ran_every_episode_and_each_one_started_afresh(study):
 
 
 def test_a_node_that_dies_fails_its_episode_and_the_next_runs_in_a_new_graph(tmp_path):
-    runs = plan_runs(["static", "c3", "random"], [1000], tmp_path, 30, "lockstep",
-                     {"c3": tmp_path / "no_such_checkpoint.pt"})  # fmt: skip
+    runs = plan_runs(
+        ["static", "c3", "random"],
+        [1000],
+        tmp_path,
+        30,
+        "lockstep",
+        {"c3": tmp_path / "no_such_checkpoint.pt"},
+    )
     outcomes = list(_study_runs(runs, None, 120.0))
     assert [run.name for run, _ in outcomes] == [run.name for run in runs]
     (_, first), (_, failed), (_, third) = outcomes
@@ -135,7 +159,10 @@ def test_a_node_that_dies_fails_its_episode_and_the_next_runs_in_a_new_graph(tmp
 
 
 def test_a_study_graph_is_lockstep_recorded_on_sim_drivers(tmp_path):
-    for options in (RunOptions(tmp_path, mode="realtime"), RunOptions(tmp_path, record=False),
-                    RunOptions(tmp_path, driver_backend="bridge")):  # fmt: skip
+    for options in (
+        RunOptions(tmp_path, mode="realtime"),
+        RunOptions(tmp_path, record=False),
+        RunOptions(tmp_path, driver_backend="bridge"),
+    ):
         with pytest.raises(StudyError, match="recorded lockstep episodes on sim drivers"):
             StudyGraph(options, 0, tmp_path)

@@ -17,11 +17,33 @@ SMALL = ["--set", "hidden_units=32", "--set", "icm_feature_units=32", "--set", "
 
 
 def _train_sweep(out, *extra):
-    argv = ["train-sweep", "jerk", "--scene", "motion_penalty_scale=5,2", "--workers", "1",
-            "--frames", str(FRAMES), "--snapshot-every", "60", *SMALL,
-            "--select-seeds", "902", "--select-frames", "30", "--max-jerk-fraction", "100",
-            "--min-path-mm", "0", "--min-late-path-mm", "0", "--quiet", "--out", str(out),
-            *extra]  # fmt: skip
+    argv = [
+        "train-sweep",
+        "jerk",
+        "--scene",
+        "motion_penalty_scale=5,2",
+        "--workers",
+        "1",
+        "--frames",
+        str(FRAMES),
+        "--snapshot-every",
+        "60",
+        *SMALL,
+        "--select-seeds",
+        "902",
+        "--select-frames",
+        "30",
+        "--max-jerk-fraction",
+        "100",
+        "--min-path-mm",
+        "0",
+        "--min-late-path-mm",
+        "0",
+        "--quiet",
+        "--out",
+        str(out),
+        *extra,
+    ]
     return cli.main(argv)
 
 
@@ -43,8 +65,18 @@ def test_two_kappa_values_give_two_models_that_sweep_takes(tmp_path, capsys):
     capsys.readouterr()
 
     sweep_out = tmp_path / "sweep"
-    argv = ["sweep", models["kappa5"], models["kappa2"], "--seeds", "900", "--frames", "24",
-            "--quiet", "--out", str(sweep_out)]  # fmt: skip
+    argv = [
+        "sweep",
+        models["kappa5"],
+        models["kappa2"],
+        "--seeds",
+        "900",
+        "--frames",
+        "24",
+        "--quiet",
+        "--out",
+        str(sweep_out),
+    ]
     assert cli.main(argv) == 0, capsys.readouterr().err
     points = json.loads((sweep_out / "sweep.json").read_text())["points"]
     assert sorted(p["kappa_m"] for p in points) == [2.0, 5.0]
@@ -77,9 +109,11 @@ def test_train_sweep_on_ray_trains_the_points_as_tasks_and_selects_the_same_mode
 def test_the_grid_is_every_combination_and_bad_grids_are_named(tmp_path):
     grid = parse_grid(["motion_penalty_scale=5,0.5", "fps=30,15"], None)
     assert grid == [
-        {"motion_penalty_scale": 5, "fps": 30}, {"motion_penalty_scale": 5, "fps": 15},
-        {"motion_penalty_scale": 0.5, "fps": 30}, {"motion_penalty_scale": 0.5, "fps": 15},
-    ]  # fmt: skip
+        {"motion_penalty_scale": 5, "fps": 30},
+        {"motion_penalty_scale": 5, "fps": 15},
+        {"motion_penalty_scale": 0.5, "fps": 30},
+        {"motion_penalty_scale": 0.5, "fps": 15},
+    ]
     assert point_label(grid[2]) == "kappa0.5_fps30"
     yaml_grid = tmp_path / "grid.yaml"
     yaml_grid.write_text("motion_penalty_scale: [20, 3e-1]\n")

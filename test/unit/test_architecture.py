@@ -16,13 +16,27 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "src"
-PACKAGES = ("multicam_common", "multicam_sim", "multicam_policy", "multicam_metrics",
-            "multicam_bringup")  # fmt: skip
+PACKAGES = (
+    "multicam_common",
+    "multicam_sim",
+    "multicam_policy",
+    "multicam_metrics",
+    "multicam_bringup",
+)
 ROS_PACKAGES = {
-    "rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "diagnostic_msgs", "rcl_interfaces",
-    "builtin_interfaces", "rosgraph_msgs", "launch", "launch_ros", "lifecycle_msgs",
+    "rclpy",
+    "std_msgs",
+    "sensor_msgs",
+    "geometry_msgs",
+    "diagnostic_msgs",
+    "rcl_interfaces",
+    "builtin_interfaces",
+    "rosgraph_msgs",
+    "launch",
+    "launch_ros",
+    "lifecycle_msgs",
     "trajectory_msgs",
-}  # fmt: skip
+}
 # Where a module-level ROS import belongs: the ROS shells and the plumbing they share.
 ROS_SHELLS = ("nodes", "ros", "launch")
 
@@ -129,9 +143,19 @@ def test_the_core_imports_no_ros_package_at_module_level():
 
 
 def test_each_shared_name_has_one_definition():
-    shared = ("ALGORITHMS", "LEARNED_ALGORITHMS", "OBSERVATION_KIND", "OBSERVATION_KINDS",
-              "MODES", "TEST_SEED", "REWARD_TERMS", "REWARD_TOTAL_COLUMN", "MM_PER_M",
-              "DEFAULT_FPS", "NEEDED_TOPICS")  # fmt: skip
+    shared = (
+        "ALGORITHMS",
+        "LEARNED_ALGORITHMS",
+        "OBSERVATION_KIND",
+        "OBSERVATION_KINDS",
+        "MODES",
+        "TEST_SEED",
+        "REWARD_TERMS",
+        "REWARD_TOTAL_COLUMN",
+        "MM_PER_M",
+        "DEFAULT_FPS",
+        "NEEDED_TOPICS",
+    )
     definitions: dict[str, list[str]] = {name: [] for name in shared}
     for _, path in modules():
         for node in parsed(path).body:

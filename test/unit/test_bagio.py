@@ -38,12 +38,19 @@ def cloud_bytes(frame: int, tool_weight_u8: np.ndarray) -> bytes:
     cloud["tool_weight"] = tool_weight_u8.astype(np.float32) / np.float32(255.0)
     field = T["sensor_msgs/msg/PointField"]
     message = T["sensor_msgs/msg/PointCloud2"](
-        header=header(frame), height=120, width=160,
-        fields=[field(name=n, offset=4 * i, datatype=7, count=1)
-                for i, n in enumerate(topics.TISSUE_FIELDS)],
-        is_bigendian=False, point_step=24, row_step=24 * 160,
-        data=np.frombuffer(cloud.tobytes(), np.uint8), is_dense=True,
-    )  # fmt: skip
+        header=header(frame),
+        height=120,
+        width=160,
+        fields=[
+            field(name=n, offset=4 * i, datatype=7, count=1)
+            for i, n in enumerate(topics.TISSUE_FIELDS)
+        ],
+        is_bigendian=False,
+        point_step=24,
+        row_step=24 * 160,
+        data=np.frombuffer(cloud.tobytes(), np.uint8),
+        is_dense=True,
+    )
     return bytes(STORE.serialize_cdr(message, "sensor_msgs/msg/PointCloud2"))
 
 
@@ -322,11 +329,16 @@ def test_a_truncated_bag_reads_the_same_with_or_without_its_metadata(
 def cloud_with_fields(frame: int, names: str) -> bytes:
     field = T["sensor_msgs/msg/PointField"]
     message = T["sensor_msgs/msg/PointCloud2"](
-        header=header(frame), height=1, width=2,
+        header=header(frame),
+        height=1,
+        width=2,
         fields=[field(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(names)],
-        is_bigendian=False, point_step=4 * len(names), row_step=8 * len(names),
-        data=np.zeros(8 * len(names), np.uint8), is_dense=True,
-    )  # fmt: skip
+        is_bigendian=False,
+        point_step=4 * len(names),
+        row_step=8 * len(names),
+        data=np.zeros(8 * len(names), np.uint8),
+        is_dense=True,
+    )
     return bytes(STORE.serialize_cdr(message, "sensor_msgs/msg/PointCloud2"))
 
 
@@ -342,10 +354,12 @@ def test_messages_that_do_not_conform_are_skipped_counted_and_flag_the_run(
         position=point(x=float("nan"), y=0.0, z=0.1),
         orientation=quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
     )
-    nan_poses = bytes(STORE.serialize_cdr(
-        T["geometry_msgs/msg/PoseArray"](header=header(4), poses=[nan_pose] * 3),
-        "geometry_msgs/msg/PoseArray",
-    ))  # fmt: skip
+    nan_poses = bytes(
+        STORE.serialize_cdr(
+            T["geometry_msgs/msg/PoseArray"](header=header(4), poses=[nan_pose] * 3),
+            "geometry_msgs/msg/PoseArray",
+        )
+    )
     moved = STORE.deserialize_cdr(cloud_bytes(3, tool_weight(3)), "sensor_msgs/msg/PointCloud2")
     moved.header = wrong_frame
     with bagio.BagWriter(path) as bag:
@@ -404,8 +418,9 @@ def test_a_write_that_fails_cuts_the_bag_back_to_its_last_complete_chunk(tmp_pat
     import sys
 
     script = WRITE_UNTIL_FULL.format(test_dir=str(Path(__file__).parent), path=str(tmp_path / "b"))
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                            timeout=300)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
+    )
     kept_line, message = result.stdout.strip().splitlines()
     kept, kept_bytes = (int(value) for value in kept_line.split())
     assert 0 < kept < 100 and "file too large" in message and "not closed" in message, message

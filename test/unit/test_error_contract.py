@@ -12,8 +12,13 @@ import pytest
 
 from multicam_common.errors import EXIT_ERROR, MulticamError
 
-PACKAGES = ("multicam_common", "multicam_sim", "multicam_policy", "multicam_metrics",
-            "multicam_bringup")  # fmt: skip
+PACKAGES = (
+    "multicam_common",
+    "multicam_sim",
+    "multicam_policy",
+    "multicam_metrics",
+    "multicam_bringup",
+)
 
 
 def project_exception_classes() -> list[type[BaseException]]:

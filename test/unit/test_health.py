@@ -15,11 +15,18 @@ FPS = 30.0
 def record(health: list[dict[str, float]], rejected=None) -> RunRecord:
     frames = len(health)
     return RunRecord(
-        algorithm="random", seed=1, dt_s=1 / FPS, camera_wall_mm=np.zeros((frames, 3, 2)),
-        n_views=np.zeros((frames, 2, 2), np.uint8), tool_weight=np.zeros((frames, 2, 2), np.uint8),
-        actions=np.zeros((frames, 6)), reward=np.zeros((frames, 5)),
-        tool_tip_mm=np.zeros((frames, 3)), health=health, rejected=rejected or {},
-    )  # fmt: skip
+        algorithm="random",
+        seed=1,
+        dt_s=1 / FPS,
+        camera_wall_mm=np.zeros((frames, 3, 2)),
+        n_views=np.zeros((frames, 2, 2), np.uint8),
+        tool_weight=np.zeros((frames, 2, 2), np.uint8),
+        actions=np.zeros((frames, 6)),
+        reward=np.zeros((frames, 5)),
+        tool_tip_mm=np.zeros((frames, 3)),
+        health=health,
+        rejected=rejected or {},
+    )
 
 
 def test_a_camera_with_no_new_position_held_and_its_driver_state_says_why() -> None:

@@ -39,8 +39,10 @@ class Graph:
             self.reports[camera_id][report.frame] = report.position_mm
             for peer in self.drivers:
                 if peer.camera_id != camera_id:
-                    self.deliver(peer.camera_id, peer.on_peer_position(
-                        camera_id, report.frame, report.position_mm, 0.0))  # fmt: skip
+                    self.deliver(
+                        peer.camera_id,
+                        peer.on_peer_position(camera_id, report.frame, report.position_mm, 0.0),
+                    )
 
     def command(self, frame: int, steps_mm: np.ndarray, now_s: float = 0.0) -> np.ndarray:
         """Every driver gets all three commands of ``frame``; the (3, 2) positions of frame + 1."""
@@ -202,8 +204,9 @@ class EchoTransport:
 def bridge_driver(**options) -> tuple[magnet.MagnetDriver, EchoTransport]:
     transport = EchoTransport()
     context = magnet.BackendContext(camera_id=1, config=CONFIG, transport=transport)
-    driver = magnet.MagnetDriver(1, magnet.load_backend("bridge", context), CONFIG,
-                                 backend_name="bridge", **options)  # fmt: skip
+    driver = magnet.MagnetDriver(
+        1, magnet.load_backend("bridge", context), CONFIG, backend_name="bridge", **options
+    )
     return driver, transport
 
 
@@ -228,9 +231,11 @@ def test_bridge_backend_reads_first_then_waits_for_the_feedback_answering_its_se
     transport.handler(START[0], 0.0)  # older than the newest: reordered
     backend.on_feedback(START[0], 5.0, frame_id="map")
     assert dict(backend.rejected_feedback) == {
-        magnet.NOT_FINITE: 1, magnet.OUT_OF_RANGE: 1, magnet.OUT_OF_ORDER: 1,
+        magnet.NOT_FINITE: 1,
+        magnet.OUT_OF_RANGE: 1,
+        magnet.OUT_OF_ORDER: 1,
         magnet.WRONG_FRAME_ID: 1,
-    }  # fmt: skip
+    }
     np.testing.assert_array_equal(backend.position_mm(1 / 30), START[0] + [1.0, 0.0])
 
 
@@ -262,8 +267,12 @@ def test_a_magnet_measured_outside_the_workspace_walks_back_at_the_limit_not_in_
     np.testing.assert_array_equal(result.position_mm, outside - [1.0, 0.0])
     assert result.limited == magnet.STEP_LIMITED
     # clamp_moves alone would have jumped 7 mm to the boundary:
-    assert clamp_moves(np.array([outside, START[1], START[2]]), np.zeros((3, 2)),
-                       CONFIG).positions_mm[0][0] == CONFIG.workspace_x_mm  # fmt: skip
+    assert (
+        clamp_moves(np.array([outside, START[1], START[2]]), np.zeros((3, 2)), CONFIG).positions_mm[
+            0
+        ][0]
+        == CONFIG.workspace_x_mm
+    )
 
 
 def test_start_up_reads_the_magnet_and_walks_it_to_the_start_triangle_at_the_limit() -> None:
@@ -382,8 +391,12 @@ def test_lockstep_acts_only_on_the_frame_it_is_at() -> None:
 
 
 def test_driver_refuses_a_speed_limit_or_separation_out_of_range() -> None:
-    for name, value in (("max_step_mm", 0.0), ("max_step_mm", 50.0),
-                        ("min_separation_mm", 0.0), ("min_separation_mm", math.nan)):  # fmt: skip
+    for name, value in (
+        ("max_step_mm", 0.0),
+        ("max_step_mm", 50.0),
+        ("min_separation_mm", 0.0),
+        ("min_separation_mm", math.nan),
+    ):
         options = {"max_step_mm": 1.0, "min_separation_mm": 12.0, name: value}
         with pytest.raises(magnet.DriverParameterError, match=name):
             magnet.check_driver_parameters(1, "lockstep", 1.0, 0.0, 1.0, **options)

@@ -51,9 +51,15 @@ class Stack:
 
 def backend_for(stack: Stack, **parameters) -> magnet.Ros2ControlBackend:
     settings = magnet.Ros2ControlSettings.from_parameters(
-        {"joints": ["gantry_x", "gantry_y"], "joint_units": "mm", "axis_signs": [-1.0, 1.0],
-         **parameters}, camera_id=1, fps=CONFIG.fps,
-    )  # fmt: skip
+        {
+            "joints": ["gantry_x", "gantry_y"],
+            "joint_units": "mm",
+            "axis_signs": [-1.0, 1.0],
+            **parameters,
+        },
+        camera_id=1,
+        fps=CONFIG.fps,
+    )
     return magnet.Ros2ControlBackend(settings, stack, config=CONFIG)
 
 
@@ -67,11 +73,16 @@ def test_the_joint_map_round_trips_exactly_and_holds_the_other_controller_joints
 
 @pytest.mark.parametrize(
     ("parameters", "named"),
-    [({"controller_type": "effort"}, "controller_type"), ({"x_joint": "elbow"}, "x_joint"),
-     ({"joint_units": "inch"}, "joint_units"), ({"axis_signs": [2.0, 1.0]}, "axis_signs"),
-     ({"joints": ["a", "a"]}, "joints"), ({"state_settle_s": 0.0}, "state_settle_s"),
-     ({"controller_topic": "relative"}, "controller_topic")],
-)  # fmt: skip
+    [
+        ({"controller_type": "effort"}, "controller_type"),
+        ({"x_joint": "elbow"}, "x_joint"),
+        ({"joint_units": "inch"}, "joint_units"),
+        ({"axis_signs": [2.0, 1.0]}, "axis_signs"),
+        ({"joints": ["a", "a"]}, "joints"),
+        ({"state_settle_s": 0.0}, "state_settle_s"),
+        ({"controller_topic": "relative"}, "controller_topic"),
+    ],
+)
 def test_bad_settings_name_the_parameter(parameters: dict, named: str) -> None:
     with pytest.raises(magnet.DriverParameterError, match=f"ros2_control.{named}"):
         magnet.Ros2ControlSettings.from_parameters(parameters, 1, CONFIG.fps)
@@ -157,9 +168,12 @@ def test_implausible_partial_or_reordered_states_are_counted_and_ignored() -> No
     stack.handler(NAMES, [0.0, 0.0, 0.0], stack.time_s - 1.0, 0.0)  # older than the newest
     stack.handler(["another_robot"], [1.0], stack.time_s + 1.0, 0.0)  # not ours: skipped
     assert dict(backend.rejected_feedback) == {
-        magnet.NOT_FINITE: 1, magnet.OUT_OF_RANGE: 1, "missing_joint": 1, "malformed": 1,
+        magnet.NOT_FINITE: 1,
+        magnet.OUT_OF_RANGE: 1,
+        "missing_joint": 1,
+        "malformed": 1,
         magnet.OUT_OF_ORDER: 1,
-    }  # fmt: skip
+    }
     np.testing.assert_array_equal(backend.position_mm(0.0), START[0])
     assert backend.state_count == 1
 
@@ -172,8 +186,9 @@ class IdealGraph:
         self.drivers = []
         for i, stack in enumerate(self.stacks):
             backend = backend_for(stack)
-            driver = magnet.MagnetDriver(i + 1, backend, CONFIG, backend_name="ros2_control",
-                                         **options)  # fmt: skip
+            driver = magnet.MagnetDriver(
+                i + 1, backend, CONFIG, backend_name="ros2_control", **options
+            )
             backend._notify = lambda d=driver: self.deliver(d, d.on_measurement(0.0))
             self.drivers.append(driver)
         self.reports: dict[int, dict[int, np.ndarray]] = {1: {}, 2: {}, 3: {}}
@@ -190,8 +205,12 @@ class IdealGraph:
             self.reports[driver.camera_id][report.frame] = report.position_mm
             for peer in self.drivers:
                 if peer is not driver:
-                    self.deliver(peer, peer.on_peer_position(
-                        driver.camera_id, report.frame, report.position_mm, 0.0))  # fmt: skip
+                    self.deliver(
+                        peer,
+                        peer.on_peer_position(
+                            driver.camera_id, report.frame, report.position_mm, 0.0
+                        ),
+                    )
 
     def command(self, frame: int, steps_mm: np.ndarray) -> np.ndarray:
         for camera_id in (1, 2, 3):

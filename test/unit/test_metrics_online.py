@@ -22,14 +22,27 @@ def random_record(seed: int, frames: int = FRAMES) -> RunRecord:
 
 def test_metric_names_are_stable():
     assert METRIC_NAMES == (
-        "M_V", "M_R", "M_TR", "M_AR",
-        "M_J_camera1", "M_J_camera2", "M_J_camera3", "M_J_all",
-        "M_S_camera1", "M_S_camera2", "M_S_camera3", "M_S_all",
-        "reversals_per_s_camera1", "reversals_per_s_camera2", "reversals_per_s_camera3",
+        "M_V",
+        "M_R",
+        "M_TR",
+        "M_AR",
+        "M_J_camera1",
+        "M_J_camera2",
+        "M_J_camera3",
+        "M_J_all",
+        "M_S_camera1",
+        "M_S_camera2",
+        "M_S_camera3",
+        "M_S_all",
+        "reversals_per_s_camera1",
+        "reversals_per_s_camera2",
+        "reversals_per_s_camera3",
         "reversals_per_s_all",
-        "path_efficiency_camera1", "path_efficiency_camera2", "path_efficiency_camera3",
+        "path_efficiency_camera1",
+        "path_efficiency_camera2",
+        "path_efficiency_camera3",
         "path_efficiency_all",
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize("config", [MetricsConfig(), MetricsConfig(sparc_window_s=1.0)])

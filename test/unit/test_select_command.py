@@ -29,11 +29,26 @@ def test_select_ranks_by_r_e_and_copies_the_winner(tmp_path, capsys):
     shipped = shipped_checkpoint_path("c3")
     out = tmp_path / "ranking.json"
     best = tmp_path / "best" / "c3.pt"
-    code = cli.main([
-        "select", "c3", str(shipped), str(folder), "--seeds", "902", "2005",
-        "--frames", "60", "--json", str(out), "--copy-best", str(best), "--quiet",
-        "--plot", str(tmp_path / "ranking.png"),
-    ])  # fmt: skip
+    code = cli.main(
+        [
+            "select",
+            "c3",
+            str(shipped),
+            str(folder),
+            "--seeds",
+            "902",
+            "2005",
+            "--frames",
+            "60",
+            "--json",
+            str(out),
+            "--copy-best",
+            str(best),
+            "--quiet",
+            "--plot",
+            str(tmp_path / "ranking.png"),
+        ]
+    )
     assert code == 0
     ranking = json.loads(out.read_text())
     names = [row["checkpoint"] for row in ranking["ranking"]]
@@ -104,11 +119,29 @@ def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys
     )
     harder = _untrained(tmp_path / "k02.pt", "jerk", None)
     out = tmp_path / "ranking.json"
-    code = cli.main([
-        "select", "jerk", str(milder), str(harder), "--rule", "smooth", "--seeds", "902",
-        "--frames", "60", "--quiet", "--json", str(out), "--max-jerk-fraction", "100",
-        "--min-path-mm", "0", "--min-late-path-mm", "0",
-    ])  # fmt: skip
+    code = cli.main(
+        [
+            "select",
+            "jerk",
+            str(milder),
+            str(harder),
+            "--rule",
+            "smooth",
+            "--seeds",
+            "902",
+            "--frames",
+            "60",
+            "--quiet",
+            "--json",
+            str(out),
+            "--max-jerk-fraction",
+            "100",
+            "--min-path-mm",
+            "0",
+            "--min-late-path-mm",
+            "0",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     ranking = json.loads(out.read_text())
     assert ranking["rule"] == "smooth" and ranking["jerk_reference_M_J"] > 0
@@ -116,8 +149,20 @@ def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys
     m_r = [row["M_R"] for row in ranking["ranking"]]
     assert m_r == sorted(m_r, reverse=True)
     # Limits no candidate meets: exit 1 and say why, naming no winner.
-    code = cli.main([
-        "select", "jerk", str(milder), "--rule", "smooth", "--seeds", "902", "--frames", "60",
-        "--quiet", "--min-path-mm", "1000",
-    ])  # fmt: skip
+    code = cli.main(
+        [
+            "select",
+            "jerk",
+            str(milder),
+            "--rule",
+            "smooth",
+            "--seeds",
+            "902",
+            "--frames",
+            "60",
+            "--quiet",
+            "--min-path-mm",
+            "1000",
+        ]
+    )
     assert code == 1 and "no candidate is within the limits" in capsys.readouterr().err

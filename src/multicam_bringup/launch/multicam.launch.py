@@ -74,8 +74,7 @@ def _graph(context, *args, **kwargs):
             executable=spec.executable,
             name=spec.name,
             namespace=topics.NAMESPACE,
-            parameters=[*([spec.params_file] if spec.params_file else []),
-                        dict(spec.parameters)],
+            parameters=[*([spec.params_file] if spec.params_file else []), dict(spec.parameters)],
             output="screen",
         )
         actions.append(node)

@@ -12,8 +12,19 @@ import sys
 
 from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
 
-COMMANDS = ("episode", "run", "evaluate", "bag", "train", "select", "compare", "sweep",
-            "train-sweep", "checkpoint", "lifecycle")
+COMMANDS = (
+    "episode",
+    "run",
+    "evaluate",
+    "bag",
+    "train",
+    "select",
+    "compare",
+    "sweep",
+    "train-sweep",
+    "checkpoint",
+    "lifecycle",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

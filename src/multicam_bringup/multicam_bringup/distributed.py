@@ -83,12 +83,14 @@ class Outcome:
 def add_ray_argument(parser) -> None:
     """``--ray ADDRESS`` (host:port, ``auto`` or ``local``) on a study command."""
     parser.add_argument(
-        "--ray", default=None, metavar="ADDRESS",
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
         help="run the study's tasks on Ray: a cluster's host:port, auto (the cluster this "
         "machine belongs to), or local (a Ray instance on this machine for the command's "
         f"duration); needs {RAY_REQUIREMENT} (pip install -r requirements-ray.txt). "
         "Default: one after the other in this process",
-    )  # fmt: skip
+    )
 
 
 def loopback_only(address: str) -> bool:
@@ -133,9 +135,12 @@ def ray_session(address: str, num_cpus: int | None = None) -> Iterator[Any]:
     if address == LOCAL:
         temp_dir = tempfile.mkdtemp(prefix="ray-")  # short: Ray's socket paths have a limit
         options = dict(
-            address="local", include_dashboard=False, _node_ip_address="127.0.0.1",
-            num_cpus=num_cpus or os.cpu_count(), _temp_dir=temp_dir,
-        )  # fmt: skip
+            address="local",
+            include_dashboard=False,
+            _node_ip_address="127.0.0.1",
+            num_cpus=num_cpus or os.cpu_count(),
+            _temp_dir=temp_dir,
+        )
     else:
         options = dict(address=address)
     try:

@@ -65,11 +65,17 @@ class RunOptions:
                 f"one of {', '.join(DRIVER_BACKENDS)}",
             ),
             ("seed", 0 <= self.seed < 2**31, "an integer in [0, 2^31)"),
-            ("frames", self.frames == 0 or 2 <= self.frames <= 10_000_000,
-             "an integer in [2, 10^7], or 0 (realtime: until Ctrl-C / SIGTERM)"),
-            ("foxglove_port", self.foxglove_port is None or 1 <= self.foxglove_port <= 65535,
-             "a TCP port in [1, 65535]"),
-        )  # fmt: skip
+            (
+                "frames",
+                self.frames == 0 or 2 <= self.frames <= 10_000_000,
+                "an integer in [2, 10^7], or 0 (realtime: until Ctrl-C / SIGTERM)",
+            ),
+            (
+                "foxglove_port",
+                self.foxglove_port is None or 1 <= self.foxglove_port <= 65535,
+                "a TCP port in [1, 65535]",
+            ),
+        )
         for name, ok, expected in checks:
             if not ok:
                 raise GraphOptionsError(f"{name}={getattr(self, name)!r} must be {expected}")
@@ -119,47 +125,100 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
     scene = {"mode": options.mode, "config_file": options.config_file}
     # The start handshake: every reader of a command / position must match first.
     readers = len(topics.CAMERA_IDS) + int(options.record)
-    sim = {**scene, "seed": options.seed, "frames": options.frames, "algorithm": options.algorithm,
-           "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
-           "stats_path": str(options.sim_stats_path)}  # fmt: skip
-    nodes = [_node("sim_node", "multicam_sim", "sim_node", sim, ends_episode=True,
-                   shm_segment_mb=LARGE_SEGMENT_MB)]  # fmt: skip
+    sim = {
+        **scene,
+        "seed": options.seed,
+        "frames": options.frames,
+        "algorithm": options.algorithm,
+        "wait_for_subscribers": [f"{t}={n}" for t, n in subscriber_counts(options).items()],
+        "stats_path": str(options.sim_stats_path),
+    }
+    nodes = [
+        _node(
+            "sim_node",
+            "multicam_sim",
+            "sim_node",
+            sim,
+            ends_episode=True,
+            shm_segment_mb=LARGE_SEGMENT_MB,
+        )
+    ]
     if options.record:
         # It closes its bag and exits once episode/done is in and the graph went quiet; a
         # bridge run also records the setpoints and feedback (the audit trail).
-        recorder = {"mode": options.mode, "output": str(options.bag_dir),
-                    "linger_s": RECORDER_LINGER_S,
-                    "record_bridge": options.driver_backend == "bridge",
-                    "observation_source": SIM_NODE, "command_source": POLICY_NODE}  # fmt: skip
-        nodes.append(_node("recorder", "multicam_metrics", "recorder", recorder, ends_episode=True,
-                           stop_last=True))  # fmt: skip
-    metrics = {**scene, "frames": options.frames, "summary_path": str(options.metrics_path),
-               "exit_when_done": True, "metrics_subscribers": int(options.record),
-               "observation_source": SIM_NODE}  # fmt: skip
+        recorder = {
+            "mode": options.mode,
+            "output": str(options.bag_dir),
+            "linger_s": RECORDER_LINGER_S,
+            "record_bridge": options.driver_backend == "bridge",
+            "observation_source": SIM_NODE,
+            "command_source": POLICY_NODE,
+        }
+        nodes.append(
+            _node(
+                "recorder",
+                "multicam_metrics",
+                "recorder",
+                recorder,
+                ends_episode=True,
+                stop_last=True,
+            )
+        )
+    metrics = {
+        **scene,
+        "frames": options.frames,
+        "summary_path": str(options.metrics_path),
+        "exit_when_done": True,
+        "metrics_subscribers": int(options.record),
+        "observation_source": SIM_NODE,
+    }
     nodes.append(
         _node("metrics_node", "multicam_metrics", "metrics_node", metrics, ends_episode=True)
     )
     for camera_id, name in zip(topics.CAMERA_IDS, DRIVER_NAMES, strict=True):
         # The drivers obey the graph's policy only (docs/safety.md) and wait, unconfigured,
         # for the lifecycle manager to take them through configure and activate.
-        driver = {**scene, "camera_id": camera_id, "backend": options.driver_backend,
-                  "position_subscribers": readers, "command_source": POLICY_NODE,
-                  "autostart": False}  # fmt: skip
-        nodes.append(_node(name, "multicam_sim", "magnet_driver_node", driver,
-                           params_file=options.driver_parameters))  # fmt: skip
+        driver = {
+            **scene,
+            "camera_id": camera_id,
+            "backend": options.driver_backend,
+            "position_subscribers": readers,
+            "command_source": POLICY_NODE,
+            "autostart": False,
+        }
+        nodes.append(
+            _node(
+                name,
+                "multicam_sim",
+                "magnet_driver_node",
+                driver,
+                params_file=options.driver_parameters,
+            )
+        )
     managed = [f"{topics.NAMESPACE}/{name}" for name in DRIVER_NAMES]
-    nodes.append(_node("lifecycle_manager", "multicam_sim", "lifecycle_manager",
-                       {"node_names": managed}))  # fmt: skip
-    policy = {**scene, "algorithm": options.algorithm, "seed": options.seed,
-              "checkpoint": options.checkpoint, "planner_settings": options.planner_settings,
-              "command_subscribers": readers, "observation_source": SIM_NODE}  # fmt: skip
+    nodes.append(
+        _node("lifecycle_manager", "multicam_sim", "lifecycle_manager", {"node_names": managed})
+    )
+    policy = {
+        **scene,
+        "algorithm": options.algorithm,
+        "seed": options.seed,
+        "checkpoint": options.checkpoint,
+        "planner_settings": options.planner_settings,
+        "command_subscribers": readers,
+        "observation_source": SIM_NODE,
+    }
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))
     if options.foxglove_port is not None:
         view = {"mode": options.mode, "port": options.foxglove_port}
         nodes.append(_node("live_view", "multicam_metrics", "live_view", view))
     if options.study:  # each episode's settings come from the study controller
-        nodes = [replace(node, parameters={**node.parameters, "study": True})
-                 if node.name in STUDY_FOLLOWERS else node for node in nodes]  # fmt: skip
+        nodes = [
+            replace(node, parameters={**node.parameters, "study": True})
+            if node.name in STUDY_FOLLOWERS
+            else node
+            for node in nodes
+        ]
     if options.compose:
         return compose_core(nodes)
     return nodes
@@ -174,7 +233,13 @@ def compose_core(nodes: list[NodeSpec]) -> list[NodeSpec]:
     the recorder, the metrics node and the lifecycle manager, off that loop, stay processes
     of their own."""
     members = tuple(node for node in nodes if node.name in COMPOSED)
-    core = NodeSpec("core", "multicam_bringup", "container", "multicam_bringup.container",
-                    ends_episode=True, members=members,
-                    shm_segment_mb=LARGE_SEGMENT_MB)  # fmt: skip
+    core = NodeSpec(
+        "core",
+        "multicam_bringup",
+        "container",
+        "multicam_bringup.container",
+        ends_episode=True,
+        members=members,
+        shm_segment_mb=LARGE_SEGMENT_MB,
+    )
     return [core, *(node for node in nodes if node.name not in COMPOSED)]

@@ -178,8 +178,11 @@ def fastdds_profile(segment_mb: int = LARGE_SEGMENT_MB) -> str:
 
 def profile_file_name(segment_mb: int) -> str:
     """Where the launcher writes the profile of a segment size in a run's log folder."""
-    return "fastdds_localhost.xml" if segment_mb == SMALL_SEGMENT_MB else (
-        f"fastdds_localhost_{segment_mb}mb.xml")  # fmt: skip
+    return (
+        "fastdds_localhost.xml"
+        if segment_mb == SMALL_SEGMENT_MB
+        else (f"fastdds_localhost_{segment_mb}mb.xml")
+    )
 
 
 FASTDDS_PROFILE = fastdds_profile(LARGE_SEGMENT_MB)

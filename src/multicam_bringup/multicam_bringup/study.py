@@ -58,12 +58,18 @@ def episode_spec(index: int, options: RunOptions, phase: str) -> dict[str, Any]:
     """What the nodes of a study graph need of one run (multicam_common.ros.study)."""
     counts = subscriber_counts(options)
     return {
-        "index": index, "phase": phase, "algorithm": options.algorithm, "seed": options.seed,
-        "frames": options.frames, "checkpoint": options.checkpoint,
-        "planner_settings": options.planner_settings, "bag": str(options.bag_dir),
-        "summary_path": str(options.metrics_path), "stats_path": str(options.sim_stats_path),
+        "index": index,
+        "phase": phase,
+        "algorithm": options.algorithm,
+        "seed": options.seed,
+        "frames": options.frames,
+        "checkpoint": options.checkpoint,
+        "planner_settings": options.planner_settings,
+        "bag": str(options.bag_dir),
+        "summary_path": str(options.metrics_path),
+        "stats_path": str(options.sim_stats_path),
         "wait_for_subscribers": [f"{topic}={count}" for topic, count in counts.items()],
-    }  # fmt: skip
+    }
 
 
 class StudyGraph:
@@ -130,13 +136,17 @@ class StudyGraph:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.episode = self.node.create_publisher(String, topics.STUDY_EPISODE, STUDY_QOS)
-        self.node.create_subscription(String, topics.STUDY_STATUS, self._on_status,
-                                      STATUS_READER_QOS)  # fmt: skip
+        self.node.create_subscription(
+            String, topics.STUDY_STATUS, self._on_status, STATUS_READER_QOS
+        )
         for camera_id, name in zip(topics.CAMERA_IDS, DRIVER_NAMES, strict=True):
             status = topics.magnet_status(camera_id)
-            self.node.create_subscription(DiagnosticStatus, status,
-                                          lambda m, name=name: self._on_driver(name, m),
-                                          topic_qos(status))  # fmt: skip
+            self.node.create_subscription(
+                DiagnosticStatus,
+                status,
+                lambda m, name=name: self._on_driver(name, m),
+                topic_qos(status),
+            )
 
     def _on_status(self, message: Any) -> None:
         report = json.loads(message.data)
@@ -160,36 +170,48 @@ class StudyGraph:
         deadline = started + timeout_s
         seconds = {}
         if not self.episodes:  # the lifecycle manager brings the drivers up
-            self._wait(lambda: all(self.drivers_ready.values()),
-                       "the magnet drivers to be configured and active", deadline)  # fmt: skip
+            self._wait(
+                lambda: all(self.drivers_ready.values()),
+                "the magnet drivers to be configured and active",
+                deadline,
+            )
             seconds["bring_up"] = time.monotonic() - started
         index = self.episodes
         self.episodes += 1
         for phase, nodes, state in PHASE_REPORTS:
             begun = time.monotonic()
             self.episode.publish(self.encode(episode_spec(index, options, phase)))
-            self._wait(lambda nodes=nodes, state=state: self._reported(nodes, index, state),
-                       f"{', '.join(nodes)} to be {state} in episode {index} ({phase})",
-                       deadline)  # fmt: skip
+            self._wait(
+                lambda nodes=nodes, state=state: self._reported(nodes, index, state),
+                f"{', '.join(nodes)} to be {state} in episode {index} ({phase})",
+                deadline,
+            )
             seconds[phase] = time.monotonic() - begun
         return {**seconds, "episode": time.monotonic() - started}
 
     def _reported(self, nodes: tuple[str, ...], index: int, state: str) -> bool:
         """Every one of ``nodes`` has reported ``state`` (or, for ready, done) for ``index``."""
         reached = (state,) if state == DONE else (READY, DONE)
-        return all(self.states.get(node, (None, ""))[0] == index
-                   and self.states[node][1] in reached for node in nodes)  # fmt: skip
+        return all(
+            self.states.get(node, (None, ""))[0] == index and self.states[node][1] in reached
+            for node in nodes
+        )
 
     def _wait(self, done: Callable[[], bool], what: str, deadline: float) -> None:
         while not done():
             self.executor.spin_once(timeout_sec=POLL_S)
-            exited = {name: code for name, code in self.launcher.returncodes().items()
-                      if code is not None}  # fmt: skip
+            exited = {
+                name: code for name, code in self.launcher.returncodes().items() if code is not None
+            }
             if exited:
-                raise StudyError("; ".join(f"{name} exited with status {code}: "
-                                           f"{self.launcher.log_tail(name)}"
-                                           for name, code in exited.items()))  # fmt: skip
+                raise StudyError(
+                    "; ".join(
+                        f"{name} exited with status {code}: {self.launcher.log_tail(name)}"
+                        for name, code in exited.items()
+                    )
+                )
             if time.monotonic() > deadline:
-                tails = "; ".join(f"{name}: {self.launcher.log_tail(name)}"
-                                  for name in self.launcher.processes)  # fmt: skip
+                tails = "; ".join(
+                    f"{name}: {self.launcher.log_tail(name)}" for name in self.launcher.processes
+                )
                 raise StudyError(f"gave up waiting for {what}; {tails}")

@@ -205,8 +205,11 @@ def wait_for_subscribers(
     deadline = now() + timeout_s
     while True:
         counts = subscribers()
-        short = [f"{topic} ({counts.get(topic, 0)}/{count} subscribers)"
-                 for topic, count in wanted.items() if counts.get(topic, 0) < count]  # fmt: skip
+        short = [
+            f"{topic} ({counts.get(topic, 0)}/{count} subscribers)"
+            for topic, count in wanted.items()
+            if counts.get(topic, 0) < count
+        ]
         if not short:
             return
         if now() > deadline:

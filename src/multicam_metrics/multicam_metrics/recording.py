@@ -17,9 +17,14 @@ from multicam_metrics.bagio import make_qos
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
 SIM_FRAME_TOPICS = (
-    topics.TISSUE_POINTS, topics.STATE_IMAGE, topics.CAMERA_POSES, topics.TOOL_POSE,
-    topics.REWARD, topics.CLOCK, topics.HEALTH,
-)  # fmt: skip
+    topics.TISSUE_POINTS,
+    topics.STATE_IMAGE,
+    topics.CAMERA_POSES,
+    topics.TOOL_POSE,
+    topics.REWARD,
+    topics.CLOCK,
+    topics.HEALTH,
+)
 
 # Lockstep control traffic, as (topic, how many fewer than `frames` it holds at least): the
 # policy commands every frame but the last, and each driver reports a position for every
@@ -80,8 +85,9 @@ def episode_answered(
     cameras = topics.CAMERA_IDS
     commands = all(counts.get(topics.camera_cmd(i), 0) >= frames for i in cameras)
     newest = [newest_ns.get(topics.magnet_position(i)) for i in cameras]
-    return commands and all(n is not None and frame_from_nanoseconds(n, fps) >= frames
-                            for n in newest)  # fmt: skip
+    return commands and all(
+        n is not None and frame_from_nanoseconds(n, fps) >= frames for n in newest
+    )
 
 
 def bag_qos(profile: Any) -> Any:

@@ -279,9 +279,7 @@ def file_sha256(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def export_inference_checkpoint(
-    source: str | os.PathLike, destination: str | os.PathLike
-) -> Path:
+def export_inference_checkpoint(source: str | os.PathLike, destination: str | os.PathLike) -> Path:
     """Write the inference checkpoint of a training-run checkpoint.
 
     The weights are copied bit for bit, with the configs, frames and run record; the

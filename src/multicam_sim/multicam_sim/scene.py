@@ -248,8 +248,12 @@ class Scene:
     def _tool_path(self, index: int) -> tuple[float, float, float, float]:
         """Tool tip x, y, hover height and palpation press (mm) at frame ``index``."""
         if index < self.config.frames:
-            return (self.tip_x_mm[index], self.tip_y_mm[index], self.hover_mm[index],
-                    self.press_mm[index])  # fmt: skip
+            return (
+                self.tip_x_mm[index],
+                self.tip_y_mm[index],
+                self.hover_mm[index],
+                self.press_mm[index],
+            )
         return self._tool_after_sequence(index)
 
     def _tool_after_sequence(self, index: int) -> tuple[float, float, float, float]:
@@ -281,8 +285,12 @@ class Scene:
             for centre, amplitude in self._palpations[first:]
             if abs(time_s - centre) < half_width
         )
-        return (float(np.clip(tip_x, -half_x, half_x)), float(np.clip(tip_y, -half_y, half_y)),
-                self._hover_at(index), float(press))  # fmt: skip
+        return (
+            float(np.clip(tip_x, -half_x, half_x)),
+            float(np.clip(tip_y, -half_y, half_y)),
+            self._hover_at(index),
+            float(press),
+        )
 
     def _hover_at(self, index: int) -> float:
         middle, amplitude, frequency, offset = self._hover_wave

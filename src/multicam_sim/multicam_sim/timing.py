@@ -46,5 +46,9 @@ class LatencyHistogram:
         """``{"count", "p50", "p99", "max"}`` in ms (``{"count": 0}`` when empty)."""
         if self.count == 0:
             return {"count": 0}
-        return {"count": self.count, "p50": self.percentile(50), "p99": self.percentile(99),
-                "max": self.largest_ms}  # fmt: skip
+        return {
+            "count": self.count,
+            "p50": self.percentile(50),
+            "p99": self.percentile(99),
+            "max": self.largest_ms,
+        }

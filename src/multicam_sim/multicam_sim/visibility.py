@@ -144,9 +144,21 @@ def _window_visibility(
             oy[i] = points[r, c0 + i, 1] - cy
             oz[i] = points[r, c0 + i, 2] - cz
         _row_geometry(
-            ox, oy, oz, width, axis, first, second, extent, inverse_bin, bins,
-            depth, dist_sq, cells, edge,
-        )  # fmt: skip
+            ox,
+            oy,
+            oz,
+            width,
+            axis,
+            first,
+            second,
+            extent,
+            inverse_bin,
+            bins,
+            depth,
+            dist_sq,
+            cells,
+            edge,
+        )
         for i in range(width):
             key[row + i] = -1
             d = depth[i]
@@ -247,9 +259,22 @@ def _masks_kernel(
         if r1 <= r0 or c1 <= c0:
             continue
         _window_visibility(
-            points, normals, r0, r1, c0, c1, cameras[k], axes[k], firsts[k], seconds[k], cone,
-            tool, key, nearest_sq, masks[k],
-        )  # fmt: skip
+            points,
+            normals,
+            r0,
+            r1,
+            c0,
+            c1,
+            cameras[k],
+            axes[k],
+            firsts[k],
+            seconds[k],
+            cone,
+            tool,
+            key,
+            nearest_sq,
+            masks[k],
+        )
     return masks
 
 

@@ -48,35 +48,51 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--topics", nargs="+", default=None, metavar="TOPIC", help="play only these topics"
     )
     play.add_argument(
-        "--start-offset", type=float, default=0.0, metavar="S",
+        "--start-offset",
+        type=float,
+        default=0.0,
+        metavar="S",
         help="start this many seconds into the bag (default: %(default)s)",
-    )  # fmt: skip
+    )
     play.add_argument("--loop", action="store_true", help="play again from the start, until Ctrl-C")
     play.add_argument(
-        "--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
+        "--clock",
+        type=float,
+        nargs="?",
+        const=40.0,
+        default=None,
+        metavar="HZ",
         help="publish /clock with the playback time (recorded receive time) at HZ "
         "(default 40) for use_sim_time nodes; the bag's own /clock is then not played",
-    )  # fmt: skip
+    )
     play.add_argument(
-        "--default-qos", action="store_true",
+        "--default-qos",
+        action="store_true",
         help="publish every topic with the default QoS (reliable, keep-last 10, volatile) "
         "instead of its recorded one",
-    )  # fmt: skip
+    )
     play.add_argument(
-        "--wait-for", action="append", default=[], metavar="TOPIC[=N]",
+        "--wait-for",
+        action="append",
+        default=[],
+        metavar="TOPIC[=N]",
         help="before the first message, wait until TOPIC has N (default 1) subscribers "
         "(repeatable)",
-    )  # fmt: skip
+    )
     play.add_argument(
-        "--no-discovery-wait", action="store_true",
+        "--no-discovery-wait",
+        action="store_true",
         help="start at once; by default the first message waits until the subscribers "
         "matched to the played topics have stood still for 3.5 s (at most 10 s), so readers "
         "already running miss nothing (it says what it found)",
-    )  # fmt: skip
+    )
     play.add_argument(
-        "--wait-timeout", type=float, default=60.0, metavar="S",
+        "--wait-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
         help="give up waiting for --wait-for subscribers after S seconds (default: %(default)s)",
-    )  # fmt: skip
+    )
     add_foxglove_argument(play, "what is played")
     play.set_defaults(func=run_play)
 
@@ -158,11 +174,17 @@ def run_play(args: argparse.Namespace) -> int:
         result = PlayResult()
         try:
             play_bag(
-                args.bag, options, wait_for=wait_for, wait_timeout_s=args.wait_timeout,
-                default_qos=args.default_qos, discovery_wait=not args.no_discovery_wait,
+                args.bag,
+                options,
+                wait_for=wait_for,
+                wait_timeout_s=args.wait_timeout,
+                default_qos=args.default_qos,
+                discovery_wait=not args.no_discovery_wait,
                 foxglove_port=args.foxglove,
-                progress=progress, say=say, result=result,
-            )  # fmt: skip
+                progress=progress,
+                say=say,
+                result=result,
+            )
         except (bagio.BagError, PlaybackError, FoxgloveError) as error:
             print(f"multicam bag play: error: {error}", file=sys.stderr)
             return EXIT_ERROR

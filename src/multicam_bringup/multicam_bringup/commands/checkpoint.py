@@ -25,9 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="export a training-run checkpoint for inference (export), describe one (info)",
         description=__doc__.split("\n\n")[0],
     )
-    commands = parser.add_subparsers(
-        dest="checkpoint_command", metavar="SUBCOMMAND", required=True
-    )
+    commands = parser.add_subparsers(dest="checkpoint_command", metavar="SUBCOMMAND", required=True)
     export = commands.add_parser(
         "export",
         help="write the inference checkpoint (weights and configs, no optimizer state)",

@@ -73,17 +73,26 @@ def planner_settings_text(args: argparse.Namespace) -> str:
 def add_foxglove_argument(parser: argparse.ArgumentParser, what: str) -> None:
     """--foxglove [PORT]: stream ``what`` to Foxglove on ws://127.0.0.1:PORT."""
     parser.add_argument(
-        "--foxglove", type=int, nargs="?", const=FOXGLOVE_PORT, default=None, metavar="PORT",
+        "--foxglove",
+        type=int,
+        nargs="?",
+        const=FOXGLOVE_PORT,
+        default=None,
+        metavar="PORT",
         help=f"stream {what} to Foxglove on ws://127.0.0.1:PORT (default {FOXGLOVE_PORT})",
-    )  # fmt: skip
+    )
 
 
 def add_seeds_argument(parser: argparse.ArgumentParser) -> None:
     """--seeds SEED ...: the surgical sequences of a multi-run command (default: 1000)."""
     parser.add_argument(
-        "--seeds", nargs="+", type=int, default=[TEST_SEED], metavar="SEED",
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=[TEST_SEED],
+        metavar="SEED",
         help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
-    )  # fmt: skip
+    )
 
 
 def sha256_file(path: str | Path) -> str:

@@ -105,43 +105,60 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[0],
     )
     parser.add_argument(
-        "--algorithms", nargs="+", default=list(ALGORITHMS), choices=ALGORITHMS, metavar="ALGO",
+        "--algorithms",
+        nargs="+",
+        default=list(ALGORITHMS),
+        choices=ALGORITHMS,
+        metavar="ALGO",
         help=f"algorithms to compare (default: all of {', '.join(ALGORITHMS)})",
-    )  # fmt: skip
+    )
     add_seeds_argument(parser)
     parser.add_argument(
         "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
     )
     add_mode_argument(parser, "graph mode (default: %(default)s, deterministic)")
     parser.add_argument(
-        "--compose", action="store_true",
+        "--compose",
+        action="store_true",
         help="run each graph's sim, drivers and policy in one process, as `multicam run "
         "--compose` does: the same results in lockstep, faster runs on few cores",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--fresh-graph", action="store_true",
+        "--fresh-graph",
+        action="store_true",
         help="start a new graph for every run, as `multicam run` does (default: one started "
         "graph runs the episodes one after another; realtime always starts one per run)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--checkpoint-dir", type=Path, default=None, metavar="DIR",
+        "--checkpoint-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
         help="folder holding <algorithm>.pt for the learned algorithms "
         "(default: the shipped checkpoints)",
-    )  # fmt: skip
+    )
     parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
     parser.add_argument(
-        "--comfort-threshold", type=parse_threshold, default=None, metavar="X",
+        "--comfort-threshold",
+        type=parse_threshold,
+        default=None,
+        metavar="X",
         help="comfort threshold for M_J and M_S (one number, or M_J=X,M_S=Y); "
         "default: the q3d runs' mean when q3d is compared, else each run's own mean",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--domain-id", type=int, default=None,
+        "--domain-id",
+        type=int,
+        default=None,
         help="ROS_DOMAIN_ID of every run (default: a free one per run)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--timeout", type=float, default=None, metavar="S",
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
         help="give up on a run after this many seconds (default: 60 s + 0.1 s a frame)",
-    )  # fmt: skip
+    )
     parser.add_argument("--no-figures", action="store_true", help="write the tables only")
     add_ray_argument(parser)
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
@@ -234,10 +251,15 @@ def plan_runs(
         for algorithm in dict.fromkeys(algorithms):
             run_dir = out_dir / "runs" / f"{algorithm}-seed{seed}"
             options = RunOptions(
-                out_dir=run_dir, algorithm=algorithm, seed=seed, frames=frames, mode=mode,
-                checkpoint=str(checkpoints.get(algorithm, "")), config_file=config_file,
+                out_dir=run_dir,
+                algorithm=algorithm,
+                seed=seed,
+                frames=frames,
+                mode=mode,
+                checkpoint=str(checkpoints.get(algorithm, "")),
+                config_file=config_file,
                 compose=compose,
-            )  # fmt: skip
+            )
             plan.append(PlannedRun(algorithm, seed, options))
     return plan
 
@@ -253,9 +275,14 @@ def check_settings(out_dir: Path, settings: dict) -> None:
     """
     plain = {key: value for key, value in settings.items() if key != "checkpoints"}
     record_settings(
-        out_dir / SETTINGS_FILE, plain, "checkpoints", settings["checkpoints"], CompareError,
-        "runs made", "checkpoint of",
-    )  # fmt: skip
+        out_dir / SETTINGS_FILE,
+        plain,
+        "checkpoints",
+        settings["checkpoints"],
+        CompareError,
+        "runs made",
+        "checkpoint of",
+    )
 
 
 def finished_record(run: PlannedRun):
@@ -334,9 +361,15 @@ def _episode_in_study(run: PlannedRun, study, timeout_s: float | None) -> dict:
         phases_s = study.run_episode(options, timeout_s)
     except StudyError as error:
         raise CompareError(f"{run.name}: {error}") from None
-    return {"files": list(STUDY_FILES), "domain_id": study.domain_id, "mode": options.mode,
-            "episode_s": phases_s.pop("episode"), "phases_s": phases_s,
-            "graph_logs": str(study.log_dir), "episode_in_graph": study.episodes - 1}  # fmt: skip
+    return {
+        "files": list(STUDY_FILES),
+        "domain_id": study.domain_id,
+        "mode": options.mode,
+        "episode_s": phases_s.pop("episode"),
+        "phases_s": phases_s,
+        "graph_logs": str(study.log_dir),
+        "episode_in_graph": study.episodes - 1,
+    }
 
 
 def _read_back(run: PlannedRun, run_info: dict):
@@ -356,8 +389,10 @@ def _read_back(run: PlannedRun, run_info: dict):
     except (RunError, BagError) as error:
         raise CompareError(f"{run.name}: {error}") from None
     if not _finished(run, summary, record):
-        raise CompareError(f"{run.name}: the bag did not read back complete ({record.warnings}; "
-                           f"logs in {run_info['graph_logs']})")  # fmt: skip
+        raise CompareError(
+            f"{run.name}: the bag did not read back complete ({record.warnings}; "
+            f"logs in {run_info['graph_logs']})"
+        )
     return record, run_info["episode_s"] + time.monotonic() - started
 
 
@@ -382,9 +417,10 @@ def _study_runs(todo: list[PlannedRun], domain_id: int | None, timeout_s: float 
             graphs = first.options.out_dir.parent.parent / "graph_logs"
             index = len(list(graphs.iterdir())) if graphs.is_dir() else 0
             try:
-                with lease_domain_id(domain_id) as domain, StudyGraph(
-                    first.options, domain, graphs / f"{index}-{first.name}"
-                ) as study:
+                with (
+                    lease_domain_id(domain_id) as domain,
+                    StudyGraph(first.options, domain, graphs / f"{index}-{first.name}") as study,
+                ):
                     while remaining:
                         run = remaining.pop(0)
                         outcome = _attempt(_episode_in_study, run, study, timeout_s)
@@ -496,9 +532,15 @@ def run(args: argparse.Namespace) -> int:
             config = load_scene_config(config_file, args.frames)
             checkpoints = resolve_checkpoints(args.algorithms, args.checkpoint_dir, config)
             plan = plan_runs(
-                args.algorithms, args.seeds, out_dir, args.frames, args.mode, checkpoints,
-                config_file, args.compose,
-            )  # fmt: skip
+                args.algorithms,
+                args.seeds,
+                out_dir,
+                args.frames,
+                args.mode,
+                checkpoints,
+                config_file,
+                args.compose,
+            )
             settings = {
                 "frames": args.frames,
                 "mode": args.mode,
@@ -524,9 +566,14 @@ def run(args: argparse.Namespace) -> int:
                 )
             written = evaluate(plan, records, args)
     except (
-        CompareError, GraphOptionsError, BagError, MetricsError, OSError, RayUnavailableError,
+        CompareError,
+        GraphOptionsError,
+        BagError,
+        MetricsError,
+        OSError,
+        RayUnavailableError,
         RayConnectError,
-    ) as error:  # fmt: skip
+    ) as error:
         print(f"multicam compare: error: {error}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

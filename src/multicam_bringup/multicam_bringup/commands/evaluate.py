@@ -58,9 +58,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--no-figures", action="store_true", help="write the tables only")
     parser.add_argument(
-        "--per-frame", action="store_true",
+        "--per-frame",
+        action="store_true",
         help="also write DIR/per_frame/<algorithm>_<seed>.csv: every metric, frame by frame",
-    )  # fmt: skip
+    )
     parser.set_defaults(func=run)
 
 
@@ -81,8 +82,11 @@ def run(args: argparse.Namespace) -> int:
                 )
             health = summarise_health(record)
             if health["flagged"]:
-                tqdm.write(f"multicam evaluate: {bag}: health {health_text(health)} "
-                           "(flagged in the table)", file=sys.stderr)  # fmt: skip
+                tqdm.write(
+                    f"multicam evaluate: {bag}: health {health_text(health)} "
+                    "(flagged in the table)",
+                    file=sys.stderr,
+                )
             records.append(record)
         evaluation = report.evaluate_records(
             records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]

@@ -34,9 +34,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("node", help="node name, e.g. /multicam/magnet_driver_1 or magnet_driver_1")
     parser.add_argument(
-        "actions", nargs="*", metavar="ACTION",
+        "actions",
+        nargs="*",
+        metavar="ACTION",
         help=f"one or more of {', '.join(ACTIONS)}, done in order (default: get)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID)"
     )
@@ -57,8 +59,10 @@ def run(args: argparse.Namespace) -> int:
     actions = args.actions or ["get"]
     unknown = [action for action in actions if action not in ACTIONS]
     if unknown:
-        print(f"multicam lifecycle: unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"multicam lifecycle: unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}",
+            file=sys.stderr,
+        )
         return EXIT_ERROR
     from multicam_bringup.launcher import (
         SMALL_SEGMENT_MB,
@@ -88,8 +92,11 @@ def call_the_services(target: str, actions: list[str], timeout: float) -> int:
         client = LifecycleClient(node, target)
         if not wait_for(executor, client.ready, timeout):
             domain = os.environ.get("ROS_DOMAIN_ID", "0")
-            print(f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
-                  f"(waited {timeout:g} s)", file=sys.stderr)  # fmt: skip
+            print(
+                f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
+                f"(waited {timeout:g} s)",
+                file=sys.stderr,
+            )
             return EXIT_ERROR
         for action in actions:
             answer = client.get_state() if action == "get" else client.change_state(action)
@@ -97,8 +104,10 @@ def call_the_services(target: str, actions: list[str], timeout: float) -> int:
                 print(f"multicam lifecycle: {target} did not answer {action}", file=sys.stderr)
                 return EXIT_ERROR
             if action != "get" and not answer.result().success:
-                print(f"multicam lifecycle: {target} refused {action} (see its diagnostics)",
-                      file=sys.stderr)  # fmt: skip
+                print(
+                    f"multicam lifecycle: {target} refused {action} (see its diagnostics)",
+                    file=sys.stderr,
+                )
                 return 1
             state, transitions = client.get_state(), client.available_transitions()
             done = (state, transitions)

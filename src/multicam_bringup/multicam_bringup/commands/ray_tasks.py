@@ -53,7 +53,7 @@ def compare_on_ray(address: str, todo: list, records: dict, timeout_s, total: in
             (run, timeout_s),
             CPUS_PER_GRAPH_RUN,
             out_dir / TASK_LOGS / f"{run.name}.log",
-        )  # fmt: skip
+        )
         for run in todo
     ]
     by_name = {run.name: run for run in todo}
@@ -96,7 +96,7 @@ def sweep_on_ray(address: str, todo: list, frames: int, out_dir: Path, total: in
             (model, seed, frames),
             CPUS_PER_EPISODE,
             out_dir / TASK_LOGS / f"{model.label}-seed{seed}.log",
-        )  # fmt: skip
+        )
         for model, seed, _ in todo
     ]
     by_name = {task.name: item for task, item in zip(tasks, todo, strict=True)}
@@ -119,8 +119,15 @@ def rows_on_ray(address: str, episodes: list, log_dir: Path | None) -> dict:
     tasks, keys = [], {}
     for index, (key, algorithm, checkpoint, seed, frames, config) in enumerate(episodes):
         name = f"{index:04d}-{Path(str(checkpoint)).stem}-seed{seed}"
-        tasks.append(Task(name, episode_row, (algorithm, checkpoint, seed, frames, config),
-                          CPUS_PER_EPISODE, logs / f"{name}.log"))  # fmt: skip
+        tasks.append(
+            Task(
+                name,
+                episode_row,
+                (algorithm, checkpoint, seed, frames, config),
+                CPUS_PER_EPISODE,
+                logs / f"{name}.log",
+            )
+        )
         keys[name] = key
     rows, failed = {}, []
     with ray_session(address) as ray:

@@ -73,10 +73,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "/joint_states; docs/magnet_driver.md) (default: %(default)s)",
     )
     parser.add_argument(
-        "--driver-params", default="", metavar="YAML",
+        "--driver-params",
+        default="",
+        metavar="YAML",
         help="a ROS parameters file for the three magnet drivers (e.g. their ros2_control "
         "joints and controllers: docs/magnet_driver.md)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--domain-id",
         type=int,
@@ -85,12 +87,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "printed)",
     )
     parser.add_argument(
-        "--compose", action="store_true",
+        "--compose",
+        action="store_true",
         help="run the sim, the three drivers and the policy in one process (one executor; "
         "the same topics and results, a faster lockstep loop on few cores: "
         "docs/performance.md); the recorder, the metrics node and the drivers' lifecycle manager "
         "stay separate",
-    )  # fmt: skip
+    )
     parser.add_argument("--config", default="", metavar="YAML", help="SceneConfig overrides")
     parser.add_argument(
         "--timeout",
@@ -104,14 +107,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_foxglove_argument(parser, "the running graph's topics (a live view node)")
     parser.add_argument(
-        "--beside", nargs="+", default=[], metavar="ALGO", choices=ALGORITHMS,
+        "--beside",
+        nargs="+",
+        default=[],
+        metavar="ALGO",
+        choices=ALGORITHMS,
         help="then run these algorithms in-process on the same sequence (equal to a lockstep "
         "graph run), print them beside this run and draw DIR/overview.png",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--overwrite", action="store_true",
+        "--overwrite",
+        action="store_true",
         help="first delete what a previous run wrote in DIR (the files its run.json lists)",
-    )  # fmt: skip
+    )
     parser.set_defaults(func=run)
 
 
@@ -153,8 +161,17 @@ def run(args: argparse.Namespace) -> int:
         from multicam_bringup.overview import overview
 
         picture = options.out_dir / "overview.png"
-        print(overview(options.bag_dir, options.algorithm, args.beside, options.seed,
-                       summary["frames"], options.config_file, picture))  # fmt: skip
+        print(
+            overview(
+                options.bag_dir,
+                options.algorithm,
+                args.beside,
+                options.seed,
+                summary["frames"],
+                options.config_file,
+                picture,
+            )
+        )
         print(f"wrote {picture}")
     return 0
 
@@ -350,8 +367,10 @@ def _run_episode(options, nodes, run_info, domain_id, origin, timeout_s, started
         if options.until_stopped:
             print("multicam run: running until Ctrl-C / SIGTERM", file=sys.stderr)
         if options.foxglove_port is not None:
-            print(f"multicam run: Foxglove view on ws://127.0.0.1:{options.foxglove_port}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"multicam run: Foxglove view on ws://127.0.0.1:{options.foxglove_port}",
+                file=sys.stderr,
+            )
         launcher = Launcher(nodes, domain, options.log_dir)
         run_info["domain_id"] = domain
         try:

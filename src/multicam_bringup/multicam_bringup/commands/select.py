@@ -46,8 +46,16 @@ LATE_PATH_COLUMNS = tuple(f"late_{name}" for name in PATH_COLUMNS)  # after fram
 # The settle rule's: the most reversals per second of any camera and the lowest path
 # efficiency of any camera that moved with purpose (1 when none did).
 QUALITY_COLUMNS = ("max_reversals_per_s", "min_path_efficiency")
-COLUMNS = (*REWARD_TERMS[:-1], "r_e", "M_V", "M_R", "M_J", *PATH_COLUMNS, *LATE_PATH_COLUMNS,
-           *QUALITY_COLUMNS)  # fmt: skip
+COLUMNS = (
+    *REWARD_TERMS[:-1],
+    "r_e",
+    "M_V",
+    "M_R",
+    "M_J",
+    *PATH_COLUMNS,
+    *LATE_PATH_COLUMNS,
+    *QUALITY_COLUMNS,
+)
 R_E = REWARD_TOTAL_COLUMN
 RULES = ("r_e", "smooth", "settle")
 MAX_REVERSALS_PER_S = 0.5
@@ -244,31 +252,44 @@ def add_rule_arguments(parser: argparse.ArgumentParser, default_rule: str | None
         default_rule, f"default {default_rule}"
     )
     parser.add_argument(
-        "--rule", choices=RULES, default=default_rule,
+        "--rule",
+        choices=RULES,
+        default=default_rule,
         help=f"r_e: highest r_e per frame ({default}); smooth: A_J's round-5 rule, the "
         "highest M_R among candidates within the M_J and path limits below; settle: the "
         "highest M_V + 1.5 M_R (the planner's score) among candidates whose cameras reverse "
         "at most 0.5 times a second, move with a path efficiency >= 0.5 and keep the M_J "
         "limit",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--jerk-reference", default=None, metavar="CKPT",
+        "--jerk-reference",
+        default=None,
+        metavar="CKPT",
         help="smooth rule: the c3 checkpoint whose M_J on the same seeds sets the limit "
         "(default: the shipped c3)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--max-jerk-fraction", type=float, default=MAX_JERK_FRACTION, metavar="F",
+        "--max-jerk-fraction",
+        type=float,
+        default=MAX_JERK_FRACTION,
+        metavar="F",
         help="smooth rule: M_J at most F x the reference's (default %(default)s)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--min-path-mm", type=float, default=MIN_PATH_MM, metavar="MM",
+        "--min-path-mm",
+        type=float,
+        default=MIN_PATH_MM,
+        metavar="MM",
         help="smooth rule: every camera moves at least MM per episode (default %(default)s)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--min-late-path-mm", type=float, default=MIN_LATE_PATH_MM, metavar="MM",
+        "--min-late-path-mm",
+        type=float,
+        default=MIN_LATE_PATH_MM,
+        metavar="MM",
         help="smooth rule: every camera still moves at least MM after frame 200 "
         "(default %(default)s)",
-    )  # fmt: skip
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -281,22 +302,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_learned_algorithm_argument(parser)
     parser.add_argument(
-        "checkpoints", nargs="+", metavar="CKPT",
+        "checkpoints",
+        nargs="+",
+        metavar="CKPT",
         help="checkpoint files, or folders of them (e.g. runs/train/c3_snapshots)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--seeds", nargs="+", type=int, default=list(SELECTION_SEEDS), metavar="SEED",
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=list(SELECTION_SEEDS),
+        metavar="SEED",
         help="selection sequences (default: %(default)s); 1000-1010 (Table I) are refused",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--frames", type=int, default=None, help="frames per sequence (default: all 1000)"
     )
     parser.add_argument("--copy-best", default=None, metavar="PATH", help="copy the winner here")
     parser.add_argument("--json", default=None, metavar="FILE", help="write the ranking here")
     parser.add_argument(
-        "--plot", default=None, metavar="PNG",
+        "--plot",
+        default=None,
+        metavar="PNG",
         help="plot r_e and M_R of every candidate against its training frames",
-    )  # fmt: skip
+    )
     add_rule_arguments(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     add_ray_argument(parser)
@@ -331,8 +360,11 @@ def run(args: argparse.Namespace) -> int:
             rows = {}
             episodes = (len(paths) + smooth) * len(args.seeds)
             with tqdm(
-                total=episodes, unit="episode", disable=args.quiet, desc=f"select {args.algorithm}",
-            ) as bar:  # fmt: skip
+                total=episodes,
+                unit="episode",
+                disable=args.quiet,
+                desc=f"select {args.algorithm}",
+            ) as bar:
                 for path in paths:
                     rows[path] = mean_terms(
                         lambda seed, p=path: make_policy(
@@ -447,8 +479,10 @@ def _rows_on_ray(args: argparse.Namespace, paths: list[Path], scenes: dict):
         for i, seed in seeds
     ]
     if args.rule in ("smooth", "settle"):
-        episodes += [(("reference", i), "c3", args.jerk_reference, seed, args.frames, None)
-                     for i, seed in seeds]  # fmt: skip
+        episodes += [
+            (("reference", i), "c3", args.jerk_reference, seed, args.frames, None)
+            for i, seed in seeds
+        ]
     logs = Path(args.json).parent / "select_logs" if args.json else None
     got = rows_on_ray(args.ray, episodes, logs)
     rows = {path: np.mean([got[(path, i)] for i, _ in seeds], axis=0) for path in paths}
@@ -472,9 +506,14 @@ def plot_ranking(algorithm, seeds, rows, trained, best, png, key="r_e") -> Path:
         index = COLUMNS.index(column)
         axis.plot(frames, [rows[p][index] for p in order], "o-", markersize=4)
         axis.plot(
-            [trained[best] / 1e3], [rows[best][index]], "o", markersize=11,
-            markerfacecolor="none", markeredgecolor="tab:red", label=f"best {key}: {best.name}",
-        )  # fmt: skip
+            [trained[best] / 1e3],
+            [rows[best][index]],
+            "o",
+            markersize=11,
+            markerfacecolor="none",
+            markeredgecolor="tab:red",
+            label=f"best {key}: {best.name}",
+        )
         axis.set_xlabel("training frames (thousands)")
         axis.set_title(f"{column} per frame, seeds {', '.join(map(str, seeds))}", fontsize=9)
     axes[0].legend(fontsize=7)

@@ -74,9 +74,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[0],
     )
     parser.add_argument(
-        "checkpoints", nargs="+", type=Path, metavar="CHECKPOINT",
+        "checkpoints",
+        nargs="+",
+        type=Path,
+        metavar="CHECKPOINT",
         help="c3 / jerk checkpoints (.pt), one per kappa_m",
-    )  # fmt: skip
+    )
     add_seeds_argument(parser)
     parser.add_argument(
         "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"

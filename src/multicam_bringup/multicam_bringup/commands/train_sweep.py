@@ -61,14 +61,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_learned_algorithm_argument(parser)
     parser.add_argument(
-        "--scene", action="append", default=[], metavar="NAME=V1,V2,...",
+        "--scene",
+        action="append",
+        default=[],
+        metavar="NAME=V1,V2,...",
         help="a scene parameter and its grid values, e.g. motion_penalty_scale=5,2; "
         "repeatable (every combination is a point)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--grid", type=Path, default=None, metavar="YAML",
+        "--grid",
+        type=Path,
+        default=None,
+        metavar="YAML",
         help="the grid as a YAML mapping NAME: [V1, V2, ...] (instead of --scene)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--set",
         action="append",
@@ -106,9 +112,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_rule_arguments(parser, default_rule=None)  # None: smooth for jerk, r_e otherwise
     parser.add_argument(
-        "--select-seeds", nargs="+", type=int, default=list(SELECTION_SEEDS), metavar="SEED",
+        "--select-seeds",
+        nargs="+",
+        type=int,
+        default=list(SELECTION_SEEDS),
+        metavar="SEED",
         help="selection sequences (default: %(default)s)",
-    )  # fmt: skip
+    )
     parser.add_argument(
         "--select-frames",
         type=int,
@@ -177,9 +187,14 @@ def check_settings(out_dir: Path, settings: dict, points: dict) -> None:
             recorded for another point.
     """
     record_settings(
-        out_dir / SETTINGS_FILE, settings, "points", points, TrainSweepError, "a train-sweep",
+        out_dir / SETTINGS_FILE,
+        settings,
+        "points",
+        points,
+        TrainSweepError,
+        "a train-sweep",
         "point",
-    )  # fmt: skip
+    )
 
 
 def train_point(algorithm: str, point_dir: Path, scene: dict, flags: dict) -> tuple[int, bool]:
@@ -226,11 +241,25 @@ def _select_argv(args: argparse.Namespace, point_dir: Path, model: Path) -> list
     if snapshots.is_dir() and any(snapshots.glob("*.pt")):
         candidates.append(str(snapshots))
     rule = args.rule or ("smooth" if args.algorithm == "jerk" else "r_e")
-    argv = ["select", args.algorithm, *candidates, "--rule", rule,
-            "--seeds", *map(str, args.select_seeds), "--json", str(point_dir / "select.json"),
-            "--copy-best", str(model), "--max-jerk-fraction", str(args.max_jerk_fraction),
-            "--min-path-mm", str(args.min_path_mm),
-            "--min-late-path-mm", str(args.min_late_path_mm)]  # fmt: skip
+    argv = [
+        "select",
+        args.algorithm,
+        *candidates,
+        "--rule",
+        rule,
+        "--seeds",
+        *map(str, args.select_seeds),
+        "--json",
+        str(point_dir / "select.json"),
+        "--copy-best",
+        str(model),
+        "--max-jerk-fraction",
+        str(args.max_jerk_fraction),
+        "--min-path-mm",
+        str(args.min_path_mm),
+        "--min-late-path-mm",
+        str(args.min_late_path_mm),
+    ]
     if args.select_frames:
         argv += ["--frames", str(args.select_frames)]
     if args.jerk_reference:
@@ -258,8 +287,13 @@ def _train_all(args, todo: dict, points: dict, flags: dict) -> tuple[dict, bool]
                 bar.set_postfix_str(label)
                 try:
                     _, interrupted = train_point(args.algorithm, point_dir, points[label], flags)
-                except (TrainingError, CheckpointError, TrainingConfigError, ConfigError,
-                        ValueError) as error:  # fmt: skip
+                except (
+                    TrainingError,
+                    CheckpointError,
+                    TrainingConfigError,
+                    ConfigError,
+                    ValueError,
+                ) as error:
                     failures[label] = str(error)
                     bar.write(f"train-sweep: FAILED {label}: {error}", file=sys.stderr)
                 if interrupted:
@@ -275,7 +309,7 @@ def _train_all(args, todo: dict, points: dict, flags: dict) -> tuple[dict, bool]
             (args.algorithm, point_dir, points[label], {**flags, "progress": False}),
             args.workers,
             point_dir / "train_task.log",
-        )  # fmt: skip
+        )
         for label, point_dir in todo.items()
     ]
     with ray_session(args.ray) as ray:
@@ -315,9 +349,15 @@ def run(args: argparse.Namespace) -> int:
     except (TrainSweepError, RayUnavailableError, ValueError, OSError) as error:
         print(f"multicam train-sweep: {error}", file=sys.stderr)
         return EXIT_ERROR
-    flags = {"set": overrides, "frames": args.frames, "workers": args.workers,
-             "seed": args.seed, "init_from": args.init_from,
-             "snapshot_every": args.snapshot_every, "progress": not args.quiet}  # fmt: skip
+    flags = {
+        "set": overrides,
+        "frames": args.frames,
+        "workers": args.workers,
+        "seed": args.seed,
+        "init_from": args.init_from,
+        "snapshot_every": args.snapshot_every,
+        "progress": not args.quiet,
+    }
     folders = {label: args.out / "points" / label for label in points}
     try:
         failures, interrupted = _train_all(args, folders, points, flags)
@@ -327,8 +367,10 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         interrupted = True
     if interrupted:
-        print("multicam train-sweep: interrupted; the same command resumes every point",
-              file=sys.stderr)  # fmt: skip
+        print(
+            "multicam train-sweep: interrupted; the same command resumes every point",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     models, unselected = {}, {}
     for label, point_dir in folders.items():
@@ -340,8 +382,9 @@ def run(args: argparse.Namespace) -> int:
             models[label] = str(model)
         else:
             unselected[label] = f"multicam select exit {code} (see {point_dir / 'select.json'})"
-    write_json(args.out / "models.json", {"models": models, "not_selected": unselected,
-                                          "failed": failures})  # fmt: skip
+    write_json(
+        args.out / "models.json", {"models": models, "not_selected": unselected, "failed": failures}
+    )
     for label, error in {**failures, **unselected}.items():
         print(f"multicam train-sweep: {label}: {error}", file=sys.stderr)
     print(f"models for multicam sweep: {' '.join(models.values()) or 'none'}")

@@ -66,14 +66,34 @@ from multicam_common.messages import (
 from multicam_common.units import NANOSECONDS_PER_SECOND
 
 __all__ = [  # the builders, and the readers nodes use (multicam_common.messages)
-    "CLOUD_DTYPE", "ConversionError", "cloud_channels", "cloud_from_message", "cloud_to_message",
-    "frame_from_stamp", "header", "image_from_message", "image_to_message", "make_cloud",
-    "named_values_from_message", "named_values_to_message", "point_from_message",
-    "point_to_message", "pose_from_message", "pose_to_message", "poses_from_message",
-    "poses_to_message", "positions_from_poses", "quaternion_from_axes", "rotate_axis",
-    "stamp_from_frame", "stamp_nanoseconds", "tissue_cloud", "vector_from_message",
-    "vector_to_message", "wall_mm_from_poses",
-]  # fmt: skip
+    "CLOUD_DTYPE",
+    "ConversionError",
+    "cloud_channels",
+    "cloud_from_message",
+    "cloud_to_message",
+    "frame_from_stamp",
+    "header",
+    "image_from_message",
+    "image_to_message",
+    "make_cloud",
+    "named_values_from_message",
+    "named_values_to_message",
+    "point_from_message",
+    "point_to_message",
+    "pose_from_message",
+    "pose_to_message",
+    "poses_from_message",
+    "poses_to_message",
+    "positions_from_poses",
+    "quaternion_from_axes",
+    "rotate_axis",
+    "stamp_from_frame",
+    "stamp_nanoseconds",
+    "tissue_cloud",
+    "vector_from_message",
+    "vector_to_message",
+    "wall_mm_from_poses",
+]
 
 
 # --- time -------------------------------------------------------------------------------
@@ -168,7 +188,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     a0, a1, a2 = a.tolist()
     b0, b1, b2 = b.tolist()
     return (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
-
 
 
 def _pose(

@@ -38,8 +38,13 @@ from multicam_common.errors import StartupError
 TRANSITIONS = ("configure", "activate", "deactivate", "cleanup", "shutdown")
 STATES = ("unconfigured", "inactive", "active", "finalized")
 # The primary state each transition ends in when it succeeds.
-GOALS = {"configure": "inactive", "activate": "active", "deactivate": "inactive",
-         "cleanup": "unconfigured", "shutdown": "finalized"}  # fmt: skip
+GOALS = {
+    "configure": "inactive",
+    "activate": "active",
+    "deactivate": "inactive",
+    "cleanup": "unconfigured",
+    "shutdown": "finalized",
+}
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 ERROR = TransitionCallbackReturn.ERROR
@@ -153,8 +158,10 @@ class ManagedNode(LifecycleNode):
             TransitionError: a transition failed; the message is its reason as raised (e.g.
                 the bad parameter), the one line a node that is not managed would print.
         """
-        for label, trigger in (("configure", self.trigger_configure),
-                               ("activate", self.trigger_activate)):  # fmt: skip
+        for label, trigger in (
+            ("configure", self.trigger_configure),
+            ("activate", self.trigger_activate),
+        ):
             self._cause = None
             if trigger() != SUCCESS:
                 raise TransitionError(self._cause or self.problem or f"{label} failed")

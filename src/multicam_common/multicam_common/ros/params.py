@@ -28,9 +28,14 @@ from multicam_common.errors import ParameterError
 from multicam_common.names import MODES, TEST_SEED
 
 __all__ = [
-    "ParameterError", "declare", "declare_all", "declare_shared", "install_choice_check",
-    "shared_table", "warn_unknown_parameters",
-]  # fmt: skip
+    "ParameterError",
+    "declare",
+    "declare_all",
+    "declare_shared",
+    "install_choice_check",
+    "shared_table",
+    "warn_unknown_parameters",
+]
 
 
 def declare(
@@ -126,8 +131,15 @@ def declare_all(
                 declare(node, full, default, description, ignore_override=True, **options)
             values[name] = node.get_parameter(full).value
     return values, problems
-_TYPE_NAMES = {bool: "a boolean", int: "an integer", float: "a number", str: "a string",
-               list: "a list"}  # fmt: skip
+
+
+_TYPE_NAMES = {
+    bool: "a boolean",
+    int: "an integer",
+    float: "a number",
+    str: "a string",
+    list: "a list",
+}
 
 
 def _article(constraint: str) -> str:
@@ -169,23 +181,32 @@ def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
 # The parameters several nodes share, declared the same way everywhere.
 _SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
     "mode": ("lockstep", "lockstep or realtime (docs/ros_graph.md)", {"choices": MODES}),
-    "frames": (1000, "frames in the episode (0: realtime, until stopped)",
-               {"integer_range": (0, 10_000_000)}),  # fmt: skip
+    "frames": (
+        1000,
+        "frames in the episode (0: realtime, until stopped)",
+        {"integer_range": (0, 10_000_000)},
+    ),
     "seed": (
         TEST_SEED,
         f"surgical sequence / policy seed ({TEST_SEED} = the test sequence)",
         {"integer_range": (0, 2**31 - 1)},
     ),
     "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
-    "observation_source": ("", "take observations only from this node (fully qualified; the "
-                           "graph sets /multicam/sim_node); '' = any publisher", {}),  # fmt: skip
+    "observation_source": (
+        "",
+        "take observations only from this node (fully qualified; the "
+        "graph sets /multicam/sim_node); '' = any publisher",
+        {},
+    ),
 }
 
 
 def shared_table(*names: str) -> list[tuple[str, Any, str, dict[str, Any]]]:
     """The shared parameters ``names`` as a :func:`declare_all` table (read-only)."""
-    return [(name, _SHARED[name][0], _SHARED[name][1], {"read_only": True, **_SHARED[name][2]})
-            for name in names]  # fmt: skip
+    return [
+        (name, _SHARED[name][0], _SHARED[name][1], {"read_only": True, **_SHARED[name][2]})
+        for name in names
+    ]
 
 
 def declare_shared(node: Node, *names: str) -> tuple[Any, ...]:

@@ -170,9 +170,11 @@ _PROFILES: dict[tuple[str, str], QoSProfile] = {
 # joint_state_broadcaster alike (the next state follows within one update period).
 STACK_COMMAND_QOS = _profile(HistoryPolicy.KEEP_LAST, 10, DurabilityPolicy.VOLATILE)
 STACK_STATE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
-)  # fmt: skip
+)
 
 
 def check_mode(mode: str) -> str:
@@ -240,5 +242,9 @@ def recording_qos(profile: QoSProfile) -> QoSProfile:
     when a 460 kB cloud holds the recorder up for a moment."""
     if profile.history != HistoryPolicy.KEEP_LAST or profile.depth >= RECORDING_DEPTH:
         return profile
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDING_DEPTH,
-                      reliability=profile.reliability, durability=profile.durability)  # fmt: skip
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=RECORDING_DEPTH,
+        reliability=profile.reliability,
+        durability=profile.durability,
+    )

@@ -116,8 +116,12 @@ class BadInput(MulticamError, ValueError):
 # What a callback may raise on a message it cannot use (ConversionError, ObservationError
 # and BadInput are ValueErrors); anything else is a bug and still ends the node.
 BAD_INPUT_ERRORS: tuple[type[Exception], ...] = (
-    ValueError, KeyError, IndexError, TypeError, ArithmeticError,
-)  # fmt: skip
+    ValueError,
+    KeyError,
+    IndexError,
+    TypeError,
+    ArithmeticError,
+)
 LOG_EVERY = 100  # after the first warning of a kind, one per this many
 
 
@@ -199,9 +203,11 @@ class InputGuard:
         self._published_at = time.monotonic()
         name = f"{self.node.get_fully_qualified_name()}: input"
         total = sum(self.rejected.values())
-        self._publisher.publish(diagnostic_array(
-            self.node, name, DiagnosticStatus.WARN, f"{total} messages rejected", self.values()
-        ))  # fmt: skip
+        self._publisher.publish(
+            diagnostic_array(
+                self.node, name, DiagnosticStatus.WARN, f"{total} messages rejected", self.values()
+            )
+        )
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -226,8 +232,10 @@ def _run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None,
     # rclpy's own SIGINT / SIGTERM handler would shut the context down while callbacks
     # still run (a timer then publishing into it logs a FATAL traceback): the spin stops
     # on ``stop`` instead, and the nodes and the context go down after it, in order.
-    rclpy.init(args=list(sys.argv if args is None else args),
-               signal_handler_options=SignalHandlerOptions.NO)  # fmt: skip
+    rclpy.init(
+        args=list(sys.argv if args is None else args),
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     nodes: list[Node] = []
     try:
         try:

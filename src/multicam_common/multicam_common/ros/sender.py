@@ -50,8 +50,10 @@ class _MessageInfo(ctypes.Structure):  # rmw_message_info_t
 
 
 class _Allocator(ctypes.Structure):  # rcutils_allocator_t
-    _fields_ = [(name, ctypes.c_void_p) for name in
-                ("allocate", "deallocate", "reallocate", "zero_allocate", "state")]  # fmt: skip
+    _fields_ = [
+        (name, ctypes.c_void_p)
+        for name in ("allocate", "deallocate", "reallocate", "zero_allocate", "state")
+    ]
 
 
 class _SerializedMessage(ctypes.Structure):  # rcutils_uint8_array_t
@@ -77,10 +79,17 @@ def _rcl() -> tuple[ctypes.CDLL, ctypes.CDLL]:
         rcutils.rcutils_get_default_allocator.restype = _Allocator
         serialized = ctypes.POINTER(_SerializedMessage)
         rcutils.rcutils_uint8_array_init.argtypes = [
-            serialized, ctypes.c_size_t, ctypes.POINTER(_Allocator)]  # fmt: skip
+            serialized,
+            ctypes.c_size_t,
+            ctypes.POINTER(_Allocator),
+        ]
         rcutils.rcutils_uint8_array_fini.argtypes = [serialized]
         rcl.rcl_take_serialized_message.argtypes = [
-            ctypes.c_void_p, serialized, ctypes.POINTER(_MessageInfo), ctypes.c_void_p]  # fmt: skip
+            ctypes.c_void_p,
+            serialized,
+            ctypes.POINTER(_MessageInfo),
+            ctypes.c_void_p,
+        ]
         _LIBRARIES.update(rcl=rcl, rcutils=rcutils)
     return _LIBRARIES["rcl"], _LIBRARIES["rcutils"]
 

@@ -96,9 +96,13 @@ class PublisherCheck:
         self.topics.append(topic)
         self.subscriptions.append(
             SenderSubscription(
-                self.node, kind, topic, qos, lambda m, gid: self.admit(topic, m, gid, callback),
+                self.node,
+                kind,
+                topic,
+                qos,
+                lambda m, gid: self.admit(topic, m, gid, callback),
                 raw,
-            )  # fmt: skip
+            )
         )
         return self.subscriptions[-1]
 

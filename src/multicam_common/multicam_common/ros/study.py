@@ -45,21 +45,30 @@ from multicam_common.ros.params import declare
 READY, DONE = "ready", "done"
 PHASES = ("prepare", "drivers", "start")
 STUDY_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
+)
 # The controller's reader of every node's status: one topic, many writers, so that reports
 # sent at the same moment all wait for its callback (a depth of 1 would keep the newest).
 STATUS_READER_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)  # fmt: skip
+)
 
 
 def declare_study(node: Node) -> bool:
     """Declare the read-only ``study`` parameter; True: the node follows a study graph."""
-    return declare(node, "study", False, "follow a study graph's episodes on "
-                   f"{topics.STUDY_EPISODE} (multicam compare)", read_only=True)  # fmt: skip
+    return declare(
+        node,
+        "study",
+        False,
+        f"follow a study graph's episodes on {topics.STUDY_EPISODE} (multicam compare)",
+        read_only=True,
+    )
 
 
 def encode(document: dict[str, Any]) -> String:
@@ -100,5 +109,6 @@ class StudyFollower:
     def report(self, state: str, detail: str = "") -> None:
         """``state`` (:data:`READY` or :data:`DONE`) of the current episode, to the controller."""
         name = self.node.get_fully_qualified_name()
-        self.status.publish(encode({"node": name, "index": self.index, "state": state,
-                                    "detail": detail}))  # fmt: skip
+        self.status.publish(
+            encode({"node": name, "index": self.index, "state": state, "detail": detail})
+        )

@@ -46,9 +46,28 @@ from multicam_metrics.bagio.writer import (
 )
 
 __all__ = [
-    "COMPRESSIONS", "DAMAGED", "NOT_CLOSED", "REQUIRED_TOPICS", "BagCorruptError", "BagError",
-    "BagExistsError", "BagMessage", "BagMissingTopicError", "BagNotFoundError", "BagReader",
-    "BagWriteError", "BagWriter", "McapLayout", "TopicInfo", "ZSTD_LEVEL", "ZSTD_LEVELS",
-    "checksums", "episode_info", "header_stamp_ns", "make_qos", "mcap_layout", "read_run",
+    "COMPRESSIONS",
+    "DAMAGED",
+    "NOT_CLOSED",
+    "REQUIRED_TOPICS",
+    "BagCorruptError",
+    "BagError",
+    "BagExistsError",
+    "BagMessage",
+    "BagMissingTopicError",
+    "BagNotFoundError",
+    "BagReader",
+    "BagWriteError",
+    "BagWriter",
+    "McapLayout",
+    "TopicInfo",
+    "ZSTD_LEVEL",
+    "ZSTD_LEVELS",
+    "checksums",
+    "episode_info",
+    "header_stamp_ns",
+    "make_qos",
+    "mcap_layout",
+    "read_run",
     "record_of",
-]  # fmt: skip
+]

@@ -236,6 +236,6 @@ def _chunk_spans(summary: Any) -> list[ChunkSpan] | None:
             index.chunk_start_offset,
             index.chunk_length,
             (index.message_start_time, index.message_end_time),
-        )  # fmt: skip
+        )
         for index in sorted(summary.chunk_indexes, key=lambda index: index.chunk_start_offset)
     ]

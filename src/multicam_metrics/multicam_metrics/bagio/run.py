@@ -105,10 +105,12 @@ _RUN_TOPICS = (
 REJECTED_PREFIX = "input_rejected_"  # multicam_common.ros.runtime.InputGuard's keys
 # The frame_id each run topic's messages carry (the rest have none to check).
 _FRAME_IDS = {
-    **dict.fromkeys((topics.TISSUE_POINTS, topics.CAMERA_POSES, topics.TOOL_POSE, topics.REWARD,
-                     topics.HEALTH), topics.WORLD_FRAME),
+    **dict.fromkeys(
+        (topics.TISSUE_POINTS, topics.CAMERA_POSES, topics.TOOL_POSE, topics.REWARD, topics.HEALTH),
+        topics.WORLD_FRAME,
+    ),
     **dict.fromkeys(_CMD_TOPICS, topics.WALL_FRAME),
-}  # fmt: skip
+}
 # What a message that does not conform raises while it is read (ConversionError is a
 # ValueError); the reason it is counted under.
 _REJECTED_ERRORS = (ValueError, KeyError, IndexError, TypeError, AttributeError)
@@ -252,10 +254,13 @@ class _FrameTables:
 
     def _table(self, topic: str) -> dict | None:
         return {
-            topics.TISSUE_POINTS: self.n_views, topics.CAMERA_POSES: self.wall_mm,
-            topics.TOOL_POSE: self.tool_tip_mm, topics.REWARD: self.reward,
-            topics.METRICS: self.metrics, topics.HEALTH: self.health,
-        }.get(topic)  # fmt: skip
+            topics.TISSUE_POINTS: self.n_views,
+            topics.CAMERA_POSES: self.wall_mm,
+            topics.TOOL_POSE: self.tool_tip_mm,
+            topics.REWARD: self.reward,
+            topics.METRICS: self.metrics,
+            topics.HEALTH: self.health,
+        }.get(topic)
 
     def rejected_by_topic(self) -> dict[str, dict[str, int]]:
         """topic -> reason -> messages skipped."""

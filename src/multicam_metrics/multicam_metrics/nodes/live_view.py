@@ -44,10 +44,22 @@ class LiveView(Node):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__("live_view", namespace=topics.NAMESPACE, **node_options)
-        port = declare(self, "port", DEFAULT_PORT, "Foxglove WebSocket port on 127.0.0.1",
-                       integer_range=(1, 65535), read_only=True)  # fmt: skip
-        max_rate_hz = declare(self, "max_rate_hz", 30.0, "forward each per-frame topic at most "
-                              "this often", float_range=(0.1, 1000.0), read_only=True)  # fmt: skip
+        port = declare(
+            self,
+            "port",
+            DEFAULT_PORT,
+            "Foxglove WebSocket port on 127.0.0.1",
+            integer_range=(1, 65535),
+            read_only=True,
+        )
+        max_rate_hz = declare(
+            self,
+            "max_rate_hz",
+            30.0,
+            "forward each per-frame topic at most this often",
+            float_range=(0.1, 1000.0),
+            read_only=True,
+        )
         self.min_interval_s = 1.0 / max_rate_hz
         self.forwarded_at: dict[str, float] = {}
         (mode,) = declare_shared(self, "mode")  # it chooses the QoS

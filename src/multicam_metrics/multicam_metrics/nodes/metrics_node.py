@@ -56,17 +56,29 @@ class MetricsNode(Node):
         self.frames, self.mode, config_file, source = declare_shared(
             self, "frames", "mode", "config_file", "observation_source"
         )
-        self.summary_path = declare(self, "summary_path", "", "write the run summary JSON here",
-                                    read_only=True)  # fmt: skip
-        self.exit_when_done = declare(self, "exit_when_done", False, "exit once the summary is "
-                                      "written", read_only=True)  # fmt: skip
-        declare(self, "drain_s", 1.0, "realtime: wait this long after episode/done for late frames",
-                float_range=(0.0, 60.0))  # fmt: skip
+        self.summary_path = declare(
+            self, "summary_path", "", "write the run summary JSON here", read_only=True
+        )
+        self.exit_when_done = declare(
+            self, "exit_when_done", False, "exit once the summary is written", read_only=True
+        )
+        declare(
+            self,
+            "drain_s",
+            1.0,
+            "realtime: wait this long after episode/done for late frames",
+            float_range=(0.0, 60.0),
+        )
         self.metrics_subscribers = declare(
-            self, "metrics_subscribers", 0, "subscribe to the frames once the metrics topic has "
+            self,
+            "metrics_subscribers",
+            0,
+            "subscribe to the frames once the metrics topic has "
             "this many readers (the graph: 1 with the recorder), so none of its messages is "
-            "published before they match", integer_range=(0, 100), read_only=True,
-        )  # fmt: skip
+            "published before they match",
+            integer_range=(0, 100),
+            read_only=True,
+        )
         fps = scene_config_file(config_file).fps
         self.config = MetricsConfig(fps=fps)
         self.finished = Future()
@@ -123,8 +135,10 @@ class MetricsNode(Node):
         readers = self.publisher.get_subscription_count()
         if readers < self.metrics_subscribers:
             if time.monotonic() - self.waiting_since > WAIT_WARNING_S:
-                self.get_logger().warning(f"waiting for {self.metrics_subscribers} readers of "
-                                          f"{topics.METRICS} ({readers} so far)")  # fmt: skip
+                self.get_logger().warning(
+                    f"waiting for {self.metrics_subscribers} readers of "
+                    f"{topics.METRICS} ({readers} so far)"
+                )
                 self.waiting_since = time.monotonic()
             return
         self.ready_timer.cancel()

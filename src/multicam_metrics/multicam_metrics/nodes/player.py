@@ -115,7 +115,6 @@ class Player(Node):
         return counts
 
 
-
 @dataclass
 class PlayResult:
     """What a play did: passes over the bag and messages published."""

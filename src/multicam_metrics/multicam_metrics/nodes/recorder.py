@@ -68,6 +68,7 @@ QUIET_TOPICS = frozenset([topics.DIAGNOSTICS, *(spec.name for spec in BRIDGE_TOP
 # A study graph's episode ends with each driver's answer to the last frame's commands.
 ANSWER_TOPICS = frozenset(topics.magnet_position(camera_id) for camera_id in topics.CAMERA_IDS)
 
+
 class Recorder(Node):
     """Subscriptions to every graph topic, written to one bag."""
 
@@ -78,9 +79,14 @@ class Recorder(Node):
             self, "output", "", "bag directory to create (must not exist)", read_only=True
         )
         mode, observation_source = declare_shared(self, "mode", "observation_source")
-        command_source = declare(self, "command_source", "", "record camera_i/cmd only from "
-                                 "this node (the graph sets /multicam/policy_node); '' = any",
-                                 read_only=True)  # fmt: skip
+        command_source = declare(
+            self,
+            "command_source",
+            "",
+            "record camera_i/cmd only from "
+            "this node (the graph sets /multicam/policy_node); '' = any",
+            read_only=True,
+        )
         record_bridge = declare(
             self, "record_bridge", False, "also record magnet setpoints / feedback", read_only=True
         )
@@ -133,11 +139,15 @@ class Recorder(Node):
         self.stopping = False
         self.lockstep = mode == "lockstep"
         self.record_bridge = record_bridge
-        self.writer_options = {"compression": compression, "compression_level": compression_level,
-                               "flush_interval_s": flush_interval_s}  # fmt: skip
+        self.writer_options = {
+            "compression": compression,
+            "compression_level": compression_level,
+            "flush_interval_s": flush_interval_s,
+        }
         specs = GRAPH_TOPICS + (BRIDGE_TOPICS if record_bridge else ())
-        self.topics = {spec.name: (spec.type_name, bag_qos(topic_qos(spec.name, mode)))
-                       for spec in specs}  # fmt: skip
+        self.topics = {
+            spec.name: (spec.type_name, bag_qos(topic_qos(spec.name, mode))) for spec in specs
+        }
         self.bag: BagWriter | None = None
         if not study:
             self.open_bag(output)
@@ -146,14 +156,19 @@ class Recorder(Node):
         guard = InputGuard(self)
         sim = PublisherCheck(self, observation_source, guard, "observation_source", 0.1)
         policy = PublisherCheck(self, command_source, guard, "command_source", 0.1)
-        sources = {**dict.fromkeys(topics.SIM_TOPICS, sim),
-                   **{topics.camera_cmd(i): policy for i in topics.CAMERA_IDS}}  # fmt: skip
+        sources = {
+            **dict.fromkeys(topics.SIM_TOPICS, sim),
+            **{topics.camera_cmd(i): policy for i in topics.CAMERA_IDS},
+        }
         for spec in specs:
             profile = topic_qos(spec.name, mode)
             sources.get(spec.name, PublisherCheck(self, "", guard)).subscribe(
-                message_class(spec.type_name), spec.name, recording_qos(profile),
-                lambda data, topic=spec.name: self.on_message(topic, data), raw=True,
-            )  # fmt: skip
+                message_class(spec.type_name),
+                spec.name,
+                recording_qos(profile),
+                lambda data, topic=spec.name: self.on_message(topic, data),
+                raw=True,
+            )
         self.flush_timer = self.create_timer(flush_interval_s, self.on_flush_timer)
         self.study = StudyFollower(self, prepare=self.prepare) if study else None
         where = "each study episode's bag" if study else output
@@ -230,8 +245,9 @@ class Recorder(Node):
                 self.close_when_answered()
             return
         idle_s = time.monotonic() - self.last_message_at
-        short = short_topics(self.bag.counts, self.frames, self.metrics_topics(),
-                             self.record_bridge)  # fmt: skip
+        short = short_topics(
+            self.bag.counts, self.frames, self.metrics_topics(), self.record_bridge
+        )
         done = self.done_at is not None
         if recording_finished(done, idle_s, self.linger_s, self.drain_timeout_s, short):
             if short:

@@ -121,8 +121,12 @@ class ObservationBuilder:
         has the shape this scene's observation needs: the (rows, cols, 3) state image,
         three camera positions, a (rows, cols) tissue cloud."""
         grid = (self.config.grid_rows, self.config.grid_cols)
-        expected = {topics.STATE_IMAGE: (*grid, 3), topics.CAMERA_POSES: (3, 3),
-                    topics.TISSUE_POINTS: grid, topics.TOOL_POSE: (3,)}.get(topic)  # fmt: skip
+        expected = {
+            topics.STATE_IMAGE: (*grid, 3),
+            topics.CAMERA_POSES: (3, 3),
+            topics.TISSUE_POINTS: grid,
+            topics.TOOL_POSE: (3,),
+        }.get(topic)
         shape = np.shape(value)
         if expected is not None and shape != expected:
             raise ObservationError(f"{topic}: shape {shape}, expected {expected}")

@@ -66,16 +66,27 @@ class PolicyNode(Node):
         seed, self.mode, config_file, source = declare_shared(
             self, "seed", "mode", "config_file", "observation_source"
         )
-        algorithm = declare(self, "algorithm", "static", "which policy", choices=ALGORITHMS,
-                            read_only=True)  # fmt: skip
-        checkpoint = declare(self, "checkpoint", "", "checkpoint of a learned policy ('' = the "
-                             "shipped one)", read_only=True)  # fmt: skip
-        planner_settings = declare(self, "planner_settings", "", "the planner's settings, "
-                                   "'NAME=VALUE ...'", read_only=True)  # fmt: skip
+        algorithm = declare(
+            self, "algorithm", "static", "which policy", choices=ALGORITHMS, read_only=True
+        )
+        checkpoint = declare(
+            self,
+            "checkpoint",
+            "",
+            "checkpoint of a learned policy ('' = the shipped one)",
+            read_only=True,
+        )
+        planner_settings = declare(
+            self, "planner_settings", "", "the planner's settings, 'NAME=VALUE ...'", read_only=True
+        )
         self.command_subscribers = declare(
-            self, "command_subscribers", 3, "subscribe to observations once every camera_i/cmd "
-            "has this many readers", integer_range=(0, 100), read_only=True,
-        )  # fmt: skip
+            self,
+            "command_subscribers",
+            3,
+            "subscribe to observations once every camera_i/cmd has this many readers",
+            integer_range=(0, 100),
+            read_only=True,
+        )
         install_choice_check(self, {"algorithm": ALGORITHMS})
         self.config = scene_config_file(config_file)
         self.commands = {

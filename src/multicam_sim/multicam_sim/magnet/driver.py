@@ -108,8 +108,16 @@ class DriverStatus:
     values: dict[str, str]
 
 
-STATE_LEVELS = {"fault": 2, "starting": 0, "ramping": 0, "estop": 1, "watchdog": 1,
-                "measuring": 0, "running": 0, "inactive": 1}  # fmt: skip
+STATE_LEVELS = {
+    "fault": 2,
+    "starting": 0,
+    "ramping": 0,
+    "estop": 1,
+    "watchdog": 1,
+    "measuring": 0,
+    "running": 0,
+    "inactive": 1,
+}
 """The /diagnostics level of each driver state (0 OK, 1 WARN, 2 ERROR)."""
 
 
@@ -173,8 +181,15 @@ class MagnetDriver:
         silent_backend: str = "the backend does not answer",
         active: bool = True,
     ) -> None:
-        check_driver_parameters(camera_id, mode, watchdog_s, 0.0, feedback_timeout_s,
-                                config.max_step_mm, config.min_separation_mm)  # fmt: skip
+        check_driver_parameters(
+            camera_id,
+            mode,
+            watchdog_s,
+            0.0,
+            feedback_timeout_s,
+            config.max_step_mm,
+            config.min_separation_mm,
+        )
         self.camera_id = camera_id
         self.backend = backend
         self.config = config
@@ -377,16 +392,19 @@ class MagnetDriver:
         """State, counters and position for /diagnostics."""
         counters = self.counters
         state = self.state
-        level, message = STATE_LEVELS[state], {
-            "fault": f"fault: {self.fault}; holding position",
-            "starting": "reading the magnet",
-            "ramping": "walking to the start triangle at the speed limit",
-            "estop": "e-stop: holding position",
-            "watchdog": f"watchdog: no command for {self.watchdog_s:g} s, holding position",
-            "measuring": "waiting for the backend's measurement",
-            "running": "running",
-            "inactive": "inactive: holding position, sending nothing to the backend",
-        }[state]
+        level, message = (
+            STATE_LEVELS[state],
+            {
+                "fault": f"fault: {self.fault}; holding position",
+                "starting": "reading the magnet",
+                "ramping": "walking to the start triangle at the speed limit",
+                "estop": "e-stop: holding position",
+                "watchdog": f"watchdog: no command for {self.watchdog_s:g} s, holding position",
+                "measuring": "waiting for the backend's measurement",
+                "running": "running",
+                "inactive": "inactive: holding position, sending nothing to the backend",
+            }[state],
+        )
         if counters.feedback_timeouts and self.fault is None:
             level = 2
             message = f"{message}; {counters.feedback_timeouts} backend feedback timeouts"

@@ -70,28 +70,46 @@ PREFIX = "ros2_control."  # the ROS parameters' prefix, also in every error mess
 # The backend's parameters (ROS: ``ros2_control.<name>``): name, default, description.
 # ``{camera}`` in a default is the camera id.
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (
-    ("controller_type", FORWARD_COMMAND,
-     "forward_command (Float64MultiArray) or joint_trajectory (JointTrajectory)"),
-    ("controller_name", "/camera_{camera}_magnet_controller",
-     "the camera's controller (fully qualified); commands go to its ~/commands or "
-     "~/joint_trajectory"),
+    (
+        "controller_type",
+        FORWARD_COMMAND,
+        "forward_command (Float64MultiArray) or joint_trajectory (JointTrajectory)",
+    ),
+    (
+        "controller_name",
+        "/camera_{camera}_magnet_controller",
+        "the camera's controller (fully qualified); commands go to its ~/commands or "
+        "~/joint_trajectory",
+    ),
     ("controller_topic", "", "the command topic ('' = from controller_name and type)"),
     ("joint_states_topic", "/joint_states", "sensor_msgs/JointState of the stack"),
-    ("joints", ["camera_{camera}_magnet_x", "camera_{camera}_magnet_y"],
-     "the controller's joints, in its order"),
+    (
+        "joints",
+        ["camera_{camera}_magnet_x", "camera_{camera}_magnet_y"],
+        "the controller's joints, in its order",
+    ),
     ("x_joint", "", "the joint that moves the wall x axis ('' = the first of joints)"),
     ("y_joint", "", "the joint that moves the wall y axis ('' = the second of joints)"),
     ("joint_units", "m", "m or mm: the unit of the x and y joints' positions"),
     ("axis_signs", [1.0, 1.0], "wall axis = sign * joint (+1.0 or -1.0 per axis) + offset"),
     ("axis_offsets_mm", [0.0, 0.0], "wall (x, y) in mm where both joints read 0"),
-    ("state_settle_s", 0.1,
-     "a magnet that stood still this long (stack time) answers a command off its target; "
-     "longer than the stack takes to start moving"),
-    ("position_tolerance_mm", 0.001,
-     "at the target, or standing still, within this (above the encoders' noise)"),
-    ("trajectory_duration_s", 0.0,
-     "joint_trajectory: time_from_start of the point (0 = one frame)"),
-)  # fmt: skip
+    (
+        "state_settle_s",
+        0.1,
+        "a magnet that stood still this long (stack time) answers a command off its target; "
+        "longer than the stack takes to start moving",
+    ),
+    (
+        "position_tolerance_mm",
+        0.001,
+        "at the target, or standing still, within this (above the encoders' noise)",
+    ),
+    (
+        "trajectory_duration_s",
+        0.0,
+        "joint_trajectory: time_from_start of the point (0 = one frame)",
+    ),
+)
 
 
 class StackStateError(MagnetError):
@@ -207,8 +225,9 @@ class Ros2ControlSettings:
         Raises:
             DriverParameterError: a value is out of range (the message names it).
         """
-        value = {name: parameters.get(name, default_value(name, camera_id))
-                 for name, _, _ in PARAMETERS}  # fmt: skip
+        value = {
+            name: parameters.get(name, default_value(name, camera_id)) for name, _, _ in PARAMETERS
+        }
         kind = value["controller_type"]
         if kind not in CONTROLLER_TYPES:
             raise DriverParameterError(
@@ -216,8 +235,10 @@ class Ros2ControlSettings:
             )
         name = str(value["controller_name"]).rstrip("/")
         topic = value["controller_topic"] or f"{name}/{CONTROLLER_TOPICS[kind]}"
-        for key, text in (("controller_topic", topic), ("joint_states_topic",
-                                                         value["joint_states_topic"])):  # fmt: skip
+        for key, text in (
+            ("controller_topic", topic),
+            ("joint_states_topic", value["joint_states_topic"]),
+        ):
             if not str(text).startswith("/"):
                 raise DriverParameterError(
                     PREFIX + key, text, "must be a fully qualified topic name"
@@ -233,13 +254,22 @@ class Ros2ControlSettings:
         )
         for key in ("state_settle_s", "position_tolerance_mm", "trajectory_duration_s"):
             number = float(value[key])
-            if not math.isfinite(number) or number < 0 or (key != "trajectory_duration_s"
-                                                          and number == 0):  # fmt: skip
+            if (
+                not math.isfinite(number)
+                or number < 0
+                or (key != "trajectory_duration_s" and number == 0)
+            ):
                 raise DriverParameterError(PREFIX + key, number, "must be finite, > 0")
         duration = float(value["trajectory_duration_s"]) or 1.0 / fps
-        return cls(kind, topic, value["joint_states_topic"], joint_map,
-                   float(value["state_settle_s"]), float(value["position_tolerance_mm"]),
-                   duration)  # fmt: skip
+        return cls(
+            kind,
+            topic,
+            value["joint_states_topic"],
+            joint_map,
+            float(value["state_settle_s"]),
+            float(value["position_tolerance_mm"]),
+            duration,
+        )
 
 
 def parameter_table(camera_id: int) -> list[tuple[str, Any, str]]:

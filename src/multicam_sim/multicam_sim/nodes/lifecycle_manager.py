@@ -26,10 +26,17 @@ from multicam_common.ros.params import declare
 from multicam_common.ros.runtime import NodeFailure, run_node
 
 # A node in one of these states needs no such transition any more.
-DONE_IN = {"configure": {"inactive", "active"}, "activate": {"active"},
-           "deactivate": {"inactive", "unconfigured"}, "cleanup": {"unconfigured"},
-           "shutdown": {"finalized"}}  # fmt: skip
+DONE_IN = {
+    "configure": {"inactive", "active"},
+    "activate": {"active"},
+    "deactivate": {"inactive", "unconfigured"},
+    "cleanup": {"unconfigured"},
+    "shutdown": {"finalized"},
+}
 REASON_WAIT_S = 2.0  # how long a refusal waits for the node's reason on /rosout
+# A request unanswered this long is asked again, by the state first: a node's answer is lost
+# when it goes out before the node has discovered the manager's reader (rmw times it out).
+ANSWER_TIMEOUT_S = 3.0
 
 
 class LifecycleManager(Node):
@@ -37,24 +44,32 @@ class LifecycleManager(Node):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__("lifecycle_manager", namespace=topics.NAMESPACE, **node_options)
-        names = declare(self, "node_names", [""], "managed nodes, fully qualified, in order",
-                        read_only=True)  # fmt: skip
-        transitions = declare(self, "transitions", ["configure", "activate"],
-                              "what each node goes through, in order", read_only=True)  # fmt: skip
-        self.timeout_s = declare(self, "service_timeout_s", 30.0, "wait this long for a node",
-                                 float_range=(0.1, 3600.0))  # fmt: skip
+        names = declare(
+            self, "node_names", [""], "managed nodes, fully qualified, in order", read_only=True
+        )
+        transitions = declare(
+            self,
+            "transitions",
+            ["configure", "activate"],
+            "what each node goes through, in order",
+            read_only=True,
+        )
+        self.timeout_s = declare(
+            self, "service_timeout_s", 30.0, "wait this long for a node", float_range=(0.1, 3600.0)
+        )
         self.names = [name for name in names if name]
         if not self.names or not all(name.startswith("/") for name in self.names):
             raise ParameterError(f"parameter node_names={names!r}: fully qualified node names")
         if not set(transitions) <= set(TRANSITIONS):
-            raise ParameterError(f"parameter transitions={transitions!r}: each one of "
-                                 + ", ".join(TRANSITIONS))  # fmt: skip
+            raise ParameterError(
+                f"parameter transitions={transitions!r}: each one of " + ", ".join(TRANSITIONS)
+            )
         self.plan = [(label, name) for label in transitions for name in self.names]
         self.lifecycle_clients = {name: LifecycleClient(self, name) for name in self.names}
         self.errors: dict[str, str] = {}  # logger name -> its newest error
         self.create_subscription(Log, "/rosout", self.on_log, 100)
         self.finished = Future()  # done only if a node refuses (success: stay up)
-        self.pending: tuple[str, Future] | None = None  # ("get" | "change", request)
+        self.pending: tuple[str, Future, float] | None = None  # ("get" | "change", request, sent)
         self.since = time.monotonic()
         self.refused: tuple[str, float] | None = None  # (what, when)
         self.timer = self.create_timer(0.05, self.advance)
@@ -74,18 +89,27 @@ class LifecycleManager(Node):
             return
         label, name = self.plan[0]
         client = self.lifecycle_clients[name]
+        now = time.monotonic()
         if self.pending is None:
             if client.ready():
-                self.pending = ("get", client.get_state())
-            elif time.monotonic() - self.since > self.timeout_s:
+                self.pending = ("get", client.get_state(), now)
+            elif now - self.since > self.timeout_s:
                 self.fail(f"{name}: no lifecycle services within {self.timeout_s:g} s")
             return
-        kind, future = self.pending
+        kind, future, sent = self.pending
         if not future.done():
+            if now - sent > ANSWER_TIMEOUT_S:
+                self.get_logger().warning(f"{name}: no answer to {kind} in {ANSWER_TIMEOUT_S:g} s")
+                self.pending = None  # the next tick asks the state again
+            if now - self.since > self.timeout_s:
+                self.fail(f"{name}: no answer to {label} within {self.timeout_s:g} s")
             return
         self.pending = None
-        if kind == "get" and future.result().current_state.label not in DONE_IN[label]:
-            self.pending = ("change", client.change_state(label))
+        state = future.result().current_state.label if kind == "get" else ""
+        if kind == "get" and state.endswith("ing"):  # a transition still running: ask again
+            return
+        if kind == "get" and state not in DONE_IN[label]:
+            self.pending = ("change", client.change_state(label), now)
         elif kind == "change" and not future.result().success:
             self.refused = (f"{name} refused {label}", time.monotonic())
         else:

@@ -103,11 +103,15 @@ class DriverConnection:
             return self.transports[-1]
 
         self.context = BackendContext(
-            camera_id=self.camera_id, config=self.config, synchronous=self.mode == "lockstep",
-            lag_time_constant_s=settings.lag_time_constant_s, transport=self.transports[0],
+            camera_id=self.camera_id,
+            config=self.config,
+            synchronous=self.mode == "lockstep",
+            lag_time_constant_s=settings.lag_time_constant_s,
+            transport=self.transports[0],
             notify=lambda: self.run(self.driver.on_measurement, time.monotonic()),
-            parameters=settings.backend_parameters, joint_transport=joint_transport,
-        )  # fmt: skip
+            parameters=settings.backend_parameters,
+            joint_transport=joint_transport,
+        )
         self._make_driver()
         self._destroy.append(lambda: self.driver.backend.close())
         own = topics.magnet_position(self.camera_id)
@@ -121,8 +125,9 @@ class DriverConnection:
             on_command = self.guard.wrap(cmd, lambda m, i=i: self.on_command(i, m))
             self.commands.subscribe(Vector3Stamped, cmd, topic_qos(cmd, self.mode), on_command)
             if i != self.camera_id:
-                self.subscribe(PointStamped, topics.magnet_position(i),
-                               lambda m, i=i: self.on_peer(i, m))  # fmt: skip
+                self.subscribe(
+                    PointStamped, topics.magnet_position(i), lambda m, i=i: self.on_peer(i, m)
+                )
         self.subscribe(Bool, topics.ESTOP, self.on_estop)
         # One timer: realtime needs half a frame for its deadlines, lockstep much less.
         tick_s = TICK_S if self.mode == "lockstep" else 0.5 / self.fps
@@ -148,11 +153,16 @@ class DriverConnection:
         )
         try:
             self.driver = MagnetDriver(
-                self.camera_id, backend, self.config, mode=self.mode,
-                watchdog_s=settings.watchdog_s, feedback_timeout_s=settings.feedback_timeout_s,
-                backend_name=settings.backend, silent_backend=f"{silent} (domain {domain})",
+                self.camera_id,
+                backend,
+                self.config,
+                mode=self.mode,
+                watchdog_s=settings.watchdog_s,
+                feedback_timeout_s=settings.feedback_timeout_s,
+                backend_name=settings.backend,
+                silent_backend=f"{silent} (domain {domain})",
                 active=False,
-            )  # fmt: skip
+            )
         except MagnetError as error:
             backend.close()
             raise ParameterError(f"parameter backend={settings.backend!r}: {error}") from None
@@ -270,9 +280,15 @@ class DriverConnection:
         key = self.status_key()
         changed = key != self.last_status
         self.last_status = key
-        publish_status(self.node, self.camera_id, status.level, status.message,
-                       self.status_values(status), self.diagnostics,
-                       self.status if changed else None)  # fmt: skip
+        publish_status(
+            self.node,
+            self.camera_id,
+            status.level,
+            status.message,
+            self.status_values(status),
+            self.diagnostics,
+            self.status if changed else None,
+        )
         if changed and status.values["fault"]:
             self.node.get_logger().error(f"fault: {status.values['fault']}")
         if changed and key[1] and self.on_ready is not None:
@@ -281,17 +297,24 @@ class DriverConnection:
 
 
 def publish_status(
-    node: Any, camera_id: int, level: int, message: str, values: dict[str, str],
-    diagnostics: Any, status: Any | None,
-) -> None:  # fmt: skip
+    node: Any,
+    camera_id: int,
+    level: int,
+    message: str,
+    values: dict[str, str],
+    diagnostics: Any,
+    status: Any | None,
+) -> None:
     """One DiagnosticStatus of driver ``camera_id`` on /diagnostics (and on
     ``camera_i/magnet/status`` when ``status`` is given), with the node's lifecycle state."""
     values = {**values, "lifecycle": node.lifecycle}
     entry = DiagnosticStatus(
-        level=bytes([level]), name=f"multicam/magnet_driver_{camera_id}", message=message,
+        level=bytes([level]),
+        name=f"multicam/magnet_driver_{camera_id}",
+        message=message,
         hardware_id=f"camera_{camera_id}_magnet",
         values=[KeyValue(key=key, value=value) for key, value in values.items()],
-    )  # fmt: skip
+    )
     if status is not None:
         status.publish(entry)
     array = DiagnosticArray(status=[entry])

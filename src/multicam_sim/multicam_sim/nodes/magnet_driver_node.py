@@ -49,26 +49,61 @@ from multicam_sim.nodes.magnet_connection import (
 
 # name, default, description, declare() options ("backend" choices are added at run time)
 PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
-    ("camera_id", 1, "camera whose magnet this node drives",
-     {"integer_range": (1, len(topics.CAMERA_IDS)), "read_only": True}),
-    ("backend", "sim", "magnet backend (entry point group multicam.magnet_backends)",
-     {"read_only": True}),
-    ("watchdog_s", 1.0, "hold position after this long without a command",
-     {"float_range": (0.01, 3600.0)}),
-    ("lag_time_constant_s", 0.0, "sim backend: first-order lag (0 = ideal)",
-     {"float_range": (0.0, 10.0), "read_only": True}),
-    ("feedback_timeout_s", 5.0, "stop waiting for the backend's measurement after this long",
-     {"float_range": (0.01, 3600.0)}),
-    ("command_source", "", "obey commands only from this node (fully qualified; the graph "
-     "sets /multicam/policy_node); '' = any publisher", {"read_only": True}),
-    ("position_subscribers", 3, "announce ready once the position topic has this many readers "
-     "(the sim and the two peers; +1 with the recorder)",
-     {"integer_range": (0, 100), "read_only": True}),
-    ("autostart", True, "configure and activate at start-up (false: wait for ~/change_state)",
-     {"read_only": True}),
-)  # fmt: skip
-BACKEND_CHOICES = {"controller_type": ros2_control.CONTROLLER_TYPES,
-                   "joint_units": tuple(ros2_control.MM_PER_JOINT_UNIT)}  # fmt: skip
+    (
+        "camera_id",
+        1,
+        "camera whose magnet this node drives",
+        {"integer_range": (1, len(topics.CAMERA_IDS)), "read_only": True},
+    ),
+    (
+        "backend",
+        "sim",
+        "magnet backend (entry point group multicam.magnet_backends)",
+        {"read_only": True},
+    ),
+    (
+        "watchdog_s",
+        1.0,
+        "hold position after this long without a command",
+        {"float_range": (0.01, 3600.0)},
+    ),
+    (
+        "lag_time_constant_s",
+        0.0,
+        "sim backend: first-order lag (0 = ideal)",
+        {"float_range": (0.0, 10.0), "read_only": True},
+    ),
+    (
+        "feedback_timeout_s",
+        5.0,
+        "stop waiting for the backend's measurement after this long",
+        {"float_range": (0.01, 3600.0)},
+    ),
+    (
+        "command_source",
+        "",
+        "obey commands only from this node (fully qualified; the graph "
+        "sets /multicam/policy_node); '' = any publisher",
+        {"read_only": True},
+    ),
+    (
+        "position_subscribers",
+        3,
+        "announce ready once the position topic has this many readers "
+        "(the sim and the two peers; +1 with the recorder)",
+        {"integer_range": (0, 100), "read_only": True},
+    ),
+    (
+        "autostart",
+        True,
+        "configure and activate at start-up (false: wait for ~/change_state)",
+        {"read_only": True},
+    ),
+)
+BACKEND_CHOICES = {
+    "controller_type": ros2_control.CONTROLLER_TYPES,
+    "joint_units": tuple(ros2_control.MM_PER_JOINT_UNIT),
+}
 
 
 class MagnetDriverNode(ManagedNode):
@@ -117,8 +152,10 @@ class MagnetDriverNode(ManagedNode):
         if self.problems:
             raise ParameterError("; ".join(self.problems.values()))
         names = DriverSettings.__dataclass_fields__.keys() - {"backend_parameters"}
-        settings = DriverSettings(**{name: self.values[name] for name in names},
-                                  backend_parameters=self.backend_parameters)  # fmt: skip
+        settings = DriverSettings(
+            **{name: self.values[name] for name in names},
+            backend_parameters=self.backend_parameters,
+        )
         self.connection = DriverConnection(self, settings, self.diagnostics, self.status)
 
     def activate(self) -> None:
@@ -152,8 +189,15 @@ class MagnetDriverNode(ManagedNode):
         if self.connection is None:
             values = {"state": self.lifecycle, "ready": "false", "fault": self.problem or ""}
             message = self.problem or f"{self.lifecycle}: not driving the magnet"
-            publish_status(self, self.camera_id, 2 if self.problem else 0, message, values,
-                           self.diagnostics, status)  # fmt: skip
+            publish_status(
+                self,
+                self.camera_id,
+                2 if self.problem else 0,
+                message,
+                values,
+                self.diagnostics,
+                status,
+            )
 
     def on_parameters_set(self, parameters: list[Parameter]) -> None:
         for parameter in parameters:

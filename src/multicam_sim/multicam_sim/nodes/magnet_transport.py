@@ -93,9 +93,7 @@ class RosSetpointTransport:
         topic = topics.magnet_feedback(self._camera_id)
 
         def on_feedback(message: PointStamped) -> None:
-            stamp_s = (
-                convert.stamp_nanoseconds(message.header.stamp) / NANOSECONDS_PER_SECOND
-            )
+            stamp_s = convert.stamp_nanoseconds(message.header.stamp) / NANOSECONDS_PER_SECOND
             position_mm = convert.point_from_message(message)[:2] * MM_PER_M
             handler(position_mm, stamp_s, message.header.frame_id)
 

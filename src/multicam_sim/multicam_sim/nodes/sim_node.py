@@ -70,16 +70,34 @@ class SimNode(Node):
         super().__init__("sim_node", namespace=topics.NAMESPACE, **node_options)
         shared = declare_shared(self, "seed", "frames", "mode", "config_file")
         self.seed, self.frames, self.mode, config_file = shared
-        algorithm = declare(self, "algorithm", "static", "algorithm (metadata; jerk adds gamma)",
-                            choices=ALGORITHMS, read_only=True)  # fmt: skip
-        wait_for = declare(self, "wait_for_subscribers", [""], "'<topic>=<count>' before frame 0",
-                           read_only=True)  # fmt: skip
-        declare(self, "start_timeout_s", 30.0, "wait for the graph at most this long",
-                float_range=(0.1, 3600.0))  # fmt: skip
-        declare(self, "step_timeout_s", 10.0, "lockstep: wait for the drivers at most this long",
-                float_range=(0.01, 3600.0))  # fmt: skip
-        stats_path = declare(self, "stats_path", "", "write run statistics JSON here",
-                             read_only=True)  # fmt: skip
+        algorithm = declare(
+            self,
+            "algorithm",
+            "static",
+            "algorithm (metadata; jerk adds gamma)",
+            choices=ALGORITHMS,
+            read_only=True,
+        )
+        wait_for = declare(
+            self, "wait_for_subscribers", [""], "'<topic>=<count>' before frame 0", read_only=True
+        )
+        declare(
+            self,
+            "start_timeout_s",
+            30.0,
+            "wait for the graph at most this long",
+            float_range=(0.1, 3600.0),
+        )
+        declare(
+            self,
+            "step_timeout_s",
+            10.0,
+            "lockstep: wait for the drivers at most this long",
+            float_range=(0.01, 3600.0),
+        )
+        stats_path = declare(
+            self, "stats_path", "", "write run statistics JSON here", read_only=True
+        )
         install_choice_check(self, {"algorithm": ALGORITHMS})
         # Any length: past config.frames the scene goes on (multicam_sim.scene).
         self.config = scene_config_file(config_file)
@@ -147,14 +165,25 @@ class SimNode(Node):
 
     def prepare(self, spec: dict[str, Any]) -> None:
         """A study graph's next episode (:mod:`multicam_common.ros.study`)."""
-        self.begin_episode(spec["seed"], spec["frames"], spec["algorithm"],
-                           spec["wait_for_subscribers"], spec["stats_path"])  # fmt: skip
+        self.begin_episode(
+            spec["seed"],
+            spec["frames"],
+            spec["algorithm"],
+            spec["wait_for_subscribers"],
+            spec["stats_path"],
+        )
         self.study.report(READY)
 
     def start(self, spec: dict[str, Any] | None = None) -> None:
         """Announce the episode (episode/info) and, in lockstep, wait for the graph."""
-        info = {"algorithm": self.algorithm, "seed": self.seed, "frames": self.frames,
-                "fps": self.fps, "mode": self.mode, "config": self.config.to_dict()}  # fmt: skip
+        info = {
+            "algorithm": self.algorithm,
+            "seed": self.seed,
+            "frames": self.frames,
+            "fps": self.fps,
+            "mode": self.mode,
+            "config": self.config.to_dict(),
+        }
         self.outputs[topics.EPISODE_INFO].publish(String(data=json.dumps(info)))
         self.waiting_since = time.monotonic()
         if self.mode == "lockstep":
