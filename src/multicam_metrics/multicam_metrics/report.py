@@ -15,8 +15,7 @@ This module holds the one Table I writer (:func:`markdown_table`, :func:`write_t
 for the runs of one evaluation (:class:`MeanTable`, ``multicam evaluate``) and for runs
 over seeds (:class:`multicam_metrics.comparison.IntervalTable`, ``multicam compare``):
 the layout, difference rows, comfort table and files are written here once, and a table
-variant gives only its rows and cells. It is over 400 lines because the evaluation, its
-rows and that writer read together: a change to a row is seen with the cells it fills.
+variant gives only its rows and cells.
 """
 
 from __future__ import annotations

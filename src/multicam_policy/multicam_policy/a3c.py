@@ -13,9 +13,9 @@ clips the global gradient norm, hands its gradients to the shared parameters and
 the shared Adam (whose moments live in shared memory). The A3C sums are over the rollout's
 steps, the ICM terms are means (as in the ICM paper's code).
 
-Why one module of ~430 lines: a worker's rollout, its loss and the shared-optimiser step
-are one algorithm, read in the order they run; the loss terms are written out next to the
-rollout that feeds them, so the formula above can be checked line by line.
+A worker's rollout, its loss and the shared-optimiser step follow in the order they run;
+the loss terms are written out next to the rollout that feeds them, so the formula above
+can be checked line by line.
 """
 
 from __future__ import annotations

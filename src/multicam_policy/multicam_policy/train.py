@@ -16,11 +16,10 @@ Files in ``out_dir``: ``<algorithm>.pt`` (latest checkpoint), ``<algorithm>_log.
 frames, ``<algorithm>_snapshots/<algorithm>_<frames>.pt`` (full checkpoints), from which
 ``multicam select`` picks one by its reward on sequences outside Table I.
 
-Why one module of ~550 lines: like CleanRL's single-file loops, the run reads top to
-bottom: its spec, the worker start, the supervisor's loop (statistics, log rows, periodic
-checkpoints, snapshots) and the orderly stop share one run's state (:class:`_Run`), and
-splitting them would pass that state through every call. The learning-curve plot and the
-log reader are the only parts with their own job; they are small and serve this loop only.
+Like CleanRL's single-file loops, the run reads top to bottom: its spec, the worker
+start, the supervisor's loop (statistics, log rows, periodic checkpoints, snapshots) and
+the orderly stop, over one run's state (:class:`_Run`). The learning-curve plot and the
+log reader serve this loop only.
 """
 
 from __future__ import annotations

@@ -32,10 +32,9 @@ Learned algorithms (q3d, c1, c2, c3, jerk) use the shipped checkpoints
 (``multicam_policy/checkpoints/<algorithm>.pt``) or ``--checkpoint-dir DIR/<algorithm>.pt``;
 every one is checked before the first run starts.
 
-Why one module of some 490 lines: planning, the resume check, running and evaluating are
-the steps of one command, each a function of a few dozen lines over the same
-:class:`PlannedRun`; the Ray path (``ray_tasks``) and Table I (``multicam_metrics``) are
-already elsewhere.
+The steps, in the order they run: planning (:class:`PlannedRun`), the resume check,
+running (one study graph, or Ray: ``ray_tasks``) and evaluating (Table I is
+``multicam_metrics``).
 """
 
 from __future__ import annotations

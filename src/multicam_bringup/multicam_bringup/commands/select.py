@@ -18,8 +18,8 @@ same seeds (``--jerk-reference``, default the shipped c3) and whose path is at l
 (``--min-late-path-mm``: it still moves). It ranks by penalty-free metrics, so candidates
 trained with different kappa_m compete; their scenes may differ in kappa_m only.
 
-One module of some 420 lines: the two rules, the candidates' common scene and the ranking
-plot are what ``train-sweep`` reuses from here, and they read best beside the command.
+``train-sweep`` reuses the rules, the candidates' common scene and the ranking plot from
+here.
 """
 
 from __future__ import annotations

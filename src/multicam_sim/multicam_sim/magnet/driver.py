@@ -5,9 +5,8 @@ is the driver's core and has no rclpy import; ``nodes/magnet_driver_node.py`` is
 ROS shell. The checks it applies are :mod:`multicam_sim.magnet.limits`, the backends it
 drives :mod:`multicam_sim.magnet.backends`. Docs: docs/magnet_driver.md, docs/safety.md.
 
-It is one module of some 560 lines because :class:`MagnetDriver` is one state machine
-(start-up walk, lockstep and realtime answering, e-stop, watchdog, faults): its
-transitions share its state and read best top to bottom in one class.
+:class:`MagnetDriver` is one state machine (start-up walk, lockstep and realtime
+answering, e-stop, watchdog, faults), its transitions in the order a run meets them.
 
 Safety
     The accepted steps of all three cameras go through
