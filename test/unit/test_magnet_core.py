@@ -142,6 +142,35 @@ class RecordingBackend(magnet.SimBackend):
         super().hold(time_s)
 
 
+class ShortOfTarget(magnet.SimBackend):
+    """A stack that answers its first command where the magnet was (it stood still there:
+    the command reached the controller late) and records every target sent to it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.targets: list[np.ndarray] = []
+
+    def command(self, target_mm: np.ndarray, time_s: float) -> None:
+        self.targets.append(np.array(target_mm, dtype=np.float64))
+        if len(self.targets) > 1:  # the first one is still on its way to the controller
+            super().command(target_mm, time_s)
+
+
+def test_a_setpoint_keeps_within_the_step_of_one_the_stack_may_still_be_executing() -> None:
+    backend = ShortOfTarget()
+    graph = Graph([backend, magnet.SimBackend(), magnet.SimBackend()])
+    right, left = np.array([[1.0, 0.0], [0, 0], [0, 0]]), np.array([[-1.0, 0.0], [0, 0], [0, 0]])
+    np.testing.assert_array_equal(graph.command(0, right)[0], START[0])  # answered short
+    graph.command(1, left)  # 1 mm left of where it was measured, 2 mm from the first target
+    first, second = backend.targets
+    np.testing.assert_array_equal(first, START[0] + [1.0, 0.0])
+    # held: were the first command executed late, the magnet would be 1 mm from it
+    np.testing.assert_array_equal(second, START[0])
+    assert graph.drivers[0].counters.limited["step"] == 1
+    graph.command(2, left)  # the hold was executed: moving on from there
+    assert np.max(np.abs(backend.targets[-1] - (START[0] - [1.0, 0.0]))) < 1e-9
+
+
 def test_watchdog_trips_after_watchdog_s_without_a_command_and_clears_on_the_next() -> None:
     backend = RecordingBackend()
     graph = Graph([backend, magnet.SimBackend(), magnet.SimBackend()], watchdog_s=0.5)

@@ -61,6 +61,7 @@ from multicam_sim.magnet.limits import (
     RESYNC_CANDIDATES,
     STALE,
     START_TOLERANCE_MM,
+    STEP_LIMITED,
     WRONG_FRAME_ID,
     check_driver_parameters,
     safe_setpoint,
@@ -223,6 +224,9 @@ class MagnetDriver:
         self._last_command_s: float | None = None
         self._last_measurement_s: float | None = None
         self._measured_mm: np.ndarray | None = None  # the newest measured position
+        # the last setpoint sent: a stack that answered it short of its target may still
+        # be moving there, so the next setpoint keeps within the step of it as well
+        self._sent_target_mm: np.ndarray | None = None
         self._last_reported_mm = self._start_mm[self._index].copy()
 
     # ---- inputs ------------------------------------------------------------------------
@@ -475,6 +479,7 @@ class MagnetDriver:
             return
         self.counters.setpoints += 1
         self.backend.hold(self._frame_time(self._next_frame))
+        self._sent_target_mm = self._measured_mm.copy()
 
     def _send(
         self,
@@ -494,12 +499,17 @@ class MagnetDriver:
         if np.array_equal(target_mm, measured):
             keep_away_mm = np.zeros((0, 2))
         checked = safe_setpoint(target_mm, measured, keep_away_mm, self.config, self.keep_away_mm)
-        if checked.limited is not None:
-            self.counters.limited[checked.limited] += 1
-        step = float(np.max(np.abs(checked.position_mm - measured)))
+        position, limited = checked.position_mm, checked.limited
+        sent = self._sent_target_mm
+        if sent is not None and np.any(np.abs(position - sent) > self.config.max_step_mm + 1e-9):
+            position, limited = measured, STEP_LIMITED  # the magnet may still be going there
+        if limited is not None:
+            self.counters.limited[limited] += 1
+        step = float(np.max(np.abs(position - measured)))
         self.counters.max_setpoint_step_mm = max(self.counters.max_setpoint_step_mm, step)
         self.counters.setpoints += 1
-        self.backend.command(checked.position_mm, self._frame_time(frame))
+        self.backend.command(position, self._frame_time(frame))
+        self._sent_target_mm = position.copy()
         self._sent_s = now_s
 
     def _sequence_problem(self, camera_id: int, frame: int) -> str | None:
