@@ -25,8 +25,8 @@ from multicam_bringup.graph import POLICY_NODE, RunOptions, graph_nodes
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.ros import convert
+from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import InputGuard
 from multicam_metrics.bagio import read_run
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode

@@ -11,7 +11,7 @@ CHURN = """
 import resource, sys
 import numpy as np
 if sys.argv[1] == "keep":
-    from multicam_common.ros.runtime import keep_freed_memory
+    from multicam_common.ros.memory import keep_freed_memory
     assert keep_freed_memory()
 def churn():
     first, second = np.ones(1 << 20), np.ones(1 << 20)

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from multicam_common.errors import ParameterError
-from multicam_common.ros.runtime import InputGuard
+from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.sender import SenderSubscription
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not known yet

@@ -102,7 +102,7 @@ _RUN_TOPICS = (
     topics.DIAGNOSTICS,
     *_CMD_TOPICS,
 )
-REJECTED_PREFIX = "input_rejected_"  # multicam_common.ros.runtime.InputGuard's keys
+REJECTED_PREFIX = "input_rejected_"  # multicam_common.ros.input_guard.InputGuard's keys
 # The frame_id each run topic's messages carry (the rest have none to check).
 _FRAME_IDS = {
     **dict.fromkeys(

@@ -32,9 +32,10 @@ from std_msgs.msg import Bool
 from multicam_common import topics
 from multicam_common.files import write_json_file
 from multicam_common.ros import convert, runtime
+from multicam_common.ros.input_guard import InputGuard, check_finite, check_frame_id
 from multicam_common.ros.params import declare, declare_shared
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.runtime import run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler

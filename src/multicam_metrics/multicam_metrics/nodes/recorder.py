@@ -33,6 +33,7 @@ from std_msgs.msg import String
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.files import format_bytes
+from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import (
     BRIDGE_TOPICS,
@@ -42,7 +43,7 @@ from multicam_common.ros.qos import (
     recording_qos,
     topic_qos,
 )
-from multicam_common.ros.runtime import InputGuard, end_with_failure, run_node
+from multicam_common.ros.runtime import end_with_failure, run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_metrics.bagio import (

@@ -36,9 +36,10 @@ from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.names import ALGORITHMS
 from multicam_common.ros import convert
+from multicam_common.ros.input_guard import InputGuard, check_finite, check_frame_id
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import InputGuard, check_finite, check_frame_id, run_node
+from multicam_common.ros.runtime import run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from multicam_common.ros.runtime import InputGuard
+from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.source import PublisherCheck, split_node_name
 
 __all__ = ["CommandSource", "split_node_name"]

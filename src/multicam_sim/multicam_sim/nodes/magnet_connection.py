@@ -7,7 +7,7 @@ three ``camera_i/cmd`` (obeyed only from ``command_source``:
 and ``/multicam/estop``, publishes its own ``camera_i/magnet/position`` at start-up and
 after every frame it answers, and runs one timer (watchdog, timeouts, realtime deadlines,
 1 Hz diagnostics). A malformed message is a counted rejection
-(:class:`~multicam_common.ros.runtime.InputGuard`), never a crash; any other exception in
+(:class:`~multicam_common.ros.input_guard.InputGuard`), never a crash; any other exception in
 a callback is an error of the managed node (``fail``: ErrorProcessing, the magnet holds).
 :meth:`DriverConnection.restart` starts afresh on the same topics (a study graph's next
 episode, :mod:`multicam_common.ros.study`).
@@ -29,8 +29,8 @@ from std_msgs.msg import Bool
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.ros import convert
+from multicam_common.ros.input_guard import BAD_INPUT_ERRORS, InputGuard, check_finite
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import BAD_INPUT_ERRORS, InputGuard, check_finite
 from multicam_common.units import MM_PER_M
 from multicam_sim.config import scene_config_file
 from multicam_sim.magnet import (

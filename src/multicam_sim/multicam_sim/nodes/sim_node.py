@@ -44,15 +44,10 @@ from multicam_common.errors import ParameterError
 from multicam_common.files import write_json_file
 from multicam_common.names import ALGORITHMS
 from multicam_common.ros import convert
+from multicam_common.ros.input_guard import InputGuard, check_finite, check_frame_id
 from multicam_common.ros.params import declare, declare_shared, install_choice_check
 from multicam_common.ros.qos import message_type, topic_qos
-from multicam_common.ros.runtime import (
-    InputGuard,
-    NodeFailure,
-    check_finite,
-    check_frame_id,
-    run_node,
-)
+from multicam_common.ros.runtime import NodeFailure, run_node
 from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import MM_PER_M
