@@ -259,9 +259,15 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     assert quiet == [], quiet  # no command at all while inactive
     np.testing.assert_array_equal(real_after, real_before)  # the magnet held
     frames = sorted(positions)
-    held = [positions[t] for t in frames if deactivated_at + 15 <= t <= deactivated_at + 75]
-    assert len(held) > 10, held
-    assert all(np.array_equal(p, real_before) for p in held), (real_before, held)
+    # The magnet held while inactive: 45 frames or more in a row at the held position. The
+    # stretch is found in the positions, not placed by deactivated_at: this process hears the
+    # graph late under load (0.5 s once: frames of the move before the hold fell inside).
+    window = [t for t in frames if deactivated_at <= t <= deactivated_at + 90]
+    longest = run_length = 0
+    for t in window:
+        run_length = run_length + 1 if np.array_equal(positions[t], real_before) else 0
+        longest = max(longest, run_length)
+    assert longest >= 45, (real_before, [positions[t] for t in window])
     later = [positions[t] for t in frames if t > activated_at]
     assert later and any(not np.array_equal(p, real_before) for p in later)  # it moves again
     steps = np.abs(np.diff([positions[t] for t in frames], axis=0)).max(axis=1)
