@@ -54,6 +54,9 @@ class FoxgloveClient:
         self.server_info: dict[str, Any] = {}
         self.channels: dict[int, dict[str, Any]] = {}  # channel id -> advertisement
         self.subscriptions: dict[int, int] = {}  # subscription id -> channel id
+        # channel id -> when to subscribe again if nothing came: a server that advertises a
+        # channel before it can take subscriptions to it refuses the first ("unknown channel")
+        self.retry_at: dict[int, float] = {}
         self.first: dict[str, float] = {}  # topic -> monotonic time of its first message
         self.messages: dict[str, list[bytes]] = {}
         self.log_times: dict[str, list[int]] = {}
@@ -70,6 +73,7 @@ class FoxgloveClient:
                 frame = self.ws.recv(timeout=min(left, 0.5))
             except TimeoutError:
                 continue
+            self._subscribe_again(time.monotonic())
             if isinstance(frame, str):
                 self._on_text(json.loads(frame))
             elif frame[0] == MESSAGE_DATA:
@@ -89,14 +93,29 @@ class FoxgloveClient:
     def close(self) -> None:
         self.ws.close()
 
+    def _subscribe_again(self, now: float) -> None:
+        """Once, a second after it was advertised: a channel nothing came on yet."""
+        received = set(self.messages)
+        due = [c for c, at in self.retry_at.items() if at <= now]
+        again = [c for c in due if self.channels[c]["topic"] not in received]
+        for channel_id in due:
+            del self.retry_at[channel_id]
+        if again:
+            self._subscribe(again)
+
+    def _subscribe(self, channel_ids: list[int]) -> None:
+        new = []
+        for channel_id in channel_ids:
+            subscription = len(self.subscriptions) + 1
+            self.subscriptions[subscription] = channel_id
+            new.append({"id": subscription, "channelId": channel_id})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+
     def _on_text(self, message: dict[str, Any]) -> None:
         if message["op"] == "serverInfo":
             self.server_info = message
         elif message["op"] == "advertise":
-            new = []
             for channel in message["channels"]:
                 self.channels[channel["id"]] = channel
-                subscription = len(self.subscriptions) + 1
-                self.subscriptions[subscription] = channel["id"]
-                new.append({"id": subscription, "channelId": channel["id"]})
-            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                self.retry_at[channel["id"]] = time.monotonic() + 1.0
+            self._subscribe([channel["id"] for channel in message["channels"]])
