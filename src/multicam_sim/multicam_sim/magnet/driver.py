@@ -61,7 +61,6 @@ from multicam_sim.magnet.limits import (
     RESYNC_CANDIDATES,
     STALE,
     START_TOLERANCE_MM,
-    STEP_LIMITED,
     WRONG_FRAME_ID,
     check_driver_parameters,
     safe_setpoint,
@@ -498,13 +497,12 @@ class MagnetDriver:
         measured = self._measured_mm if self._measured_mm is not None else target_mm
         if np.array_equal(target_mm, measured):
             keep_away_mm = np.zeros((0, 2))
-        checked = safe_setpoint(target_mm, measured, keep_away_mm, self.config, self.keep_away_mm)
-        position, limited = checked.position_mm, checked.limited
-        sent = self._sent_target_mm
-        if sent is not None and np.any(np.abs(position - sent) > self.config.max_step_mm + 1e-9):
-            position, limited = measured, STEP_LIMITED  # the magnet may still be going there
-        if limited is not None:
-            self.counters.limited[limited] += 1
+        checked = safe_setpoint(
+            target_mm, measured, keep_away_mm, self.config, self.keep_away_mm, self._sent_target_mm
+        )
+        position = checked.position_mm
+        if checked.limited is not None:
+            self.counters.limited[checked.limited] += 1
         step = float(np.max(np.abs(position - measured)))
         self.counters.max_setpoint_step_mm = max(self.counters.max_setpoint_step_mm, step)
         self.counters.setpoints += 1

@@ -107,6 +107,7 @@ def safe_setpoint(
     keep_away_mm: np.ndarray | None,
     config: SceneConfig,
     separation_mm: float | None = None,
+    previous_mm: np.ndarray | None = None,
 ) -> Setpoint:
     """The one check every setpoint sent to a magnet goes through (docs/safety.md).
 
@@ -123,7 +124,9 @@ def safe_setpoint(
     ``keep_away_mm is None`` (a peer's position is stale or unknown) or a non-finite
     target or keep-away entry also holds (``"stale_peer"``, ``"not_finite"``).
     ``separation_mm`` (default ``min_separation_mm``) is the distance kept: a realtime
-    driver adds what its peers may have moved since their newest report.
+    driver adds what its peers may have moved since their newest report. ``previous_mm``,
+    the setpoint sent before (a stack that answered it short of the target may still be
+    going there), holds a candidate more than ``max_step_mm`` from it too (``"step"``).
     """
     measured = quantise_mm(np.asarray(measured_mm, dtype=np.float64).reshape(2))
     if keep_away_mm is None:
@@ -137,6 +140,10 @@ def safe_setpoint(
     step = config.max_step_mm
     candidate = quantise_mm(np.clip(inside, measured - step, measured + step))
     limited = None
+    if previous_mm is not None and np.any(
+        np.abs(candidate - previous_mm) > step + STEP_TOLERANCE_MM
+    ):
+        return Setpoint(measured, STEP_LIMITED)
     if np.any(np.abs(candidate - inside) > STEP_TOLERANCE_MM):
         limited = STEP_LIMITED
     elif np.any(np.abs(inside - target) > STEP_TOLERANCE_MM):
