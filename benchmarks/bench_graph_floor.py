@@ -193,8 +193,8 @@ def run_role(role: str, frames: int) -> None:
     import rclpy
     from rclpy.node import Node
 
+    from multicam_common.ros.executor import make_executor, spin_until
     from multicam_common.ros.memory import keep_freed_memory
-    from multicam_common.ros.runtime import make_executor, spin_until
 
     keep_freed_memory()
     rclpy.init()

@@ -50,7 +50,7 @@ services:
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "frames:=${MULTICAM_FRAMES:-1000}",
               "-p", "summary_path:=/runs/${MULTICAM_RUN:-compose}/metrics.json",
-              "-p", "exit_when_done:=true", "-p", "metrics_subscribers:=1",
+              "-p", "exit_when_done:=true", "-p", "wait_for_subscribers:=1",
               "-p", "observation_source:=/multicam/sim_node"]
 
   magnet_driver_1:
@@ -60,7 +60,7 @@ services:
               "-p", "camera_id:=1", "-p", "autostart:=false",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
-              "-p", "position_subscribers:=4",
+              "-p", "wait_for_subscribers:=4",
               "-p", "command_source:=/multicam/policy_node"]
 
   magnet_driver_2:
@@ -70,7 +70,7 @@ services:
               "-p", "camera_id:=2", "-p", "autostart:=false",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
-              "-p", "position_subscribers:=4",
+              "-p", "wait_for_subscribers:=4",
               "-p", "command_source:=/multicam/policy_node"]
 
   magnet_driver_3:
@@ -80,7 +80,7 @@ services:
               "-p", "camera_id:=3", "-p", "autostart:=false",
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "backend:=${MULTICAM_BACKEND:-sim}",
-              "-p", "position_subscribers:=4",
+              "-p", "wait_for_subscribers:=4",
               "-p", "command_source:=/multicam/policy_node"]
 
   lifecycle_manager:
@@ -99,7 +99,7 @@ services:
               "-p", "mode:=${MULTICAM_MODE:-lockstep}",
               "-p", "algorithm:=${MULTICAM_ALGORITHM:-static}",
               "-p", "seed:=${MULTICAM_SEED:-1000}",
-              "-p", "command_subscribers:=4",
+              "-p", "wait_for_subscribers:=4",
               "-p", "observation_source:=/multicam/sim_node"]
 
   sim:
@@ -107,8 +107,8 @@ services:
     # Started last; frame 0 waits until every reader of an image policy's graph has
     # matched: the recorder (all seven), the metrics node (cloud, poses), the policy (image),
     # and every driver is ready (activated by the lifecycle manager, its position topic
-    # heard by the sim, its peers and the recorder: position_subscribers 4; the policy
-    # likewise waits for command_subscribers).
+    # heard by the sim, its peers and the recorder: wait_for_subscribers 4; the policy
+    # likewise waits for its wait_for_subscribers).
     depends_on: [net, recorder, metrics_node, magnet_driver_1, magnet_driver_2,
                  magnet_driver_3, lifecycle_manager, policy_node]
     command: ["ros2", "run", "multicam_sim", "sim_node", "--ros-args",

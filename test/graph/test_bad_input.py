@@ -141,7 +141,7 @@ def test_sim_node_survives_malformed_positions(feeder, ros_domain_id, tmp_path: 
 def test_policy_node_survives_a_malformed_message_of_every_observation_type(
     feeder, ros_domain_id, tmp_path: Path, algorithm: str
 ) -> None:
-    parameters = {"algorithm": algorithm, "command_subscribers": 0}
+    parameters = {"algorithm": algorithm, "wait_for_subscribers": 0}
     with node_process(
         "multicam_policy.nodes.policy_node", parameters, ros_domain_id, tmp_path, "policy_node"
     ) as policy:

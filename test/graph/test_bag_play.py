@@ -29,7 +29,7 @@ from multicam_bringup.cli import main
 from multicam_bringup.launcher import PROFILE_VARIABLES
 from multicam_common import topics
 from multicam_metrics import bagio
-from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
+from multicam_metrics.nodes.bag_publisher import DEFAULT_QOS, rclpy_qos
 from multicam_metrics.playback import (
     DISCOVERY_SETTLE_S,
     DISCOVERY_TIMEOUT_S,

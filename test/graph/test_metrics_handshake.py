@@ -1,4 +1,4 @@
-"""The metrics node's start handshake, over real DDS: with ``metrics_subscribers`` = 1 it
+"""The metrics node's start handshake, over real DDS: with ``wait_for_subscribers`` = 1 it
 subscribes to the frames only once its ``metrics`` writer has a reader, so a sim that waits
 for its cloud's readers cannot start before the recorder hears every metrics message.
 
@@ -41,7 +41,7 @@ def test_the_metrics_node_subscribes_to_the_frames_only_once_its_metrics_have_a_
         return until()
 
     try:
-        parameters = {"frames": 10, "metrics_subscribers": 1}
+        parameters = {"frames": 10, "wait_for_subscribers": 1}
         with node_process(
             "multicam_metrics.nodes.metrics_node",
             parameters,

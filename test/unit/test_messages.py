@@ -18,7 +18,7 @@ from multicam_common.ros import convert
 from multicam_common.ros.qos import GRAPH_TOPICS, QosError, message_type, topic_qos
 from multicam_common.sync import FrameAssembler
 from multicam_common.units import quantise_mm
-from multicam_policy.nodes.observation_builder import ObservationBuilder
+from multicam_policy.observation_builder import ObservationBuilder
 from multicam_sim.config import SceneConfig
 from multicam_sim.nodes.sim_messages import frame_messages
 from multicam_sim.simulation import Simulation

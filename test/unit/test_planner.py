@@ -7,7 +7,7 @@ import pytest
 
 from multicam_common.names import OBSERVATION_KIND
 from multicam_policy.algorithms import make_policy
-from multicam_policy.nodes.observation_builder import ObservationBuilder
+from multicam_policy.observation_builder import ObservationBuilder
 from multicam_policy.planner import ScenePlanner, normals_from_grid
 from multicam_policy.planner_config import PlannerConfig, PlannerConfigError, parse_settings
 from multicam_sim.config import SceneConfig

@@ -169,7 +169,7 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         "frames": options.frames,
         "summary_path": str(options.metrics_path),
         "exit_when_done": True,
-        "metrics_subscribers": int(options.record),
+        "wait_for_subscribers": int(options.record),
         "observation_source": SIM_NODE,
     }
     nodes.append(
@@ -182,7 +182,7 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
             **scene,
             "camera_id": camera_id,
             "backend": options.driver_backend,
-            "position_subscribers": readers,
+            "wait_for_subscribers": readers,
             "command_source": POLICY_NODE,
             "autostart": False,
         }
@@ -205,7 +205,7 @@ def graph_nodes(options: RunOptions) -> list[NodeSpec]:
         "seed": options.seed,
         "checkpoint": options.checkpoint,
         "planner_settings": options.planner_settings,
-        "command_subscribers": readers,
+        "wait_for_subscribers": readers,
         "observation_source": SIM_NODE,
     }
     nodes.append(_node("policy_node", "multicam_policy", "policy_node", policy))

@@ -18,7 +18,7 @@ late        no new position came (realtime jitter, or a stall the driver cannot
 
 Each frame's held cameras are published on ``/multicam/health`` (``camera<i>_<reason>``
 = 1); the offline summary (``multicam_metrics.health``) counts them and flags the run.
-The class also keeps the realtime statistics the sim writes to ``sim_stats.json``.
+The class also keeps the per-camera statistics the sim writes to ``sim_stats.json``.
 """
 
 from __future__ import annotations
@@ -57,7 +57,6 @@ class FrameHealth:
         self.late_positions = dict.fromkeys(self.states, 0)
         self._rendered = dict.fromkeys(self.states, 0)  # frame of the position last rendered
         self.held_frames: Counter = Counter()  # reason -> frames on which any camera held
-        self.missed_ticks = 0
         self.round_trips = LatencyHistogram()  # frame t published -> all positions of t + 1
 
     def driver_state(self, camera_id: int, state: str) -> None:
@@ -89,10 +88,9 @@ class FrameHealth:
         return {held_name(camera_id, reason): 1.0 for camera_id, reason in held.items()}
 
     def statistics(self) -> dict:
-        """Late positions per camera, missed ticks, held frames by reason, round trip."""
+        """Late positions per camera, held frames by reason, round trip."""
         return {
             "late_positions": {f"camera_{i}": n for i, n in self.late_positions.items()},
-            "missed_ticks": self.missed_ticks,
             "held_frames": {reason: self.held_frames[reason] for reason in HELD_REASONS},
             "round_trip_ms": self.round_trips.summary(),
         }

@@ -52,3 +52,31 @@ class LatencyHistogram:
             "p99": self.percentile(99),
             "max": self.largest_ms,
         }
+
+
+class RealtimeSchedule:
+    """Realtime's frame slots: frame ``k`` is due ``k / fps`` after frame 0 went out.
+
+    A tick the timer could not make (a callback overran, the wall clock a whole period
+    ahead of the frame being stepped to) is a *missed tick*; :attr:`missed_ticks` is the
+    most the run fell behind. The clock is the caller's (``now_s``: monotonic seconds).
+
+    Args:
+        fps: frames per second.
+    """
+
+    def __init__(self, fps: float) -> None:
+        self.fps = fps
+        self.started_at_s = 0.0
+        self.missed_ticks = 0
+
+    def start(self, now_s: float) -> None:
+        """Frame 0 went out at ``now_s``."""
+        self.started_at_s = now_s
+
+    def tick(self, frame: int, now_s: float) -> int:
+        """A tick stepping to ``frame`` at ``now_s``: the whole periods it is behind
+        (counted into :attr:`missed_ticks`)."""
+        behind = int((now_s - self.started_at_s) * self.fps) - frame
+        self.missed_ticks = max(self.missed_ticks, behind)
+        return behind

@@ -29,7 +29,6 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import (
     Point,
     PointStamped,
@@ -254,21 +253,3 @@ def named_values_to_message(values: Mapping[str, float], header_: Header) -> Joi
     return JointState(
         header=header_, name=list(values), position=[float(v) for v in values.values()]
     )
-
-
-def diagnostic_array(
-    node: object, name: str, level: bytes, message: str, values: Mapping[str, object]
-) -> DiagnosticArray:
-    """One /diagnostics message: a status ``name`` (``hardware_id`` multicam, ``level``
-    ``DiagnosticStatus.OK`` / ``WARN`` / ``ERROR``) with ``values`` as strings, stamped
-    with ``node``'s clock."""
-    status = DiagnosticStatus(
-        level=level,
-        name=name,
-        hardware_id="multicam",
-        message=message,
-        values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
-    )
-    array = DiagnosticArray(status=[status])
-    array.header.stamp = node.get_clock().now().to_msg()
-    return array

@@ -15,11 +15,11 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
 from multicam_common.errors import MulticamError
-from multicam_common.ros.convert import diagnostic_array
+from multicam_common.ros.diagnostics import WARN, Diagnostics
+from multicam_common.ros.qos import message_type, topic_qos
 
 
 class BadInput(MulticamError, ValueError):
@@ -65,12 +65,20 @@ class InputGuard:
     Rejections are counted per topic and reason and published on /diagnostics (at most
     once a second, as ``<node>: input``); the first of each kind is logged, then one in
     :data:`LOG_EVERY`.
+
+    Args:
+        node: the guarded node.
+        diagnostics: the node's /diagnostics writer (None: one of its own, created at the
+            first rejection).
+        mode: the node's mode (the QoS of what :meth:`subscribe` subscribes to).
     """
 
-    def __init__(self, node: Node, diagnostics_publisher: Any | None = None) -> None:
-        self.node = node
+    def __init__(
+        self, node: Node, diagnostics: Diagnostics | None = None, mode: str = "lockstep"
+    ) -> None:
+        self.node, self.mode = node, mode
         self.rejected: Counter = Counter()
-        self._publisher = diagnostics_publisher
+        self.diagnostics = diagnostics or Diagnostics(node, lazy=True)
         self._published_at = 0.0
         self._timer = None
 
@@ -84,6 +92,11 @@ class InputGuard:
                 self.reject(topic, getattr(error, "reason", type(error).__name__), str(error))
 
         return guarded
+
+    def subscribe(self, topic: str, callback: Callable[[Any], None]) -> Any:
+        """A guarded subscription to the graph topic ``topic`` (its type and QoS)."""
+        kind, qos = message_type(topic), topic_qos(topic, self.mode)
+        return self.node.create_subscription(kind, topic, self.wrap(topic, callback), qos)
 
     def reject(self, topic: str, reason: str, detail: str) -> None:
         """Count one rejected message of ``topic``."""
@@ -110,18 +123,7 @@ class InputGuard:
         """The rejection counts on /diagnostics (WARN once anything was rejected)."""
         if not self.rejected:
             return
-        if self._publisher is None:
-            from multicam_common import topics
-            from multicam_common.ros.qos import topic_qos
-
-            self._publisher = self.node.create_publisher(
-                DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)
-            )
         self._published_at = time.monotonic()
-        name = f"{self.node.get_fully_qualified_name()}: input"
         total = sum(self.rejected.values())
-        self._publisher.publish(
-            diagnostic_array(
-                self.node, name, DiagnosticStatus.WARN, f"{total} messages rejected", self.values()
-            )
-        )
+        name = f"{self.node.get_fully_qualified_name()}: input"
+        self.diagnostics.report(name, WARN, f"{total} messages rejected", self.values())

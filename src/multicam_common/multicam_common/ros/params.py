@@ -1,6 +1,9 @@
 """Declared, described, range-checked ROS parameters for the multicam nodes.
 
-Every node parameter goes through :func:`declare`, which attaches a
+Every node lists its parameters in one table of :class:`Param` rows (the shared ones,
+``mode``, ``frames``, ..., from :func:`shared`) and declares it with
+:func:`declare_table` (a managed node: :func:`declare_all`). Each row goes through
+:func:`declare`, which attaches a
 ``ParameterDescriptor`` (description, integer / floating-point range, read-only flag) so
 ``ros2 param describe`` documents it and rclpy itself refuses an out-of-range value with a
 reason. String parameters with a fixed set of values (``mode``, ``algorithm``, ...) are
@@ -12,6 +15,7 @@ raises :class:`ParameterError`, and the node exits with that message.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -28,12 +32,14 @@ from multicam_common.errors import ParameterError
 from multicam_common.names import MODES, TEST_SEED
 
 __all__ = [
+    "SHARED",
+    "Param",
     "ParameterError",
     "declare",
     "declare_all",
-    "declare_shared",
+    "declare_table",
     "install_choice_check",
-    "shared_table",
+    "shared",
     "warn_unknown_parameters",
 ]
 
@@ -102,35 +108,96 @@ def declare(
     return value
 
 
+@dataclass(frozen=True)
+class Param:
+    """One row of a node's parameter table: what :func:`declare` takes.
+
+    ``limits`` is the inclusive (low, high) range of a number (an integer range for an
+    integer default, a floating-point one for a float). A node reads most of its
+    parameters once, at start-up, so a row is read-only unless it says ``read_only=False``
+    (a timeout an operator may change in a running graph).
+    """
+
+    name: str
+    default: Any
+    description: str
+    limits: tuple[float, float] | None = None
+    choices: Sequence[str] | None = None
+    read_only: bool = True
+
+
+def declare_table(
+    node: Node, table: Sequence[Param], choices: dict[str, Sequence[str]] | None = None
+) -> dict[str, Any]:
+    """Declare every row of ``table`` (``choices``: values known only at run time).
+
+    A string row with choices also gets :func:`install_choice_check`.
+
+    Returns:
+        ``{name: start-up value}``.
+
+    Raises:
+        ParameterError: the first start-up value :func:`declare` refuses.
+    """
+    rows = _with_choices(table, choices)
+    values = {row.name: _declare_row(node, row) for row in rows}
+    _install_choices(node, rows)
+    return values
+
+
 def declare_all(
     node: Node,
-    table: Sequence[tuple[str, Any, str, dict[str, Any]]],
+    table: Sequence[Param],
     choices: dict[str, Sequence[str]] | None = None,
     prefix: str = "",
 ) -> tuple[dict[str, Any], dict[str, str]]:
-    """Declare every ``(name, default, description, declare() options)`` of ``table``.
-
-    A start-up value that :func:`declare` refuses is returned as a problem instead of
-    raised: that parameter is declared with its default (so ``ros2 param describe`` still
-    shows it) and a managed node fails its ``configure`` with the reason.
+    """:func:`declare_table` for a managed node: a refused start-up value is returned as
+    a problem instead of raised. That parameter is declared with its default (so ``ros2
+    param describe`` still shows it) and the node fails its ``configure`` with the reason.
 
     Returns:
         ``({name: value}, {name: problem})``, names without ``prefix``.
     """
-    choices = choices or {}
+    rows = _with_choices(table, choices)
     values: dict[str, Any] = {}
     problems: dict[str, str] = {}
-    for name, default, description, options in table:
-        full = prefix + name
-        options = {"choices": choices.get(name), **options}
+    for row in rows:
+        full = prefix + row.name
         try:
-            values[name] = declare(node, full, default, description, **options)
+            values[row.name] = _declare_row(node, row, full)
         except ParameterError as error:
-            problems[name] = str(error)
+            problems[row.name] = str(error)
             if not node.has_parameter(full):
-                declare(node, full, default, description, ignore_override=True, **options)
-            values[name] = node.get_parameter(full).value
+                _declare_row(node, row, full, ignore_override=True)
+            values[row.name] = node.get_parameter(full).value
+    _install_choices(node, rows, prefix)
     return values, problems
+
+
+def _with_choices(table: Sequence[Param], choices: dict[str, Sequence[str]] | None) -> list[Param]:
+    choices = choices or {}
+    return [replace(row, choices=choices.get(row.name, row.choices)) for row in table]
+
+
+def _declare_row(node: Node, row: Param, name: str = "", ignore_override: bool = False) -> Any:
+    integer = isinstance(row.default, int) and not isinstance(row.default, bool)
+    return declare(
+        node,
+        name or row.name,
+        row.default,
+        row.description,
+        integer_range=row.limits if integer else None,
+        float_range=None if integer else row.limits,
+        choices=row.choices,
+        read_only=row.read_only,
+        ignore_override=ignore_override,
+    )
+
+
+def _install_choices(node: Node, rows: Sequence[Param], prefix: str = "") -> None:
+    with_choices = {prefix + row.name: row.choices for row in rows if row.choices is not None}
+    if with_choices:
+        install_choice_check(node, with_choices)
 
 
 _TYPE_NAMES = {
@@ -179,47 +246,34 @@ def install_choice_check(node: Node, choices: dict[str, Sequence[str]]) -> None:
 
 
 # The parameters several nodes share, declared the same way everywhere.
-_SHARED: dict[str, tuple[Any, str, dict[str, Any]]] = {
-    "mode": ("lockstep", "lockstep or realtime (docs/ros_graph.md)", {"choices": MODES}),
-    "frames": (
-        1000,
-        "frames in the episode (0: realtime, until stopped)",
-        {"integer_range": (0, 10_000_000)},
-    ),
-    "seed": (
-        TEST_SEED,
-        f"surgical sequence / policy seed ({TEST_SEED} = the test sequence)",
-        {"integer_range": (0, 2**31 - 1)},
-    ),
-    "config_file": ("", "YAML file of SceneConfig overrides ('' = defaults)", {}),
-    "observation_source": (
-        "",
-        "take observations only from this node (fully qualified; the "
-        "graph sets /multicam/sim_node); '' = any publisher",
-        {},
-    ),
+SHARED: dict[str, Param] = {
+    row.name: row
+    for row in (
+        Param("mode", "lockstep", "lockstep or realtime (docs/ros_graph.md)", choices=MODES),
+        Param(
+            "frames",
+            1000,
+            "frames in the episode (0: realtime, until stopped)",
+            limits=(0, 10_000_000),
+        ),
+        Param(
+            "seed",
+            TEST_SEED,
+            f"surgical sequence / policy seed ({TEST_SEED} = the test sequence)",
+            limits=(0, 2**31 - 1),
+        ),
+        Param("config_file", "", "YAML file of SceneConfig overrides ('' = defaults)"),
+        Param(
+            "observation_source",
+            "",
+            "take observations only from this node (fully qualified; the "
+            "graph sets /multicam/sim_node); '' = any publisher",
+        ),
+    )
 }
 
 
-def shared_table(*names: str) -> list[tuple[str, Any, str, dict[str, Any]]]:
-    """The shared parameters ``names`` as a :func:`declare_all` table (read-only)."""
-    return [
-        (name, _SHARED[name][0], _SHARED[name][1], {"read_only": True, **_SHARED[name][2]})
-        for name in names
-    ]
-
-
-def declare_shared(node: Node, *names: str) -> tuple[Any, ...]:
-    """Declare read-only shared parameters (``mode``, ``frames``, ``seed``, ``config_file``,
-    ``observation_source``).
-
-    Returns:
-        Their start-up values, in the order asked for.
-    """
-    values = []
-    for name in names:
-        default, description, constraints = _SHARED[name]
-        values.append(declare(node, name, default, description, read_only=True, **constraints))
-    if "mode" in names:
-        install_choice_check(node, {"mode": MODES})
-    return tuple(values)
+def shared(*names: str) -> tuple[Param, ...]:
+    """The shared rows ``names`` (``mode``, ``frames``, ``seed``, ``config_file``,
+    ``observation_source``) for a node's table."""
+    return tuple(SHARED[name] for name in names)

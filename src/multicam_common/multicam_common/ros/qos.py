@@ -33,8 +33,8 @@ a default-QoS publisher (reliable, volatile, keep-last: ``ros2 topic pub``, most
 code) matches them, and a driver restarted into a live graph is never handed the command
 history. Late joiners are handled by a start handshake instead: the policy subscribes to
 its observations only once every ``camera_i/cmd`` writer has matched all its readers
-(``command_subscribers``), each driver announces ``ready`` on ``camera_i/magnet/status``
-only once its position writer has matched all its readers (``position_subscribers``),
+(its ``wait_for_subscribers``), each driver announces ``ready`` on ``camera_i/magnet/status``
+only once its position writer has matched all its readers (its ``wait_for_subscribers``),
 and the sim publishes frame 0 only once every driver is ready. (Before the handshake a
 driver that matched the policy's writer a moment after frame 0's command was sent never
 got it: seen once in 77 graph runs.)
@@ -66,6 +66,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from typing import Any
 
 from rclpy.qos import (
     DurabilityPolicy,
@@ -232,6 +233,11 @@ def message_type(topic: str) -> type:
 
 
 RECORDING_DEPTH = 100  # samples a keep-last subscription of the recorder holds (~3 s)
+
+
+def graph_publisher(node: Any, topic: str, mode: str = "lockstep") -> Any:
+    """``node``'s publisher of the graph topic ``topic`` (its type, its QoS in ``mode``)."""
+    return node.create_publisher(message_type(topic), topic, topic_qos(topic, mode))
 
 
 def recording_qos(profile: QoSProfile) -> QoSProfile:

@@ -6,27 +6,19 @@ reliable reader has acknowledged what it published, so nothing is lost by exitin
 Otherwise it spins until SIGINT / SIGTERM. A :class:`~multicam_common.errors.ParameterError`
 or another named start-up error is printed as one line and the process exits with status 2.
 
-The executor is rclpy's ``EventsExecutor`` (docs/performance.md: it cuts the graph's CPU per
-frame several-fold against ``SingleThreadedExecutor``), or the latter with
-``MULTICAM_EXECUTOR=single``. In the pinned rclpy 7.1.6 the EventsExecutor's ``spin()`` and
-``spin_until_future_complete()`` without a timeout never run a callback: they busy-wait in
-C++ and ignore SIGINT (that is what hung a lockstep graph when it was first swapped in).
-So every node spins here with :func:`spin_until`, ``spin_once`` calls with a finite timeout.
-
-Bad input is :mod:`multicam_common.ros.input_guard`'s, the process memory
-:mod:`multicam_common.ros.memory`'s.
+The executor and the spin loop are :mod:`multicam_common.ros.executor`'s, bad input
+:mod:`multicam_common.ros.input_guard`'s, the process memory :mod:`multicam_common.ros.memory`'s.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -35,32 +27,18 @@ from multicam_common.errors import (
     EXIT_FAILED,
     EXIT_OK,
     MulticamError,
-    ParameterError,
     StartupError,
 )
+from multicam_common.files import write_json_file
+from multicam_common.ros.executor import make_executor, spin_until
 from multicam_common.ros.memory import keep_freed_memory
 from multicam_common.ros.params import warn_unknown_parameters
+from multicam_common.ros.study import DONE
 from multicam_common.signals import stop_requested
 
 EXIT_BAD_PARAMETER = EXIT_ERROR
 ACK_TIMEOUT = Duration(seconds=5.0)
 STARTUP_ERRORS: tuple[type[Exception], ...] = (StartupError,)  # ParameterError, ConfigError
-EXECUTORS = ("events", "single")
-SPIN_PERIOD_S = 0.25  # spin_once's wait when nothing happens (a bound, not a poll rate)
-
-
-def make_executor() -> Executor:
-    """The executor ``MULTICAM_EXECUTOR`` names (``events``, the default, or ``single``)."""
-    name = os.environ.get("MULTICAM_EXECUTOR", "events")
-    if name not in EXECUTORS:
-        raise ParameterError(f"MULTICAM_EXECUTOR={name!r} must be one of {EXECUTORS}")
-    return EventsExecutor() if name == "events" else SingleThreadedExecutor()
-
-
-def spin_until(executor: Executor, done: Callable[[], bool] = lambda: False) -> None:
-    """Run callbacks until ``done()`` or the context shuts down."""
-    while rclpy.ok() and not done():
-        executor.spin_once(timeout_sec=SPIN_PERIOD_S)
 
 
 class NodeFailure(MulticamError, RuntimeError):
@@ -75,6 +53,29 @@ def end_with_failure(node: Node, reason: str, spinning: bool = True) -> None:
         node.finished.set_exception(NodeFailure(reason))
     else:
         node.get_logger().error(reason)
+
+
+def end_episode(
+    node: Node,
+    result: dict[str, Any],
+    path: str = "",
+    study: Any | None = None,
+    exit_when_done: bool = True,
+    spinning: bool = True,
+) -> bool:
+    """The node's part of an episode is over: ``result`` is written to ``path`` (JSON, if
+    a path is given), then a study graph's episode is reported ``done`` (``study``: the
+    node's :class:`~multicam_common.ros.study.StudyFollower`), or else, with
+    ``exit_when_done``, ``node.finished`` completes with ``result``. A failed write ends
+    the node (:func:`end_with_failure`) instead. Returns whether the write succeeded."""
+    if path and (problem := write_json_file(path, result)):
+        end_with_failure(node, problem, spinning)
+        return False
+    if study is not None:
+        study.report(DONE)
+    elif exit_when_done:
+        node.finished.set_result(result)
+    return True
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:

@@ -23,6 +23,7 @@ from rclpy.qos import QoSProfile
 
 from multicam_common.errors import ParameterError
 from multicam_common.ros.input_guard import InputGuard
+from multicam_common.ros.qos import message_type, topic_qos
 from multicam_common.ros.sender import SenderSubscription
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not known yet
@@ -105,6 +106,14 @@ class PublisherCheck:
             )
         )
         return self.subscriptions[-1]
+
+    def subscribe_topic(
+        self, topic: str, callback: Callable[[Any], None], newest_only: bool = False
+    ) -> Any:
+        """:meth:`subscribe` to the graph topic ``topic`` (its type, its QoS in the guard's
+        mode), ``callback`` guarded."""
+        qos = topic_qos(topic, self.guard.mode, newest_only=newest_only)
+        return self.subscribe(message_type(topic), topic, qos, self.guard.wrap(topic, callback))
 
     def unsubscribe(self, subscription: Any) -> None:
         """Destroy a subscription :meth:`subscribe` made."""

@@ -23,8 +23,9 @@ depth 1; not graph topics, so never recorded):
   over: the sim published the last frame and wrote its statistics, the metrics node wrote
   the summary, the recorder closed the bag with every message of the episode).
 
-A node follows with a :class:`StudyFollower`, which calls its callback of each phase once
-per episode, in order (also a phase it saw only the next one of). So every episode starts
+A node follows with a :class:`StudyFollower` (:func:`follow_study`), which calls its
+callback of each phase once per episode, in order (also a phase it saw only the next one
+of). So every episode starts
 as a freshly started graph does, on endpoints that stay matched: the same results, bag and
 summary as ``multicam run`` (test/graph/test_study.py).
 """
@@ -69,6 +70,12 @@ def declare_study(node: Node) -> bool:
         f"follow a study graph's episodes on {topics.STUDY_EPISODE} (multicam compare)",
         read_only=True,
     )
+
+
+def follow_study(node: Node, **callbacks: Callable[[dict[str, Any]], None]) -> StudyFollower | None:
+    """Declare ``study``; with ``study:=true`` a :class:`StudyFollower` calling ``callbacks``
+    (``{phase: callback(spec)}``), else None."""
+    return StudyFollower(node, **callbacks) if declare_study(node) else None
 
 
 def encode(document: dict[str, Any]) -> String:

@@ -24,11 +24,16 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
-from multicam_common.ros.params import declare, declare_shared
-from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
+from multicam_common.ros.params import Param, declare_table, shared
+from multicam_common.ros.qos import GRAPH_TOPICS, message_class, topic_qos
 from multicam_common.ros.runtime import run_node
 from multicam_metrics.foxglove_view import DEFAULT_PORT, FoxgloveError, FoxgloveView
-from multicam_metrics.nodes.recorder import message_class
+
+PARAMETERS = (
+    Param("port", DEFAULT_PORT, "Foxglove WebSocket port on 127.0.0.1", (1, 65535)),
+    Param("max_rate_hz", 30.0, "forward each per-frame topic at most this often", (0.1, 1000.0)),
+    *shared("mode"),
+)
 
 
 def viewer_qos(topic: str, mode: str) -> QoSProfile:
@@ -44,25 +49,10 @@ class LiveView(Node):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__("live_view", namespace=topics.NAMESPACE, **node_options)
-        port = declare(
-            self,
-            "port",
-            DEFAULT_PORT,
-            "Foxglove WebSocket port on 127.0.0.1",
-            integer_range=(1, 65535),
-            read_only=True,
-        )
-        max_rate_hz = declare(
-            self,
-            "max_rate_hz",
-            30.0,
-            "forward each per-frame topic at most this often",
-            float_range=(0.1, 1000.0),
-            read_only=True,
-        )
-        self.min_interval_s = 1.0 / max_rate_hz
+        parameters = declare_table(self, PARAMETERS)
+        port, mode = parameters["port"], parameters["mode"]  # the mode chooses the QoS
+        self.min_interval_s = 1.0 / parameters["max_rate_hz"]
         self.forwarded_at: dict[str, float] = {}
-        (mode,) = declare_shared(self, "mode")  # it chooses the QoS
         try:
             self.view = FoxgloveView(port)
         except FoxgloveError as error:

@@ -1,38 +1,29 @@
 """player: a bag's recorded messages back onto DDS, as recorded (``multicam bag play``).
 
-Publishes the serialised bytes read from the bag (``Publisher.publish(bytes)``: rclpy
-hands them to the middleware as they are, nothing is decoded or re-encoded) on publishers
-with each topic's recorded offered QoS (or the default profile: reliable, keep-last 10,
-volatile), paced by :func:`multicam_metrics.playback.pace`, once DDS discovery has settled
-(:func:`~multicam_metrics.playback.settle_discovery`; ``discovery_wait=False`` skips it).
-``ROS_DOMAIN_ID`` and
+Publishes the bag's serialised bytes on a :class:`~.bag_publisher.Player` (each topic with
+its recorded QoS), paced by :func:`multicam_metrics.playback.pace`, once DDS discovery has
+settled (:func:`~multicam_metrics.playback.settle_discovery`). ``ROS_DOMAIN_ID`` and
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` come from the environment. Ctrl-C (SIGINT) stops it
-between two messages; the node and its context are shut down on the way out.
+between two messages; the node and its context are shut down after.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import rclpy
-from builtin_interfaces.msg import Time
 from rclpy.context import Context
 from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rosbags.interfaces import Qos
-from rosgraph_msgs.msg import Clock
 
 from multicam_common import topics
-from multicam_common.units import NANOSECONDS_PER_SECOND
-from multicam_metrics.bagio import BagReader, TopicInfo
+from multicam_metrics.bagio import BagReader
 from multicam_metrics.foxglove_view import FoxgloveView, has_schema
-from multicam_metrics.nodes.recorder import message_class
+from multicam_metrics.nodes.bag_publisher import Player
 from multicam_metrics.playback import (
     PlaybackError,
     PlayOptions,
@@ -43,76 +34,8 @@ from multicam_metrics.playback import (
     wait_for_subscribers,
 )
 
-DEFAULT_QOS = QoSProfile(depth=10)  # reliable, keep-last 10, volatile: what `ros2 topic` uses
-CLOCK_QOS = QoSProfile(depth=1)
 ACK_TIMEOUT = Duration(seconds=10.0)
 _TRANSIENT_LOCAL = "TRANSIENT_LOCAL"
-
-
-def rclpy_qos(offered: Sequence[Qos]) -> QoSProfile:
-    """The publisher profile for a topic recorded with the ``offered`` profiles.
-
-    Reliability, durability, history and depth are taken over when every recording
-    publisher offered the same (deadline, lifespan and liveliness stay at their defaults;
-    the graph sets none); otherwise, or with none recorded, :data:`DEFAULT_QOS`.
-    """
-    kinds = {(q.reliability.name, q.durability.name, q.history.name, q.depth) for q in offered}
-    if len(kinds) != 1:
-        return DEFAULT_QOS
-    reliability, durability, history, depth = kinds.pop()
-
-    def member(enum: Any, name: str) -> Any:
-        return enum.__members__.get(name, enum.SYSTEM_DEFAULT)
-
-    history_policy = member(HistoryPolicy, history)
-    return QoSProfile(
-        reliability=member(ReliabilityPolicy, reliability),
-        durability=member(DurabilityPolicy, durability),
-        history=history_policy,
-        depth=max(int(depth), 1),
-    )
-
-
-class Player(Node):
-    """One publisher per played topic (and /clock with a clock rate)."""
-
-    def __init__(
-        self,
-        bag_topics: Mapping[str, TopicInfo],
-        played: Sequence[str],
-        *,
-        context: Context,
-        default_qos: bool = False,
-        clock: bool = False,
-    ) -> None:
-        super().__init__("bag_player", namespace=topics.NAMESPACE, context=context)
-        self.outputs = {}
-        for name in played:
-            info = bag_topics[name]
-            profile = DEFAULT_QOS if default_qos else rclpy_qos(info.offered_qos)
-            try:
-                kind = message_class(info.type_name)
-            except (ImportError, AttributeError, ValueError):
-                raise PlaybackError(
-                    f"{name}: message type {info.type_name!r} is not installed here "
-                    "(leave the topic out with --topics)"
-                ) from None
-            self.outputs[name] = self.create_publisher(kind, name, profile)
-        self.clock = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS) if clock else None
-
-    def publish(self, topic: str, type_name: str, data: bytes) -> None:
-        self.outputs[topic].publish(data)
-
-    def publish_clock(self, nanoseconds: int) -> None:
-        seconds, rest = divmod(nanoseconds, NANOSECONDS_PER_SECOND)
-        self.clock.publish(Clock(clock=Time(sec=seconds, nanosec=rest)))
-
-    def matched(self) -> dict[str, int]:
-        """Matched subscribers of every played topic (and /clock with a clock)."""
-        counts = {topic: p.get_subscription_count() for topic, p in self.outputs.items()}
-        if self.clock is not None:
-            counts[topics.CLOCK] = self.clock.get_subscription_count()
-        return counts
 
 
 @dataclass

@@ -5,7 +5,7 @@
 ``driver``        :class:`MagnetDriver`, one camera's state machine
 ``backends``      the :class:`MagnetBackend` protocol, :class:`SimBackend`, :class:`BridgeBackend`
 ``ros2_control``  :class:`Ros2ControlBackend`: controller commands out, joint states in
-``plugins``       finding a backend by entry point (:func:`load_backend`)
+``plugins``       finding a backend by entry point (:func:`load_backend`, :func:`make_driver`)
 ================  ===================================================================
 
 No rclpy import; ``multicam_sim.nodes.magnet_driver_node`` is the ROS shell. The names
@@ -50,6 +50,7 @@ from multicam_sim.magnet.plugins import (
     BackendNotFoundError,
     available_backends,
     load_backend,
+    make_driver,
 )
 from multicam_sim.magnet.ros2_control import (
     JointMap,
@@ -92,6 +93,7 @@ __all__ = [
     "available_backends",
     "check_driver_parameters",
     "load_backend",
+    "make_driver",
     "safe_setpoint",
     "validate_step",
     "JointMap",

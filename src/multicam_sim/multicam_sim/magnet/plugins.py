@@ -1,4 +1,5 @@
-"""Finding a magnet backend by name: Python entry points in ``multicam.magnet_backends``.
+"""Finding a magnet backend by name (entry points in ``multicam.magnet_backends``), and
+making a driver core over it.
 
 A third-party package registers ``name = package.module:Factory`` in that group and the
 driver parameter ``backend:=name`` selects it (docs/magnet_driver.md). No rclpy import.
@@ -9,6 +10,7 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 
 from multicam_sim.magnet.backends import BackendContext, MagnetBackend
+from multicam_sim.magnet.driver import MagnetDriver
 from multicam_sim.magnet.limits import BackendLoadError, MagnetError
 
 ENTRY_POINT_GROUP = "multicam.magnet_backends"
@@ -67,3 +69,33 @@ def load_backend(name: str, context: BackendContext) -> MagnetBackend:
             "which lacks start/command/position_mm/hold/close"
         )
     return backend
+
+
+def make_driver(
+    name: str, context: BackendContext, silent_default: str, silent_suffix: str = "", **options
+) -> MagnetDriver:
+    """Load backend ``name`` and make the driver core of ``context.camera_id`` over it.
+
+    Args:
+        silent_default: what a silent backend means, unless the backend says
+            (``silent_description``); ``silent_suffix`` is added (the ROS domain).
+        options: :class:`MagnetDriver` keywords (``mode``, ``watchdog_s``, ...).
+
+    Raises:
+        MagnetError: the backend does not load, or the driver refuses an option (the
+            backend is closed again).
+    """
+    backend = load_backend(name, context)
+    silent = getattr(backend, "silent_description", None) or silent_default
+    try:
+        return MagnetDriver(
+            context.camera_id,
+            backend,
+            context.config,
+            backend_name=name,
+            silent_backend=f"{silent}{silent_suffix}",
+            **options,
+        )
+    except MagnetError:
+        backend.close()
+        raise

@@ -22,9 +22,14 @@ from rclpy.task import Future
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.ros.lifecycle import GOALS, TRANSITIONS, LifecycleClient
-from multicam_common.ros.params import declare
+from multicam_common.ros.params import Param, declare_table
 from multicam_common.ros.runtime import NodeFailure, run_node
 
+PARAMETERS = (
+    Param("node_names", [""], "managed nodes, fully qualified, in order"),
+    Param("transitions", ["configure", "activate"], "what each node goes through, in order"),
+    Param("service_timeout_s", 30.0, "wait this long for a node", (0.1, 3600.0), read_only=False),
+)
 # A node in one of these states needs no such transition any more.
 DONE_IN = {
     "configure": {"inactive", "active"},
@@ -44,19 +49,9 @@ class LifecycleManager(Node):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__("lifecycle_manager", namespace=topics.NAMESPACE, **node_options)
-        names = declare(
-            self, "node_names", [""], "managed nodes, fully qualified, in order", read_only=True
-        )
-        transitions = declare(
-            self,
-            "transitions",
-            ["configure", "activate"],
-            "what each node goes through, in order",
-            read_only=True,
-        )
-        self.timeout_s = declare(
-            self, "service_timeout_s", 30.0, "wait this long for a node", float_range=(0.1, 3600.0)
-        )
+        parameters = declare_table(self, PARAMETERS)
+        names, transitions = parameters["node_names"], parameters["transitions"]
+        self.timeout_s = parameters["service_timeout_s"]
         self.names = [name for name in names if name]
         if not self.names or not all(name.startswith("/") for name in self.names):
             raise ParameterError(f"parameter node_names={names!r}: fully qualified node names")

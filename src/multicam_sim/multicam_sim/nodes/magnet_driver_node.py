@@ -1,27 +1,11 @@
 """magnet_driver_node: one camera's magnet driver as a managed ROS node (docs/magnet_driver.md).
 
-A lifecycle node (``rclpy.lifecycle``: ``~/change_state``, ``~/get_state``,
-``~/get_available_transitions``, ``~/transition_event``) over
-:class:`multicam_sim.magnet.MagnetDriver`:
-
-- ``configure``: read and check the parameters, connect the backend, read the magnet
-  (:class:`~multicam_sim.nodes.magnet_connection.DriverConnection`); a bad parameter
-  fails the transition with the reason on /diagnostics and ``camera_i/magnet/status``;
-- ``activate``: the start handshake (walk to the start triangle, ``ready``), then normal
-  operation; again after a deactivate: on from the measured position;
-- ``deactivate``: hold at the measured position, then send nothing (frames are answered
-  with the held position);
-- ``cleanup`` / ``shutdown``: release the backend (shutdown holds first);
-- an error in any state: ErrorProcessing, the magnet holds, the cause on diagnostics, then
-  unconfigured.
-
-With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) an active driver
-starts afresh at each episode's ``drivers`` phase (same topics, a new backend and core: the
-start triangle, frame 0) and reports ``ready`` once it announces ready again.
-
-With ``autostart`` (the default) the node configures and activates itself, so ``ros2 run
-multicam_sim magnet_driver_node`` runs at once; a bad parameter then ends it with status 2
-and the reason. Run one per camera, each with its own node name:
+A lifecycle node over :class:`multicam_sim.magnet.MagnetDriver`: ``configure`` checks the
+parameters and connects the backend (:mod:`.magnet_connection`; a bad parameter fails it,
+the reason on /diagnostics and ``camera_i/magnet/status``); ``activate`` walks to the start
+triangle, then ``ready``; ``deactivate`` holds; ``cleanup`` / ``shutdown`` release; an
+error holds, reports, ends unconfigured. ``study:=true``: it starts afresh at each study
+episode's ``drivers`` phase. ``autostart`` (the default) configures and activates it:
 ``ros2 run multicam_sim magnet_driver_node --ros-args -r __node:=magnet_driver_2 -p camera_id:=2``.
 """
 
@@ -29,81 +13,49 @@ from __future__ import annotations
 
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.ros.lifecycle import ManagedNode
-from multicam_common.ros.params import declare_all, install_choice_check, shared_table
+from multicam_common.ros.params import Param, declare_all, shared
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import run_node
-from multicam_common.ros.study import READY, StudyFollower, declare_study
+from multicam_common.ros.study import READY, follow_study
 from multicam_sim.magnet import available_backends, ros2_control
-from multicam_sim.nodes.magnet_connection import (
-    DIAGNOSTICS_PERIOD_S,
-    DriverConnection,
-    DriverSettings,
-    publish_status,
-)
+from multicam_sim.nodes.magnet_backend import DriverSettings
+from multicam_sim.nodes.magnet_connection import DIAGNOSTICS_PERIOD_S, DriverConnection
+from multicam_sim.nodes.magnet_status import DriverReporter
 
-# name, default, description, declare() options ("backend" choices are added at run time)
-PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
-    (
-        "camera_id",
-        1,
-        "camera whose magnet this node drives",
-        {"integer_range": (1, len(topics.CAMERA_IDS)), "read_only": True},
-    ),
-    (
-        "backend",
-        "sim",
-        "magnet backend (entry point group multicam.magnet_backends)",
-        {"read_only": True},
-    ),
-    (
-        "watchdog_s",
-        1.0,
-        "hold position after this long without a command",
-        {"float_range": (0.01, 3600.0)},
-    ),
-    (
-        "lag_time_constant_s",
-        0.0,
-        "sim backend: first-order lag (0 = ideal)",
-        {"float_range": (0.0, 10.0), "read_only": True},
-    ),
-    (
-        "feedback_timeout_s",
-        5.0,
-        "stop waiting for the backend's measurement after this long",
-        {"float_range": (0.01, 3600.0)},
-    ),
-    (
+# ("backend" choices are added at run time: the installed entry points)
+PARAMETERS = (
+    Param("camera_id", 1, "camera whose magnet this node drives", (1, len(topics.CAMERA_IDS))),
+    Param("backend", "sim", "magnet backend (entry point group multicam.magnet_backends)"),
+    Param("watchdog_s", 1.0, "hold after this long uncommanded", (0.01, 3600.0), read_only=False),
+    Param("lag_time_constant_s", 0.0, "sim backend: first-order lag (0 = ideal)", (0.0, 10.0)),
+    Param("feedback_timeout_s", 5.0, "wait for a measurement", (0.01, 3600.0), read_only=False),
+    Param(
         "command_source",
         "",
         "obey commands only from this node (fully qualified; the graph "
         "sets /multicam/policy_node); '' = any publisher",
-        {"read_only": True},
     ),
-    (
-        "position_subscribers",
+    Param(
+        "wait_for_subscribers",
         3,
         "announce ready once the position topic has this many readers "
         "(the sim and the two peers; +1 with the recorder)",
-        {"integer_range": (0, 100), "read_only": True},
+        (0, 100),
     ),
-    (
-        "autostart",
-        True,
-        "configure and activate at start-up (false: wait for ~/change_state)",
-        {"read_only": True},
-    ),
+    Param("autostart", True, "configure and activate at start-up (false: ~/change_state)"),
+    *shared("mode", "config_file"),
 )
 BACKEND_CHOICES = {
     "controller_type": ros2_control.CONTROLLER_TYPES,
     "joint_units": tuple(ros2_control.MM_PER_JOINT_UNIT),
 }
+SETTABLE = ("watchdog_s", "feedback_timeout_s")  # also while configured: the core takes them
 
 
 class MagnetDriverNode(ManagedNode):
@@ -114,40 +66,27 @@ class MagnetDriverNode(ManagedNode):
         super().__init__("magnet_driver", namespace=topics.NAMESPACE, **node_options)
         choices = {"backend": available_backends()}
         self.values, self.problems = declare_all(self, PARAMETERS, choices)
-        install_choice_check(self, choices)
-        shared, problems = declare_all(self, shared_table("mode", "config_file"))
-        self.values.update(shared)
-        self.problems.update(problems)
+        self.camera_id = self.values["camera_id"]
         self.backend_parameters: dict[str, Any] = {}
         if self.values["backend"] == "ros2_control":
-            table = [
-                (*entry, {"read_only": True})
-                for entry in ros2_control.parameter_table(self.values["camera_id"])
-            ]
-            self.backend_parameters, problems = declare_all(
-                self, table, BACKEND_CHOICES, ros2_control.PREFIX
-            )
-            self.problems.update({ros2_control.PREFIX + k: v for k, v in problems.items()})
+            table = [Param(*row) for row in ros2_control.parameter_table(self.camera_id)]
+            prefix = ros2_control.PREFIX
+            self.backend_parameters, problems = declare_all(self, table, BACKEND_CHOICES, prefix)
+            self.problems.update({prefix + name: text for name, text in problems.items()})
         self.add_post_set_parameters_callback(self.on_parameters_set)
-        self.camera_id = self.values["camera_id"]
-        self.diagnostics = self.create_publisher(
-            DiagnosticArray, topics.DIAGNOSTICS, topic_qos(topics.DIAGNOSTICS)
-        )
-        self.status = None  # no camera's status topic for a driver whose camera_id is bad
+        status = None  # no camera's status topic for a driver whose camera_id is bad
         if "camera_id" not in self.problems:
-            status_topic = topics.magnet_status(self.camera_id)
-            self.status = self.create_publisher(
-                DiagnosticStatus, status_topic, topic_qos(status_topic)
-            )
+            topic = topics.magnet_status(self.camera_id)
+            status = self.create_publisher(DiagnosticStatus, topic, topic_qos(topic))
+        self.reporter = DriverReporter(self, self.camera_id, status)
         self.connection: DriverConnection | None = None
         self.create_timer(DIAGNOSTICS_PERIOD_S, self.report_unconfigured)
-        self.study = StudyFollower(self, drivers=self.restart) if declare_study(self) else None
+        self.study = follow_study(self, drivers=self.restart)
         if self.values["autostart"]:
             self.bring_up()
         else:
             self.report()
 
-    # --- the lifecycle (multicam_common.ros.lifecycle.ManagedNode) ------------------------
     def configure(self) -> None:
         if self.problems:
             raise ParameterError("; ".join(self.problems.values()))
@@ -156,7 +95,7 @@ class MagnetDriverNode(ManagedNode):
             **{name: self.values[name] for name in names},
             backend_parameters=self.backend_parameters,
         )
-        self.connection = DriverConnection(self, settings, self.diagnostics, self.status)
+        self.connection = DriverConnection(self, settings, self.reporter)
 
     def activate(self) -> None:
         self.connection.activate()
@@ -179,32 +118,23 @@ class MagnetDriverNode(ManagedNode):
     def report(self) -> None:
         """The state on /diagnostics and ``camera_i/magnet/status`` (after a transition)."""
         if self.connection is not None:
-            self.connection.last_status = ("", False, "")  # a transition is always news
-            self.connection.publish_diagnostics()
+            self.connection.announcer.last_status = ("", False, "")  # a transition is news
+            self.connection.announcer.publish_status()
         else:
-            self.report_unconfigured(self.status)
+            self.report_unconfigured(news=True)
 
-    def report_unconfigured(self, status=None) -> None:
+    def report_unconfigured(self, news: bool = False) -> None:
         """Diagnostics (1 Hz) while there is no connection (a connection has its own)."""
         if self.connection is None:
             values = {"state": self.lifecycle, "ready": "false", "fault": self.problem or ""}
             message = self.problem or f"{self.lifecycle}: not driving the magnet"
-            publish_status(
-                self,
-                self.camera_id,
-                2 if self.problem else 0,
-                message,
-                values,
-                self.diagnostics,
-                status,
-            )
+            self.reporter.publish(2 if self.problem else 0, message, values, news)
 
     def on_parameters_set(self, parameters: list[Parameter]) -> None:
-        for parameter in parameters:
-            if parameter.name in ("watchdog_s", "feedback_timeout_s"):
-                self.values[parameter.name] = float(parameter.value)
-                if self.connection is not None:
-                    setattr(self.connection.driver, parameter.name, float(parameter.value))
+        for parameter in (p for p in parameters if p.name in SETTABLE):
+            self.values[parameter.name] = float(parameter.value)
+            if self.connection is not None:
+                setattr(self.connection.driver, parameter.name, float(parameter.value))
 
     def destroy_node(self) -> None:
         self.release()

@@ -7,7 +7,8 @@ controller command (std_msgs/Float64MultiArray or trajectory_msgs/JointTrajector
 sensor_msgs/JointState. Publishers and subscriptions are created only when a backend asks
 for them, so a driver on the ``sim`` backend has none. A command published before the
 stack has subscribed would be lost (volatile QoS), so it is kept and sent once a
-subscriber matches. :meth:`close` destroys them (the driver's cleanup).
+subscriber matches (:class:`~multicam_common.ros.kept.KeptPublisher`). :meth:`close`
+destroys them (the driver's cleanup).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from multicam_common import topics
 from multicam_common.ros import convert
+from multicam_common.ros.kept import KeptPublisher
 from multicam_common.ros.qos import STACK_COMMAND_QOS, STACK_STATE_QOS, topic_qos
 from multicam_common.units import MM_PER_M, NANOSECONDS_PER_SECOND
 from multicam_sim.magnet.ros2_control import FORWARD_COMMAND, Ros2ControlSettings
@@ -33,38 +35,6 @@ from multicam_sim.magnet.ros2_control import FORWARD_COMMAND, Ros2ControlSetting
 
 def _time(seconds: float) -> tuple[int, int]:
     return divmod(round(seconds * NANOSECONDS_PER_SECOND), NANOSECONDS_PER_SECOND)
-
-
-class _KeptPublisher:
-    """A publisher that keeps its newest message until the stack has subscribed."""
-
-    def __init__(self, node: Node, kind: type, topic: str, qos: Any, eager: bool = False) -> None:
-        self._node = node
-        self._kind, self._topic, self._qos = kind, topic, qos
-        self._publisher = node.create_publisher(kind, topic, qos) if eager else None
-        self._unsent = None
-
-    @property
-    def pending(self) -> bool:
-        """A message is kept: the stack has not subscribed yet."""
-        return self._unsent is not None
-
-    def publish(self, message: Any) -> None:
-        if self._publisher is None:
-            self._publisher = self._node.create_publisher(self._kind, self._topic, self._qos)
-        self._unsent = message
-        self.resend_pending()
-
-    def resend_pending(self) -> None:
-        """Publish the kept message if the stack is listening now."""
-        if self._unsent is not None and self._publisher.get_subscription_count() > 0:
-            self._publisher.publish(self._unsent)
-            self._unsent = None
-
-    def close(self) -> None:
-        if self._publisher is not None:
-            self._node.destroy_publisher(self._publisher)
-            self._publisher = self._unsent = None
 
 
 class RosSetpointTransport:
@@ -75,7 +45,7 @@ class RosSetpointTransport:
         self._camera_id = camera_id
         self._mode = mode
         setpoint = topics.magnet_setpoint(camera_id)
-        self._publisher = _KeptPublisher(node, PointStamped, setpoint, topic_qos(setpoint, mode))
+        self._publisher = KeptPublisher(node, PointStamped, setpoint, topic_qos(setpoint, mode))
         self._subscription = None
 
     def publish_setpoint(self, target_mm: np.ndarray, time_s: float) -> None:
@@ -129,7 +99,7 @@ class RosJointTransport:
         self._wrap = wrap
         kind = Float64MultiArray if settings.controller_type == FORWARD_COMMAND else JointTrajectory
         # Created at once, so that the controller has matched before the first command.
-        self._publisher = _KeptPublisher(
+        self._publisher = KeptPublisher(
             node, kind, settings.command_topic, STACK_COMMAND_QOS, eager=True
         )
         self._subscription = None

@@ -1,4 +1,4 @@
-"""What the sim node publishes for a frame: the observation messages (no node code).
+"""What the sim node publishes for a frame, and reads of a driver (no node code).
 
 The mapping from a core :class:`~multicam_sim.simulation.Frame` (mm) to the messages of
 docs/ros_graph.md (SI units, REP 103, stamped with the frame's sim time).
@@ -8,28 +8,29 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+import numpy as np
+from geometry_msgs.msg import PointStamped
 from rosgraph_msgs.msg import Clock
 
 from multicam_common import topics
-from multicam_common.errors import ParameterError
 from multicam_common.names import REWARD_TERMS
 from multicam_common.ros import convert
+from multicam_common.ros.input_guard import check_finite, check_frame_id
 from multicam_common.units import MM_PER_M
 from multicam_sim.simulation import Frame
 
 
-def parse_wait_for(entries: list[str]) -> dict[str, int]:
-    """``["state/image=2", "/clock=1"]`` -> ``{"/multicam/state/image": 2, "/clock": 1}``."""
-    wanted = {}
-    for entry in entries:
-        name, _, count = entry.partition("=")
-        topic = name if name.startswith("/") else f"{topics.NAMESPACE}/{name}"
-        if topic not in topics.OBSERVATION_TOPICS or not count.isdigit():
-            raise ParameterError(
-                f"wait_for_subscribers entry {entry!r} must be '<sim topic>=<count>'"
-            )
-        wanted[topic] = int(count)
-    return wanted
+def position_from_message(
+    message: PointStamped, fps: float, limit_m: float
+) -> tuple[int, np.ndarray]:
+    """A driver's position: ``(frame, (x, y) m)``.
+
+    Raises:
+        BadInput: wrong frame_id, non-finite or beyond ``limit_m``.
+    """
+    check_frame_id(message, topics.WALL_FRAME)
+    position_m = check_finite(convert.point_from_message(message)[:2], "position", limit_m)
+    return convert.frame_from_stamp(message.header.stamp, fps), position_m
 
 
 def frame_messages(

@@ -25,6 +25,7 @@ import numpy as np
 
 from multicam_common import topics
 from multicam_common.errors import ObservationError
+from multicam_common.messages import wall_mm_from_poses
 from multicam_common.names import OBSERVATION_KINDS
 from multicam_common.units import MM_PER_M
 from multicam_sim.cameras import wall_height_mm
@@ -115,6 +116,20 @@ class ObservationBuilder:
             "motion": motion_observation(self._history),
             "position": position_observation(self._history),
         }
+
+    def build_from_parts(self, frame: int, parts: dict[str, object]) -> np.ndarray | dict:
+        """The observation of ``frame`` from its decoded messages, by topic: the state
+        image, the camera positions (m), the tool tip (m), the tissue cloud (x, y, z m)."""
+        cameras_m = parts.get(topics.CAMERA_POSES)
+        cloud = parts.get(topics.TISSUE_POINTS)
+        return self.build(
+            frame,
+            state=parts.get(topics.STATE_IMAGE),
+            wall_mm=None if cameras_m is None else wall_mm_from_poses(cameras_m),
+            cameras_m=cameras_m,
+            tool_tip_m=parts.get(topics.TOOL_POSE),
+            tissue_m=None if cloud is None else np.stack([cloud[c] for c in "xyz"], axis=-1),
+        )
 
     def check(self, topic: str, value: np.ndarray) -> None:
         """Raise :class:`ObservationError` unless ``value`` (a decoded ``topic`` message)
