@@ -2,6 +2,6 @@
 
 ``names``, ``units`` and ``topics`` (the shared names), ``record`` (the one run record),
 ``errors``, ``messages`` (decoding a message of rclpy or of rosbags), ``sync`` (frames by
-stamp); ``ros/`` is the node plumbing that needs rclpy (parameters, QoS, runtime,
-message building). Nothing here imports another multicam package.
+stamp); ``ros/`` is the node kit that needs rclpy (parameters, readiness, diagnostics,
+QoS, runtime, message building). Nothing here imports another multicam package.
 """

@@ -1,2 +1,3 @@
-"""The ROS node plumbing every multicam node uses (needs rclpy): parameters, QoS,
-main() and bad-input guarding, and building messages from arrays."""
+"""The node kit every multicam node uses (needs rclpy): a parameter table, the start
+handshake (readiness), /diagnostics, bad-input guarding, QoS, the executor and main(), and
+building messages from arrays."""

@@ -62,7 +62,7 @@ class Readiness:
         self.node = node
         self.readers, self.writers, self.also = list(readers), list(writers), also
         self.timeout_s, self.on_timeout = timeout_s, on_timeout
-        self.ready = False
+        self.ready = self.timed_out = False
         self.since = self.warned_at = time.monotonic()
         self._timer = None
         self._on_ready: Callable[[], None] = lambda: None
@@ -84,7 +84,7 @@ class Readiness:
     def wait(self, on_ready: Callable[[], None], period_s: float | None = POLL_PERIOD_S) -> None:
         """Wait (again) and call ``on_ready()`` once all is there; check every ``period_s``
         (None: the caller calls :meth:`poll`)."""
-        self.ready = False
+        self.ready = self.timed_out = False
         self.since = self.warned_at = time.monotonic()
         self._on_ready = on_ready
         if self._timer is not None:
@@ -106,7 +106,11 @@ class Readiness:
             self._on_ready()
             return True
         waiting = "waiting for " + ", ".join(missing)
-        if self.timeout_s is not None and now - self.since > self.timeout_s():
+        overdue = self.timeout_s is not None and now - self.since > self.timeout_s()
+        if overdue and not self.timed_out:  # reported once; the timer stops
+            self.timed_out = True
+            if self._timer is not None:
+                self._timer.cancel()
             self.on_timeout(waiting)
         elif now - self.warned_at >= WARN_EVERY_S:
             self.warned_at = now
