@@ -54,8 +54,16 @@ lint:
 	$(BIN)/ruff check src test benchmarks
 	$(BIN)/ruff format --check src test benchmarks
 
+# Every benchmark, then the current table at the top of docs/performance.md from what they
+# measured (benchmarks/current.py); the graph's runs both as processes and composed.
 bench: build
-	for bench in benchmarks/bench_*.py; do echo "== $$bench"; $(BIN)/python $$bench || exit 1; done
+	@figures=$$(mktemp); \
+	for bench in benchmarks/bench_*.py; do \
+		args=; if [ $$bench = benchmarks/bench_graph.py ]; then args="--compose both"; fi; \
+		echo "== $$bench $$args"; \
+		MULTICAM_BENCH_FIGURES=$$figures $(BIN)/python $$bench $$args || exit 1; \
+	done; \
+	$(BIN)/python benchmarks/current.py $$figures docs/performance.md; rm -f $$figures
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

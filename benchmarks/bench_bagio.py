@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from current import record as keep
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_common import topics
@@ -99,11 +100,23 @@ def main() -> None:
                 f"({args.frames / seconds:6.0f} frames/s), bag {size_mb:.1f} MB "
                 f"for {payload_mb:.1f} MB of messages"
             )
+            keep(
+                f"bag.write.{compression}",
+                f"bag write ({compression})",
+                payload_mb / seconds,
+                f"{payload_mb / seconds:.0f} MB/s",
+            )
         closed = Path(tmp) / "bag_none"
         started = time.perf_counter()
         record = bagio.read_run(closed)
         seconds = time.perf_counter() - started
         print(f"read_run closed: {record.frames_present / seconds:6.0f} frames/s")
+        keep(
+            "bag.read_fps",
+            "bag read back (`read_run`), a closed bag",
+            record.frames_present / seconds,
+            f"{record.frames_present / seconds:.0f} frames/s",
+        )
         torn = Path(tmp) / "torn"
         torn.mkdir()
         data = (closed / "bag_none.mcap").read_bytes()

@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from current import record
+
 ALGORITHMS = ("static", "random", "c3")
 SEEDS = ("1000", "1001")
 
@@ -89,6 +91,14 @@ def main() -> None:
             )
             ratio = seconds["study graph"] / seconds["fresh graphs"]
             print(f"  study / fresh: {ratio:.2f}x the time; the same Table I: {same}")
+            record(
+                "compare.seconds_per_run",
+                f"`multicam compare`, {runs} lockstep runs of {args.frames} frames: one study "
+                "graph, and a graph per run",
+                seconds["study graph"] / runs,
+                f"{seconds['study graph'] / runs:.1f} s a run; a graph per run "
+                f"{seconds['fresh graphs'] / runs:.1f} s ({ratio:.2f}x); same Table I: {same}",
+            )
 
 
 if __name__ == "__main__":

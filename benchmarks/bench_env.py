@@ -26,6 +26,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from current import record  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("multicam_sim", "multicam_policy", "multicam_metrics", "multicam_bringup")
@@ -138,8 +139,16 @@ def main() -> None:
             f"{algorithm:5s} env steps/s: best {best:7.1f}  median {np.median(rates):7.1f}"
             f"  -> {args.frames} frames in {args.frames / best:.2f} s"
         )
+        record(
+            f"env.steps_per_s.{algorithm}",
+            f"env steps/s, one core ({algorithm}, {args.frames} frames, median of {args.repeats})",
+            float(np.median(rates)),
+            f"{np.median(rates):.0f} steps/s (best {best:.0f})",
+            ">= 500",
+        )
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: {peak_mb:.0f} MB")
+    record("env.peak_rss", "env peak RSS", peak_mb, f"{peak_mb:.0f} MB", "<= 500 MB")
 
 
 if __name__ == "__main__":

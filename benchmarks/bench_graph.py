@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from current import record
 
 from multicam_bringup.graph import RunOptions, graph_nodes
 from multicam_bringup.launcher import Launcher, lease_domain_id
@@ -228,6 +229,12 @@ def main() -> None:
     print(
         f"\n== in-process episode ({args.algorithm}, {args.frames} frames): {core_fps:.1f} frames/s"
     )
+    record(
+        "core.episode_fps",
+        f"in-process episode ({args.algorithm}, {args.frames} frames)",
+        core_fps,
+        f"{core_fps:.0f} frames/s",
+    )
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as scratch:
         composes = {"no": [False], "yes": [True], "both": [False, True]}[args.compose]
         runs = [(mode, args.frames, c) for mode in args.modes.split(",") if mode for c in composes]
@@ -246,6 +253,7 @@ def main() -> None:
             result = graph_run(options)
             stats = result["stats"]
             layout = "sim + drivers + policy in one process" if compose else "a process per node"
+            kind = "composed" if compose else "processes"
             print(
                 f"\n== {mode} graph ({layout}), {frames} frames: {stats['wall_time_s']:.2f} s "
                 f"of episode, frame 0 {result['startup_s']:.2f} s after launch"
@@ -256,15 +264,37 @@ def main() -> None:
                     f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
                     f"in-process episode (goal >= 0.6x)"
                 )
+                record(
+                    f"graph.lockstep_fps.{kind}",
+                    f"lockstep graph ({layout}), {frames} frames",
+                    fps,
+                    f"{fps:.1f} frames/s = {fps / core_fps:.2f}x the in-process episode",
+                )
                 report_round_trip(result, "the lockstep frame time's floor")
             else:
                 report_delivery(options, result)
+                record(
+                    f"graph.realtime.{kind}.{frames}",
+                    f"realtime 30 Hz graph ({layout}), {frames} frames: missed ticks, "
+                    "round trip p99",
+                    stats["missed_ticks"],
+                    f"{stats['missed_ticks']} missed, round trip p99 "
+                    f"{stats['round_trip_ms'].get('p99', float('nan')):.1f} ms",
+                    "0 missed, p99 <= 15 ms",
+                )
                 report_round_trip(result, "goal p99 <= 15 ms")
             report_cpu(result, frames)
             if frames > args.frames:
                 report_memory(result)
             peaks = result["sampler"].peaks
             print(f"  peak RSS whole graph   {sum(peaks.values()):7.1f} MiB (goal <= 2048)")
+            record(
+                f"graph.{mode}.{kind}.{frames}.startup",
+                f"{mode} graph ({layout}): first frame after launch; peak RSS",
+                result["startup_s"],
+                f"{result['startup_s']:.2f} s; {sum(peaks.values()):.0f} MiB",
+                "<= 5 s; <= 2048 MiB",
+            )
 
 
 if __name__ == "__main__":

@@ -289,6 +289,7 @@ def main() -> None:
         return
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_graph import in_process_fps
+    from current import record
 
     from multicam_bringup.launcher import lease_domain_id
 
@@ -308,6 +309,12 @@ def main() -> None:
             fps = (args.frames - 1) / result["wall_s"]
             layout = "sim + policy + drivers in one process" if compose else "a process per node"
             print(f"\n== skeleton, {layout}, {args.frames} frames")
+            record(
+                f"floor.lockstep_fps.{'composed' if compose else 'processes'}",
+                f"messaging floor: the same topology, no work in its nodes ({layout})",
+                fps,
+                f"{fps:.1f} frames/s = {fps / core_fps:.2f}x the in-process episode",
+            )
             print(
                 f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
                 "in-process episode (messaging alone: the real graph's upper bound)"

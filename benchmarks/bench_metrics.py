@@ -10,6 +10,7 @@ import argparse
 import time
 
 import numpy as np
+from current import record
 
 from multicam_common.names import REWARD_TERMS
 from multicam_common.record import RunRecord
@@ -57,6 +58,13 @@ def main() -> None:
         f"online OnlineMetrics.update, 12 metrics x 3 cameras, {args.frames} frames: "
         f"median {np.median(full) * 1e3:.3f} ms, p99 {np.percentile(full, 99) * 1e3:.3f} ms, "
         f"max {full.max() * 1e3:.3f} ms per frame (goal <= 1 ms)"
+    )
+    record(
+        "metrics.online_p99_ms",
+        "online metrics, all 12 per frame, 3 cameras",
+        float(np.percentile(full, 99) * 1e3),
+        f"median {np.median(full) * 1e3:.2f} ms, p99 {np.percentile(full, 99) * 1e3:.2f} ms",
+        "<= 1 ms",
     )
 
     timings = []

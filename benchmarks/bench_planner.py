@@ -26,6 +26,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
+from current import record  # noqa: E402
 
 
 def in_process(seed: int, frames: int) -> None:
@@ -55,6 +56,13 @@ def in_process(seed: int, frames: int) -> None:
         f"in-process, {frames} frames of seed {seed}: act p50 {np.percentile(ms, 50):.2f} ms, "
         f"p99 {np.percentile(ms, 99):.2f} ms, max {ms.max():.2f} ms; {len(plan_ms)} plans: "
         f"p50 {np.percentile(plan_ms, 50):.2f} ms, p99 {np.percentile(plan_ms, 99):.2f} ms"
+    )
+    record(
+        "planner.plan_p99_ms",
+        f"planner, in-process, seed {seed}: a plan's time",
+        float(np.percentile(plan_ms, 99)),
+        f"p50 {np.percentile(plan_ms, 50):.1f} ms, p99 {np.percentile(plan_ms, 99):.1f} ms",
+        "p99 <= 25 ms",
     )
 
 

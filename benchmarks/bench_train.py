@@ -21,6 +21,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import psutil  # noqa: E402
 import torch  # noqa: E402
+from current import record  # noqa: E402
 
 from multicam_policy.config import default_config  # noqa: E402
 from multicam_policy.icm import CuriosityAgent  # noqa: E402
@@ -111,16 +112,39 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {platform.platform()}, {psutil.cpu_count()} cores; torch {torch.__version__}")
     for algorithm in ("q3d", "c3", "jerk"):
-        print(f"inference {algorithm}: {bench_inference(algorithm):.2f} ms / frame (1 thread)")
+        milliseconds = bench_inference(algorithm)
+        print(f"inference {algorithm}: {milliseconds:.2f} ms / frame (1 thread)")
+        record(
+            f"policy.inference_ms.{algorithm}",
+            f"policy inference per decision, one thread ({algorithm})",
+            milliseconds,
+            f"{milliseconds:.2f} ms",
+            "<= 5 ms",
+        )
     rates = {}
     for workers in (1, 2):
         rate, wall, peak = bench_training(args.algorithm, workers, args.frames)
         rates[workers] = rate
+        record(
+            f"train.fps.{workers}",
+            f"training {args.algorithm}, {workers} worker(s), {args.frames} frames: frames/s, "
+            "peak RSS",
+            rate,
+            f"{rate:.0f} frames/s, {peak:.2f} GB",
+            "<= 4 GB",
+        )
         print(
             f"train {args.algorithm}, {workers} worker(s): {rate:.0f} frames/s steady, "
             f"{args.frames} frames in {wall:.1f} s, peak RSS {peak:.2f} GB"
         )
     print(f"speed-up 2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (goal >= 1.7x)")
+    record(
+        "train.speedup",
+        "training speed-up, 2 workers / 1 worker",
+        rates[2] / rates[1],
+        f"{rates[2] / rates[1]:.2f}x",
+        ">= 1.7x",
+    )
     print(f"40 min at 2 workers: {rates[2] * 2400 / 1e6:.2f} M frames")
 
 
