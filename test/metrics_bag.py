@@ -4,7 +4,7 @@ The messages are the graph's own: :func:`multicam_sim.nodes.sim_node.frame_messa
 what the sim publishes, the magnet commands the policy sends, and ``/multicam/metrics``
 computed by :class:`OnlineMetrics` from the decoded cloud and poses exactly as the metrics
 node does. They are CDR-serialised by rclpy (see :func:`wire_bytes`) and written by
-``bagio.BagWriter``, so the bag is what the recorder would have written.
+``bags.BagWriter``, so the bag is what the recorder would have written.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_metrics.bagio import BagWriter
+from multicam_metrics.bags import BagWriter
 from multicam_metrics.online import OnlineMetrics
 from multicam_sim.config import SceneConfig
 from multicam_sim.nodes.sim_node import frame_messages

@@ -1,8 +1,9 @@
-"""Bag io: the graph's rosbag2 / MCAP bags, written and read without rclpy (docs/recording.md).
+"""Bags: the graph's rosbag2 / MCAP bags, written, read, described, replayed and viewed live,
+without rclpy (docs/recording.md).
 
 One concern per module, as rosbags' own ``rosbag2`` package:
 
-===========  ===========================================================================
+================  ======================================================================
 ``writer``   :class:`BagWriter`, :func:`make_qos`: the recorder's crash-safe writer
 ``chunks``   the writer's worker thread: closed chunks compressed and written in order
 ``reader``   :class:`BagReader`: a closed bag through rosbags, a torn one through ``torn``
@@ -11,15 +12,20 @@ One concern per module, as rosbags' own ``rosbag2`` package:
 ``run``      :func:`read_run`: a bag's per-frame arrays as a ``RunRecord``
 ``errors``   :class:`BagError` and its kinds, each naming the bag and the problem
 ``types``    :class:`TopicInfo`, :class:`BagMessage`, the type store
-===========  ===========================================================================
+``completeness``  which per-frame topics a lockstep recording still lacks
+``info``     what a bag holds (``multicam bag info``)
+``playback`` replaying a bag in time (``multicam bag play``)
+``foxglove_view``  a live view over the Foxglove WebSocket protocol
+``foxglove_client``  a headless client of that protocol
+================  ======================================================================
 
-The names below are the package's API (``from multicam_metrics import bagio``).
+The names below are the package's API (``from multicam_metrics import bags``).
 """
 
 from __future__ import annotations
 
-from multicam_metrics.bagio import checksums
-from multicam_metrics.bagio.errors import (
+from multicam_metrics.bags import checksums
+from multicam_metrics.bags.errors import (
     BagCorruptError,
     BagError,
     BagExistsError,
@@ -27,17 +33,17 @@ from multicam_metrics.bagio.errors import (
     BagNotFoundError,
     BagWriteError,
 )
-from multicam_metrics.bagio.reader import DAMAGED, NOT_CLOSED, BagReader
-from multicam_metrics.bagio.run import (
+from multicam_metrics.bags.reader import DAMAGED, NOT_CLOSED, BagReader
+from multicam_metrics.bags.run import (
     REQUIRED_TOPICS,
     episode_info,
     header_stamp_ns,
     read_run,
     record_of,
 )
-from multicam_metrics.bagio.torn import McapLayout, mcap_layout
-from multicam_metrics.bagio.types import BagMessage, TopicInfo
-from multicam_metrics.bagio.writer import (
+from multicam_metrics.bags.torn import McapLayout, mcap_layout
+from multicam_metrics.bags.types import BagMessage, TopicInfo
+from multicam_metrics.bags.writer import (
     COMPRESSIONS,
     ZSTD_LEVEL,
     ZSTD_LEVELS,
