@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import json
 import threading
-from types import TracebackType
 from typing import Any, Self
 
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_common import topics
 from multicam_common.errors import MulticamError
+from multicam_metrics.bags.types import ClosedOnExit
 from multicam_metrics.online import METRIC_NAMES
 
 HOST = "127.0.0.1"
@@ -56,7 +56,7 @@ def ros2msg_schema(type_name: str) -> str:
     return _TYPESTORE.generate_msgdef(type_name, ros_version=2)[0]
 
 
-class FoxgloveView:
+class FoxgloveView(ClosedOnExit):
     """A Foxglove WebSocket server streaming serialised ROS 2 messages; a context manager.
 
     Args:
@@ -114,14 +114,6 @@ class FoxgloveView:
 
     def __enter__(self) -> Self:
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _channel(self, topic: str, type_name: str) -> Any:
         with self._lock:

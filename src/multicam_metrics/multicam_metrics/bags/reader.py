@@ -20,7 +20,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Self
 
 from mcap.reader import make_reader
@@ -29,13 +28,13 @@ from rosbags.rosbag2 import Reader, ReaderError
 from multicam_metrics.bags import checksums
 from multicam_metrics.bags.errors import BagCorruptError, BagNotFoundError
 from multicam_metrics.bags.torn import ChunkSpan, TornMcap
-from multicam_metrics.bags.types import TYPESTORE, BagMessage, TopicInfo
+from multicam_metrics.bags.types import TYPESTORE, BagMessage, ClosedOnExit, TopicInfo
 
 NOT_CLOSED = "bag was not closed"
 DAMAGED = "bag is damaged"
 
 
-class BagReader:
+class BagReader(ClosedOnExit):
     """Read a rosbag2 bag, closed or left unfinished by a crash; use as a context manager.
 
     Attributes:
@@ -86,14 +85,6 @@ class BagReader:
                 raise
             self._open_partial_bag(f"{self.path} has a metadata.yaml, but {error.problem}")
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         """Close the rosbags reader, if one is open (idempotent)."""

@@ -4,6 +4,7 @@ topic and message records."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import TracebackType
 from typing import Any
 
 from rosbags.interfaces import Qos
@@ -31,3 +32,18 @@ class BagMessage:
     type_name: str
     log_time_ns: int
     message: Any
+
+
+class ClosedOnExit:
+    """A resource that a ``with`` block closes however the block ends (its ``close()``)."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

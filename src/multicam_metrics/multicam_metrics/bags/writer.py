@@ -27,7 +27,6 @@ import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Self
 
 from rosbags.interfaces import (
@@ -46,7 +45,7 @@ from multicam_common.units import NANOSECONDS_PER_SECOND
 from multicam_metrics.bags import checksums
 from multicam_metrics.bags.chunks import ChunkWorker
 from multicam_metrics.bags.errors import BagError, BagExistsError, BagWriteError
-from multicam_metrics.bags.types import TYPESTORE
+from multicam_metrics.bags.types import TYPESTORE, ClosedOnExit
 
 ROSBAG2_VERSION = 9  # the format ROS 2 Jazzy's ros2 bag writes
 CHUNK_BYTES = 256 * 1024
@@ -98,7 +97,7 @@ def make_qos(
     )
 
 
-class BagWriter:
+class BagWriter(ClosedOnExit):
     """Write a rosbag2 MCAP bag of serialised messages; use as a context manager.
 
     Args:
@@ -214,14 +213,6 @@ class BagWriter:
     def is_open(self) -> bool:
         """True between :meth:`open` and :meth:`close`."""
         return self._open
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def add_topic(self, topic: str, type_name: str, qos: Sequence[Qos] = ()) -> None:
         """Declare ``topic`` of ROS type ``type_name`` (``pkg/msg/Name``) with its offered QoS.
