@@ -17,7 +17,7 @@ import argparse
 
 import numpy as np
 
-from multicam_bringup.commands.select import COLUMNS, mean_terms
+from multicam_bringup.studies.selection import COLUMNS, mean_terms
 from multicam_policy.algorithms import make_policy
 
 

@@ -19,13 +19,8 @@ import pytest
 from processes import processes_naming, wait_until_recorded
 
 from multicam_bringup import cli
-from multicam_bringup.commands.compare import (
-    CompareError,
-    PlannedRun,
-    check_settings,
-    finished_record,
-    plan_runs,
-)
+from multicam_bringup.commands.compare import CompareError, PlannedRun, check_settings, plan_runs
+from multicam_bringup.studies.graph_runs import finished_record
 
 FRAMES = 60
 SEEDS = ("1000", "1001")
@@ -278,4 +273,4 @@ def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path,
     assert "interrupted" in err.decode()
     assert processes_naming(str(out)) == []  # every node process is gone
     (plan,) = plan_runs(["static"], [1000], out, 1000, "lockstep", {})
-    assert isinstance(plan, PlannedRun) and finished_record(plan) is None
+    assert isinstance(plan, PlannedRun) and finished_record(plan.options) is None

@@ -244,10 +244,11 @@ def test_ctrl_c_on_ray_stops_the_graph_and_the_same_command_resumes(ray_head, tm
         time.sleep(0.5)
     assert not processes_naming(str(out / "runs")), "graph nodes outlived Ctrl-C"
     assert not (out / "table.json").exists()
-    from multicam_bringup.commands.compare import finished_record, plan_runs
+    from multicam_bringup.commands.compare import plan_runs
+    from multicam_bringup.studies.graph_runs import finished_record
 
     (run,) = plan_runs(["static"], [1000], out, 1000, "lockstep", {})
-    assert finished_record(run) is None  # the interrupted run is not counted
+    assert finished_record(run.options) is None  # the interrupted run is not counted
 
 
 def test_sweep_and_select_on_ray_give_the_numbers_of_the_sequential_loop(

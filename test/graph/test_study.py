@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from domains import TEST_DOMAIN_IDS
 
-from multicam_bringup.commands.compare import CompareError, _study_runs, plan_runs
-from multicam_bringup.commands.run import write_results
+from multicam_bringup.commands.compare import plan_runs
 from multicam_bringup.graph import RunOptions
 from multicam_bringup.launcher import lease_domain_id
+from multicam_bringup.runs import write_results
+from multicam_bringup.studies.graph_runs import WarmGraphExecutor, graph_run_task
 from multicam_bringup.study import StudyError, StudyGraph
 from multicam_common import topics
 from multicam_metrics.bagio import BagReader, read_run
@@ -145,15 +146,17 @@ def test_a_node_that_dies_fails_its_episode_and_the_next_runs_in_a_new_graph(tmp
         "lockstep",
         {"c3": tmp_path / "no_such_checkpoint.pt"},
     )
-    outcomes = list(_study_runs(runs, None, 120.0))
-    assert [run.name for run, _ in outcomes] == [run.name for run in runs]
-    (_, first), (_, failed), (_, third) = outcomes
-    assert isinstance(failed, CompareError)
-    assert "c3-seed1000" in str(failed) and "policy_node exited with status" in str(failed)
-    assert "no_such_checkpoint.pt" in str(failed)
+    tasks = [graph_run_task(run.name, run.options, None, 120.0, tmp_path / "logs") for run in runs]
+    with WarmGraphExecutor(tmp_path / "graph_logs") as executor:
+        outcomes = list(executor.map(tasks, "compare"))
+    assert [outcome.task.name for outcome in outcomes] == [run.name for run in runs]
+    first, failed, third = outcomes
+    assert [outcome.failed for outcome in outcomes] == [False, True, False]
+    assert failed.task.name == "c3-seed1000" and "policy_node exited with status" in failed.error
+    assert "no_such_checkpoint.pt" in failed.error
     for outcome in (first, third):
-        record, seconds = outcome
-        assert record.complete and record.frames_present == 30 and seconds > 0
+        record = outcome.value
+        assert record.complete and record.frames_present == 30 and outcome.seconds > 0
     graphs = sorted(p.name for p in (tmp_path / "graph_logs").iterdir())
     assert graphs == ["0-static-seed1000", "1-random-seed1000"]
 

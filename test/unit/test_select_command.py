@@ -87,7 +87,7 @@ def test_select_refuses_the_table_seeds_and_wrong_checkpoints_before_running(tmp
 
 
 def test_the_smooth_rule_takes_the_best_m_r_within_the_jerk_and_path_limits():
-    from multicam_bringup.commands.select import COLUMNS, smooth_ranking
+    from multicam_bringup.studies.selection import COLUMNS, smooth_ranking
 
     def row(m_r, m_j, paths, late=(15, 15, 15)):
         values = [0.0] * len(COLUMNS)

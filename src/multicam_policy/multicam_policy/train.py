@@ -310,7 +310,7 @@ def train(
         snapshot_every: keep a snapshot every this many frames (0: none).
         command_line: ``command_line(spec)`` is the command that reproduces the run,
             recorded in its checkpoints as ``run.command`` (``multicam train`` passes
-            :func:`multicam_bringup.commands.train.command_line`); without it, none is.
+            :func:`multicam_bringup.studies.training.command_line`); without it, none is.
 
     Raises:
         TrainingError: bad arguments, an existing run without ``resume``, a failed worker.

@@ -207,3 +207,40 @@ def record_settings(
 def add_mode_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
     """``--mode`` (lockstep or realtime, default lockstep)."""
     parser.add_argument("--mode", choices=MODES, default="lockstep", help=help_text)
+
+
+def parse_threshold(text: str) -> float | dict[str, float]:
+    """``"X"`` (both metrics) or ``"M_J=X,M_S=Y"`` (either or both) -> a comfort threshold."""
+    try:
+        if "=" not in text:
+            return float(text)
+        thresholds = {}
+        for part in text.split(","):
+            name, value = part.split("=", 1)
+            name = name.strip()
+            if name not in ("M_J", "M_S"):
+                raise ValueError(f"unknown metric {name!r}")
+            thresholds[name] = float(value)
+        return thresholds
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or M_J=X,M_S=Y, got {text!r} ({error})"
+        ) from None
+
+
+def parse_overrides(pairs: list[str]) -> dict:
+    """``["a=1", "b=[0.5, 0.25, 0.25]"]`` -> ``{"a": 1, "b": [0.5, 0.25, 0.25]}`` (YAML values).
+
+    ``3e-4`` is the number 0.0003 (plain YAML 1.1 would read it as a string).
+    """
+    import yaml
+
+    from multicam_sim.config import yaml_numbers
+
+    overrides = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"override {pair!r} is not NAME=VALUE")
+        overrides[name.strip()] = yaml_numbers(yaml.safe_load(value))
+    return overrides

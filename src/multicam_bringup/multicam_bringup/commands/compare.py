@@ -4,16 +4,16 @@ Each (algorithm, seed) is one lockstep episode through the graph (every node its
 process, DDS on localhost; ``--compose``: the sim, drivers and policy in one) into
 ``DIR/runs/<algorithm>-seed<seed>/`` (``bag/``, ``summary.json``, ``metrics.json``,
 ``sim_stats.json``, ``run.json``), with the bag and summary a ``multicam run`` of it
-writes. The episodes run one after another through one started graph
-(:class:`~multicam_bringup.study.StudyGraph`: the node start-up and shutdown are paid once;
-its logs in ``DIR/graph_logs/``); after a failed run the rest go on in a new one.
-``--fresh-graph`` (and ``--mode realtime``) starts a graph per run instead, as ``multicam
-run`` does (:func:`~multicam_bringup.commands.run.run_graph`; its ``logs/`` in the run's
-folder). Every bag is read back once and evaluated together
-(:func:`multicam_metrics.report.evaluate_records`) into Table I with the mean over seeds
-and its 95% confidence interval (:mod:`multicam_metrics.comparison`:
-``DIR/table.md``, ``table.csv``, ``table.json``) and the paper's figures, one set per
-seed with every algorithm (``DIR/figures/seed<seed>/``).
+writes (:mod:`multicam_bringup.studies.graph_runs`: each run is one task). The
+episodes run one after another through one started graph
+(:class:`~multicam_bringup.studies.graph_runs.WarmGraphExecutor`: the node start-up and
+shutdown are paid once; its logs in ``DIR/graph_logs/``); after a failed run the rest go
+on in a new one. ``--fresh-graph`` (and ``--mode realtime``) starts a graph per run
+instead, as ``multicam run`` does (its ``logs/`` in the run's folder). Every bag is read
+back once and evaluated together (:func:`multicam_metrics.report.evaluate_records`) into
+Table I with the mean over seeds and its 95% confidence interval
+(:mod:`multicam_metrics.comparison`: ``DIR/table.md``, ``table.csv``, ``table.json``) and
+the paper's figures, one set per seed with every algorithm (``DIR/figures/seed<seed>/``).
 
 Resuming: a run counts as finished when its ``summary.json`` is there (for the same
 algorithm, seed and frames) and its bag reads back closed with every frame (in realtime,
@@ -21,11 +21,12 @@ where frames may be lost by design, closed is enough); a finished
 run is skipped, anything else in its folder (an interrupted or failed run) is deleted
 and run again. ``DIR/compare.json`` records what the runs were made with (frames, mode,
 checkpoint and config file hashes); a later compare into the same DIR must match it
-(adding algorithms or seeds is fine). Ctrl-C / SIGTERM shuts the running graph down and
-stops; the same command resumes.
+(adding algorithms or seeds is fine). A failed run is reported and the others go on; the
+command then exits 2 without a table, and the same command runs the failed ones again.
+Ctrl-C / SIGTERM shuts the running graph down and stops; the same command resumes.
 
 ``--ray ADDRESS`` runs each (algorithm, seed) as one Ray task on whichever worker has a
-CPU free (:mod:`multicam_bringup.commands.ray_tasks`, docs/scaling.md); resume, the
+CPU free (:mod:`multicam_bringup.studies.ray_executor`, docs/scaling.md); resume, the
 settings check and the table are the same.
 
 Learned algorithms (q3d, c1, c2, c3, jerk) use the shipped checkpoints
@@ -33,40 +34,39 @@ Learned algorithms (q3d, c1, c2, c3, jerk) use the shipped checkpoints
 every one is checked before the first run starts.
 
 The steps, in the order they run: planning (:class:`PlannedRun`), the resume check,
-running (one study graph, or Ray: ``ray_tasks``) and evaluating (Table I is
+running (the tasks on one executor: :func:`choose_executor`) and evaluating (Table I is
 ``multicam_metrics``).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
-import shutil
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
-
-from tqdm import tqdm
 
 from multicam_bringup.commands.common import (
     add_mode_argument,
     add_seeds_argument,
+    parse_threshold,
     record_settings,
     sha256_file,
     write_json,
 )
-from multicam_bringup.commands.evaluate import parse_threshold
-from multicam_bringup.commands.run import RunError, run_graph, write_results
-from multicam_bringup.distributed import (
+from multicam_bringup.graph import GraphOptionsError, RunOptions
+from multicam_bringup.studies.executor import TASK_LOGS, Executor, StudyFailedError, finished
+from multicam_bringup.studies.graph_runs import (
+    WarmGraphExecutor,
+    finished_record,
+    graph_run_task,
+)
+from multicam_bringup.studies.ray_executor import (
     RayConnectError,
     RayUnavailableError,
     add_ray_argument,
-    import_ray,
+    executor_for,
 )
-from multicam_bringup.graph import GraphOptionsError, RunOptions
 from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
@@ -284,181 +284,45 @@ def check_settings(out_dir: Path, settings: dict) -> None:
     )
 
 
-def finished_record(run: PlannedRun):
-    """The run's bag as a :class:`~multicam_common.record.RunRecord` if the run finished.
-
-    Finished: ``summary.json`` and the bag name this algorithm and seed, and the bag was
-    closed. In lockstep the summary and the bag must also hold every frame; in realtime
-    a frame may be lost by design (the bag's warnings say which, the table's JSON carries
-    them). Returns ``None`` otherwise.
-    """
-    from multicam_metrics.bagio import BagError, read_run
-
-    options = run.options
-    try:
-        summary = json.loads((options.out_dir / "summary.json").read_text())
-        record = read_run(options.bag_dir)
-    except (OSError, json.JSONDecodeError, BagError):
-        return None
-    return record if _finished(run, summary, record) else None
-
-
-def _finished(run: PlannedRun, summary: dict, record) -> bool:
-    """Whether a run's summary and bag record are those of a finished run (finished_record)."""
-    options = run.options
-    names = (run.algorithm, run.seed)
-    same_run = (summary.get("algorithm"), summary.get("seed")) == names
-    if not (same_run and record.complete and (record.algorithm, record.seed) == names):
-        return False
-    every_frame = (summary.get("frames"), record.frames_present) == (options.frames, options.frames)
-    return options.mode != "lockstep" or every_frame
-
-
-def _run_one(run: PlannedRun, domain_id: int | None, timeout_s: float | None):
-    """Run one graph episode from a clean folder; returns its record and wall time.
+def choose_executor(
+    plan: list[PlannedRun], out_dir: Path, ray_address: str | None, fresh_graph: bool
+) -> Executor:
+    """Ray's with ``ray_address``; else one started graph for the runs (lockstep), or a
+    graph per run (``fresh_graph`` or realtime).
 
     Raises:
-        CompareError: the run failed or its bag is not complete (its output is in the
-            message).
+        RayUnavailableError: ``ray_address`` is given and ray is not installed.
     """
-    if run.options.out_dir.exists():  # an interrupted or failed earlier attempt
-        shutil.rmtree(run.options.out_dir)
-    output = io.StringIO()
-    started = time.monotonic()
-    try:
-        with contextlib.redirect_stderr(output), contextlib.redirect_stdout(output):
-            run_graph(run.options, domain_id, timeout_s)
-    except RunError as error:
-        raise CompareError(f"{run.name}: {error}") from None
-    record = finished_record(run)
-    if record is None:
-        said = " ".join(output.getvalue().split())
-        raise CompareError(
-            f"{run.name}: the bag did not read back complete ({said}; logs in "
-            f"{run.options.log_dir})"
-        )
-    return record, time.monotonic() - started
-
-
-STUDY_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "bag/")
-
-
-def _episode_in_study(run: PlannedRun, study, timeout_s: float | None) -> dict:
-    """Run one episode in a started study graph, from a clean folder; its ``run.json``.
-
-    Raises:
-        CompareError: the episode failed (the graph is no longer to be trusted).
-    """
-    from multicam_bringup.study import StudyError
-
-    options = run.options
-    if options.out_dir.exists():  # an interrupted or failed earlier attempt
-        shutil.rmtree(options.out_dir)
-    write_json(options.out_dir / "run.json", {"status": "running", "files": list(STUDY_FILES)})
-    timeout_s = 60.0 + 0.1 * options.frames if timeout_s is None else timeout_s
-    try:
-        phases_s = study.run_episode(options, timeout_s)
-    except StudyError as error:
-        raise CompareError(f"{run.name}: {error}") from None
-    return {
-        "files": list(STUDY_FILES),
-        "domain_id": study.domain_id,
-        "mode": options.mode,
-        "episode_s": phases_s.pop("episode"),
-        "phases_s": phases_s,
-        "graph_logs": str(study.log_dir),
-        "episode_in_graph": study.episodes - 1,
-    }
-
-
-def _read_back(run: PlannedRun, run_info: dict):
-    """Read a study episode's bag once: write its summary and ``run.json`` (as ``multicam
-    run`` does); its record and the seconds of the episode and of this.
-
-    Raises:
-        CompareError: the bag cannot be read or is not complete.
-    """
-    from multicam_metrics.bagio import BagError, read_run
-
-    started = time.monotonic()
-    try:
-        record = read_run(run.options.bag_dir)
-        run_info["total_s"] = run_info["episode_s"] + time.monotonic() - started
-        summary = write_results(run.options, run_info, record)
-    except (RunError, BagError) as error:
-        raise CompareError(f"{run.name}: {error}") from None
-    if not _finished(run, summary, record):
-        raise CompareError(
-            f"{run.name}: the bag did not read back complete ({record.warnings}; "
-            f"logs in {run_info['graph_logs']})"
-        )
-    return record, run_info["episode_s"] + time.monotonic() - started
-
-
-def _study_runs(todo: list[PlannedRun], domain_id: int | None, timeout_s: float | None):
-    """Run ``todo`` through started study graphs (a new one after a failed episode); each
-    bag is read back while the next episode runs.
-
-    Yields:
-        ``(run, (record, seconds))`` of each finished run, ``(run, CompareError)`` of a
-        failed one, in the order of ``todo``.
-    """
-    from concurrent.futures import ThreadPoolExecutor
-
-    from multicam_bringup.launcher import lease_domain_id
-    from multicam_bringup.study import StudyError, StudyGraph
-
-    remaining = list(todo)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="read_back") as reading:
-        reads = []  # (run, future of its read-back), at most one not yet yielded
-        while remaining:
-            first = remaining[0]
-            graphs = first.options.out_dir.parent.parent / "graph_logs"
-            index = len(list(graphs.iterdir())) if graphs.is_dir() else 0
-            try:
-                with (
-                    lease_domain_id(domain_id) as domain,
-                    StudyGraph(first.options, domain, graphs / f"{index}-{first.name}") as study,
-                ):
-                    while remaining:
-                        run = remaining.pop(0)
-                        outcome = _attempt(_episode_in_study, run, study, timeout_s)
-                        while reads:
-                            done, future = reads.pop(0)
-                            yield done, future.result()
-                        if isinstance(outcome, CompareError):
-                            yield run, outcome
-                            break  # the rest in a new graph
-                        reads.append((run, reading.submit(_attempt, _read_back, run, outcome)))
-            except StudyError as error:  # the graph did not start
-                run = remaining.pop(0)
-                yield run, CompareError(f"{run.name}: {error}")
-        for done, future in reads:
-            yield done, future.result()
+    if ray_address is not None or fresh_graph or any(r.options.mode != "lockstep" for r in plan):
+        return executor_for(ray_address)
+    return WarmGraphExecutor(out_dir / "graph_logs")
 
 
 def execute(
     plan: list[PlannedRun],
+    executor: Executor,
+    out_dir: Path,
     domain_id: int | None,
     timeout_s: float | None,
-    ray_address: str | None = None,
-    fresh_graph: bool = False,
 ):
-    """Skip finished runs, run the others with a progress bar: through one started graph
-    (lockstep), a graph per run (``fresh_graph`` or realtime), or as Ray tasks with
-    ``ray_address``.
+    """Skip finished runs, run the others as tasks of ``executor`` (one graph run each).
+
+    A bag the driver cannot see (a Ray worker's, ``--out`` not on shared storage) is
+    named in ``compare.json`` under ``bag_locations`` as ``host:path``.
 
     Returns:
         ``(records, ran_s, skipped, failures)``: the record of every finished run by run
         name (plan order), the wall time of each run made now, how many were skipped,
-        and the error message of each failed run.
+        and the reason of each failed run.
 
     Raises:
         KeyboardInterrupt: Ctrl-C / SIGTERM, after the running graph was shut down.
     """
-    records, ran_s, failures = {}, {}, {}
+    from tqdm import tqdm
+
+    records, ran_s, failures, elsewhere = {}, {}, {}, {}
     for run in plan:
-        record = finished_record(run)
+        record = finished_record(run.options)
         if record is not None:
             records[run.name] = record
     skipped = len(records)
@@ -467,37 +331,37 @@ def execute(
         f"{len(plan) - skipped} to run",
         file=sys.stderr,
     )
-    if ray_address is not None:
-        from multicam_bringup.commands.ray_tasks import compare_on_ray
-
-        todo = [run for run in plan if run.name not in records]
-        ran_s, failures = compare_on_ray(ray_address, todo, records, timeout_s, len(plan))
-        ordered = {run.name: records[run.name] for run in plan if run.name in records}
-        return ordered, ran_s, skipped, failures
-    todo = [run for run in plan if run.name not in records]
-    if fresh_graph or any(run.options.mode != "lockstep" for run in todo):
-        outcomes = ((run, _attempt(_run_one, run, domain_id, timeout_s)) for run in todo)
-    else:
-        outcomes = _study_runs(todo, domain_id, timeout_s)
-    with tqdm(total=len(plan), initial=skipped, desc="compare", unit="run", file=sys.stderr) as bar:
-        for run, outcome in outcomes:
-            if isinstance(outcome, CompareError):
-                failures[run.name] = str(outcome)
-                tqdm.write(f"multicam compare: FAILED {outcome}", file=sys.stderr)
-            else:
-                records[run.name], ran_s[run.name] = outcome
-                tqdm.write(f"{run.name}: done in {ran_s[run.name]:.1f} s", file=sys.stderr)
-            bar.update(1)
+    todo = {run.name: run for run in plan if run.name not in records}
+    tasks = [
+        graph_run_task(name, run.options, domain_id, timeout_s, out_dir / TASK_LOGS / f"{name}.log")
+        for name, run in todo.items()
+    ]
+    for outcome in finished(executor.map(tasks, "compare", skipped), failures):
+        name, bag = outcome.task.name, todo[outcome.task.name].options.bag_dir
+        records[name], ran_s[name] = outcome.value, outcome.seconds
+        tqdm.write(f"{name}: done in {outcome.seconds:.1f} s", file=sys.stderr)
+        if not bag.is_dir():
+            elsewhere[name] = f"{outcome.host}:{bag}"
+    if elsewhere:
+        record_bag_locations(out_dir, elsewhere)
     ordered = {run.name: records[run.name] for run in plan if run.name in records}
     return ordered, ran_s, skipped, failures
 
 
-def _attempt(function, *args):
-    """``function(*args)``, or the CompareError it raised."""
+def record_bag_locations(out_dir: Path, locations: dict[str, str]) -> None:
+    """Add ``run name -> host:path`` of bags elsewhere to ``compare.json``'s
+    ``bag_locations`` (a run made again replaces its entry).
+
+    Raises:
+        CompareError: ``compare.json`` cannot be read.
+    """
+    path = out_dir / SETTINGS_FILE
     try:
-        return function(*args)
-    except CompareError as error:
-        return error
+        recorded = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise CompareError(f"{path}: {error}") from None
+    recorded["bag_locations"] = {**recorded.get("bag_locations", {}), **locations}
+    write_json(path, recorded)
 
 
 def evaluate(plan: list[PlannedRun], records: dict, args: argparse.Namespace) -> list[Path]:
@@ -551,21 +415,20 @@ def run(args: argparse.Namespace) -> int:
                     f"--domain-id {args.domain_id} with --ray: runs in parallel need a domain "
                     "each; drop --domain-id (each run leases one on its worker)"
                 )
-            if args.ray is not None:
-                import_ray(args.ray)  # before anything is written: name what to install
+            # before anything is written: without ray, name what to install
+            executor = choose_executor(plan, out_dir, args.ray, args.fresh_graph)
             out_dir.mkdir(parents=True, exist_ok=True)
             check_settings(out_dir, settings)
-            records, ran_s, skipped, failures = execute(
-                plan, args.domain_id, args.timeout, args.ray, args.fresh_graph
-            )
-            if failures:
-                raise CompareError(
-                    f"{len(failures)} of {len(plan)} runs failed ({', '.join(failures)}); the "
-                    "same command runs them again and keeps the finished ones"
+            with executor:
+                records, ran_s, skipped, failures = execute(
+                    plan, executor, out_dir, args.domain_id, args.timeout
                 )
+            if failures:
+                raise StudyFailedError(failures, len(plan), "runs")
             written = evaluate(plan, records, args)
     except (
         CompareError,
+        StudyFailedError,
         GraphOptionsError,
         BagError,
         MetricsError,

@@ -17,26 +17,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from multicam_bringup.commands.common import parse_threshold
 from multicam_common.errors import EXIT_ERROR
-
-
-def parse_threshold(text: str) -> float | dict[str, float]:
-    """``"X"`` (both metrics) or ``"M_J=X,M_S=Y"`` (either or both) -> a comfort threshold."""
-    try:
-        if "=" not in text:
-            return float(text)
-        thresholds = {}
-        for part in text.split(","):
-            name, value = part.split("=", 1)
-            name = name.strip()
-            if name not in ("M_J", "M_S"):
-                raise ValueError(f"unknown metric {name!r}")
-            thresholds[name] = float(value)
-        return thresholds
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(
-            f"expected a number or M_J=X,M_S=Y, got {text!r} ({error})"
-        ) from None
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -23,23 +23,22 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from tqdm import tqdm
-
-from multicam_bringup.commands.common import (
-    add_seeds_argument,
-    episode_summary,
-    sha256_file,
-    write_json,
+from multicam_bringup.commands.common import add_seeds_argument, sha256_file, write_json
+from multicam_bringup.studies.episodes import SweepModel, run_model
+from multicam_bringup.studies.executor import (
+    CPUS_PER_EPISODE,
+    TASK_LOGS,
+    StudyFailedError,
+    Task,
+    finished,
 )
-from multicam_bringup.distributed import (
+from multicam_bringup.studies.ray_executor import (
     RayConnectError,
     RayUnavailableError,
     add_ray_argument,
-    import_ray,
+    executor_for,
 )
 from multicam_common.errors import EXIT_ERROR, MulticamError
 
@@ -48,22 +47,6 @@ SWEEP_ALGORITHMS = ("c3", "jerk")
 
 class SweepCommandError(MulticamError, RuntimeError):
     """The sweep cannot run (the message names the checkpoint or option)."""
-
-
-@dataclass(frozen=True)
-class SweepModel:
-    """One checkpoint of the sweep and the kappa_m it stands for (None = c3)."""
-
-    checkpoint: Path
-    algorithm: str
-    kappa_m: float | None
-    sha256: str
-    scene: Any  # the checkpoint's SceneConfig: the sweep evaluates each model on it
-
-    @property
-    def label(self) -> str:
-        """``c3`` or ``kappa<K>`` (a file-name-safe name of the model)."""
-        return "c3" if self.kappa_m is None else f"kappa{self.kappa_m:g}"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -142,23 +125,6 @@ def _finished(path: Path, model: SweepModel, seed: int, frames: int) -> dict | N
     return None
 
 
-def run_model(model: SweepModel, seed: int, frames: int) -> dict:
-    """One in-process episode of ``model`` on ``seed``: its run summary."""
-    from multicam_policy.algorithms import make_policy
-    from multicam_sim.episode import run_episode
-
-    policy = make_policy(model.algorithm, seed, checkpoint=str(model.checkpoint))
-    record = run_episode(policy, seed, frames, config=model.scene)
-    return episode_summary(
-        record,
-        algorithm=model.algorithm,
-        kappa_m=model.kappa_m,
-        checkpoint=str(model.checkpoint),
-        checkpoint_sha256=model.sha256,
-        seed=int(seed),
-    )
-
-
 def sweep_table(points: list) -> str:
     """The sweep as a markdown table (one row per model)."""
 
@@ -184,11 +150,12 @@ def sweep_table(points: list) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The ``sweep`` command; returns the exit code."""
     from multicam_common.signals import sigterm_as_interrupt
     from multicam_metrics.sweep import SweepError, plot_sweep, sweep_points
-    from multicam_sim.config import ConfigError
 
     seeds = list(dict.fromkeys(args.seeds))
+    out_dir: Path = args.out
     try:
         models = load_models(args.checkpoints)
         for model in models:
@@ -196,70 +163,38 @@ def run(args: argparse.Namespace) -> int:
                 raise SweepCommandError(
                     f"--frames must be in [1, {model.scene.frames}], got {args.frames}"
                 )
-        if args.ray is not None:
-            import_ray(args.ray)
+        executor = executor_for(args.ray, args.quiet)
     except (SweepCommandError, RayUnavailableError) as error:
         print(f"multicam sweep: {error}", file=sys.stderr)
         return EXIT_ERROR
-    out_dir: Path = args.out
     runs_dir = out_dir / "runs"
     summaries: dict[float | None, list[dict]] = {model.kappa_m: [] for model in models}
-    todo = []
+    tasks, planned = [], {}  # planned: task name -> (model, its summary file)
     for model in models:
         for seed in seeds:
-            path = runs_dir / f"{model.label}-seed{seed}.json"
+            name = f"{model.label}-seed{seed}"
+            path = runs_dir / f"{name}.json"
             done = _finished(path, model, seed, args.frames)
-            if done is None:
-                todo.append((model, seed, path))
-            else:
+            if done is not None:
                 summaries[model.kappa_m].append(done)
+                continue
+            planned[name] = model, path
+            log = out_dir / TASK_LOGS / f"{name}.log"
+            tasks.append(Task(name, run_model, (model, seed, args.frames), CPUS_PER_EPISODE, log))
     total = len(models) * len(seeds)
-    if args.ray is not None:
-        from multicam_bringup.commands.ray_tasks import sweep_on_ray
-
-        failed = 0
-        try:
-            with sigterm_as_interrupt():
-                for model, _, path, summary in sweep_on_ray(
-                    args.ray, todo, args.frames, out_dir, total
-                ):
-                    if summary is None:
-                        failed += 1
-                        continue
-                    write_json(path, summary)
-                    summaries[model.kappa_m].append(summary)
-        except RayConnectError as error:
-            print(f"multicam sweep: {error}", file=sys.stderr)
-            return EXIT_ERROR
+    failed: dict[str, str] = {}
+    try:
+        with sigterm_as_interrupt(), executor:
+            outcomes = executor.map(tasks, "sweep", total - len(tasks))
+            for outcome in finished(outcomes, failed):
+                model, path = planned[outcome.task.name]
+                write_json(path, outcome.value)
+                summaries[model.kappa_m].append(outcome.value)
         if failed:
-            print(
-                f"multicam sweep: {failed} of {len(todo)} runs failed; the same command runs "
-                "them again and keeps the finished ones",
-                file=sys.stderr,
-            )
-            return EXIT_ERROR
-        todo = []
-    with (
-        sigterm_as_interrupt(),
-        tqdm(
-            total=total,
-            initial=total - len(todo),
-            desc="sweep",
-            unit="run",
-            file=sys.stderr,
-            disable=args.quiet or args.ray is not None,
-        ) as bar,
-    ):
-        for model, seed, path in todo:
-            bar.set_postfix_str(f"{model.label} seed {seed}")
-            try:
-                summary = run_model(model, seed, args.frames)
-            except (ConfigError, ValueError, OSError) as error:
-                print(f"multicam sweep: {model.checkpoint} seed {seed}: {error}", file=sys.stderr)
-                return EXIT_ERROR
-            write_json(path, summary)
-            summaries[model.kappa_m].append(summary)
-            bar.update(1)
+            raise StudyFailedError(failed, total, "runs")
+    except (StudyFailedError, RayConnectError) as error:
+        print(f"multicam sweep: {error}", file=sys.stderr)
+        return EXIT_ERROR
     try:
         points = sweep_points(summaries)
         figure = plot_sweep(summaries, out_dir / "kappa_m.png")

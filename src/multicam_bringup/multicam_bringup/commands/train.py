@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from multicam_bringup.commands.common import add_learned_algorithm_argument, parse_overrides
+from multicam_bringup.studies.training import command_line
 from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
-
-if TYPE_CHECKING:  # the policy package is imported when a command runs, not at start-up
-    from multicam_policy.train import TrainSpec
-
-from multicam_bringup.commands.common import add_learned_algorithm_argument
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -112,24 +109,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def parse_overrides(pairs: list[str]) -> dict:
-    """``["a=1", "b=[0.5, 0.25, 0.25]"]`` -> ``{"a": 1, "b": [0.5, 0.25, 0.25]}`` (YAML values).
-
-    ``3e-4`` is the number 0.0003 (plain YAML 1.1 would read it as a string).
-    """
-    import yaml
-
-    from multicam_sim.config import yaml_numbers
-
-    overrides = {}
-    for pair in pairs:
-        name, sep, value = pair.partition("=")
-        if not sep or not name.strip():
-            raise ValueError(f"override {pair!r} is not NAME=VALUE")
-        overrides[name.strip()] = yaml_numbers(yaml.safe_load(value))
-    return overrides
-
-
 def configs_from_args(args: argparse.Namespace) -> tuple[Any, dict | None]:
     """The training config and scene config dict a ``multicam train`` command line asks for.
 
@@ -147,33 +126,6 @@ def configs_from_args(args: argparse.Namespace) -> tuple[Any, dict | None]:
     config = default_config(args.algorithm).replace(**overrides) if overrides else None
     scene_config = SceneConfig().replace(**scene_overrides).to_dict() if scene_overrides else None
     return config, scene_config
-
-
-def command_line(spec: TrainSpec) -> str:
-    """The ``multicam train`` command line that reproduces a resolved run: its flags (the
-    frames are the total to reach) and a ``--set`` / ``--scene`` for each value that
-    differs from the defaults; with ``--resume``, no overrides (the checkpoint's configs)."""
-    from multicam_policy.config import default_config
-    from multicam_policy.train import default_scene_config
-
-    words = [
-        f"multicam train {spec.algorithm} --workers {spec.workers} --frames {spec.frames} "
-        f"--seed {spec.seed}"
-    ]
-    if spec.snapshot_every:
-        words.append(f"--snapshot-every {spec.snapshot_every}")
-    if spec.resume:
-        return " ".join([*words, "--resume"])
-    if spec.init_from is not None:
-        words.append(f"--init-from {spec.init_from}")
-    defaults = default_config(spec.algorithm).to_dict()
-    words += [f"--set {k}={v}" for k, v in spec.config.to_dict().items() if defaults.get(k) != v]
-    if spec.scene_config:
-        scene_defaults = default_scene_config() or {}
-        words += [
-            f"--scene {k}={v}" for k, v in spec.scene_config.items() if scene_defaults.get(k) != v
-        ]
-    return " ".join(words)
 
 
 def imitation_command_line(args: argparse.Namespace) -> str:

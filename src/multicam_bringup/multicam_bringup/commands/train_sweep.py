@@ -8,15 +8,18 @@ YAML`` (a mapping of scene parameter to its list of values) names the points, e.
 1. ``multicam train ALGO`` with that point's scene and the sweep's shared flags (its own
    workers, snapshots, log and curve; a point whose checkpoint already has the frames
    asked for is not trained again, a shorter one is resumed);
-2. ``multicam select`` on the point's snapshots and final checkpoint with the shipping
-   rule of docs/training.md (``--rule``, default ``smooth`` for jerk, ``r_e`` otherwise),
+2. a selection among the point's snapshots and final checkpoint, as ``multicam select``
+   makes it (:func:`~multicam_bringup.studies.selection.select`), with the shipping rule
+   of docs/training.md (``--rule``, default ``smooth`` for jerk, ``r_e`` otherwise),
    ranking into ``select.json``; the winner is copied to ``DIR/models/<label>.pt``, the
    models ``multicam sweep`` takes.
 
 ``DIR/train_sweep.json`` records the shared flags; a later train-sweep into the same DIR
 must use the same ones (adding points and raising ``--frames`` are fine). Without
 ``--ray`` the trainings run one after the other; with it each is one Ray task declaring
-``--workers`` CPUs (docs/scaling.md), and the selections' episodes are Ray tasks too.
+``--workers`` CPUs (docs/scaling.md), and the selections' episodes are Ray tasks too. A
+failed training is reported and the others go on; their points are selected, and the
+command exits 2 (``models.json`` names the failed points under ``failed``).
 """
 
 from __future__ import annotations
@@ -30,19 +33,28 @@ from pathlib import Path
 
 from multicam_bringup.commands.common import (
     add_learned_algorithm_argument,
+    parse_overrides,
     record_settings,
     sha256_file,
     write_json,
 )
-from multicam_bringup.commands.select import SELECTION_SEEDS, add_rule_arguments
-from multicam_bringup.commands.train import command_line, parse_overrides
-from multicam_bringup.distributed import (
+from multicam_bringup.studies.executor import Executor, StudyFailedError, Task, finished
+from multicam_bringup.studies.ray_executor import (
     RayConnectError,
     RayUnavailableError,
-    Task,
     add_ray_argument,
-    import_ray,
+    executor_for,
 )
+from multicam_bringup.studies.selection import (
+    SELECTION_SEEDS,
+    Rule,
+    add_rule_arguments,
+    candidates,
+    check_selection,
+    report_selection,
+    select,
+)
+from multicam_bringup.studies.training import train_point
 from multicam_common.errors import EXIT_ERROR, EXIT_FAILED, EXIT_INTERRUPTED, MulticamError
 
 SETTINGS_FILE = "train_sweep.json"
@@ -197,134 +209,59 @@ def check_settings(out_dir: Path, settings: dict, points: dict) -> None:
     )
 
 
-def train_point(algorithm: str, point_dir: Path, scene: dict, flags: dict) -> tuple[int, bool]:
-    """Train one grid point (a Ray task with ``--ray``); (frames reached, interrupted).
-
-    A checkpoint with the frames asked for is kept as it is; a shorter one is resumed.
-    """
-    from multicam_policy.checkpoint import load_checkpoint
-    from multicam_policy.config import default_config
-    from multicam_policy.train import train
-    from multicam_sim.config import SceneConfig
-
-    overrides = flags["set"]
-    config = default_config(algorithm).replace(**overrides) if overrides else None
-    target = flags["frames"] or (config or default_config(algorithm)).default_frames
-    checkpoint = point_dir / f"{algorithm}.pt"
-    resume = checkpoint.exists()
-    if resume:
-        frames = load_checkpoint(checkpoint, algorithm=algorithm).frames
-        if frames >= target:
-            print(f"{checkpoint}: {frames} frames, trained", flush=True)
-            return frames, False
-    result = train(
-        algorithm,
-        workers=flags["workers"],
-        frames=target,
-        seed=flags["seed"],
-        out_dir=point_dir,
-        resume=resume,
-        config=None if resume else config,
-        scene_config=None if resume else SceneConfig().replace(**scene).to_dict(),
-        progress=flags["progress"],
-        init_from=None if resume else flags["init_from"],
-        snapshot_every=flags["snapshot_every"],
-        command_line=command_line,
-    )
-    return result.frames, result.interrupted
-
-
-def _select_argv(args: argparse.Namespace, point_dir: Path, model: Path) -> list[str]:
-    """The ``multicam select`` command line of one point."""
-    candidates = [str(point_dir / f"{args.algorithm}.pt")]
-    snapshots = point_dir / f"{args.algorithm}_snapshots"
-    if snapshots.is_dir() and any(snapshots.glob("*.pt")):
-        candidates.append(str(snapshots))
-    rule = args.rule or ("smooth" if args.algorithm == "jerk" else "r_e")
-    argv = [
-        "select",
-        args.algorithm,
-        *candidates,
-        "--rule",
-        rule,
-        "--seeds",
-        *map(str, args.select_seeds),
-        "--json",
-        str(point_dir / "select.json"),
-        "--copy-best",
-        str(model),
-        "--max-jerk-fraction",
-        str(args.max_jerk_fraction),
-        "--min-path-mm",
-        str(args.min_path_mm),
-        "--min-late-path-mm",
-        str(args.min_late_path_mm),
-    ]
-    if args.select_frames:
-        argv += ["--frames", str(args.select_frames)]
-    if args.jerk_reference:
-        argv += ["--jerk-reference", args.jerk_reference]
-    if args.quiet:
-        argv.append("--quiet")
-    if args.ray is not None:
-        argv += ["--ray", args.ray]
-    return argv
-
-
-def _train_all(args, todo: dict, points: dict, flags: dict) -> tuple[dict, bool]:
-    """Train every point of ``todo`` (label -> folder); (error per failed label, interrupted)."""
-    failures, interrupted = {}, False
-    if args.ray is None:
-        from tqdm import tqdm
-
-        from multicam_policy.checkpoint import CheckpointError
-        from multicam_policy.config import TrainingConfigError
-        from multicam_policy.train import TrainingError
-        from multicam_sim.config import ConfigError
-
-        with tqdm(total=len(todo), desc="train-sweep", unit="point", disable=args.quiet) as bar:
-            for label, point_dir in todo.items():
-                bar.set_postfix_str(label)
-                try:
-                    _, interrupted = train_point(args.algorithm, point_dir, points[label], flags)
-                except (
-                    TrainingError,
-                    CheckpointError,
-                    TrainingConfigError,
-                    ConfigError,
-                    ValueError,
-                ) as error:
-                    failures[label] = str(error)
-                    bar.write(f"train-sweep: FAILED {label}: {error}", file=sys.stderr)
-                if interrupted:
-                    return failures, True
-                bar.update(1)
-        return failures, False
-    from multicam_bringup.distributed import ray_session, run_tasks
-
+def _train_all(args, executor: Executor, folders: dict, points: dict, flags: dict):
+    """Train every point (label -> folder) as a task of ``executor``; (the error of each
+    failed label, whether a training was interrupted: then the rest are not waited for)."""
+    progress = flags["progress"] and args.ray is None  # a Ray task's output goes to its log
     tasks = [
         Task(
             label,
             train_point,
-            (args.algorithm, point_dir, points[label], {**flags, "progress": False}),
+            (args.algorithm, point_dir, points[label], {**flags, "progress": progress}),
             args.workers,
             point_dir / "train_task.log",
         )
-        for label, point_dir in todo.items()
+        for label, point_dir in folders.items()
     ]
-    with ray_session(args.ray) as ray:
-        for outcome in run_tasks(ray, tasks, "train-sweep"):
-            if outcome.failed:
-                failures[outcome.task.name] = outcome.error
-            elif outcome.result[1]:
-                interrupted = True
-    return failures, interrupted
+    failures: dict[str, str] = {}
+    for outcome in finished(executor.map(tasks, "train-sweep"), failures):
+        _, interrupted = outcome.value
+        if interrupted:
+            return failures, True
+    return failures, False
+
+
+def _select_point(args, executor: Executor, rule: Rule, point_dir: Path, model: Path) -> str:
+    """Select among one point's final checkpoint and snapshots as ``multicam select``
+    does (the ranking printed and written to ``select.json``, the winner copied to
+    ``model``); "" when a winner was copied, else why not."""
+    from multicam_policy.checkpoint import CheckpointError
+
+    found = [point_dir / f"{args.algorithm}.pt"]
+    snapshots = point_dir / f"{args.algorithm}_snapshots"
+    if snapshots.is_dir() and any(snapshots.glob("*.pt")):
+        found.append(snapshots)
+    try:
+        selection = select(
+            executor,
+            args.algorithm,
+            candidates(found),
+            args.select_seeds,
+            args.select_frames,
+            rule,
+            point_dir / "select_logs",
+        )
+    except (CheckpointError, ValueError, OSError, StudyFailedError) as error:
+        print(f"multicam select: {error}", file=sys.stderr)
+        return str(error)
+    if report_selection(selection, copy_best=model, json_path=point_dir / "select.json"):
+        return ""
+    return "no candidate is within the limits (see the ranking above)"
 
 
 def run(args: argparse.Namespace) -> int:
     """The ``train-sweep`` command; returns the exit code."""
-    from multicam_bringup import cli
-
+    rule = Rule.from_args(args, args.rule or ("smooth" if args.algorithm == "jerk" else "r_e"))
     try:
         grid = parse_grid(args.scene, args.grid)
         points = {point_label(point): point for point in grid}
@@ -334,8 +271,8 @@ def run(args: argparse.Namespace) -> int:
         _check_configs(args.algorithm, overrides, grid)
         if args.workers < 1 or args.snapshot_every < 0:
             raise TrainSweepError("--workers must be >= 1 and --snapshot-every >= 0")
-        if args.ray is not None:
-            import_ray(args.ray)
+        check_selection(args.select_seeds, rule)
+        executor = executor_for(args.ray, args.quiet)
         settings = {
             "algorithm": args.algorithm,
             "set": overrides,
@@ -359,29 +296,29 @@ def run(args: argparse.Namespace) -> int:
         "progress": not args.quiet,
     }
     folders = {label: args.out / "points" / label for label in points}
+    models, unselected = {}, {}
     try:
-        failures, interrupted = _train_all(args, folders, points, flags)
+        with executor:
+            try:
+                failures, interrupted = _train_all(args, executor, folders, points, flags)
+            except KeyboardInterrupt:
+                interrupted = True
+            if interrupted:
+                print(
+                    "multicam train-sweep: interrupted; the same command resumes every point",
+                    file=sys.stderr,
+                )
+                return EXIT_INTERRUPTED
+            for label, point_dir in folders.items():
+                if label not in failures:
+                    model = args.out / "models" / f"{label}.pt"
+                    if why := _select_point(args, executor, rule, point_dir, model):
+                        unselected[label] = why
+                    else:
+                        models[label] = str(model)
     except RayConnectError as error:
         print(f"multicam train-sweep: {error}", file=sys.stderr)
         return EXIT_ERROR
-    except KeyboardInterrupt:
-        interrupted = True
-    if interrupted:
-        print(
-            "multicam train-sweep: interrupted; the same command resumes every point",
-            file=sys.stderr,
-        )
-        return EXIT_INTERRUPTED
-    models, unselected = {}, {}
-    for label, point_dir in folders.items():
-        if label in failures:
-            continue
-        model = args.out / "models" / f"{label}.pt"
-        code = cli.main(_select_argv(args, point_dir, model))
-        if code == 0:
-            models[label] = str(model)
-        else:
-            unselected[label] = f"multicam select exit {code} (see {point_dir / 'select.json'})"
     write_json(
         args.out / "models.json", {"models": models, "not_selected": unselected, "failed": failures}
     )
@@ -389,11 +326,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"multicam train-sweep: {label}: {error}", file=sys.stderr)
     print(f"models for multicam sweep: {' '.join(models.values()) or 'none'}")
     if failures:
-        print(
-            f"multicam train-sweep: {len(failures)} of {len(points)} trainings failed; the "
-            "same command runs them again and keeps the finished ones",
-            file=sys.stderr,
-        )
+        failed = StudyFailedError(failures, len(points), "trainings")
+        print(f"multicam train-sweep: {failed}", file=sys.stderr)
         return EXIT_ERROR
     return EXIT_NONE_ELIGIBLE if unselected else 0
 

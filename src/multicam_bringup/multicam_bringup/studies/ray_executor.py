@@ -1,12 +1,11 @@
-"""Running a study's tasks on Ray (``--ray ADDRESS``; docs/scaling.md).
+"""``--ray ADDRESS``: a study's tasks on Ray (docs/scaling.md).
 
-A study (``multicam compare``, ``sweep``, ``select``, ``train-sweep``) is a list of
-:class:`Task`: one graph run, episode or training each, a plain function with picklable
-arguments. Without ``--ray`` the commands run them one after the other as they always
-did; with it, :func:`run_tasks` hands each to Ray as one task that declares the CPUs it
-needs, and yields every outcome as it arrives, under one tqdm bar (done / running /
-failed). Ray is an optional extra (``requirements-ray.txt``); nothing here imports it
-until ``--ray`` is given, so ``multicam run`` never does.
+:class:`RayExecutor` hands each :class:`~multicam_bringup.studies.executor.Task` to Ray as
+one task that declares the CPUs it needs, and yields every outcome as it arrives (the
+executor's one bar and failure policy). Ray is an optional extra
+(``requirements-ray.txt``); nothing here imports it until ``--ray`` is given, so
+``multicam run`` never does. :func:`executor_for` is the executor a command's ``--ray``
+picks.
 
 A task runs on whichever worker machine Ray picks. Everything it starts stays on that
 machine: a graph run leases its ROS domain there (:func:`~multicam_bringup.launcher.
@@ -20,15 +19,21 @@ from __future__ import annotations
 import contextlib
 import os
 import socket
-import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from multicam_bringup.studies.executor import (
+    Executor,
+    LocalExecutor,
+    Outcome,
+    StudyBar,
+    Task,
+    failure_reason,
+)
 from multicam_common.errors import MulticamError
 
 RAY_REQUIREMENT = "ray==2.61.0"
@@ -43,41 +48,6 @@ class RayUnavailableError(MulticamError, RuntimeError):
 
 class RayConnectError(MulticamError, RuntimeError):
     """Ray could not be started or reached at the given address (the message names it)."""
-
-
-@dataclass(frozen=True)
-class Task:
-    """One unit of a study.
-
-    Attributes:
-        name: what the progress bar and the messages call it (e.g. ``static-seed1000``).
-        function: a module-level function (Ray pickles it by reference).
-        args: its positional arguments (picklable).
-        cpus: the CPUs it occupies while it runs (Ray's ``num_cpus``).
-        log: the file its stdout / stderr go to on the worker (its parent is created); a
-            failure names it.
-    """
-
-    name: str
-    function: Callable[..., Any]
-    args: tuple
-    cpus: float
-    log: Path
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """What came back of one task: its result, or the reason it failed."""
-
-    task: Task
-    result: Any = None
-    error: str = ""
-    host: str = ""
-    seconds: float = 0.0
-
-    @property
-    def failed(self) -> bool:
-        return bool(self.error)
 
 
 def add_ray_argument(parser) -> None:
@@ -179,60 +149,73 @@ def _execute(
         os.chdir(before)
 
 
-def _reason(error: BaseException) -> str:
-    """One line on why a task failed (the task's own exception when it raised one)."""
-    cause = getattr(error, "cause", None)
-    if isinstance(cause, BaseException):
-        return f"{type(cause).__name__}: {cause}"
-    text = " ".join(str(error).split())
-    return f"{type(error).__name__}: {text[:400]}"
-
-
-def run_tasks(
-    ray, tasks: Sequence[Task], desc: str, initial: int = 0, total: int | None = None
-) -> Iterator[Outcome]:
-    """Run ``tasks`` as Ray tasks; yield each :class:`Outcome` as it arrives.
-
-    One tqdm bar counts the study (``initial`` done before, of ``total``) and shows how
-    many tasks are running and failed; a failure is printed with the task's log.
+class RayExecutor(Executor):
+    """The tasks as Ray tasks of the cluster at ``address`` (``local``: a Ray of this
+    machine for the executor's lifetime); connected when the first tasks come.
 
     Raises:
-        KeyboardInterrupt: Ctrl-C / SIGTERM: every task still running was cancelled (told
-            to stop, then killed after :data:`CANCEL_GRACE_S`) first.
+        RayUnavailableError: ray is not installed (when made: before anything is written).
     """
-    from tqdm import tqdm
 
-    remote = ray.remote(_execute)
-    pending = {}
-    for task in tasks:
-        ref = remote.options(num_cpus=task.cpus, max_retries=0, name=task.name).remote(
-            task.function, task.args, str(task.log), os.getcwd()
-        )
-        pending[ref] = task
-    failed = 0
-    total = len(tasks) + initial if total is None else total
-    with tqdm(total=total, initial=initial, desc=desc, unit="task", file=sys.stderr) as bar:
+    def __init__(self, address: str, quiet: bool = False):
+        super().__init__(quiet)
+        self.address = address
+        import_ray(address)
+        self._session: contextlib.ExitStack | None = None
+        self.ray: Any = None
+
+    def close(self) -> None:
+        if self._session is not None:
+            self._session.close()
+            self._session, self.ray = None, None
+
+    def _connect(self) -> Any:
+        """The ``ray`` module, connected (raises RayConnectError as :func:`ray_session`)."""
+        if self._session is None:
+            session = contextlib.ExitStack()
+            self.ray = session.enter_context(ray_session(self.address))
+            self._session = session
+        return self.ray
+
+    def _outcomes(self, tasks: list[Task], bar: StudyBar) -> Iterator[Outcome]:
+        """Every task sent at once; outcomes as they arrive. Whatever is still running
+        when this ends early (Ctrl-C / SIGTERM, or the caller stopped reading) is
+        cancelled: told to stop, then killed after :data:`CANCEL_GRACE_S`."""
+        ray = self._connect()
+        remote = ray.remote(_execute)
+        pending = {}
+        for task in tasks:
+            ref = remote.options(num_cpus=task.cpus, max_retries=0, name=task.name).remote(
+                task.function, task.args, str(task.log), os.getcwd()
+            )
+            pending[ref] = task
         try:
-            shown = ""
             while pending:
-                state = f"running {_running(ray, pending)}, failed {failed}"
-                if state != shown:
-                    bar.set_postfix_str(shown := state)
+                bar.running(str(_running(ray, pending)))
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=2.0)
                 for ref in ready:
                     task = pending.pop(ref)
                     try:
-                        result, host, seconds = ray.get(ref)
-                        outcome = Outcome(task, result, host=host, seconds=seconds)
+                        value, host, seconds = ray.get(ref)
                     except ray.exceptions.RayError as error:
-                        failed += 1
-                        outcome = Outcome(task, error=f"{_reason(error)} (log: {task.log})")
-                        tqdm.write(f"{desc}: FAILED {task.name}: {outcome.error}", file=sys.stderr)
-                    bar.update(1)
-                    yield outcome
-        except KeyboardInterrupt:
-            _cancel(ray, list(pending))
-            raise
+                        cause = getattr(error, "cause", None)  # the task's own exception
+                        why = failure_reason(cause if isinstance(cause, BaseException) else error)
+                        yield Outcome(task, error=f"{why} (log: {task.log})")
+                    else:
+                        yield Outcome(task, value, host=host, seconds=seconds)
+        finally:
+            if pending:
+                _cancel(ray, list(pending))
+
+
+def executor_for(address: str | None, quiet: bool = False) -> Executor:
+    """The executor of a command's ``--ray``: a :class:`RayExecutor` for ``address``, or
+    without it a :class:`~multicam_bringup.studies.executor.LocalExecutor`.
+
+    Raises:
+        RayUnavailableError: ``address`` is given and ray is not installed.
+    """
+    return LocalExecutor(quiet) if address is None else RayExecutor(address, quiet)
 
 
 def _running(ray, pending: dict) -> int:
