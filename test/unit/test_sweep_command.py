@@ -100,3 +100,30 @@ def test_the_sweep_reports_each_models_path_per_camera(models, tmp_path):
         assert point["path_mm"]["n"] == 2 and point["path_mm"]["mean"] >= 0.0
     c3 = document["points"][0]
     assert c3["path_mm"]["mean"] > 0.0  # c3 moves
+
+
+def test_a_failed_run_is_reported_the_others_go_on_and_the_same_command_runs_it_again(
+    models, tmp_path, monkeypatch, capsys
+):
+    from multicam_bringup.commands import sweep
+    from multicam_bringup.studies.episodes import run_model
+
+    def failing_on_900(model, seed, frames):
+        if seed == 900:
+            raise OSError("disk gone")
+        return run_model(model, seed, frames)
+
+    monkeypatch.setattr(sweep, "run_model", failing_on_900)
+    assert _sweep(tmp_path, models["c3"]) == 2
+    err = capsys.readouterr().err
+    assert "sweep: FAILED c3-seed900: OSError: disk gone" in err
+    assert "1 of 2 runs failed (c3-seed900); the same command runs them again" in err
+    assert (tmp_path / "runs" / "c3-seed901.json").is_file()  # the other run went on
+    assert not (tmp_path / "runs" / "c3-seed900.json").exists()
+    assert not (tmp_path / "sweep.json").exists()
+
+    monkeypatch.setattr(sweep, "run_model", run_model)
+    stamp = (tmp_path / "runs" / "c3-seed901.json").stat().st_mtime_ns
+    assert _sweep(tmp_path, models["c3"]) == 0
+    assert (tmp_path / "runs" / "c3-seed901.json").stat().st_mtime_ns == stamp
+    assert json.loads((tmp_path / "sweep.json").read_text())["points"][0]["n_seeds"] == 2

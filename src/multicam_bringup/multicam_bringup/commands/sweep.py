@@ -14,8 +14,11 @@ docs/ros_graph.md) into ``DIR/runs/<label>-seed<seed>.json`` (the run summary), 
 
 Resuming: a run whose summary is there for the same checkpoint file (SHA-256), seed and
 frames is not run again, so an interrupted sweep (Ctrl-C / SIGTERM, exit 130) continues
-where it stopped and models can be added later. ``--ray ADDRESS`` runs each (model, seed)
-as one Ray task (docs/scaling.md); the checkpoints must be at the same path on every worker.
+where it stopped and models can be added later. A failed run is reported and the others
+go on; the sweep then exits 2 without a table, and the same command runs the failed ones
+again. Each (model, seed) is one task (:func:`~multicam_bringup.studies.episodes.run_model`);
+``--ray ADDRESS`` runs each as one Ray task (docs/scaling.md); the checkpoints must be at
+the same path on every worker.
 """
 
 from __future__ import annotations
