@@ -26,7 +26,7 @@ from driver_probe import node_env
 
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 from multicam_sim.cameras import clamp_moves
 from multicam_sim.config import SceneConfig
 

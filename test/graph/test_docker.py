@@ -20,7 +20,7 @@ import yaml
 from driver_probe import node_env
 
 from multicam_bringup.graph import POLICY_NODE
-from multicam_metrics import bagio
+from multicam_metrics import bags
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
@@ -156,7 +156,7 @@ def test_the_compose_graph_runs_an_episode_and_records_it(ros_domain_id: int, tm
             if process.poll() is None:
                 os.killpg(process.pid, 2)
                 process.wait(timeout=20)
-    record = bagio.read_run(tmp_path / "c" / "bag")
+    record = bags.read_run(tmp_path / "c" / "bag")
     assert record.complete and record.frames_present == 30 and record.algorithm == "random"
     assert json.loads((tmp_path / "c" / "sim_stats.json").read_text())["frames"] == 30
     assert (tmp_path / "c" / "metrics.json").exists()

@@ -12,7 +12,7 @@ from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 

@@ -27,7 +27,7 @@ from multicam_bringup.launcher import (
     lease_domain_id,
 )
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 
 ROOT = Path(__file__).resolve().parents[2]
 WAITING_SIM = NodeSpec(

@@ -22,7 +22,7 @@ from multicam_bringup.runs import write_results
 from multicam_bringup.studies.graph_runs import WarmGraphExecutor, graph_run_task
 from multicam_bringup.study import StudyError, StudyGraph
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader, read_run
+from multicam_metrics.bags import BagReader, read_run
 from multicam_policy.algorithms import make_policy
 from multicam_policy.checkpoint import shipped_checkpoint_path
 from multicam_sim.episode import run_episode

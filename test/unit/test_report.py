@@ -11,8 +11,8 @@ from matplotlib.image import imread
 from metrics_records import make_record
 
 from multicam_metrics.errors import MetricsError
-from multicam_metrics.figures import FIGURES, write_figures
-from multicam_metrics.report import (
+from multicam_metrics.reports.figures import FIGURES, write_figures
+from multicam_metrics.reports.table import (
     TABLE_COLUMNS,
     evaluate_records,
     markdown_table,

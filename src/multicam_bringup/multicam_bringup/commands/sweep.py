@@ -155,7 +155,7 @@ def sweep_table(points: list) -> str:
 def run(args: argparse.Namespace) -> int:
     """The ``sweep`` command; returns the exit code."""
     from multicam_common.signals import sigterm_as_interrupt
-    from multicam_metrics.sweep import SweepError, plot_sweep, sweep_points
+    from multicam_metrics.reports.tradeoff import SweepError, plot_sweep, sweep_points
 
     seeds = list(dict.fromkeys(args.seeds))
     out_dir: Path = args.out

@@ -83,7 +83,7 @@ def finished_record(options: RunOptions):
     a frame may be lost by design (the bag's warnings say which, the table's JSON carries
     them). Returns ``None`` otherwise.
     """
-    from multicam_metrics.bagio import BagError, read_run
+    from multicam_metrics.bags import BagError, read_run
 
     try:
         summary = json.loads((options.out_dir / "summary.json").read_text())
@@ -191,7 +191,7 @@ def _read_back(task: Task, run_info: dict) -> Outcome:
     Raises:
         RunError, BagError: the bag cannot be read or is not complete.
     """
-    from multicam_metrics.bagio import read_run
+    from multicam_metrics.bags import read_run
 
     options = task.args[0]
     started = time.monotonic()
