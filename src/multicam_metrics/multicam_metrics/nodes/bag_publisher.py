@@ -21,8 +21,8 @@ from rosgraph_msgs.msg import Clock
 from multicam_common import topics
 from multicam_common.ros.qos import message_class
 from multicam_common.units import NANOSECONDS_PER_SECOND
-from multicam_metrics.bagio import TopicInfo
-from multicam_metrics.playback import PlaybackError
+from multicam_metrics.bags import TopicInfo
+from multicam_metrics.bags.playback import PlaybackError
 
 DEFAULT_QOS = QoSProfile(depth=10)  # reliable, keep-last 10, volatile: what `ros2 topic` uses
 CLOCK_QOS = QoSProfile(depth=1)

@@ -1,8 +1,8 @@
 """player: a bag's recorded messages back onto DDS, as recorded (``multicam bag play``).
 
 Publishes the bag's serialised bytes on a :class:`~.bag_publisher.Player` (each topic with
-its recorded QoS), paced by :func:`multicam_metrics.playback.pace`, once DDS discovery has
-settled (:func:`~multicam_metrics.playback.settle_discovery`). ``ROS_DOMAIN_ID`` and
+its recorded QoS), paced by :func:`multicam_metrics.bags.playback.pace`, once DDS discovery has
+settled (:func:`~multicam_metrics.bags.playback.settle_discovery`). ``ROS_DOMAIN_ID`` and
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` come from the environment. Ctrl-C (SIGINT) stops it
 between two messages; the node and its context are shut down after.
 """
@@ -21,10 +21,9 @@ from rclpy.duration import Duration
 from rclpy.signals import SignalHandlerOptions
 
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader
-from multicam_metrics.foxglove_view import FoxgloveView, has_schema
-from multicam_metrics.nodes.bag_publisher import Player
-from multicam_metrics.playback import (
+from multicam_metrics.bags import BagReader
+from multicam_metrics.bags.foxglove_view import FoxgloveView, has_schema
+from multicam_metrics.bags.playback import (
     PlaybackError,
     PlayOptions,
     Timeline,
@@ -33,6 +32,7 @@ from multicam_metrics.playback import (
     settle_discovery,
     wait_for_subscribers,
 )
+from multicam_metrics.nodes.bag_publisher import Player
 
 ACK_TIMEOUT = Duration(seconds=10.0)
 _TRANSIENT_LOCAL = "TRANSIENT_LOCAL"

@@ -3,7 +3,7 @@
 Subscribes to every graph topic serialised (``raw=True``: the CDR bytes as they came) with
 its publishers' QoS into one bag (:mod:`.recorder_episode`). SIGINT and SIGTERM close the
 bag; after SIGKILL everything up to the last flushed chunk is readable
-(:func:`multicam_metrics.bagio.read_run`). ``study:=true``: each study episode names its
+(:func:`multicam_metrics.bags.read_run`). ``study:=true``: each study episode names its
 bag, opened (``ready``) and closed once it holds every message of the episode (``done``).
 ``ros2 run multicam_metrics recorder --ros-args -p output:=runs/x/bag``
 """
@@ -24,7 +24,7 @@ from multicam_common.ros.params import Param, declare_table, shared
 from multicam_common.ros.qos import RECORDING_DEPTH, message_class, recording_qos
 from multicam_common.ros.runtime import end_with_failure, run_node
 from multicam_common.ros.study import DONE, READY, follow_study
-from multicam_metrics.bagio import COMPRESSIONS, ZSTD_LEVEL, ZSTD_LEVELS, BagWriteError
+from multicam_metrics.bags import COMPRESSIONS, ZSTD_LEVEL, ZSTD_LEVELS, BagWriteError
 from multicam_metrics.nodes.recorder_episode import RecordedEpisode, RecorderSettings, write_failure
 from multicam_metrics.nodes.recorder_topics import recorded_topics, subscribe_recorded
 

@@ -1,7 +1,7 @@
 """The recorder's episode: one bag being written and what the recorder knows of its run.
 
 The bag holds every recorded topic (:mod:`.recorder_topics`) with its publishers' QoS, each
-message as its CDR bytes stamped with its receive time (:class:`~multicam_metrics.bagio.BagWriter`).
+message as its CDR bytes stamped with its receive time (:class:`~multicam_metrics.bags.BagWriter`).
 A write that fails (a full disk) ends the recorder with one line saying where and what
 the bag kept (:func:`write_failure`; the bag is cut back to its last complete chunk).
 
@@ -10,7 +10,7 @@ A :class:`RecordedEpisode` opens the bag with every recorded topic, writes what 
 episode's frame count (episode/info, or a study episode's), when episode/done came, when
 the last message that is activity came (:data:`QUIET_TOPICS` are not), and, for a study
 graph, the newest position each driver answered. The rules are
-:mod:`multicam_metrics.recording`'s.
+:mod:`multicam_metrics.bags.completeness`'s.
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ from typing import Any
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.files import format_bytes
-from multicam_metrics.bagio import BagError, BagWriteError, BagWriter
-from multicam_metrics.bagio.run import header_stamp_ns
-from multicam_metrics.nodes.recorder_topics import ANSWER_TOPICS, QUIET_TOPICS
-from multicam_metrics.recording import (
+from multicam_metrics.bags import BagError, BagWriteError, BagWriter
+from multicam_metrics.bags.completeness import (
     episode_answered,
     recording_finished,
     short_topics,
 )
+from multicam_metrics.bags.run import header_stamp_ns
+from multicam_metrics.nodes.recorder_topics import ANSWER_TOPICS, QUIET_TOPICS
 
 
 def write_failure(error: BagWriteError) -> str:
@@ -60,7 +60,7 @@ class RecorderSettings:
 
     @property
     def writer_options(self) -> dict[str, Any]:
-        """:class:`~multicam_metrics.bagio.BagWriter` keywords."""
+        """:class:`~multicam_metrics.bags.BagWriter` keywords."""
         return {
             "compression": self.compression,
             "compression_level": self.compression_level,
@@ -122,7 +122,7 @@ class RecordedEpisode:
 
         A run's bag closes once quiet for ``linger_s`` with nothing missing, or for
         ``drain_timeout_s`` if per-frame messages (``also``: the metrics too) still are
-        (:func:`~multicam_metrics.recording.recording_finished`); a study episode's as soon
+        (:func:`~multicam_metrics.bags.completeness.recording_finished`); a study episode's as soon
         as it holds every message of it, or after ``drain_timeout_s`` of silence.
         """
         if self.done_at is None:

@@ -25,7 +25,7 @@ from multicam_common.ros.qos import (
     topic_qos,
 )
 from multicam_common.ros.source import PublisherCheck
-from multicam_metrics.recording import bag_qos
+from multicam_metrics.bags.completeness import bag_qos
 
 COMMAND_TOPICS = frozenset(topics.camera_cmd(i) for i in topics.CAMERA_IDS)
 # Messages that keep coming after the episode: they do not hold the bag open (linger_s).

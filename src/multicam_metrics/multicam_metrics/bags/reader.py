@@ -1,9 +1,9 @@
 """Reading a rosbag2 bag back, closed, left unfinished by a crash, or damaged (docs/recording.md).
 
 A closed bag is read by rosbags through its metadata, once its data-section and summary
-CRCs check out (:mod:`multicam_metrics.bagio.checksums`; rosbags checks each chunk's CRC
+CRCs check out (:mod:`multicam_metrics.bags.checksums`; rosbags checks each chunk's CRC
 as it decompresses it). Every other bag is read chunk by chunk by the record walker of
-:mod:`multicam_metrics.bagio.torn`, which skips what it cannot read, and is flagged
+:mod:`multicam_metrics.bags.torn`, which skips what it cannot read, and is flagged
 ``complete=False`` with a warning that says why:
 
 - no ``metadata.yaml`` (left by SIGKILL): "bag was not closed", up to its last chunk;
@@ -20,22 +20,21 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Self
 
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, ReaderError
 
-from multicam_metrics.bagio import checksums
-from multicam_metrics.bagio.errors import BagCorruptError, BagNotFoundError
-from multicam_metrics.bagio.torn import ChunkSpan, TornMcap
-from multicam_metrics.bagio.types import TYPESTORE, BagMessage, TopicInfo
+from multicam_metrics.bags import checksums
+from multicam_metrics.bags.errors import BagCorruptError, BagNotFoundError
+from multicam_metrics.bags.torn import ChunkSpan, TornMcap
+from multicam_metrics.bags.types import TYPESTORE, BagMessage, ClosedOnExit, TopicInfo
 
 NOT_CLOSED = "bag was not closed"
 DAMAGED = "bag is damaged"
 
 
-class BagReader:
+class BagReader(ClosedOnExit):
     """Read a rosbag2 bag, closed or left unfinished by a crash; use as a context manager.
 
     Attributes:
@@ -86,14 +85,6 @@ class BagReader:
                 raise
             self._open_partial_bag(f"{self.path} has a metadata.yaml, but {error.problem}")
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         """Close the rosbags reader, if one is open (idempotent)."""
