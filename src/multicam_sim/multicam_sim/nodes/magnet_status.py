@@ -5,7 +5,8 @@
 and on ``camera_i/magnet/status`` (latched: only when state, ready or fault change). The
 driver announces ``ready`` once it stands at the start corner and its position writer has
 ``wait_for_subscribers`` readers (the sim, the two peers, the recorder: the start
-handshake, :class:`~multicam_common.ros.readiness.Readiness`).
+handshake, :class:`~multicam_common.ros.readiness.Readiness`); frame 0 then goes out once
+more, so that a reader that matched after it was first sent has it too.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ class DriverAnnouncer:
         own = topics.magnet_position(camera_id)
         self.publisher = node.create_publisher(PointStamped, own, topic_qos(own, connection.mode))
         self.readiness = Readiness(node, readers=[(self.publisher, readers)])
+        self.readiness.wait(self.resend_frame0, period_s=None)  # checked at each status
         self.last_status: tuple[str, bool, str] | None = ("", False, "")
         self.frame0: PositionReport | None = None
         self.on_ready: Callable[[], None] | None = None  # once, when it announces ready
@@ -72,13 +74,22 @@ class DriverAnnouncer:
 
     def publish(self, reports: list[PositionReport]) -> None:
         """The positions, and the status if it changed."""
+        self.publish_positions(reports)
+        if self.status_key() != self.last_status:
+            self.publish_status()
+
+    def publish_positions(self, reports: list[PositionReport]) -> None:
         for report in reports:
             if report.frame == 0:
                 self.frame0 = report
             header = convert.header(report.frame, self.connection.fps, topics.WALL_FRAME)
             self.publisher.publish(convert.point_to_message(report.position_mm / MM_PER_M, header))
-        if self.status_key() != self.last_status:
-            self.publish_status()
+
+    def resend_frame0(self) -> None:
+        """Every reader has matched: frame 0 again, for those that matched after it went out
+        (volatile: they never got it), unless the run is past it."""
+        if self.frame0 is not None and self.connection.driver.next_frame == 0:
+            self.publish_positions([self.frame0])
 
     def status_key(self) -> tuple[str, bool, str]:
         """What makes a new camera_i/magnet/status message: state, ready, fault."""
