@@ -24,9 +24,8 @@ import os
 import sys
 import time
 
-from multicam_bringup.commands.common import write_json
 from multicam_common.errors import MulticamError
-from multicam_common.files import write_json_file
+from multicam_common.files import write_json, write_json_file
 from multicam_common.signals import sigterm_as_interrupt
 
 SUMMARY_KEYS = ("visual", "motion", "comfort")
@@ -35,6 +34,18 @@ RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "over
 
 class RunError(MulticamError, RuntimeError):
     """The graph run could not produce its results (the message says why)."""
+
+
+def episode_summary(record, **header) -> dict:
+    """``header`` (algorithm, seed, ...), then ``frames``, the metric summary and the
+    ``health`` of an in-process episode record, as ``multicam episode --json`` writes it."""
+    from multicam_metrics.health import summarise_health
+    from multicam_metrics.summary import summarise
+
+    summary = {**header, "frames": record.frames_present}
+    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
+    summary["health"] = summarise_health(record)
+    return summary
 
 
 def run_files(options, node_names: list[str]) -> list[str]:

@@ -9,6 +9,7 @@ one line a write failure is reported in (:func:`write_failure`, :func:`write_jso
 from __future__ import annotations
 
 import errno
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -82,3 +83,20 @@ def write_json_file(path: str | os.PathLike, payload: Any) -> str | None:
     except OSError as error:
         return f"cannot write {path}: {write_failure(error, path)}"
     return None
+
+
+def sha256_file(path: str | Path) -> str:
+    """The SHA-256 hex digest of a file (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_json(path: str | Path, payload: dict) -> Path:
+    """Write ``payload`` as indented JSON, creating parent folders."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2) + "\n")
+    return path

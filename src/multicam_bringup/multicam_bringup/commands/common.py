@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from pathlib import Path
 
+from multicam_common.files import write_json
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, MODES, TEST_SEED
 
 FOXGLOVE_PORT = 8765  # multicam_metrics.bags.foxglove_view.DEFAULT_PORT (not imported: it is slow)
@@ -93,35 +93,6 @@ def add_seeds_argument(parser: argparse.ArgumentParser) -> None:
         metavar="SEED",
         help="surgical sequences; 1000 is the test sequence (default: %(default)s)",
     )
-
-
-def sha256_file(path: str | Path) -> str:
-    """The SHA-256 hex digest of a file (read in 1 MiB blocks)."""
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def episode_summary(record, **header) -> dict:
-    """``header`` (algorithm, seed, ...), then ``frames``, the metric summary and the
-    ``health`` of an in-process episode record, as ``multicam episode --json`` writes it."""
-    from multicam_metrics.health import summarise_health
-    from multicam_metrics.summary import summarise
-
-    summary = {**header, "frames": record.frames_present}
-    summary.update({k: v for k, v in summarise(record).items() if k != "frames"})
-    summary["health"] = summarise_health(record)
-    return summary
-
-
-def write_json(path: str | Path, payload: dict) -> Path:
-    """Write ``payload`` as indented JSON, creating parent folders."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2) + "\n")
-    return path
 
 
 def summary_table(summary: dict) -> str:

@@ -51,8 +51,6 @@ from multicam_bringup.commands.common import (
     add_seeds_argument,
     parse_threshold,
     record_settings,
-    sha256_file,
-    write_json,
 )
 from multicam_bringup.graph import GraphOptionsError, RunOptions
 from multicam_bringup.studies.executor import TASK_LOGS, Executor, StudyFailedError, finished
@@ -68,6 +66,7 @@ from multicam_bringup.studies.ray_executor import (
     executor_for,
 )
 from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
+from multicam_common.files import sha256_file, write_json
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
 

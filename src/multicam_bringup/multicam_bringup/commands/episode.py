@@ -7,12 +7,12 @@ import sys
 
 from multicam_bringup.commands.common import (
     add_episode_arguments,
-    episode_summary,
     planner_settings_text,
     summary_table,
-    write_json,
 )
+from multicam_bringup.runs import episode_summary
 from multicam_common.errors import EXIT_ERROR
+from multicam_common.files import write_json
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

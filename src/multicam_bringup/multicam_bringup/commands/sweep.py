@@ -28,7 +28,7 @@ import json
 import sys
 from pathlib import Path
 
-from multicam_bringup.commands.common import add_seeds_argument, sha256_file, write_json
+from multicam_bringup.commands.common import add_seeds_argument
 from multicam_bringup.studies.episodes import SweepModel, run_model
 from multicam_bringup.studies.executor import (
     CPUS_PER_EPISODE,
@@ -44,6 +44,7 @@ from multicam_bringup.studies.ray_executor import (
     executor_for,
 )
 from multicam_common.errors import EXIT_ERROR, MulticamError
+from multicam_common.files import sha256_file, write_json
 
 SWEEP_ALGORITHMS = ("c3", "jerk")
 

@@ -35,8 +35,6 @@ from multicam_bringup.commands.common import (
     add_learned_algorithm_argument,
     parse_overrides,
     record_settings,
-    sha256_file,
-    write_json,
 )
 from multicam_bringup.studies.executor import Executor, StudyFailedError, Task, finished
 from multicam_bringup.studies.ray_executor import (
@@ -56,6 +54,7 @@ from multicam_bringup.studies.selection import (
 )
 from multicam_bringup.studies.training import train_point
 from multicam_common.errors import EXIT_ERROR, EXIT_FAILED, EXIT_INTERRUPTED, MulticamError
+from multicam_common.files import sha256_file, write_json
 
 SETTINGS_FILE = "train_sweep.json"
 EXIT_NONE_ELIGIBLE = EXIT_FAILED

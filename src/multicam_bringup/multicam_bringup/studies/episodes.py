@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from multicam_bringup.commands.common import episode_summary
+from multicam_bringup.runs import episode_summary
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,6 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from multicam_bringup.commands.common import write_json
 from multicam_bringup.graph import RunOptions
 from multicam_bringup.runs import RunError, run_graph, write_results
 from multicam_bringup.studies.executor import (
@@ -37,6 +36,7 @@ from multicam_bringup.studies.executor import (
     Task,
     failed_here,
 )
+from multicam_common.files import write_json
 
 CPUS_PER_GRAPH_RUN = 1  # a lockstep graph: one node computes at a time
 STUDY_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "bag/")

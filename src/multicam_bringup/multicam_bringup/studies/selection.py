@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from multicam_bringup.commands.common import sha256_file, write_json
 from multicam_bringup.studies.executor import (
     CPUS_PER_EPISODE,
     Executor,
@@ -30,6 +29,7 @@ from multicam_bringup.studies.executor import (
     Task,
     finished,
 )
+from multicam_common.files import sha256_file, write_json
 from multicam_common.names import REWARD_TERMS, REWARD_TOTAL_COLUMN
 
 SELECTION_SEEDS = (2003, 2004, 902)
