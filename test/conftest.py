@@ -1,9 +1,11 @@
 """Shared test set-up: DDS stays on this host, each graph test on a domain of its own.
 
-Tests are sorted by kind: ``test/unit`` (no processes, no DDS: ``pytest test/unit`` gives
-feedback in under a minute) and ``test/graph`` (real DDS nodes, subprocesses, the CLI end
-to end). Each test is marked with its folder's kind, so ``-m unit`` / ``-m graph`` select
-the same sets from anywhere.
+Tests are sorted by what they need (test/README.md): ``test/unit`` (pure Python, no
+processes, no DDS), ``test/graph`` (real ROS nodes over DDS, the CLI end to end),
+``test/training`` (real torch training and checkpoints) and ``test/repo`` (the repository:
+lint, Docker files, colcon layout, pip-only install). Each test is marked with its folder's
+kind, so ``-m unit`` / ``-m graph`` / ``-m training`` / ``-m repo`` select the same sets
+from anywhere. The code the tests share is the package ``test/helpers``.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup.launcher import lease_domain_id
+
+from helpers.domains import TEST_DOMAIN_IDS
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -67,16 +70,17 @@ def _use_the_graph_s_dds_profile() -> None:
 _use_the_graph_s_dds_profile()
 
 
-KINDS = ("unit", "graph")
+KINDS = ("unit", "graph", "training", "repo")
 TEST_ROOT = Path(__file__).resolve().parent
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark every test with its folder's kind (``unit`` or ``graph``)."""
+    """Mark every test with its folder's kind (one of :data:`KINDS`)."""
     for item in items:
         kind = Path(item.path).resolve().relative_to(TEST_ROOT).parts[0]
         if kind not in KINDS:
-            raise pytest.UsageError(f"{item.path}: a test lives in test/unit or test/graph")
+            folders = ", ".join(f"test/{name}" for name in KINDS)
+            raise pytest.UsageError(f"{item.path}: a test lives in one of {folders}")
         item.add_marker(getattr(pytest.mark, kind))
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import pytest
-from driver_probe import Probe
+
+from helpers.driver_probe import Probe
 
 
 @pytest.fixture

@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from driver_probe import FPS, node_process
 from geometry_msgs.msg import PointStamped, PoseArray, PoseStamped, Vector3Stamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -27,6 +26,8 @@ from sensor_msgs.msg import Image, PointCloud2
 from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_common.ros.qos import topic_qos
+
+from helpers.driver_probe import FPS, node_process
 
 
 class Feeder:

@@ -10,13 +10,14 @@ import sys
 import time
 
 import psutil
-from driver_probe import node_env
 
 from multicam_bringup.cli import main
 from multicam_common import topics
 from multicam_common.ros.qos import GRAPH_TOPICS
 from multicam_metrics import bagio
 from multicam_metrics.baginfo import describe_bag, format_qos
+
+from helpers.driver_probe import node_env
 
 RECORDER_MODULE = "multicam_metrics.nodes.recorder"
 

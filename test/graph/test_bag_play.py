@@ -16,7 +16,6 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from driver_probe import node_env
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -40,6 +39,8 @@ from multicam_metrics.playback import (
     played_topics,
     settle_discovery,
 )
+
+from helpers.driver_probe import node_env
 
 
 def play_command(bag: Path, *arguments: str) -> list[str]:

@@ -17,7 +17,6 @@ import threading
 from pathlib import Path
 
 import numpy as np
-from driver_probe import FPS, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -31,6 +30,8 @@ from multicam_metrics import bagio
 from multicam_metrics.bagio import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+
+from helpers.driver_probe import FPS, Probe, node_env, node_process
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 START_MM = start_positions(SceneConfig())

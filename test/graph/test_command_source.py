@@ -15,7 +15,6 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from driver_probe import FPS, Probe
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.context import Context
 from rclpy.node import Node
@@ -31,6 +30,8 @@ from multicam_metrics.bagio import read_run
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes.command_source import CommandSource, split_node_name
+
+from helpers.driver_probe import FPS, Probe
 
 FRAMES = 150  # outlasts the probe's discovery (it announces itself as the graph's nodes do)
 FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)

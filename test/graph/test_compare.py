@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from processes import processes_naming, wait_until_recorded
 
 from multicam_bringup import cli
 from multicam_bringup.commands.compare import (
@@ -26,6 +25,8 @@ from multicam_bringup.commands.compare import (
     finished_record,
     plan_runs,
 )
+
+from helpers.processes import processes_naming, wait_until_recorded
 
 FRAMES = 60
 SEEDS = ("1000", "1001")

@@ -9,14 +9,15 @@ import sys
 
 import numpy as np
 import pytest
-from metrics_bag import write_run_bag
-from metrics_records import same_value
 
 from multicam_bringup.cli import main
 from multicam_common import topics
 from multicam_metrics.bagio import BagMissingTopicError, read_run
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.summary import run_series, summarise
+
+from helpers.metrics_bag import write_run_bag
+from helpers.metrics_records import same_value
 
 FRAMES = 70  # > 60: M_S has full windows
 

@@ -13,8 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from driver_probe import node_env
-from fault_suite import FAULTS, check_limits_and_end, run_fault, table_row
+
+from helpers.driver_probe import node_env
+from helpers.fault_suite import FAULTS, check_limits_and_end, run_fault, table_row
 
 # Faults that must stop the run (the stack cannot be trusted), and what the error says.
 STOPPING = {

@@ -18,7 +18,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from driver_probe import node_env
 from mcap.reader import make_reader
 from rosbags.typesys import Stores, get_typestore
 
@@ -34,6 +33,8 @@ from multicam_metrics.foxglove_view import (
     ros2msg_schema,
 )
 from multicam_metrics.online import METRIC_NAMES
+
+from helpers.driver_probe import node_env
 
 ROOT = Path(__file__).resolve().parents[2]
 STORE = get_typestore(Stores.ROS2_JAZZY)

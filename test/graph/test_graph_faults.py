@@ -20,8 +20,14 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
-from driver_probe import node_env
-from graph_faults import (
+
+from multicam_bringup import cli
+from multicam_common import topics
+from multicam_metrics import bagio
+from multicam_metrics.baginfo import describe_bag
+
+from helpers.driver_probe import node_env
+from helpers.graph_faults import (
     CONFIG,
     FPS,
     Intruder,
@@ -32,11 +38,6 @@ from graph_faults import (
     start_run,
     wait_for_frames,
 )
-
-from multicam_bringup import cli
-from multicam_common import topics
-from multicam_metrics import bagio
-from multicam_metrics.baginfo import describe_bag
 
 PAUSE_S = 5.0
 REALTIME_FRAMES = "600"

@@ -11,7 +11,6 @@ import json
 
 import numpy as np
 import pytest
-from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
@@ -21,6 +20,8 @@ from multicam_metrics.bagio import BagReader, read_run
 from multicam_metrics.summary import run_series
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
+
+from helpers.domains import TEST_DOMAIN_IDS
 
 FRAMES = 200
 PER_FRAME_TOPICS = (

@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
@@ -15,6 +14,8 @@ from multicam_common.ros import convert
 from multicam_metrics.bagio import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+
+from helpers.domains import TEST_DOMAIN_IDS
 
 FRAMES = 90
 

@@ -17,18 +17,19 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from driver_probe import START_MM, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
 from lifecycle_msgs.msg import TransitionEvent
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
 
 from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_common.ros.lifecycle import STATES, LifecycleClient
+
+from helpers.driver_probe import START_MM, Probe, node_env, node_process
+from helpers.ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 

@@ -12,7 +12,6 @@ import time
 
 import numpy as np
 import pytest
-from metrics_records import make_record
 
 from multicam_bringup import cli
 from multicam_common import topics
@@ -25,6 +24,8 @@ from multicam_sim.config import SceneConfig
 from multicam_sim.episode import run_episode
 from multicam_sim.scene import Scene
 from multicam_sim.timing import LatencyHistogram
+
+from helpers.metrics_records import make_record
 
 SEEDS = (1000, 3, 77)
 

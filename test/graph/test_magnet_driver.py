@@ -12,7 +12,6 @@ import sys
 
 import numpy as np
 import pytest
-from driver_probe import FPS, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped, Vector3Stamped
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -22,6 +21,8 @@ from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+
+from helpers.driver_probe import FPS, Probe, node_env, node_process
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 START_MM = start_positions(SceneConfig())

@@ -10,7 +10,6 @@ from __future__ import annotations
 import time
 
 import rclpy
-from driver_probe import node_process
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -18,6 +17,8 @@ from sensor_msgs.msg import JointState, PointCloud2
 
 from multicam_common import topics
 from multicam_common.ros.qos import topic_qos
+
+from helpers.driver_probe import node_process
 
 QUIET_S = 3.0  # long past discovery on localhost (the nodes announce every 50 ms at start)
 

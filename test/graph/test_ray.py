@@ -20,10 +20,11 @@ from pathlib import Path
 
 import psutil
 import pytest
-from processes import processes_naming, wait_until_recorded
 
 from multicam_bringup import cli
 from multicam_policy.checkpoint import shipped_checkpoint_path
+
+from helpers.processes import processes_naming, wait_until_recorded
 
 ROOT = Path(__file__).resolve().parents[2]
 RAY = Path(sys.executable).with_name("ray")

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from driver_probe import node_process
 from mcap.reader import make_reader
 from rclpy.context import Context
 from rclpy.duration import Duration
@@ -37,6 +36,8 @@ from multicam_metrics.nodes.recorder import message_class
 from multicam_metrics.recording import SIM_FRAME_TOPICS, recording_finished, short_topics
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+
+from helpers.driver_probe import node_process
 
 RECORDER = "multicam_metrics.nodes.recorder"
 FRAMES = 8

@@ -19,8 +19,6 @@ import time
 from pathlib import Path
 
 import rclpy
-from driver_probe import node_env
-from metrics_records import same_value
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -30,6 +28,9 @@ from multicam_bringup.cli import main
 from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.online import METRIC_NAMES
+
+from helpers.driver_probe import node_env
+from helpers.metrics_records import same_value
 
 FRAMES = 120
 NEEDED = (topics.TISSUE_POINTS, topics.CAMERA_POSES)

@@ -19,10 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from driver_probe import node_env
-from fault_suite import check_limits_and_end, spinning_node, table_row
 from rclpy.node import Node
-from ros2_control_stand_in import (
+
+from multicam_metrics import bagio
+
+from helpers.driver_probe import node_env
+from helpers.fault_suite import check_limits_and_end, spinning_node, table_row
+from helpers.ros2_control_stand_in import (
     CONFIG,
     FAULTS,
     GANTRIES,
@@ -30,8 +33,6 @@ from ros2_control_stand_in import (
     driver_parameters,
     run_ros2_control_fault,
 )
-
-from multicam_metrics import bagio
 
 FRAMES = 60
 STOPPING = {

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup.commands.compare import CompareError, _study_runs, plan_runs
 from multicam_bringup.commands.run import write_results
@@ -25,6 +24,8 @@ from multicam_metrics.bagio import BagReader, read_run
 from multicam_policy.algorithms import make_policy
 from multicam_policy.checkpoint import shipped_checkpoint_path
 from multicam_sim.episode import run_episode
+
+from helpers.domains import TEST_DOMAIN_IDS
 
 EPISODES = (("jerk", 1000, 60), ("q3d", 1001, 60), ("random", 1000, 120))
 LEARNED = ("jerk", "q3d")

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from core_reference import CASES, FLOAT_SUMMARY, REFERENCE_PATH, machine_kind, record
+
+from helpers.core_reference import CASES, FLOAT_SUMMARY, REFERENCE_PATH, machine_kind, record
 
 FLOAT_RTOL = 1e-9  # the float sums of two machines differ in the last bits only
 

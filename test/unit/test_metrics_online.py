@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from metrics_records import make_record, same_value
 
 from multicam_common.record import RunRecord
 from multicam_metrics.config import MetricsConfig
@@ -12,6 +11,8 @@ from multicam_metrics.errors import MetricsError
 from multicam_metrics.motion_quality import camera_moves_mm, sweeping
 from multicam_metrics.online import METRIC_NAMES, OnlineMetrics
 from multicam_metrics.summary import run_series, summarise
+
+from helpers.metrics_records import make_record, same_value
 
 FRAMES = 90
 

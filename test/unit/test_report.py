@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 from matplotlib.image import imread
-from metrics_records import make_record
 
 from multicam_metrics.errors import MetricsError
 from multicam_metrics.figures import FIGURES, write_figures
@@ -21,6 +20,8 @@ from multicam_metrics.report import (
     write_tables,
 )
 from multicam_metrics.summary import summarise
+
+from helpers.metrics_records import make_record
 
 FRAMES = 75
 

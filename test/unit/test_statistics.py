@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from metrics_records import make_record
 from scipy import stats
 
 from multicam_metrics.comparison import comparison_rows, markdown_comparison, write_comparison
@@ -22,6 +21,8 @@ from multicam_metrics.statistics import (
     mean_interval,
 )
 from multicam_metrics.sweep import SweepError, compare_summaries, plot_sweep, sweep_points
+
+from helpers.metrics_records import make_record
 
 SMALL_GRID = (12, 16)
 

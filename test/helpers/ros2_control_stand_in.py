@@ -16,8 +16,9 @@ order) under names of its own, in units and directions of its own (:data:`GANTRI
 stand-in measures, for every command it gets, how far it is (per wall axis, mm) from where
 that magnet really is, and the smallest distance between two real magnets; and it can
 inject one fault (:data:`FAULTS`). :func:`run_ros2_control_fault` runs one ``multicam run
---driver-backend ros2_control`` against it (``python test/ros2_control_stand_in.py``
-prints the table of docs/safety.md).
+--driver-backend ros2_control`` against it
+(``PYTHONPATH=test python -m helpers.ros2_control_stand_in`` prints the table of
+docs/safety.md).
 """
 
 from __future__ import annotations
@@ -287,7 +288,7 @@ class Ros2ControlStack:
 
 def run_ros2_control_fault(fault: str, out: Path, domain_id: int, env: dict[str, str]):
     """One ``multicam run --driver-backend ros2_control`` against :class:`Ros2ControlStack`."""
-    from fault_suite import run_fault
+    from helpers.fault_suite import run_fault
 
     parameters = driver_parameters(out.parent / f"{out.name}_drivers.yaml")
     return run_fault(
@@ -302,8 +303,9 @@ def run_ros2_control_fault(fault: str, out: Path, domain_id: int, env: dict[str,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python test/ros2_control_stand_in.py [FAULT ...]``: run the faults, print the table."""
-    from fault_suite import print_table
+    """``PYTHONPATH=test python -m helpers.ros2_control_stand_in [FAULT ...]``: run the
+    faults, print the table."""
+    from helpers.fault_suite import print_table
 
     return print_table(
         (argv if argv is not None else sys.argv[1:]) or list(FAULTS), run_ros2_control_fault, FAULTS

@@ -15,7 +15,7 @@ test_core_reference.py compares a fresh run of the env against ``data/core_refer
 The file was written by the scene core as it was before it was made faster (issue 13;
 commit b881065, whose core is a5a3dd1's with kappa_m = 5), with
 
-    .venv/bin/python test/core_reference.py --write
+    .venv/bin/python test/helpers/core_reference.py --write
 
 run in a checkout of b881065 with this file copied in. The ``digest@avx512`` entries are
 that core's on the Intel Xeon (AVX-512) VM of 2026-12-16; ``exact``, ``floats`` and
@@ -38,7 +38,7 @@ import numpy as np
 from multicam_sim.config import SceneConfig
 from multicam_sim.env import MulticamEnv
 
-REFERENCE_PATH = Path(__file__).parent / "data" / "core_reference.npz"
+REFERENCE_PATH = Path(__file__).resolve().parents[1] / "data" / "core_reference.npz"
 
 # A config unlike the default one: other grid, cone, bins, tool and depth buffer.
 ODD_CONFIG = dict(

@@ -17,10 +17,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from driver_probe import node_env
 
 from multicam_bringup.graph import POLICY_NODE
 from multicam_metrics import bagio
+
+from helpers.driver_probe import node_env
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"

@@ -5,8 +5,9 @@ cameras: it moves its (simulated, "real") magnets on each setpoint, answers with
 measured position and publishes it every 0.1 s, and injects one fault. It records, for
 every setpoint it receives, how far the setpoint is from where that magnet really is, and
 the smallest distance between two real magnets. :func:`run_fault` runs one
-``multicam run --driver-backend bridge`` against it; ``python test/fault_suite.py``
-prints the table of docs/safety.md (one row per fault, as measured).
+``multicam run --driver-backend bridge`` against it;
+``PYTHONPATH=test python -m helpers.fault_suite`` prints the table of docs/safety.md (one
+row per fault, as measured).
 """
 
 from __future__ import annotations
@@ -424,7 +425,8 @@ def print_table(faults: list[str], run=run_fault, descriptions: dict[str, str] =
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python test/fault_suite.py [FAULT ...]``: run the faults, print the table."""
+    """``PYTHONPATH=test python -m helpers.fault_suite [FAULT ...]``: run the faults, print
+    the table."""
     return print_table((argv if argv is not None else sys.argv[1:]) or list(FAULTS))
 
 

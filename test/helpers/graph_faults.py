@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 import psutil
-from driver_probe import node_env
 
 from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_metrics.bagio import BagReader
 from multicam_sim.cameras import clamp_moves
 from multicam_sim.config import SceneConfig
+
+from helpers.driver_probe import node_env
 
 CONFIG = SceneConfig()
 FPS = CONFIG.fps
