@@ -18,9 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from multicam_bringup.launcher import lease_domain_id
-
-from helpers.domains import TEST_DOMAIN_IDS
+from helpers.commands import graph_run
+from helpers.domains import leased_domain
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -33,7 +32,7 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # The test process's own nodes get a leased domain too, held until it exits.
-_PROCESS_DOMAIN = lease_domain_id(domain_ids=TEST_DOMAIN_IDS)
+_PROCESS_DOMAIN = leased_domain()
 os.environ["ROS_DOMAIN_ID"] = str(_PROCESS_DOMAIN.__enter__())
 
 
@@ -87,19 +86,11 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 @pytest.fixture
 def ros_domain_id() -> Iterator[int]:
     """A fresh ROS_DOMAIN_ID for processes a test starts (pass it in their env)."""
-    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:
+    with leased_domain() as domain_id:
         yield domain_id
 
 
 @pytest.fixture(scope="session")
 def graph_run_120(tmp_path_factory: pytest.TempPathFactory):
     """A real 120-frame random run through the graph (``multicam run``): its out folder."""
-    from multicam_bringup import cli
-
-    out = tmp_path_factory.mktemp("graph_run_120")
-    status = cli.main(
-        ["run", "--algorithm", "random", "--seed", "1000", "--frames", "120", "--out", str(out)]
-    )
-    logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
-    assert status == 0, logs
-    return out
+    return graph_run(tmp_path_factory.mktemp("graph_run_120"), seed=1000, frames=120)

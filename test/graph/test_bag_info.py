@@ -6,10 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
-import time
-
-import psutil
 
 from multicam_bringup.cli import main
 from multicam_common import topics
@@ -17,7 +13,9 @@ from multicam_common.ros.qos import GRAPH_TOPICS
 from multicam_metrics import bagio
 from multicam_metrics.baginfo import describe_bag, format_qos
 
+from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import node_env
+from helpers.processes import child_naming, wait_for_frames
 
 RECORDER_MODULE = "multicam_metrics.nodes.recorder"
 
@@ -66,34 +64,11 @@ def test_info_of_a_fresh_120_frame_run_lists_every_topic_with_counts_and_qos(gra
     assert format_qos(qos) == "reliable, keep_last 1, transient_local"
 
 
-def recorder_process(run: psutil.Process) -> psutil.Process | None:
-    for child in run.children(recursive=True):
-        try:
-            if RECORDER_MODULE in " ".join(child.cmdline()):
-                return child
-        except psutil.NoSuchProcess:
-            continue
-    return None
-
-
 def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readable_frames(
     tmp_path, ros_domain_id, capsys
 ):
     out = tmp_path / "killed"
-    command = [
-        sys.executable,
-        "-m",
-        "multicam_bringup.cli",
-        "run",
-        "--algorithm",
-        "random",
-        "--frames",
-        "1000",
-        "--domain-id",
-        str(ros_domain_id),
-        "--out",
-        str(out),
-    ]
+    command = [*MULTICAM, *multicam_run_argv(out, frames=1000, domain_id=ros_domain_id)]
     with (tmp_path / "run.log").open("w") as log:
         run = subprocess.Popen(
             command,
@@ -104,16 +79,8 @@ def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readabl
         )
     try:
         bag = out / "bag"
-        deadline = time.monotonic() + 240
-        recorded = 0
-        while recorded < 30 and time.monotonic() < deadline and run.poll() is None:
-            time.sleep(0.5)
-            if any(bag.glob("*.mcap")):
-                with bagio.BagReader(bag) as reader:
-                    cloud = reader.topics.get(topics.TISSUE_POINTS)
-                    recorded = cloud.message_count if cloud else 0
-        assert recorded >= 30, (tmp_path / "run.log").read_text()[-2000:]
-        recorder = recorder_process(psutil.Process(run.pid))
+        wait_for_frames(bag, 30, run, log=tmp_path / "run.log")
+        recorder = child_naming(run.pid, RECORDER_MODULE)
         assert recorder is not None
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(timeout=60)
@@ -137,7 +104,7 @@ def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readabl
 
 def test_info_of_a_missing_bag_is_one_line_and_exit_2(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "multicam_bringup.cli", "bag", "info", str(tmp_path / "none")],
+        [*MULTICAM, "bag", "info", str(tmp_path / "none")],
         capture_output=True,
         text=True,
         timeout=120,

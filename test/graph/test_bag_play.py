@@ -10,7 +10,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -40,11 +39,12 @@ from multicam_metrics.playback import (
     settle_discovery,
 )
 
+from helpers.commands import MULTICAM
 from helpers.driver_probe import node_env
 
 
 def play_command(bag: Path, *arguments: str) -> list[str]:
-    return [sys.executable, "-m", "multicam_bringup.cli", "bag", "play", str(bag), *arguments]
+    return [*MULTICAM, "bag", "play", str(bag), *arguments]
 
 
 def start_player(bag: Path, domain_id: int, log: Path, *arguments: str) -> subprocess.Popen:

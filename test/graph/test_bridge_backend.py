@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
@@ -31,6 +29,7 @@ from multicam_metrics.bagio import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 
+from helpers.commands import multicam_run_argv, run_multicam
 from helpers.driver_probe import FPS, Probe, node_env, node_process
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
@@ -134,29 +133,8 @@ def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
 
 def multicam_run(out: Path, domain_id: int, backend: str, frames: int, check: bool = True):
     """``multicam run`` as a user starts it, with ROS_DOMAIN_ID exported (no --domain-id)."""
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "multicam_bringup.cli",
-            "run",
-            "--algorithm",
-            "random",
-            "--seed",
-            "1000",
-            "--frames",
-            str(frames),
-            "--driver-backend",
-            backend,
-            "--out",
-            str(out),
-        ],
-        check=False,
-        env=node_env(domain_id),
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    argv = multicam_run_argv(out, seed=1000, frames=frames, driver_backend=backend)
+    result = run_multicam(argv, env=node_env(domain_id))
     if not check:
         return result
     assert result.returncode == 0, result.stderr[-3000:]

@@ -4,33 +4,18 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import pytest
+
+from helpers.commands import MULTICAM
 
 PAPER_STATIC = {"M_V": 0.640, "M_R": 0.392}
 
 
 def test_static_cameras_on_the_test_sequence_match_the_paper_within_0_08(tmp_path):
     out = tmp_path / "static.json"
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "multicam_bringup.cli",
-            "episode",
-            "--algorithm",
-            "static",
-            "--seed",
-            "1000",
-            "--json",
-            str(out),
-            "--quiet",
-        ],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
+    episode = ["episode", "--algorithm", "static", "--seed", "1000", "--json", str(out), "--quiet"]
+    subprocess.run([*MULTICAM, *episode], check=True, capture_output=True, text=True)
     summary = json.loads(out.read_text())
     assert summary["frames"] == 1000 and summary["seed"] == 1000
     for name, paper in PAPER_STATIC.items():
@@ -40,7 +25,7 @@ def test_static_cameras_on_the_test_sequence_match_the_paper_within_0_08(tmp_pat
 
 def test_episode_command_reports_a_clear_error_for_a_bad_frame_count(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "multicam_bringup.cli", "episode", "--frames", "0", "--quiet"],
+        [*MULTICAM, "episode", "--frames", "0", "--quiet"],
         capture_output=True,
         text=True,
     )

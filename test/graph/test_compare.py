@@ -11,7 +11,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from multicam_bringup.commands.compare import (
     plan_runs,
 )
 
+from helpers.commands import MULTICAM, compare_argv
 from helpers.processes import processes_naming, wait_until_recorded
 
 FRAMES = 60
@@ -36,20 +36,7 @@ _COMPARED: dict[str, Path] = {}
 
 
 def _compare(out: Path, domain_id: int, *extra: str) -> int:
-    argv = [
-        "compare",
-        "--algorithms",
-        *ALGORITHMS,
-        "--seeds",
-        *SEEDS,
-        "--frames",
-        str(FRAMES),
-        "--domain-id",
-        str(domain_id),
-        "--out",
-        str(out),
-        *extra,
-    ]
+    argv = compare_argv(out, ALGORITHMS, *extra, seeds=SEEDS, frames=FRAMES, domain_id=domain_id)
     return cli.main(argv)
 
 
@@ -147,19 +134,7 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
 
 
 def test_compare_into_a_folder_made_with_other_frames_is_refused(compared, ros_domain_id, capsys):
-    argv = [
-        "compare",
-        "--algorithms",
-        "static",
-        "--seeds",
-        "1000",
-        "--frames",
-        "80",
-        "--domain-id",
-        str(ros_domain_id),
-        "--out",
-        str(compared),
-    ]
+    argv = compare_argv(compared, ["static"], seeds=["1000"], frames=80, domain_id=ros_domain_id)
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "other settings" in err and "frames: recorded 60, now 80" in err
@@ -185,21 +160,13 @@ def test_missing_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, cap
     checkpoints = tmp_path / "checkpoints"
     checkpoints.mkdir()
     out = tmp_path / "out"
-    argv = [
-        "compare",
-        "--algorithms",
-        "static",
-        "c3",
-        "jerk",
-        "--frames",
-        str(FRAMES),
-        "--checkpoint-dir",
-        str(checkpoints),
-        "--domain-id",
-        str(ros_domain_id),
-        "--out",
-        str(out),
-    ]
+    argv = compare_argv(
+        out,
+        ["static", "c3", "jerk"],
+        frames=FRAMES,
+        checkpoint_dir=checkpoints,
+        domain_id=ros_domain_id,
+    )
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert str(checkpoints / "c3.pt") in err and str(checkpoints / "jerk.pt") in err
@@ -210,18 +177,7 @@ def test_missing_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, cap
 def test_a_file_that_is_no_checkpoint_is_named_before_any_run(tmp_path, ros_domain_id, capsys):
     (tmp_path / "c1.pt").write_bytes(b"not a checkpoint")
     out = tmp_path / "out"
-    argv = [
-        "compare",
-        "--algorithms",
-        "static",
-        "c1",
-        "--checkpoint-dir",
-        str(tmp_path),
-        "--domain-id",
-        str(ros_domain_id),
-        "--out",
-        str(out),
-    ]
+    argv = compare_argv(out, ["static", "c1"], checkpoint_dir=tmp_path, domain_id=ros_domain_id)
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert "checkpoint for c1" in err and str(tmp_path / "c1.pt") in err
@@ -230,17 +186,7 @@ def test_a_file_that_is_no_checkpoint_is_named_before_any_run(tmp_path, ros_doma
 
 def test_more_frames_than_the_sequence_is_refused_before_any_run(tmp_path, ros_domain_id, capsys):
     out = tmp_path / "out"
-    argv = [
-        "compare",
-        "--algorithms",
-        "static",
-        "--frames",
-        "1001",
-        "--domain-id",
-        str(ros_domain_id),
-        "--out",
-        str(out),
-    ]
+    argv = compare_argv(out, ["static"], frames=1001, domain_id=ros_domain_id)
     assert cli.main(argv) == 2
     assert "--frames 1001 exceeds the sequence's 1000 frames" in capsys.readouterr().err
     assert not out.exists()
@@ -254,20 +200,8 @@ def test_ctrl_c_stops_the_graph_and_the_interrupted_run_is_not_counted(tmp_path,
         "ROS_DOMAIN_ID": str(ros_domain_id),
     }
     argv = [
-        sys.executable,
-        "-m",
-        "multicam_bringup.cli",
-        "compare",
-        "--algorithms",
-        "static",
-        "--seeds",
-        "1000",
-        "--frames",
-        "1000",
-        "--domain-id",
-        str(ros_domain_id),
-        "--out",
-        str(out),
+        *MULTICAM,
+        *compare_argv(out, ["static"], seeds=["1000"], frames=1000, domain_id=ros_domain_id),
     ]
     mcap = out / "runs" / "static-seed1000" / "bag" / "bag.mcap"
     with subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:

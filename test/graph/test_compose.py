@@ -18,6 +18,8 @@ from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes.sim_node import SimNode
 
+from helpers.commands import multicam_run_argv
+
 FRAMES = 120
 
 
@@ -59,9 +61,7 @@ def test_the_container_finds_each_module_s_node_class_and_refuses_bad_members():
 
 def test_a_composed_lockstep_run_equals_the_in_process_episode(tmp_path):
     out = tmp_path / "run"
-    status = cli.main(
-        ["run", "--algorithm", "random", "--frames", str(FRAMES), "--compose", "--out", str(out)]
-    )
+    status = cli.main(multicam_run_argv(out, frames=FRAMES, compose=True))
     logs = {path.name: path.read_text()[-400:] for path in (out / "logs").glob("*.log")}
     assert status == 0, logs
     assert set(logs) == {"core.log", "recorder.log", "metrics_node.log", "lifecycle_manager.log"}

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ from multicam_metrics.bagio import BagMissingTopicError, read_run
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.summary import run_series, summarise
 
+from helpers.commands import MULTICAM
 from helpers.metrics_bag import write_run_bag
 from helpers.metrics_records import same_value
 
@@ -93,15 +93,7 @@ def test_a_bag_without_the_tissue_cloud_names_the_missing_topic(tmp_path, capsys
 
 def test_evaluate_of_a_missing_bag_exits_2_without_a_traceback(tmp_path):
     result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "multicam_bringup.cli",
-            "evaluate",
-            str(tmp_path / "nothing"),
-            "--out",
-            str(tmp_path / "out"),
-        ],
+        [*MULTICAM, "evaluate", str(tmp_path / "nothing"), "--out", str(tmp_path / "out")],
         capture_output=True,
         text=True,
         timeout=120,

@@ -34,9 +34,10 @@ from multicam_metrics.foxglove_view import (
 )
 from multicam_metrics.online import METRIC_NAMES
 
+from helpers.commands import MULTICAM
 from helpers.driver_probe import node_env
+from helpers.repo import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 STORE = get_typestore(Stores.ROS2_JAZZY)
 WINDOW_S = 5.0
 # Every graph topic that carries something in a normal run (nobody presses the e-stop,
@@ -53,7 +54,7 @@ def free_port() -> int:
 def start(command: list[str], domain_id: int, log: Path) -> subprocess.Popen:
     with log.open("w") as handle:
         return subprocess.Popen(
-            [sys.executable, "-m", "multicam_bringup.cli", *command],
+            [*MULTICAM, *command],
             env=node_env(domain_id),
             stdout=handle,
             stderr=subprocess.STDOUT,

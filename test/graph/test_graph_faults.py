@@ -14,7 +14,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,18 +25,18 @@ from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.baginfo import describe_bag
 
+from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import node_env
 from helpers.graph_faults import (
     CONFIG,
     FPS,
     Intruder,
     finish,
-    node_process_of,
     obedience,
     pause,
     start_run,
-    wait_for_frames,
 )
+from helpers.processes import node_process_of, wait_for_frames
 
 PAUSE_S = 5.0
 REALTIME_FRAMES = "600"
@@ -65,16 +64,7 @@ def test_a_paused_node_is_obeyed_again_within_a_second_at_the_speed_limit(
     paused: str, ros_domain_id: int, tmp_path: Path
 ) -> None:
     out = tmp_path / "run"
-    run = start_run(
-        out,
-        ros_domain_id,
-        "--algorithm",
-        "random",
-        "--mode",
-        "realtime",
-        "--frames",
-        REALTIME_FRAMES,
-    )
+    run = start_run(out, ros_domain_id, mode="realtime", frames=REALTIME_FRAMES)
     node = node_process_of(run, PAUSED[paused])
     wait_for_frames(out / "bag", 100, run)
     stopped, resumed = pause(node, PAUSE_S)
@@ -114,9 +104,7 @@ def test_a_foreign_publisher_costs_a_run_nothing_and_is_counted(
     out = tmp_path / "run"
     intruder = Intruder(ros_domain_id, mode)
     try:
-        run = start_run(
-            out, ros_domain_id, "--algorithm", "random", "--mode", mode, "--frames", str(frames)
-        )
+        run = start_run(out, ros_domain_id, mode=mode, frames=frames)
         status = finish(run)
     finally:
         intruder.close()
@@ -180,18 +168,7 @@ def test_a_full_disk_is_one_line_naming_the_disk_and_what_was_saved(
     expected = "no space left on device on the filesystem at" if mounted else "file too large"
     out = disk / "run"
     run = subprocess.Popen(
-        [
-            *cli_command(),
-            "run",
-            "--algorithm",
-            "random",
-            "--frames",
-            "300",
-            "--domain-id",
-            str(ros_domain_id),
-            "--out",
-            str(out),
-        ],
+        [*MULTICAM, *multicam_run_argv(out, frames=300, domain_id=ros_domain_id)],
         env=node_env(ros_domain_id),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -223,24 +200,11 @@ def test_a_full_disk_is_one_line_naming_the_disk_and_what_was_saved(
             subprocess.run(["umount", str(disk)], check=False)
 
 
-def cli_command() -> list[str]:
-    return [sys.executable, "-m", "multicam_bringup.cli"]
-
-
 def test_a_killed_driver_ends_the_run_naming_it_with_no_traceback(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
     out = tmp_path / "run"
-    run = start_run(
-        out,
-        ros_domain_id,
-        "--algorithm",
-        "random",
-        "--mode",
-        "realtime",
-        "--frames",
-        REALTIME_FRAMES,
-    )
+    run = start_run(out, ros_domain_id, mode="realtime", frames=REALTIME_FRAMES)
     driver = node_process_of(run, PAUSED["driver"])
     wait_for_frames(out / "bag", 60, run)
     driver.send_signal(signal.SIGKILL)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from multicam_bringup import cli
-from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
+from multicam_bringup.launcher import Launcher, NodeSpec
 from multicam_common import topics
 from multicam_common.ros.qos import GRAPH_TOPICS
 from multicam_metrics.bagio import BagReader, read_run
@@ -21,7 +21,9 @@ from multicam_metrics.summary import run_series
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 
-from helpers.domains import TEST_DOMAIN_IDS
+from helpers.checkpoints import save_untrained_checkpoint
+from helpers.commands import cli_options, log_tails, multicam_run_argv
+from helpers.domains import leased_domain
 
 FRAMES = 200
 PER_FRAME_TOPICS = (
@@ -40,38 +42,15 @@ def runs(request, tmp_path_factory):
     """One graph run and one in-process episode of the same algorithm, seed and frames."""
     algorithm = request.param
     out = tmp_path_factory.mktemp(f"graph_{algorithm}")
-    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:  # a domain of its own
+    with leased_domain() as domain_id:  # a domain of its own
         graph_status = cli.main(
-            [
-                "run",
-                "--algorithm",
-                algorithm,
-                "--seed",
-                "1000",
-                "--frames",
-                str(FRAMES),
-                "--domain-id",
-                str(domain_id),
-                "--out",
-                str(out),
-            ]
+            multicam_run_argv(
+                out, algorithm=algorithm, seed=1000, frames=FRAMES, domain_id=domain_id
+            )
         )
-    episode_status = cli.main(
-        [
-            "episode",
-            "--algorithm",
-            algorithm,
-            "--seed",
-            "1000",
-            "--frames",
-            str(FRAMES),
-            "--quiet",
-            "--json",
-            str(out / "episode.json"),
-        ]
-    )
-    logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
-    assert (graph_status, episode_status) == (0, 0), logs
+    episode = ["episode", *cli_options(algorithm=algorithm, seed=1000, frames=FRAMES)]
+    episode_status = cli.main([*episode, "--quiet", "--json", str(out / "episode.json")])
+    assert (graph_status, episode_status) == (0, 0), log_tails(out)
     record = run_episode(make_policy(algorithm, 1000), 1000, FRAMES)
     return algorithm, out, record
 
@@ -150,35 +129,11 @@ def test_lockstep_sim_without_drivers_fails_naming_what_it_waited_for(ros_domain
     assert "graph not ready" in log and topics.magnet_status(1) in log  # the start handshake
 
 
-def small_untrained_checkpoint(algorithm: str, path):
-    """A freshly initialised (small) network of ``algorithm``: enough to drive the cameras."""
-    from multicam_policy.checkpoint import Checkpoint, save_checkpoint
-    from multicam_policy.config import default_config
-    from multicam_policy.icm import CuriosityAgent
-    from multicam_policy.models import observation_layout
-
-    config = default_config(algorithm).replace(
-        hidden_units=32, icm_feature_units=32, conv_channels=8
-    )
-    agent = CuriosityAgent(observation_layout(algorithm), config)
-    return save_checkpoint(path, Checkpoint(algorithm, config, None, 0, agent.state_dict()))
-
-
 @pytest.mark.parametrize("algorithm", ["jerk", "q3d"])
 def test_lockstep_learned_policy_equals_in_process_episode(algorithm, tmp_path, ros_domain_id):
     """The motion-history (jerk) and key-point (q3d) observations cross the wire exactly."""
-    checkpoint = small_untrained_checkpoint(algorithm, tmp_path / f"{algorithm}.pt")
-    frames = "60"
-    common = [
-        "--algorithm",
-        algorithm,
-        "--seed",
-        "1000",
-        "--frames",
-        frames,
-        "--checkpoint",
-        str(checkpoint),
-    ]
+    checkpoint = save_untrained_checkpoint(tmp_path / f"{algorithm}.pt", algorithm)
+    common = cli_options(algorithm=algorithm, seed=1000, frames=60, checkpoint=checkpoint)
     domain = ["--domain-id", str(ros_domain_id)]
     assert cli.main(["run", *common, *domain, "--out", str(tmp_path / "graph")]) == 0
     assert cli.main(["episode", *common, "--quiet", "--json", str(tmp_path / "episode.json")]) == 0

@@ -8,14 +8,15 @@ import numpy as np
 import pytest
 
 from multicam_bringup import cli
-from multicam_bringup.launcher import Launcher, NodeSpec, lease_domain_id
+from multicam_bringup.launcher import Launcher, NodeSpec
 from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_metrics.bagio import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 
-from helpers.domains import TEST_DOMAIN_IDS
+from helpers.commands import graph_run
+from helpers.domains import leased_domain
 
 FRAMES = 90
 
@@ -23,25 +24,8 @@ FRAMES = 90
 @pytest.fixture(scope="module")
 def realtime_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("realtime")
-    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain_id:  # a domain of its own
-        status = cli.main(
-            [
-                "run",
-                "--algorithm",
-                "random",
-                "--mode",
-                "realtime",
-                "--frames",
-                str(FRAMES),
-                "--domain-id",
-                str(domain_id),
-                "--out",
-                str(out),
-            ]
-        )
-    logs = {path.name: path.read_text()[-500:] for path in (out / "logs").glob("*.log")}
-    assert status == 0, logs
-    return out
+    with leased_domain() as domain_id:  # a domain of its own
+        return graph_run(out, mode="realtime", frames=FRAMES, domain_id=domain_id)
 
 
 def test_realtime_run_publishes_every_frame_and_counts_what_was_late(realtime_run):

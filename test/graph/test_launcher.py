@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from importlib.util import find_spec
 from pathlib import Path
@@ -29,7 +28,9 @@ from multicam_bringup.launcher import (
 from multicam_common import topics
 from multicam_metrics.bagio import BagReader
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers.commands import MULTICAM, multicam_run_argv
+from helpers.repo import ROOT
+
 WAITING_SIM = NodeSpec(
     "sim_node",
     "multicam_sim",
@@ -219,18 +220,7 @@ def test_a_node_ignoring_sigint_and_sigterm_is_killed(ros_domain_id, tmp_path, m
 
 def start_run(out: Path, domain_id: int, frames: int = 1000) -> subprocess.Popen:
     """``multicam run`` in its own process, as a user starts it (ROS_DOMAIN_ID exported)."""
-    command = [
-        sys.executable,
-        "-m",
-        "multicam_bringup.cli",
-        "run",
-        "--algorithm",
-        "random",
-        "--frames",
-        str(frames),
-        "--out",
-        str(out),
-    ]
+    command = [*MULTICAM, *multicam_run_argv(out, frames=frames)]
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
     return subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env

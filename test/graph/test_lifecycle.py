@@ -28,6 +28,7 @@ from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_common.ros.lifecycle import STATES, LifecycleClient
 
+from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import START_MM, Probe, node_env, node_process
 from helpers.ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
 
@@ -205,25 +206,15 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     parameters = driver_parameters(tmp_path / "drivers.yaml")
     spinner = threading.Thread(target=spin)
     spinner.start()
+    argv = multicam_run_argv(
+        tmp_path / "run",
+        mode="realtime",
+        frames=300,
+        driver_backend="ros2_control",
+        driver_params=parameters,
+    )
     run = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "multicam_bringup.cli",
-            "run",
-            "--algorithm",
-            "random",
-            "--mode",
-            "realtime",
-            "--frames",
-            "300",
-            "--driver-backend",
-            "ros2_control",
-            "--driver-params",
-            str(parameters),
-            "--out",
-            str(tmp_path / "run"),
-        ],
+        [*MULTICAM, *argv],
         env=node_env(ros_domain_id),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -359,7 +350,7 @@ def test_multicam_lifecycle_gets_and_changes_a_driver_s_state_from_the_command_l
 ) -> None:
     def lifecycle(*arguments: str) -> subprocess.CompletedProcess:
         return subprocess.run(
-            [sys.executable, "-m", "multicam_bringup.cli", "lifecycle", *arguments],
+            [*MULTICAM, "lifecycle", *arguments],
             env=node_env(ros_domain_id),
             capture_output=True,
             text=True,

@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -25,6 +24,7 @@ from multicam_sim.episode import run_episode
 from multicam_sim.scene import Scene
 from multicam_sim.timing import LatencyHistogram
 
+from helpers.commands import MULTICAM, graph_run, multicam_run_argv
 from helpers.metrics_records import make_record
 
 SEEDS = (1000, 3, 77)
@@ -142,20 +142,7 @@ def test_bad_frames_are_refused_before_any_node_starts(tmp_path, capsys):
 def test_lockstep_graph_past_the_sequence_equals_the_in_process_episode(tmp_path):
     (tmp_path / "short.yaml").write_text("frames: 40\n")  # a 40-frame sequence, run for 70
     out = tmp_path / "run"
-    status = cli.main(
-        [
-            "run",
-            "--algorithm",
-            "random",
-            "--frames",
-            "70",
-            "--config",
-            str(tmp_path / "short.yaml"),
-            "--out",
-            str(out),
-        ]
-    )
-    assert status == 0, [p.read_text()[-400:] for p in (out / "logs").glob("*.log")]
+    graph_run(out, frames=70, config=tmp_path / "short.yaml")
     bag = read_run(out / "bag")
     record = run_episode(make_policy("random", 1000), 1000, 70, config=SceneConfig(frames=40))
     assert bag.complete and bag.frames_present == 70
@@ -166,20 +153,7 @@ def test_lockstep_graph_past_the_sequence_equals_the_in_process_episode(tmp_path
 
 def test_realtime_frames_0_runs_until_sigint_and_leaves_a_closed_bag(tmp_path):
     out = tmp_path / "run"
-    command = [
-        sys.executable,
-        "-m",
-        "multicam_bringup.cli",
-        "run",
-        "--mode",
-        "realtime",
-        "--algorithm",
-        "random",
-        "--frames",
-        "0",
-        "--out",
-        str(out),
-    ]
+    command = [*MULTICAM, *multicam_run_argv(out, mode="realtime", frames=0)]
     # As a terminal does it: the command leads its own process group, SIGINT at its default.
     run = subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True

@@ -24,9 +24,14 @@ import pytest
 from multicam_bringup import cli
 from multicam_policy.checkpoint import shipped_checkpoint_path
 
-from helpers.processes import processes_naming, wait_until_recorded
+from helpers.commands import ANY_SMOOTH_CANDIDATE, MULTICAM, compare_argv
+from helpers.processes import (
+    processes_in_session,
+    processes_naming,
+    wait_until_gone,
+    wait_until_recorded,
+)
 
-ROOT = Path(__file__).resolve().parents[2]
 RAY = Path(sys.executable).with_name("ray")
 CPUS = 2
 FRAMES = 100
@@ -38,17 +43,6 @@ def _free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
-
-
-def _session_processes(sid: int) -> list[psutil.Process]:
-    found = []
-    for process in psutil.process_iter():
-        try:
-            if os.getsid(process.pid) == sid:
-                found.append(process)
-        except (OSError, psutil.Error):
-            continue
-    return found
 
 
 @pytest.fixture(scope="module")
@@ -98,28 +92,16 @@ def ray_head():
         except subprocess.TimeoutExpired:
             head.kill()
         deadline = time.monotonic() + 30.0
-        while _session_processes(head.pid) and time.monotonic() < deadline:
+        while processes_in_session(head.pid) and time.monotonic() < deadline:
             time.sleep(0.5)
-        for process in _session_processes(head.pid):  # only what this head started
+        for process in processes_in_session(head.pid):  # only what this head started
             process.kill()
         log.close()
-    assert not _session_processes(head.pid), "Ray processes outlived the head"
+    assert not processes_in_session(head.pid), "Ray processes outlived the head"
 
 
 def _compare(out: Path, *extra: str, frames: int = FRAMES) -> int:
-    argv = [
-        "compare",
-        "--algorithms",
-        *ALGORITHMS,
-        "--seeds",
-        *SEEDS,
-        "--frames",
-        str(frames),
-        "--no-figures",
-        "--out",
-        str(out),
-        *extra,
-    ]
+    argv = compare_argv(out, ALGORITHMS, *extra, seeds=SEEDS, frames=frames, no_figures=True)
     return cli.main(argv)
 
 
@@ -161,7 +143,7 @@ def test_compare_on_ray_writes_the_same_table_as_without(ray_head, tmp_path, ros
 
 def test_the_ray_head_listens_on_loopback_only(ray_head):
     listening = []
-    for process in _session_processes(ray_head["sid"]):
+    for process in processes_in_session(ray_head["sid"]):
         try:
             connections = process.net_connections(kind="inet")
         except psutil.Error:
@@ -177,23 +159,8 @@ def test_the_ray_head_listens_on_loopback_only(ray_head):
 
 def _compare_argv(out: Path, frames: int, address: str) -> list[str]:
     """A static seed-1000 compare on Ray as its own process."""
-    return [
-        sys.executable,
-        "-m",
-        "multicam_bringup.cli",
-        "compare",
-        "--algorithms",
-        "static",
-        "--seeds",
-        "1000",
-        "--frames",
-        str(frames),
-        "--no-figures",
-        "--out",
-        str(out),
-        "--ray",
-        address,
-    ]
+    words = compare_argv(out, ["static"], seeds=["1000"], frames=frames, no_figures=True)
+    return [*MULTICAM, *words, "--ray", address]
 
 
 @contextlib.contextmanager
@@ -220,10 +187,7 @@ def test_a_killed_task_is_reported_and_run_again_by_the_same_command(ray_head, t
     assert proc.returncode == 2, err[-3000:]
     assert "FAILED static-seed1000" in err and "1 of 1 runs failed" in err
     assert str(out / "ray_logs" / "static-seed1000.log") in err
-    deadline = time.monotonic() + 30.0
-    while processes_naming(str(out / "runs")) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    assert not processes_naming(str(out / "runs")), "graph nodes outlived their worker"
+    assert not wait_until_gone(str(out / "runs")), "graph nodes outlived their worker"
 
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -240,10 +204,7 @@ def test_ctrl_c_on_ray_stops_the_graph_and_the_same_command_resumes(ray_head, tm
     err = err.decode()
     assert proc.returncode == 130, err[-3000:]
     assert "interrupted; the running graph was shut down" in err
-    deadline = time.monotonic() + 30.0
-    while processes_naming(str(out / "runs")) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    assert not processes_naming(str(out / "runs")), "graph nodes outlived Ctrl-C"
+    assert not wait_until_gone(str(out / "runs")), "graph nodes outlived Ctrl-C"
     assert not (out / "table.json").exists()
     from multicam_bringup.commands.compare import finished_record, plan_runs
 
@@ -277,12 +238,7 @@ def test_sweep_and_select_on_ray_give_the_numbers_of_the_sequential_loop(
         "--frames",
         "40",
         "--quiet",
-        "--max-jerk-fraction",
-        "100",
-        "--min-path-mm",
-        "0",
-        "--min-late-path-mm",
-        "0",
+        *ANY_SMOOTH_CANDIDATE,
     ]
     assert cli.main([*select, "--json", str(tmp_path / "r1.json")]) == 0
     assert (

@@ -29,6 +29,7 @@ from multicam_common import topics
 from multicam_metrics import bagio
 from multicam_metrics.online import METRIC_NAMES
 
+from helpers.commands import MULTICAM
 from helpers.driver_probe import node_env
 from helpers.metrics_records import same_value
 
@@ -109,15 +110,7 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
         assert subscription.get_publisher_count() == 1, (logs / "metrics_node.log").read_text()
         with (logs / "play.log").open("w") as log:
             player = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "multicam_bringup.cli",
-                    "bag",
-                    "play",
-                    str(bag),
-                    *(f"--wait-for={name}" for name in NEEDED),
-                ],
+                [*MULTICAM, "bag", "play", str(bag), *(f"--wait-for={name}" for name in NEEDED)],
                 env=node_env(ros_domain_id),
                 stdout=log,
                 stderr=subprocess.STDOUT,

@@ -13,8 +13,6 @@ with the driver's error soon after the fault.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +21,8 @@ from rclpy.node import Node
 
 from multicam_metrics import bagio
 
+from helpers.commands import multicam_run_argv, run_multicam
+from helpers.domains import leased_domain
 from helpers.driver_probe import node_env
 from helpers.fault_suite import check_limits_and_end, spinning_node, table_row
 from helpers.ros2_control_stand_in import (
@@ -44,28 +44,8 @@ STOPPING = {
 
 
 def multicam_run(out: Path, domain_id: int, *arguments: str) -> dict:
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "multicam_bringup.cli",
-            "run",
-            "--algorithm",
-            "random",
-            "--seed",
-            "1000",
-            "--frames",
-            str(FRAMES),
-            "--out",
-            str(out),
-            *arguments,
-        ],
-        check=False,
-        env=node_env(domain_id),
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    argv = multicam_run_argv(out, *arguments, seed=1000, frames=FRAMES)
+    result = run_multicam(argv, env=node_env(domain_id))
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())
 
@@ -73,10 +53,8 @@ def multicam_run(out: Path, domain_id: int, *arguments: str) -> dict:
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory) -> Path:
     """The sim-backend reference run (its own leased domain)."""
-    from multicam_bringup.launcher import lease_domain_id
-
     out = tmp_path_factory.mktemp("sim") / "run"
-    with lease_domain_id(domain_ids=tuple(range(100, 230))) as domain_id:
+    with leased_domain() as domain_id:
         multicam_run(out, domain_id, "--driver-backend", "sim")
     return out
 

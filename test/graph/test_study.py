@@ -17,7 +17,6 @@ import pytest
 from multicam_bringup.commands.compare import CompareError, _study_runs, plan_runs
 from multicam_bringup.commands.run import write_results
 from multicam_bringup.graph import RunOptions
-from multicam_bringup.launcher import lease_domain_id
 from multicam_bringup.study import StudyError, StudyGraph
 from multicam_common import topics
 from multicam_metrics.bagio import BagReader, read_run
@@ -25,7 +24,7 @@ from multicam_policy.algorithms import make_policy
 from multicam_policy.checkpoint import shipped_checkpoint_path
 from multicam_sim.episode import run_episode
 
-from helpers.domains import TEST_DOMAIN_IDS
+from helpers.domains import leased_domain
 
 EPISODES = (("jerk", 1000, 60), ("q3d", 1001, 60), ("random", 1000, 120))
 LEARNED = ("jerk", "q3d")
@@ -63,7 +62,7 @@ def options_of(out: Path, algorithm: str, seed: int, frames: int) -> RunOptions:
 def study(tmp_path_factory) -> Path:
     """The out folder of one study graph that ran :data:`EPISODES`."""
     out = tmp_path_factory.mktemp("study")
-    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain:
+    with leased_domain() as domain:
         first = options_of(out, *EPISODES[0])
         with StudyGraph(first, domain, out / "graph_logs") as graph:
             for episode in EPISODES:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 import sys
 import threading
 import time
@@ -39,6 +38,9 @@ from multicam_common.ros.qos import topic_qos
 from multicam_common.units import quantise_mm
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
+
+from helpers.commands import multicam_run_argv, run_multicam
+from helpers.domains import leased_domain
 
 CONFIG = SceneConfig()
 FPS = CONFIG.fps
@@ -255,34 +257,17 @@ def run_fault(
     (by default the bridge's :class:`FaultStack`)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
     with spinning_node(domain_id, "fault_stack", lambda n: make_stack(n, fault, mode)) as stack:
-        result = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "multicam_bringup.cli",
-                "run",
-                "--algorithm",
-                "random",
-                "--seed",
-                "1000",
-                "--mode",
-                mode,
-                "--frames",
-                str(FRAMES_REALTIME if mode == "realtime" else FRAMES),
-                "--driver-backend",
-                backend,
-                "--domain-id",
-                str(domain_id),
-                "--out",
-                str(out),
-                *extra_arguments,
-            ],
-            check=False,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=600,
+        frames = FRAMES_REALTIME if mode == "realtime" else FRAMES
+        argv = multicam_run_argv(
+            out,
+            *extra_arguments,
+            seed=1000,
+            mode=mode,
+            frames=frames,
+            driver_backend=backend,
+            domain_id=domain_id,
         )
+        result = run_multicam(argv, env=env, timeout_s=600)
         ended = time.monotonic()
         time.sleep(0.5)  # the drivers' last diagnostics
     error = "" if result.returncode == 0 else result.stderr.strip().splitlines()[-1]
@@ -404,12 +389,10 @@ def print_table(faults: list[str], run=run_fault, descriptions: dict[str, str] =
     import os
     import tempfile
 
-    from multicam_bringup.launcher import lease_domain_id
-
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for fault in faults:
-            with lease_domain_id(domain_ids=tuple(range(100, 230))) as domain_id:
+            with leased_domain() as domain_id:
                 env = {
                     **os.environ,
                     "ROS_DOMAIN_ID": str(domain_id),

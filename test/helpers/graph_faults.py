@@ -2,11 +2,12 @@
 joined by an intruder, and what its bag shows (docs/safety.md, "graph faults").
 
 :func:`start_run` starts ``multicam run`` as its own process group (every node its own
-process, DDS on localhost); :func:`node_process_of` finds one of its nodes; :func:`pause`
-SIGSTOPs it for a while. :func:`obedience` reads the bag back and says, frame by frame,
-whether every camera did what the policy commanded (its recorded ``camera_i/cmd``,
-through the joint clamp of the positions it was rendered at), which is how "the cameras
-obey the policy again" is measured; :class:`Intruder` is the foreign publisher.
+process, DDS on localhost; :func:`helpers.processes.node_process_of` finds one of its
+nodes); :func:`pause` SIGSTOPs it for a while. :func:`obedience` reads the bag back and
+says, frame by frame, whether every camera did what the policy commanded (its recorded
+``camera_i/cmd``, through the joint clamp of the positions it was rendered at), which is
+how "the cameras obey the policy again" is measured; :class:`Intruder` is the foreign
+publisher.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ import bisect
 import os
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,56 +29,22 @@ from multicam_metrics.bagio import BagReader
 from multicam_sim.cameras import clamp_moves
 from multicam_sim.config import SceneConfig
 
+from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import node_env
 
 CONFIG = SceneConfig()
 FPS = CONFIG.fps
 
 
-def start_run(out: Path, domain_id: int, *arguments: str) -> subprocess.Popen:
-    """``multicam run ARGUMENTS --out OUT`` in its own session; output in OUT.log."""
-    command = [
-        sys.executable,
-        "-m",
-        "multicam_bringup.cli",
-        "run",
-        *arguments,
-        "--domain-id",
-        str(domain_id),
-        "--out",
-        str(out),
-    ]
+def start_run(out: Path, domain_id: int, **options: object) -> subprocess.Popen:
+    """``multicam run --algorithm random [OPTIONS] --domain-id DOMAIN_ID --out OUT`` in its
+    own session (``options`` as :func:`helpers.commands.multicam_run_argv` takes them);
+    output in OUT.log."""
+    command = [*MULTICAM, *multicam_run_argv(out, domain_id=domain_id, **options)]
     log = out.with_suffix(".log").open("w")
     return subprocess.Popen(
         command, env=node_env(domain_id), stdout=log, stderr=log, start_new_session=True
     )
-
-
-def node_process_of(run: subprocess.Popen, module: str, timeout_s: float = 120.0):
-    """The psutil process of the run's node started from ``module``."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and run.poll() is None:
-        for child in psutil.Process(run.pid).children(recursive=True):
-            try:
-                if module in " ".join(child.cmdline()):
-                    return child
-            except psutil.NoSuchProcess:
-                continue
-        time.sleep(0.2)
-    raise AssertionError(f"no {module} process in the run")
-
-
-def wait_for_frames(bag: Path, frames: int, run: subprocess.Popen, timeout_s: float = 240.0):
-    """Wait until the run's bag holds ``frames`` tissue clouds (read as it is written)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and run.poll() is None:
-        if any(bag.glob("*.mcap")):
-            with BagReader(bag) as reader:
-                cloud = reader.topics.get(topics.TISSUE_POINTS)
-                if cloud is not None and cloud.message_count >= frames:
-                    return
-        time.sleep(0.3)
-    raise AssertionError(f"{bag} never held {frames} clouds (run exit {run.poll()})")
 
 
 def pause(process: psutil.Process, seconds: float) -> tuple[float, float]:

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers.repo import ROOT
+
 EXECUTABLES = {
     "multicam_common": [],  # the shared names and node plumbing: a library, no executable
     "multicam_sim": ["sim_node", "magnet_driver_node", "lifecycle_manager"],

@@ -22,8 +22,8 @@ from multicam_bringup.graph import POLICY_NODE
 from multicam_metrics import bagio
 
 from helpers.driver_probe import node_env
+from helpers.repo import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 NODE_EXECUTABLES = {

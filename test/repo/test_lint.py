@@ -6,9 +6,9 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers.repo import ROOT
+
 FOLDERS = ("src", "test", "benchmarks")
 MAX_FORMAT_MARKERS = 5
 

@@ -25,7 +25,8 @@ from multicam_policy.config import TrainingConfigError, default_config
 from multicam_policy.icm import CuriosityAgent, CuriosityModule
 from multicam_policy.models import AXES, CHOICES, observation_layout, observation_to_tensors
 from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
-from multicam_policy.train import train
+
+from helpers.checkpoints import toy_train
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -55,16 +56,7 @@ def _evaluate(policy: LearnedPolicy, frames: int = 300) -> float:
 
 def _toy_train(out, workers: int, frames: int, seed: int = 3, **changes):
     config = default_config("q3d").replace(**{**TINY, **changes})
-    return train(
-        "q3d",
-        workers=workers,
-        frames=frames,
-        seed=seed,
-        out_dir=out,
-        config=config,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+    return toy_train("q3d", out, frames, workers=workers, seed=seed, config=config)
 
 
 @pytest.fixture(scope="module")
@@ -237,15 +229,7 @@ def test_a_bad_hyperparameter_is_a_named_error():
 
 def test_lstm_variant_trains_on_the_tiny_problem(tmp_path):
     config = default_config("q3d").replace(**TINY, use_lstm=True)
-    result = train(
-        "q3d",
-        workers=1,
-        frames=2000,
-        out_dir=tmp_path,
-        config=config,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+    result = toy_train("q3d", tmp_path, 2000, config=config)
     policy = LearnedPolicy("q3d", seed=0, checkpoint=result.checkpoint)
     assert policy.model.lstm is not None
     assert result.frames >= 2000 and np.isfinite(result.rows[-1]["value_loss"])

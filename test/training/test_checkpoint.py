@@ -27,8 +27,10 @@ from multicam_policy.checkpoint import (
 from multicam_policy.config import default_config
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import MOTION_SHAPE, observation_layout
-from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
+from multicam_policy.toy_env import MatchTargetEnv
 from multicam_policy.train import TrainingError, read_log, snapshot_path, train
+
+from helpers.checkpoints import toy_train, untrained_checkpoint
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -46,14 +48,7 @@ SCENE = {"view_intensity": 50, "staleness_tau_frames": 30.0, "frames": 1000}
 
 def _checkpoint(algorithm: str, config=None, scene=SCENE, frames: int = 123) -> Checkpoint:
     config = config or default_config(algorithm).replace(**SMALL)
-    agent = CuriosityAgent(observation_layout(algorithm), config)
-    return Checkpoint(
-        algorithm=algorithm,
-        training_config=config,
-        scene_config=dict(scene),
-        frames=frames,
-        model_state=agent.state_dict(),
-    )
+    return untrained_checkpoint(algorithm, config, scene_config=dict(scene), frames=frames)
 
 
 def test_checkpoint_round_trips(tmp_path):
@@ -134,35 +129,11 @@ def test_weights_that_do_not_fit_the_config_are_a_checkpoint_error(tmp_path):
 
 def test_resume_continues_the_frame_count(tmp_path):
     config = default_config("c1").replace(**SMALL)
-    first = train(
-        "c1",
-        workers=1,
-        frames=600,
-        out_dir=tmp_path,
-        config=config,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+    first = toy_train("c1", tmp_path, 600, config=config)
     assert 600 <= first.frames < 700
     with pytest.raises(TrainingError, match="--resume"):
-        train(
-            "c1",
-            workers=1,
-            frames=1200,
-            out_dir=tmp_path,
-            config=config,
-            env_factory=make_match_target_env,
-            progress=False,
-        )
-    second = train(
-        "c1",
-        workers=1,
-        frames=1200,
-        out_dir=tmp_path,
-        resume=True,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+        toy_train("c1", tmp_path, 1200, config=config)
+    second = toy_train("c1", tmp_path, 1200, resume=True)
     assert 1200 <= second.frames < 1300
     assert load_checkpoint(second.checkpoint).frames == second.frames
     frames_logged = [row["frames"] for row in read_log(second.log)]
@@ -173,26 +144,10 @@ def test_resume_continues_the_frame_count(tmp_path):
 
 def test_resume_of_another_algorithm_fails_clearly(tmp_path):
     config = default_config("c2").replace(**SMALL)
-    train(
-        "c2",
-        workers=1,
-        frames=200,
-        out_dir=tmp_path,
-        config=config,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+    toy_train("c2", tmp_path, 200, config=config)
     (tmp_path / "c2.pt").rename(tmp_path / "c3.pt")
     with pytest.raises(CheckpointError, match="algorithm 'c2', not 'c3'"):
-        train(
-            "c3",
-            workers=1,
-            frames=400,
-            out_dir=tmp_path,
-            resume=True,
-            env_factory=make_match_target_env,
-            progress=False,
-        )
+        toy_train("c3", tmp_path, 400, resume=True)
 
 
 _INTERRUPTIBLE = """
@@ -351,15 +306,12 @@ def test_a_warm_started_run_counts_from_zero_and_records_its_source(tmp_path):
 
     source_path = save_checkpoint(tmp_path / "c3.pt", _trained_checkpoint("c3"))
     config = default_config("jerk").replace(**SMALL)
-    result = train(
+    result = toy_train(
         "jerk",
-        workers=1,
-        frames=300,
-        out_dir=tmp_path / "run",
+        tmp_path / "run",
+        300,
         config=config,
         init_from=source_path,
-        env_factory=make_match_target_env,
-        progress=False,
         command_line=command_line,
     )
     assert 300 <= result.frames < 400
@@ -370,41 +322,15 @@ def test_a_warm_started_run_counts_from_zero_and_records_its_source(tmp_path):
     assert len(source["sha256"]) == 64 and source["commands"][-1] == "x"
     assert f"--init-from {source_path}" in loaded.run["command"]
     # resuming the warm-started run keeps the record of where it began
-    resumed = train(
-        "jerk",
-        workers=1,
-        frames=500,
-        out_dir=tmp_path / "run",
-        resume=True,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+    resumed = toy_train("jerk", tmp_path / "run", 500, resume=True)
     assert load_checkpoint(resumed.checkpoint).run["init_from"] == source
     with pytest.raises(TrainingError, match="cannot be combined with --resume"):
-        train(
-            "jerk",
-            workers=1,
-            frames=700,
-            out_dir=tmp_path / "run",
-            resume=True,
-            init_from=source_path,
-            env_factory=make_match_target_env,
-            progress=False,
-        )
+        toy_train("jerk", tmp_path / "run", 700, resume=True, init_from=source_path)
 
 
 def test_snapshots_are_kept_at_each_multiple_and_are_loadable(tmp_path):
     config = default_config("c2").replace(**SMALL)
-    result = train(
-        "c2",
-        workers=1,
-        frames=1000,
-        out_dir=tmp_path,
-        config=config,
-        snapshot_every=300,
-        env_factory=make_match_target_env,
-        progress=False,
-    )
+    result = toy_train("c2", tmp_path, 1000, config=config, snapshot_every=300)
     snapshots = sorted((tmp_path / "c2_snapshots").glob("*.pt"))
     frames = [load_checkpoint(path, algorithm="c2").frames for path in snapshots]
     # one per crossing of 300, 600, 900, then the final state

@@ -21,8 +21,10 @@ from multicam_policy.checkpoint import (
     shipped_checkpoint_path,
 )
 from multicam_policy.config import LEARNED_ALGORITHMS, default_config
-from multicam_policy.toy_env import MatchTargetEnv, make_match_target_env
-from multicam_policy.train import _Run, train
+from multicam_policy.toy_env import MatchTargetEnv
+from multicam_policy.train import _Run
+
+from helpers.checkpoints import toy_train
 
 SMALL = {
     "hidden_units": 32,
@@ -34,16 +36,7 @@ SMALL = {
 
 
 def _train(out_dir, frames: int, **options):
-    return train(
-        "c3",
-        workers=1,
-        frames=frames,
-        out_dir=out_dir,
-        env_factory=make_match_target_env,
-        progress=False,
-        command_line=command_line,
-        **options,
-    )
+    return toy_train("c3", out_dir, frames, command_line=command_line, **options)
 
 
 @pytest.fixture(scope="module")

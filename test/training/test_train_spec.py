@@ -9,12 +9,14 @@ from multicam_bringup import cli
 from multicam_bringup.commands.train import command_line, configs_from_args
 from multicam_policy.checkpoint import load_checkpoint
 from multicam_policy.config import default_config
-from multicam_policy.toy_env import make_match_target_env
-from multicam_policy.train import TrainSpec, default_scene_config, train
+from multicam_policy.train import TrainSpec, default_scene_config
 from multicam_sim.config import SceneConfig
 
+from helpers.checkpoints import toy_train
+from helpers.commands import set_flags
+
 SMALL = {"hidden_units": 32, "icm_feature_units": 32, "conv_channels": 8, "episode_frames": 60}
-SMALL_FLAGS = [word for name, value in SMALL.items() for word in ("--set", f"{name}={value}")]
+SMALL_FLAGS = set_flags(SMALL)
 
 
 def test_a_spec_formats_as_the_command_that_reproduces_it():
@@ -59,24 +61,12 @@ def test_multicam_train_records_a_command_that_parses_back_to_its_configs(tmp_pa
 
 def test_a_library_run_records_a_command_only_when_given_one(tmp_path):
     config = default_config("q3d").replace(**SMALL, action_repeat=1)
-    common = dict(config=config, env_factory=make_match_target_env, progress=False)
-    plain = train("q3d", workers=1, frames=40, out_dir=tmp_path / "plain", **common)
+    plain = toy_train("q3d", tmp_path / "plain", 40, config=config)
     assert "command" not in load_checkpoint(plain.checkpoint).run
-    first = train(
-        "q3d", workers=1, frames=40, out_dir=tmp_path / "cli", command_line=command_line, **common
-    )
+    first = toy_train("q3d", tmp_path / "cli", 40, config=config, command_line=command_line)
     first_command = load_checkpoint(first.checkpoint).run["command"]
     assert first_command.startswith("multicam train q3d --workers 1 --frames 40 --seed 0")
-    resumed = train(
-        "q3d",
-        workers=1,
-        frames=80,
-        out_dir=tmp_path / "cli",
-        resume=True,
-        env_factory=make_match_target_env,
-        progress=False,
-        command_line=command_line,
-    )
+    resumed = toy_train("q3d", tmp_path / "cli", 80, resume=True, command_line=command_line)
     run = load_checkpoint(resumed.checkpoint).run
     assert run["command"] == "multicam train q3d --workers 1 --frames 80 --seed 0 --resume"
     assert run["previous_commands"] == [first_command]

@@ -12,8 +12,11 @@ from multicam_bringup import cli
 from multicam_bringup.commands.train_sweep import TrainSweepError, parse_grid, point_label
 from multicam_policy.checkpoint import load_checkpoint
 
+from helpers.checkpoints import TINY_NETWORK
+from helpers.commands import ANY_SMOOTH_CANDIDATE, set_flags
+
 FRAMES = 120
-SMALL = ["--set", "hidden_units=32", "--set", "icm_feature_units=32", "--set", "conv_channels=8"]
+SMALL = set_flags(TINY_NETWORK)
 
 
 def _train_sweep(out, *extra):
@@ -33,12 +36,7 @@ def _train_sweep(out, *extra):
         "902",
         "--select-frames",
         "30",
-        "--max-jerk-fraction",
-        "100",
-        "--min-path-mm",
-        "0",
-        "--min-late-path-mm",
-        "0",
+        *ANY_SMOOTH_CANDIDATE,
         "--quiet",
         "--out",
         str(out),

@@ -14,15 +14,9 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers.repo import PACKAGES, ROOT
+
 SRC = ROOT / "src"
-PACKAGES = (
-    "multicam_common",
-    "multicam_sim",
-    "multicam_policy",
-    "multicam_metrics",
-    "multicam_bringup",
-)
 ROS_PACKAGES = {
     "rclpy",
     "std_msgs",

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import re
 from dataclasses import fields
-from pathlib import Path
 
 import pytest
 
 from multicam_policy.config import default_config
 from multicam_sim.config import ConfigError, SceneConfig
+
+from helpers.repo import ROOT
 
 
 @pytest.mark.parametrize(
@@ -60,7 +61,7 @@ def test_exponent_numbers_are_numbers_in_overrides_and_config_files(tmp_path):
 
 
 def test_the_hyperparameter_table_in_the_training_docs_matches_the_defaults():
-    text = (Path(__file__).resolve().parents[2] / "docs" / "training.md").read_text()
+    text = (ROOT / "docs" / "training.md").read_text()
     table = dict(re.findall(r"^\| `(\w+)` \| ([^|]+?) \|", text, flags=re.MULTILINE))
     config = default_config("c3")
     names = [f.name for f in fields(config)]

@@ -12,13 +12,7 @@ import pytest
 
 from multicam_common.errors import EXIT_ERROR, MulticamError
 
-PACKAGES = (
-    "multicam_common",
-    "multicam_sim",
-    "multicam_policy",
-    "multicam_metrics",
-    "multicam_bringup",
-)
+from helpers.repo import PACKAGES
 
 
 def project_exception_classes() -> list[type[BaseException]]:

@@ -4,23 +4,16 @@ from __future__ import annotations
 
 import json
 
-import torch
-
 from multicam_bringup import cli
-from multicam_policy.checkpoint import Checkpoint, save_checkpoint, shipped_checkpoint_path
-from multicam_policy.config import default_config
-from multicam_policy.icm import CuriosityAgent
-from multicam_policy.models import observation_layout
+from multicam_policy.checkpoint import shipped_checkpoint_path
 from multicam_sim.config import SceneConfig
 
-SMALL = {"hidden_units": 32, "icm_feature_units": 32, "conv_channels": 8}
+from helpers.checkpoints import save_untrained_checkpoint
+from helpers.commands import ANY_SMOOTH_CANDIDATE
 
 
 def _untrained(path, algorithm="c3", scene=None):
-    torch.manual_seed(3)
-    config = default_config(algorithm).replace(**SMALL)
-    agent = CuriosityAgent(observation_layout(algorithm), config)
-    return save_checkpoint(path, Checkpoint(algorithm, config, scene, 0, agent.state_dict()))
+    return save_untrained_checkpoint(path, algorithm, scene, torch_seed=3)
 
 
 def test_select_ranks_by_r_e_and_copies_the_winner(tmp_path, capsys):
@@ -134,12 +127,7 @@ def test_the_smooth_rule_ranks_jerk_models_of_different_kappa_m(tmp_path, capsys
             "--quiet",
             "--json",
             str(out),
-            "--max-jerk-fraction",
-            "100",
-            "--min-path-mm",
-            "0",
-            "--min-late-path-mm",
-            "0",
+            *ANY_SMOOTH_CANDIDATE,
         ]
     )
     assert code == 0, capsys.readouterr().err
