@@ -1,11 +1,12 @@
 """The fault-injection suite: a faulty stand-in actuation stack through the real graph.
 
 Each fault runs one ``multicam run --driver-backend bridge`` (every node its own process,
-DDS on localhost) against :class:`fault_suite.FaultStack`. Whatever the fault, no setpoint
-is more than ``max_step_mm`` per axis from where that magnet really is, two magnets are
-never closer than ``min_separation_mm``, and the run either finishes or stops with a
-clear error soon after the fault (never hangs). ``python test/fault_suite.py`` prints the
-table of docs/safety.md from the same runs.
+DDS on localhost) against :class:`helpers.fault_suite.FaultStack`. Whatever the fault, no
+setpoint is more than ``max_step_mm`` per axis from where that magnet really is, two
+magnets are never closer than ``min_separation_mm``, and the run either finishes or stops
+with a clear error soon after the fault (never hangs).
+``PYTHONPATH=test python -m helpers.fault_suite`` prints the table of docs/safety.md from
+the same runs.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The ros2_control backend against a stand-in written like ros2_control, through the graph.
 
-:class:`ros2_control_stand_in.Ros2ControlStack` plays a controller manager with one
+:class:`helpers.ros2_control_stand_in.Ros2ControlStack` plays a controller manager with one
 position controller per camera (forward_command_controller or joint_trajectory_controller)
 and a joint_state_broadcaster (100 Hz, default QoS, 12 joints in an order that changes
 every message, the gantries in units and directions of their own). Against the ideal one a

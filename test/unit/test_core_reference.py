@@ -1,7 +1,7 @@
 """The scene core gives, frame by frame, what it gave before it was made faster (issue 13):
 M_V, M_R, reward terms, observations, info, visibility and state to the last bit on any
 machine, the tissue points within rounding, and all of it to the last bit on a machine of
-the kind that wrote the reference (see test/core_reference.py).
+the kind that wrote the reference (see test/helpers/core_reference.py).
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def test_on_the_reference_machines_kind_every_bit_is_the_same(case, reference):
 
 def test_the_reference_is_sensitive_to_one_changed_pixel(reference):
     """The exact digest does see a single flipped visibility bit (the comparison can fail)."""
-    import core_reference
+    from helpers import core_reference
 
     original = core_reference._exact_digest
     calls = {"n": 0}
