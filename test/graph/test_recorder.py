@@ -187,19 +187,26 @@ def assert_run_matches_what_was_published(record: RunRecord) -> None:
     assert record.dt_s == pytest.approx(1.0 / FPS)
 
 
+def record_the_episode_then_signal(
+    graph: StandInGraph, domain_id: int, tmp_path: Path, stop_signal: signal.Signals
+) -> int:
+    """A recorder writes ``tmp_path/bag`` while ``graph`` publishes its episode; once every
+    message is flushed it gets ``stop_signal``: its exit code."""
+    bag_dir = tmp_path / "bag"
+    with node_process(RECORDER, {"output": str(bag_dir)}, domain_id, tmp_path, "recorder") as rec:
+        assert graph.wait_for_recorder()
+        graph.publish_episode()
+        assert wait_until_flushed(bag_dir) == expected_counts()
+        rec.send_signal(stop_signal)
+        return rec.wait(timeout=60)
+
+
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_recorder_writes_every_topic_with_types_counts_and_qos_and_closes_on_signal(
     graph: StandInGraph, ros_domain_id: int, tmp_path: Path, stop_signal: signal.Signals
 ) -> None:
     bag_dir = tmp_path / "bag"
-    with node_process(
-        RECORDER, {"output": str(bag_dir)}, ros_domain_id, tmp_path, "recorder"
-    ) as rec:
-        assert graph.wait_for_recorder()
-        graph.publish_episode()
-        assert wait_until_flushed(bag_dir) == expected_counts()
-        rec.send_signal(stop_signal)
-        assert rec.wait(timeout=60) == 0
+    assert record_the_episode_then_signal(graph, ros_domain_id, tmp_path, stop_signal) == 0
 
     assert (bag_dir / "metadata.yaml").exists()
     with bagio.BagReader(bag_dir) as bag:
@@ -230,14 +237,8 @@ def test_bag_left_by_sigkill_is_read_up_to_its_last_chunk_and_flagged_not_closed
     graph: StandInGraph, ros_domain_id: int, tmp_path: Path
 ) -> None:
     bag_dir = tmp_path / "bag"
-    with node_process(
-        RECORDER, {"output": str(bag_dir)}, ros_domain_id, tmp_path, "recorder"
-    ) as rec:
-        assert graph.wait_for_recorder()
-        graph.publish_episode()
-        assert wait_until_flushed(bag_dir) == expected_counts()
-        rec.send_signal(signal.SIGKILL)
-        assert rec.wait(timeout=60) == -signal.SIGKILL
+    exit_code = record_the_episode_then_signal(graph, ros_domain_id, tmp_path, signal.SIGKILL)
+    assert exit_code == -signal.SIGKILL
 
     assert not (bag_dir / "metadata.yaml").exists()
     record = bagio.read_run(bag_dir)
