@@ -19,11 +19,11 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_common import topics
-from multicam_metrics import bagio
+from multicam_metrics import bags
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
-QOS = bagio.make_qos("reliable", "volatile", "keep_all", 0)
+QOS = bags.make_qos("reliable", "volatile", "keep_all", 0)
 
 
 def frame_messages(frame: int, rng: np.random.Generator) -> dict[str, tuple[str, bytes]]:
@@ -73,7 +73,7 @@ def frame_messages(frame: int, rng: np.random.Generator) -> dict[str, tuple[str,
 
 def write(path: Path, frames: list[dict[str, tuple[str, bytes]]], compression: str) -> float:
     started = time.perf_counter()
-    with bagio.BagWriter(path, compression=compression) as bag:
+    with bags.BagWriter(path, compression=compression) as bag:
         for topic, (kind, _) in frames[0].items():
             bag.add_topic(topic, kind, [QOS])
         for index, frame in enumerate(frames):
@@ -90,7 +90,7 @@ def main() -> None:
     frames = [frame_messages(f, rng) for f in range(args.frames)]
     payload_mb = sum(len(d) for frame in frames for _, d in frame.values()) / 1e6
     with tempfile.TemporaryDirectory() as tmp:
-        for compression in bagio.COMPRESSIONS:
+        for compression in bags.COMPRESSIONS:
             path = Path(tmp) / f"bag_{compression}"
             seconds = write(path, frames, compression)
             size_mb = sum(p.stat().st_size for p in path.iterdir()) / 1e6
@@ -101,7 +101,7 @@ def main() -> None:
             )
         closed = Path(tmp) / "bag_none"
         started = time.perf_counter()
-        record = bagio.read_run(closed)
+        record = bags.read_run(closed)
         seconds = time.perf_counter() - started
         print(f"read_run closed: {record.frames_present / seconds:6.0f} frames/s")
         torn = Path(tmp) / "torn"
@@ -109,7 +109,7 @@ def main() -> None:
         data = (closed / "bag_none.mcap").read_bytes()
         (torn / "torn.mcap").write_bytes(data[: int(len(data) * 0.9)])
         started = time.perf_counter()
-        record = bagio.read_run(torn)
+        record = bags.read_run(torn)
         seconds = time.perf_counter() - started
         print(
             f"read_run torn (90% of the file): {record.frames_present} of {args.frames} frames, "

@@ -34,7 +34,7 @@ import numpy as np
 from multicam_bringup.graph import RunOptions, graph_nodes
 from multicam_bringup.launcher import Launcher, lease_domain_id
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 
 
 def proc_status_mb(pid: int, key: str) -> float | None:

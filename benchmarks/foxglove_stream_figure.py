@@ -2,7 +2,7 @@
 
 The Foxglove app cannot be fetched on this machine, so no screenshot of it can be made.
 This script runs a real graph with the live view, receives its stream as the Foxglove app
-would (:class:`multicam_metrics.foxglove_client.FoxgloveClient`), decodes the CDR bytes
+would (:class:`multicam_metrics.bags.foxglove_client.FoxgloveClient`), decodes the CDR bytes
 with rclpy and draws the panels of docs/foxglove_layout.json from them: the tissue cloud
 coloured by n_views with the camera poses, the state image, and the M_R / M_J plots.
 It prints what it received.
@@ -32,7 +32,7 @@ from websockets.exceptions import ConnectionClosed  # noqa: E402
 
 from multicam_common import topics  # noqa: E402
 from multicam_common.ros import convert  # noqa: E402
-from multicam_metrics.foxglove_client import FoxgloveClient  # noqa: E402
+from multicam_metrics.bags.foxglove_client import FoxgloveClient  # noqa: E402
 
 FPS = 30.0
 

@@ -10,8 +10,8 @@ import subprocess
 from multicam_bringup.cli import main
 from multicam_common import topics
 from multicam_common.ros.qos import GRAPH_TOPICS
-from multicam_metrics import bagio
-from multicam_metrics.baginfo import describe_bag, format_qos
+from multicam_metrics import bags
+from multicam_metrics.bags.info import describe_bag, format_qos
 
 from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import node_env
@@ -57,7 +57,7 @@ def test_info_of_a_fresh_120_frame_run_lists_every_topic_with_counts_and_qos(gra
     assert document["complete"] and document["indexed"] and document["warnings"] == []
     assert document["frames_readable"] == 120
     assert document["schema_encodings"] == ["ros2msg"] and document["chunks"] > 0
-    with bagio.BagReader(bag) as reader:
+    with bags.BagReader(bag) as reader:
         assert document["start_ns"] == reader.start_ns and document["end_ns"] == reader.end_ns
         assert 0 < document["duration_s"] < 3600
         qos = reader.topics[topics.ESTOP].offered_qos[0]
@@ -94,7 +94,7 @@ def test_info_of_a_run_whose_recorder_was_sigkilled_says_not_closed_with_readabl
     text = info_text(bag, capsys)
     assert "not closed" in text and "warning: bag was not closed" in text
     assert "no summary" in text
-    readable = bagio.read_run(bag).frames_present
+    readable = bags.read_run(bag).frames_present
     assert 30 <= readable < 1000
     assert f"{readable} of 1000 readable" in text
     summary = describe_bag(bag)

@@ -26,9 +26,8 @@ from sensor_msgs.msg import PointCloud2
 from multicam_bringup.cli import main
 from multicam_bringup.launcher import PROFILE_VARIABLES
 from multicam_common import topics
-from multicam_metrics import bagio
-from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
-from multicam_metrics.playback import (
+from multicam_metrics import bags
+from multicam_metrics.bags.playback import (
     DISCOVERY_SETTLE_S,
     DISCOVERY_TIMEOUT_S,
     PlaybackError,
@@ -38,6 +37,7 @@ from multicam_metrics.playback import (
     played_topics,
     settle_discovery,
 )
+from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
 
 from helpers.commands import MULTICAM
 from helpers.driver_probe import node_env
@@ -132,7 +132,7 @@ def deep_outside(ros_domain_id: int):
 
 def recorded(bag: Path, topic: str) -> list[tuple[int, bytes]]:
     """(receive time, bytes) of every recorded message of ``topic``."""
-    with bagio.BagReader(bag) as reader:
+    with bags.BagReader(bag) as reader:
         return [(log_ns, raw) for _, _, log_ns, raw in reader.raw_messages([topic])]
 
 
@@ -146,7 +146,7 @@ def test_an_outside_node_with_default_qos_receives_every_recorded_cloud_as_recor
     # pace, a keep-last 10 reader on a loaded machine keeps up (at full pace it can be
     # overrun and lose the oldest clouds, as it would live).
     play_to(outside, 120, bag, ros_domain_id, tmp_path / "play.log", "--rate", "0.25")
-    expected_stamps = [bagio.header_stamp_ns(topics.TISSUE_POINTS, raw) for _, raw in clouds]
+    expected_stamps = [bags.header_stamp_ns(topics.TISSUE_POINTS, raw) for _, raw in clouds]
     assert outside.stamps == expected_stamps == [round(f * 1e9 / 30) for f in range(120)]
     assert outside.raw == [raw for _, raw in clouds]  # the recorded bytes, not re-serialised
     assert "played" in (tmp_path / "play.log").read_text()
@@ -196,7 +196,7 @@ def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
     outside = deep_outside
     bag = graph_run_120 / "bag"
     clouds = recorded(bag, topics.TISSUE_POINTS)
-    with bagio.BagReader(bag) as reader:
+    with bags.BagReader(bag) as reader:
         start_ns, end_ns = reader.start_ns, reader.end_ns
     offset_s = (clouds[60][0] - start_ns) / 1e9  # start at the 61st cloud's receive time
     first_ns = start_ns + round(offset_s * 1e9)
@@ -303,8 +303,8 @@ def test_played_topics_and_options_are_checked():
 
 
 def test_recorded_qos_is_what_the_player_offers():
-    keep_all = bagio.make_qos("reliable", "volatile", "keep_all", 1)
-    latched = bagio.make_qos("reliable", "transient_local", "keep_last", 1)
+    keep_all = bags.make_qos("reliable", "volatile", "keep_all", 1)
+    latched = bags.make_qos("reliable", "transient_local", "keep_last", 1)
     profile = rclpy_qos([keep_all])
     assert (profile.reliability, profile.durability, profile.history) == (
         ReliabilityPolicy.RELIABLE,
@@ -333,7 +333,7 @@ def test_a_torn_bag_plays_what_can_be_read(graph_run_120, deep_outside, ros_doma
 def test_a_type_not_installed_here_is_named(tmp_path, capsys):
     store = get_typestore(Stores.ROS2_JAZZY)
     message = store.types["tf2_msgs/msg/TFMessage"](transforms=[])
-    with bagio.BagWriter(tmp_path / "tf") as bag:
+    with bags.BagWriter(tmp_path / "tf") as bag:
         bag.add_topic("/tf", "tf2_msgs/msg/TFMessage")
         bag.write("/tf", 1, bytes(store.serialize_cdr(message, "tf2_msgs/msg/TFMessage")))
     assert main(["bag", "info", str(tmp_path / "tf")]) == 0

@@ -24,8 +24,8 @@ from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_common.ros.qos import topic_qos
 from multicam_common.units import quantise_mm
-from multicam_metrics import bagio
-from multicam_metrics.bagio import BagReader
+from multicam_metrics import bags
+from multicam_metrics.bags import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 
@@ -182,8 +182,8 @@ def test_lockstep_run_on_the_bridge_with_an_ideal_stack_equals_the_sim_backend_r
         probe.close()
 
     assert bridge_summary == sim_summary
-    sim_run = bagio.read_run(tmp_path / "sim" / "bag")
-    bridge_run = bagio.read_run(tmp_path / "bridge" / "bag")
+    sim_run = bags.read_run(tmp_path / "sim" / "bag")
+    bridge_run = bags.read_run(tmp_path / "bridge" / "bag")
     for i in topics.CAMERA_IDS:  # each frame's new position was the stack's setpoint
         targets = {frame: target for frame, target in stack.setpoints[i]}
         for frame in range(1, frames):

@@ -26,7 +26,7 @@ from multicam_common.errors import ParameterError
 from multicam_common.ros import convert
 from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.qos import topic_qos
-from multicam_metrics.bagio import read_run
+from multicam_metrics.bags import read_run
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes.command_source import CommandSource, split_node_name

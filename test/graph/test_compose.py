@@ -13,7 +13,7 @@ import pytest
 from multicam_bringup import cli
 from multicam_bringup.container import ContainerError, makers, node_class
 from multicam_bringup.graph import RunOptions, graph_nodes
-from multicam_metrics.bagio import read_run
+from multicam_metrics.bags import read_run
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode
 from multicam_sim.nodes.sim_node import SimNode

@@ -11,7 +11,7 @@ import pytest
 
 from multicam_bringup.cli import main
 from multicam_common import topics
-from multicam_metrics.bagio import BagMissingTopicError, read_run
+from multicam_metrics.bags import BagMissingTopicError, read_run
 from multicam_metrics.online import METRIC_NAMES
 from multicam_metrics.summary import run_series, summarise
 

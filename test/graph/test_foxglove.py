@@ -1,7 +1,7 @@
 """The Foxglove live view: a WebSocket client against `multicam run --foxglove` and
 `multicam bag play --foxglove`, the shipped layout, and recorded MCAPs as a Foxglove source.
 
-The client (:class:`multicam_metrics.foxglove_client.FoxgloveClient`) speaks the Foxglove
+The client (:class:`multicam_metrics.bags.foxglove_client.FoxgloveClient`) speaks the Foxglove
 WebSocket protocol as the Foxglove app does (subprotocol ``foxglove.sdk.v1``, the one
 foxglove-sdk's server accepts): it reads the server's channel advertisements, subscribes
 to every channel, and keeps the binary message frames.
@@ -24,9 +24,9 @@ from rosbags.typesys import Stores, get_typestore
 from multicam_bringup.commands.common import FOXGLOVE_PORT
 from multicam_common import topics
 from multicam_common.ros.qos import GRAPH_TOPICS
-from multicam_metrics import bagio
-from multicam_metrics.foxglove_client import FoxgloveClient
-from multicam_metrics.foxglove_view import (
+from multicam_metrics import bags
+from multicam_metrics.bags.foxglove_client import FoxgloveClient
+from multicam_metrics.bags.foxglove_view import (
     DEFAULT_PORT,
     layout,
     layout_json,
@@ -138,7 +138,7 @@ def test_run_with_foxglove_streams_every_graph_topic_within_5_s_of_the_first_fra
 
 def test_bag_play_with_foxglove_streams_the_recorded_bytes(graph_run_120, ros_domain_id, tmp_path):
     bag = graph_run_120 / "bag"
-    with bagio.BagReader(bag) as reader:
+    with bags.BagReader(bag) as reader:
         recorded = {}
         for topic, _, _, raw in reader.raw_messages():
             recorded.setdefault(topic, set()).add(raw)
@@ -160,7 +160,7 @@ def test_bag_play_with_foxglove_streams_the_recorded_bytes(graph_run_120, ros_do
         assert stop(player) == 130, log.read_text()[-3000:]
     for topic, payloads in client.messages.items():
         assert set(payloads) <= recorded[topic], topic
-    with bagio.BagReader(bag) as reader:
+    with bags.BagReader(bag) as reader:
         for topic, channel in client.advertised.items():
             assert_ros2_channel(channel, reader.topics[topic].type_name)
 
@@ -205,7 +205,7 @@ def test_foxglove_is_loaded_only_when_asked_for():
         "import sys\n"
         "from multicam_bringup import cli\n"
         "cli.build_parser()\n"
-        "import multicam_metrics.nodes.player, multicam_metrics.foxglove_view\n"
+        "import multicam_metrics.nodes.player, multicam_metrics.bags.foxglove_view\n"
         "assert 'foxglove' not in sys.modules, 'foxglove imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

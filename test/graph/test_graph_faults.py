@@ -22,8 +22,8 @@ import pytest
 
 from multicam_bringup import cli
 from multicam_common import topics
-from multicam_metrics import bagio
-from multicam_metrics.baginfo import describe_bag
+from multicam_metrics import bags
+from multicam_metrics.bags.info import describe_bag
 
 from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import node_env
@@ -126,7 +126,7 @@ def test_a_foreign_publisher_costs_a_run_nothing_and_is_counted(
     assert by_nodes["/multicam/recorder"][cloud] >= sent // 2
     assert by_nodes["/multicam/metrics_node"][cloud] >= sent // 2
     assert by_nodes["/multicam/policy_node"][image] >= 1
-    with bagio.BagReader(out / "bag") as bag:  # the bag holds the graph's messages only
+    with bags.BagReader(out / "bag") as bag:  # the bag holds the graph's messages only
         assert bag.topics[topics.TISSUE_POINTS].message_count <= frames
     assert summary["health"]["rejected_messages"] == {}
     if mode == "lockstep":
@@ -188,7 +188,7 @@ def test_a_full_disk_is_one_line_naming_the_disk_and_what_was_saved(
         assert run.returncode == 2 and len(said) == 1, stderr
         assert expected in said[0] and "keeps" in said[0] and "Traceback" not in stderr
         kept = int(said[0].split(" keeps ")[1].split()[0])
-        assert kept >= 1 and bagio.read_run(out / "bag").frames_present == kept
+        assert kept >= 1 and bags.read_run(out / "bag").frames_present == kept
         run_info = json.loads((out / "run.json").read_text())
         assert run_info["status"] == "failed" and expected in run_info["error"]
         assert leftovers(out) == [] and tracebacks(out) == []
@@ -220,7 +220,7 @@ def test_a_killed_driver_ends_the_run_naming_it_with_no_traceback(
     run_info = json.loads((out / "run.json").read_text())
     assert run_info["status"] == "failed" and "magnet_driver_2" in run_info["error"]
     assert tracebacks(out) == []
-    assert bagio.read_run(out / "bag").frames_present >= 60
+    assert bags.read_run(out / "bag").frames_present >= 60
 
 
 def damage(bag: Path, copy: Path, seed: int, places: int = 5, size: int = 64) -> list[int]:
@@ -239,17 +239,17 @@ def damage(bag: Path, copy: Path, seed: int, places: int = 5, size: int = 64) ->
 def test_five_of_five_damaged_bags_are_detected_and_a_truncated_one_recovered(
     graph_run_120: Path, tmp_path: Path, capsys
 ) -> None:
-    good = bagio.read_run(graph_run_120 / "bag")
+    good = bags.read_run(graph_run_120 / "bag")
     detected = []
     for seed in range(5):
         copy = tmp_path / f"damaged_{seed}"
         offsets = damage(graph_run_120 / "bag", copy, seed)
         try:
-            record = bagio.read_run(copy)
-        except bagio.BagError as error:  # a named error is a detection too
+            record = bags.read_run(copy)
+        except bags.BagError as error:  # a named error is a detection too
             detected.append((seed, offsets, f"error: {error.problem}"))
             continue
-        named = [w for w in record.warnings if w.startswith((bagio.DAMAGED, "frames lost"))]
+        named = [w for w in record.warnings if w.startswith((bags.DAMAGED, "frames lost"))]
         assert not record.complete and record.cut_short and named, record.warnings
         kept = record.frames_present
         np.testing.assert_array_equal(record.n_views, good.n_views[:kept])
@@ -270,7 +270,7 @@ def test_five_of_five_damaged_bags_are_detected_and_a_truncated_one_recovered(
         mcap.write_bytes(mcap.read_bytes()[: int(0.9 * mcap.stat().st_size)])
         if not keep:
             (copy / "metadata.yaml").unlink()
-        recovered[keep] = bagio.read_run(copy)
+        recovered[keep] = bags.read_run(copy)
     print(
         f"| 90 %-truncated bag | with metadata.yaml {recovered[True].frames_present}, "
         f"without {recovered[False].frames_present} of 120 frames |"

@@ -16,7 +16,7 @@ from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec
 from multicam_common import topics
 from multicam_common.ros.qos import GRAPH_TOPICS
-from multicam_metrics.bagio import BagReader, read_run
+from multicam_metrics.bags import BagReader, read_run
 from multicam_metrics.summary import run_series
 from multicam_policy.algorithms import make_policy
 from multicam_sim.episode import run_episode

@@ -11,7 +11,7 @@ from multicam_bringup import cli
 from multicam_bringup.launcher import Launcher, NodeSpec
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 

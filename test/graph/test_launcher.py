@@ -26,7 +26,7 @@ from multicam_bringup.launcher import (
     lease_domain_id,
 )
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 
 from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.repo import ROOT

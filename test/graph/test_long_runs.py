@@ -14,7 +14,7 @@ import pytest
 
 from multicam_bringup import cli
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader, read_run
+from multicam_metrics.bags import BagReader, read_run
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.online import OnlineMetrics
 from multicam_metrics.summary import SeriesRecorder, summarise

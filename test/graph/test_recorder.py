@@ -31,9 +31,9 @@ from multicam_common.record import RunRecord
 from multicam_common.ros import convert
 from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
 from multicam_common.units import quantise_mm
-from multicam_metrics import bagio
+from multicam_metrics import bags
+from multicam_metrics.bags.completeness import SIM_FRAME_TOPICS, recording_finished, short_topics
 from multicam_metrics.nodes.recorder import message_class
-from multicam_metrics.recording import SIM_FRAME_TOPICS, recording_finished, short_topics
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 
@@ -160,7 +160,7 @@ def wait_until_flushed(bag_dir: Path, timeout_s: float = 60.0) -> dict[str, int]
     counts: dict[str, int] = {}
     while time.monotonic() < deadline:
         if any(bag_dir.glob("*.mcap")):
-            with bagio.BagReader(bag_dir) as bag:
+            with bags.BagReader(bag_dir) as bag:
                 counts = {name: info.message_count for name, info in bag.topics.items()}
             if all(counts.get(name, 0) >= n for name, n in wanted.items()):
                 return counts
@@ -209,7 +209,7 @@ def test_recorder_writes_every_topic_with_types_counts_and_qos_and_closes_on_sig
     assert record_the_episode_then_signal(graph, ros_domain_id, tmp_path, stop_signal) == 0
 
     assert (bag_dir / "metadata.yaml").exists()
-    with bagio.BagReader(bag_dir) as bag:
+    with bags.BagReader(bag_dir) as bag:
         assert bag.complete and bag.warnings == []
         assert {name: info.type_name for name, info in bag.topics.items()} == {
             spec.name: spec.type_name for spec in GRAPH_TOPICS
@@ -228,7 +228,7 @@ def test_recorder_writes_every_topic_with_types_counts_and_qos_and_closes_on_sig
         assert summary is not None
         assert summary.statistics.message_count == sum(expected_counts().values())
 
-    record = bagio.read_run(bag_dir)
+    record = bags.read_run(bag_dir)
     assert record.complete and record.warnings == []
     assert_run_matches_what_was_published(record)
 
@@ -241,9 +241,9 @@ def test_bag_left_by_sigkill_is_read_up_to_its_last_chunk_and_flagged_not_closed
     assert exit_code == -signal.SIGKILL
 
     assert not (bag_dir / "metadata.yaml").exists()
-    record = bagio.read_run(bag_dir)
+    record = bags.read_run(bag_dir)
     assert record.complete is False
-    assert any(warning.startswith(bagio.NOT_CLOSED) for warning in record.warnings)
+    assert any(warning.startswith(bags.NOT_CLOSED) for warning in record.warnings)
     assert_run_matches_what_was_published(record)
 
 

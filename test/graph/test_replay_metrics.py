@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 
 from multicam_bringup.cli import main
 from multicam_common import topics
-from multicam_metrics import bagio
+from multicam_metrics import bags
 from multicam_metrics.online import METRIC_NAMES
 
 from helpers.commands import MULTICAM
@@ -39,7 +39,7 @@ NEEDED = (topics.TISSUE_POINTS, topics.CAMERA_POSES)
 
 def real_system_bag(graph_bag: Path, out: Path) -> Path:
     """A bag of only the tissue cloud and camera poses, bytes and QoS as recorded."""
-    with bagio.BagReader(graph_bag) as source, bagio.BagWriter(out) as bag:
+    with bags.BagReader(graph_bag) as source, bags.BagWriter(out) as bag:
         for name in NEEDED:
             info = source.topics[name]
             bag.add_topic(name, info.type_name, info.offered_qos)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from rclpy.node import Node
 
-from multicam_metrics import bagio
+from multicam_metrics import bags
 
 from helpers.commands import multicam_run_argv, run_multicam
 from helpers.domains import leased_domain
@@ -82,7 +82,7 @@ def test_a_run_against_an_ideal_ros2_control_stack_equals_the_sim_backend_run(
             str(parameters),
         )
     reference = json.loads((sim_run / "summary.json").read_text())
-    ours, sims = bagio.read_run(tmp_path / "run" / "bag"), bagio.read_run(sim_run / "bag")
+    ours, sims = bags.read_run(tmp_path / "run" / "bag"), bags.read_run(sim_run / "bag")
     for name in ("M_V", "M_R", "M_TR", "M_AR"):
         assert summary["visual"][name] == pytest.approx(reference["visual"][name], abs=1e-9)
     assert summary == reference  # in fact to the last digit

@@ -19,7 +19,7 @@ from multicam_bringup.commands.run import write_results
 from multicam_bringup.graph import RunOptions
 from multicam_bringup.study import StudyError, StudyGraph
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader, read_run
+from multicam_metrics.bags import BagReader, read_run
 from multicam_policy.algorithms import make_policy
 from multicam_policy.checkpoint import shipped_checkpoint_path
 from multicam_sim.episode import run_episode

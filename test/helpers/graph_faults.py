@@ -25,7 +25,7 @@ import psutil
 
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 from multicam_sim.cameras import clamp_moves
 from multicam_sim.config import SceneConfig
 

@@ -19,7 +19,7 @@ from std_msgs.msg import String
 
 from multicam_common import topics
 from multicam_common.ros import convert
-from multicam_metrics.bagio import BagWriter
+from multicam_metrics.bags import BagWriter
 from multicam_metrics.online import OnlineMetrics
 from multicam_sim.config import SceneConfig
 from multicam_sim.nodes.sim_node import frame_messages

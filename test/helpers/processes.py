@@ -11,7 +11,7 @@ from pathlib import Path
 import psutil
 
 from multicam_common import topics
-from multicam_metrics.bagio import BagReader
+from multicam_metrics.bags import BagReader
 
 
 def _matching(

@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from multicam_bringup.graph import POLICY_NODE
-from multicam_metrics import bagio
+from multicam_metrics import bags
 
 from helpers.driver_probe import node_env
 from helpers.repo import ROOT
@@ -157,7 +157,7 @@ def test_the_compose_graph_runs_an_episode_and_records_it(ros_domain_id: int, tm
             if process.poll() is None:
                 os.killpg(process.pid, 2)
                 process.wait(timeout=20)
-    record = bagio.read_run(tmp_path / "c" / "bag")
+    record = bags.read_run(tmp_path / "c" / "bag")
     assert record.complete and record.frames_present == 30 and record.algorithm == "random"
     assert json.loads((tmp_path / "c" / "sim_stats.json").read_text())["frames"] == 30
     assert (tmp_path / "c" / "metrics.json").exists()

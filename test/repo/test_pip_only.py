@@ -34,12 +34,12 @@ from rosbags.typesys import Stores, get_typestore
 
 from multicam_bringup import cli
 from multicam_common import topics
-from multicam_metrics import bagio
+from multicam_metrics import bags
 
 out = sys.argv[1]
 store = get_typestore(Stores.ROS2_JAZZY)
 T = store.types
-qos = bagio.make_qos("reliable", "volatile", "keep_all", 0)
+qos = bags.make_qos("reliable", "volatile", "keep_all", 0)
 
 
 def header(frame):
@@ -56,7 +56,7 @@ cloud = np.zeros((120, 160), dtype=[(name, "<f4") for name in topics.TISSUE_FIEL
 cloud["n_views"] = 1
 fields = [T["sensor_msgs/msg/PointField"](name=n, offset=4 * i, datatype=7, count=1)
           for i, n in enumerate(topics.TISSUE_FIELDS)]
-with bagio.BagWriter(out + "/bag") as bag:
+with bags.BagWriter(out + "/bag") as bag:
     bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [qos])
     bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [qos])
     bag.add_topic(topics.EPISODE_INFO, "std_msgs/msg/String", [qos])
@@ -78,7 +78,7 @@ with bagio.BagWriter(out + "/bag") as bag:
         cdr = serialise(message, "geometry_msgs/msg/PoseArray")
         bag.write(topics.CAMERA_POSES, 10 + frame, cdr)
 
-record = bagio.read_run(out + "/bag")
+record = bags.read_run(out + "/bag")
 statuses = [
     cli.main(["bag", "info", out + "/bag"]),
     cli.main(["evaluate", out + "/bag", "--out", out + "/evaluation", "--no-figures"]),

@@ -17,13 +17,13 @@ from hypothesis import strategies as st
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_common import topics
-from multicam_metrics import bagio
+from multicam_metrics import bags
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
 FPS = 30.0
 FRAMES = 6
-QOS = bagio.make_qos("reliable", "volatile", "keep_all", 0)
+QOS = bags.make_qos("reliable", "volatile", "keep_all", 0)
 
 
 def header(frame: int):
@@ -80,7 +80,7 @@ def tool_weight(frame: int) -> np.ndarray:
 def write_bag(
     path: Path, frames: int = FRAMES, with_cloud: bool = True, **writer_options: object
 ) -> None:
-    with bagio.BagWriter(path, **writer_options) as bag:
+    with bags.BagWriter(path, **writer_options) as bag:
         if with_cloud:
             bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
         bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [QOS])
@@ -100,7 +100,7 @@ def closed_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_closed_bag_reads_back_every_frame_losslessly(closed_bag: Path) -> None:
-    record = bagio.read_run(closed_bag)
+    record = bags.read_run(closed_bag)
     assert record.complete and record.frames_present == FRAMES
     np.testing.assert_array_equal(record.tool_weight, [tool_weight(f) for f in range(FRAMES)])
     np.testing.assert_array_equal(record.n_views[:, 0, 0], [f % 4 for f in range(FRAMES)])
@@ -116,13 +116,13 @@ def test_every_uint8_tool_weight_survives_the_float32_cloud() -> None:
 
 def test_a_flushed_message_is_on_disk_before_the_bag_is_closed(tmp_path: Path) -> None:
     path = tmp_path / "open"
-    with bagio.BagWriter(path, flush_interval_s=60.0) as bag:
+    with bags.BagWriter(path, flush_interval_s=60.0) as bag:
         bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [QOS])
         bag.write(topics.CAMERA_POSES, 5, poses_bytes(0))  # small: stays in the open chunk
-        with bagio.BagReader(path) as reader:
+        with bags.BagReader(path) as reader:
             assert reader.topics == {}  # nothing on disk yet
         bag.flush()
-        with bagio.BagReader(path) as reader:
+        with bags.BagReader(path) as reader:
             assert not reader.complete
             assert reader.topics[topics.CAMERA_POSES].message_count == 1
             assert [m.log_time_ns for m in reader.messages()] == [5]
@@ -134,7 +134,7 @@ def test_chunks_are_compressed_off_the_writer_s_thread_in_order(tmp_path: Path) 
 
     path = tmp_path / "worker"
     threads = []
-    with bagio.BagWriter(path, compression="zstd") as bag:
+    with bags.BagWriter(path, compression="zstd") as bag:
         storage = bag._writer.storage
         compress = storage.compressor
 
@@ -148,13 +148,13 @@ def test_chunks_are_compressed_off_the_writer_s_thread_in_order(tmp_path: Path) 
         for frame in range(12):  # a cloud fills a chunk: one chunk a frame
             bag.write(topics.TISSUE_POINTS, 10 + frame, cloud_bytes(frame, tool_weight(frame)))
     assert len(threads) >= 12 and threading.get_ident() not in threads
-    verified = bagio.checksums.verify(path / "worker.mcap")
+    verified = bags.checksums.verify(path / "worker.mcap")
     assert (verified.data_ok, verified.summary_ok) == (True, True)
-    with bagio.BagReader(path) as reader:
+    with bags.BagReader(path) as reader:
         assert reader.complete and reader.warnings == []
         stamps = [m.log_time_ns for m in reader.messages()]
     assert stamps == list(range(10, 22))
-    assert bagio.mcap_layout(path / "worker.mcap").compressions == ("zstd",)
+    assert bags.mcap_layout(path / "worker.mcap").compressions == ("zstd",)
 
 
 @settings(
@@ -170,11 +170,11 @@ def test_a_torn_mcap_reads_a_prefix_of_the_frames_and_says_it_was_not_closed(
     torn.mkdir()
     (torn / "torn.mcap").write_bytes(full[: max(8, int(len(full) * fraction))])
     try:
-        record = bagio.read_run(torn)
-    except bagio.BagMissingTopicError:
+        record = bags.read_run(torn)
+    except bags.BagMissingTopicError:
         return  # cut before the first chunk holding the cloud and poses
     assert not record.complete
-    assert any(w.startswith(bagio.NOT_CLOSED) for w in record.warnings)
+    assert any(w.startswith(bags.NOT_CLOSED) for w in record.warnings)
     assert record.frames_present <= FRAMES
     expected = [tool_weight(f) for f in range(record.frames_present)]
     np.testing.assert_array_equal(record.tool_weight, np.reshape(expected, (-1, 120, 160)))
@@ -182,58 +182,58 @@ def test_a_torn_mcap_reads_a_prefix_of_the_frames_and_says_it_was_not_closed(
 
 def test_the_zstd_level_reaches_the_chunks_and_every_level_reads_back(tmp_path: Path) -> None:
     sizes = {}
-    for level in (bagio.ZSTD_LEVEL, 9):
+    for level in (bags.ZSTD_LEVEL, 9):
         path = tmp_path / f"level_{level}"
         write_bag(path, compression="zstd", compression_level=level)
-        assert bagio.mcap_layout(path / f"level_{level}.mcap").compressions == ("zstd",)
-        record = bagio.read_run(path)
+        assert bags.mcap_layout(path / f"level_{level}.mcap").compressions == ("zstd",)
+        record = bags.read_run(path)
         np.testing.assert_array_equal(record.tool_weight, [tool_weight(f) for f in range(FRAMES)])
         sizes[level] = (path / f"level_{level}.mcap").stat().st_size
-    assert sizes[9] < sizes[bagio.ZSTD_LEVEL]  # the level is applied, not rosbags' default
+    assert sizes[9] < sizes[bags.ZSTD_LEVEL]  # the level is applied, not rosbags' default
 
 
 def test_writer_rejects_a_zstd_level_out_of_range(tmp_path: Path) -> None:
-    with pytest.raises(bagio.BagError, match="compression level must be in .* got 23"):
-        bagio.BagWriter(tmp_path / "b", compression="zstd", compression_level=23)
+    with pytest.raises(bags.BagError, match="compression level must be in .* got 23"):
+        bags.BagWriter(tmp_path / "b", compression="zstd", compression_level=23)
 
 
 def test_writer_refuses_to_overwrite_and_names_the_path(closed_bag: Path) -> None:
-    with pytest.raises(bagio.BagExistsError, match=str(closed_bag)):
-        bagio.BagWriter(closed_bag)
+    with pytest.raises(bags.BagExistsError, match=str(closed_bag)):
+        bags.BagWriter(closed_bag)
 
 
 def test_writer_rejects_unknown_types_and_topics(tmp_path: Path) -> None:
-    with bagio.BagWriter(tmp_path / "b") as bag:
-        with pytest.raises(bagio.BagError, match="unknown message type"):
+    with bags.BagWriter(tmp_path / "b") as bag:
+        with pytest.raises(bags.BagError, match="unknown message type"):
             bag.add_topic("/x", "no_msgs/msg/Nothing")
-        with pytest.raises(bagio.BagError, match="never added"):
+        with pytest.raises(bags.BagError, match="never added"):
             bag.write("/y", 0, b"")
 
 
 def test_reader_errors_name_the_path_and_the_problem(tmp_path: Path) -> None:
-    with pytest.raises(bagio.BagNotFoundError, match="no such bag directory"):
-        bagio.read_run(tmp_path / "missing")
+    with pytest.raises(bags.BagNotFoundError, match="no such bag directory"):
+        bags.read_run(tmp_path / "missing")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(bagio.BagNotFoundError, match="neither metadata.yaml nor an .mcap"):
-        bagio.read_run(tmp_path / "empty")
+    with pytest.raises(bags.BagNotFoundError, match="neither metadata.yaml nor an .mcap"):
+        bags.read_run(tmp_path / "empty")
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "junk.mcap").write_bytes(b"not an mcap file at all")
-    with pytest.raises(bagio.BagCorruptError, match="bad magic"):
-        bagio.read_run(tmp_path / "junk")
+    with pytest.raises(bags.BagCorruptError, match="bad magic"):
+        bags.read_run(tmp_path / "junk")
     write_bag(tmp_path / "no_cloud", with_cloud=False)
-    with pytest.raises(bagio.BagMissingTopicError, match=topics.TISSUE_POINTS) as raised:
-        bagio.read_run(tmp_path / "no_cloud")
+    with pytest.raises(bags.BagMissingTopicError, match=topics.TISSUE_POINTS) as raised:
+        bags.read_run(tmp_path / "no_cloud")
     assert str(tmp_path / "no_cloud") in str(raised.value)
 
 
 def test_a_bag_without_episode_info_is_read_with_a_warning(tmp_path: Path) -> None:
     path = tmp_path / "anonymous"
-    with bagio.BagWriter(path) as bag:
+    with bags.BagWriter(path) as bag:
         bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
         bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [QOS])
         bag.write(topics.TISSUE_POINTS, 1, cloud_bytes(0, tool_weight(0)))
         bag.write(topics.CAMERA_POSES, 1, poses_bytes(0))
-    record = bagio.read_run(path)
+    record = bags.read_run(path)
     assert record.algorithm == "unknown" and record.frames_present == 1
     assert any(topics.EPISODE_INFO in w for w in record.warnings)
 
@@ -269,7 +269,7 @@ def test_the_writer_fills_every_crc_and_the_mcap_reader_checks_them(closed_bag: 
     (data_end,) = [r for r in records if isinstance(r, DataEnd)]
     (footer,) = [r for r in records if isinstance(r, Footer)]
     assert data_end.data_section_crc != 0 and footer.summary_crc != 0
-    checks = bagio.checksums.verify(closed_bag / "closed.mcap")
+    checks = bags.checksums.verify(closed_bag / "closed.mcap")
     assert (checks.data_ok, checks.summary_ok) == (True, True)
 
 
@@ -278,9 +278,9 @@ def test_a_chunk_that_fails_its_crc_is_skipped_and_the_lost_frames_are_named(
 ) -> None:
     start, length = chunk_offsets(closed_bag / "closed.mcap")[3]
     damaged = damaged_copy(closed_bag, tmp_path, "damaged", start + length // 2)
-    record = bagio.read_run(damaged)
+    record = bags.read_run(damaged)
     assert not record.complete and record.cut_short
-    damage = [w for w in record.warnings if w.startswith(bagio.DAMAGED)]
+    damage = [w for w in record.warnings if w.startswith(bags.DAMAGED)]
     assert len(damage) == 1 and f"byte {start}" in damage[0] and "1 chunks skipped" in damage[0]
     (lost,) = [w for w in record.warnings if w.startswith("frames lost")]
     missing = sorted(set(range(FRAMES)) - set(range(record.frames_present)))
@@ -289,7 +289,7 @@ def test_a_chunk_that_fails_its_crc_is_skipped_and_the_lost_frames_are_named(
         record.tool_weight, [tool_weight(f) for f in range(record.frames_present)]
     )
     assert missing  # the frames the chunk held are not taken for read
-    with bagio.BagReader(damaged) as reader:
+    with bags.BagReader(damaged) as reader:
         assert reader.damaged and not reader.complete
 
 
@@ -299,12 +299,12 @@ def test_damage_outside_every_chunk_is_detected_and_every_frame_still_read(
     mcap = closed_bag / "closed.mcap"
     start, length = chunk_offsets(mcap)[1]
     index = damaged_copy(closed_bag, tmp_path, "index", start + length + 12, size=4)
-    summary_start = bagio.checksums.read_end(mcap).summary_start
+    summary_start = bags.checksums.read_end(mcap).summary_start
     summary = damaged_copy(closed_bag, tmp_path, "summary", summary_start + 20, size=8)
     for bag, problem in ((index, "data section"), (summary, "summary")):
-        record = bagio.read_run(bag)
+        record = bags.read_run(bag)
         assert record.frames_present == FRAMES and not record.complete
-        (damage,) = [w for w in record.warnings if w.startswith(bagio.DAMAGED)]
+        (damage,) = [w for w in record.warnings if w.startswith(bags.DAMAGED)]
         assert f"the {problem} fails its CRC" in damage, damage
 
 
@@ -319,9 +319,9 @@ def test_a_truncated_bag_reads_the_same_with_or_without_its_metadata(
         mcap.write_bytes(mcap.read_bytes()[: int(mcap.stat().st_size * 0.9)])
         if not keep:
             (bag / "metadata.yaml").unlink()
-        records[keep] = bagio.read_run(bag)
+        records[keep] = bags.read_run(bag)
         assert not records[keep].complete
-        assert records[keep].warnings[0].startswith(bagio.NOT_CLOSED)
+        assert records[keep].warnings[0].startswith(bags.NOT_CLOSED)
     assert records[True].frames_present == records[False].frames_present >= 0.8 * FRAMES - 1
     np.testing.assert_array_equal(records[True].tool_weight, records[False].tool_weight)
 
@@ -362,7 +362,7 @@ def test_messages_that_do_not_conform_are_skipped_counted_and_flag_the_run(
     )
     moved = STORE.deserialize_cdr(cloud_bytes(3, tool_weight(3)), "sensor_msgs/msg/PointCloud2")
     moved.header = wrong_frame
-    with bagio.BagWriter(path) as bag:
+    with bags.BagWriter(path) as bag:
         bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
         bag.add_topic(topics.CAMERA_POSES, "geometry_msgs/msg/PoseArray", [QOS])
         bag.add_topic(topics.EPISODE_INFO, "std_msgs/msg/String", [QOS])
@@ -379,8 +379,8 @@ def test_messages_that_do_not_conform_are_skipped_counted_and_flag_the_run(
             bag.write(topics.CAMERA_POSES, 10 + frame, poses_bytes(frame))
             if frame == 1:  # a second cloud for the frame: the first is the frame's
                 bag.write(topics.TISSUE_POINTS, 11, cloud_bytes(1, tool_weight(5)))
-    record = bagio.read_run(path)
-    plain = bagio.read_run(closed_bag)
+    record = bags.read_run(path)
+    plain = bags.read_run(closed_bag)
     assert record.frames_present == FRAMES
     np.testing.assert_array_equal(record.tool_weight, plain.tool_weight)
     np.testing.assert_array_equal(record.camera_wall_mm, plain.camera_wall_mm)
@@ -400,14 +400,14 @@ import numpy as np
 sys.path.insert(0, {test_dir!r})
 from test_bagio import cloud_bytes, tool_weight, QOS
 from multicam_common import topics
-from multicam_metrics import bagio
+from multicam_metrics import bags
 resource.setrlimit(resource.RLIMIT_FSIZE, (3_000_000, 3_000_000))
-bag = bagio.BagWriter({path!r}).open()
+bag = bags.BagWriter({path!r}).open()
 bag.add_topic(topics.TISSUE_POINTS, "sensor_msgs/msg/PointCloud2", [QOS])
 try:
     for frame in range(100):
         bag.write(topics.TISSUE_POINTS, 10 + frame, cloud_bytes(frame, tool_weight(frame)))
-except bagio.BagWriteError as error:
+except bags.BagWriteError as error:
     print(error.kept[topics.TISSUE_POINTS], error.kept_bytes)
     print(error)
 """
@@ -426,6 +426,6 @@ def test_a_write_that_fails_cuts_the_bag_back_to_its_last_complete_chunk(tmp_pat
     assert 0 < kept < 100 and "file too large" in message and "not closed" in message, message
     assert (tmp_path / "b" / "b.mcap").stat().st_size == kept_bytes <= 3_000_000
     assert not (tmp_path / "b" / "metadata.yaml").exists()
-    with bagio.BagReader(tmp_path / "b") as reader:  # a clean unclosed bag: nothing torn
+    with bags.BagReader(tmp_path / "b") as reader:  # a clean unclosed bag: nothing torn
         assert reader.topics[topics.TISSUE_POINTS].message_count == kept
         assert "0 trailing bytes ignored" in reader.warnings[0]

@@ -10,8 +10,8 @@ import pytest
 from matplotlib.image import imread
 
 from multicam_metrics.errors import MetricsError
-from multicam_metrics.figures import FIGURES, write_figures
-from multicam_metrics.report import (
+from multicam_metrics.reports.figures import FIGURES, write_figures
+from multicam_metrics.reports.table import (
     TABLE_COLUMNS,
     evaluate_records,
     markdown_table,

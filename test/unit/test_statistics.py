@@ -12,15 +12,24 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from multicam_metrics.comparison import comparison_rows, markdown_comparison, write_comparison
-from multicam_metrics.report import TABLE_COLUMNS, evaluate_records, table_rows
+from multicam_metrics.reports.over_seeds import (
+    comparison_rows,
+    markdown_comparison,
+    write_comparison,
+)
+from multicam_metrics.reports.table import TABLE_COLUMNS, evaluate_records, table_rows
+from multicam_metrics.reports.tradeoff import (
+    SweepError,
+    compare_summaries,
+    plot_sweep,
+    sweep_points,
+)
 from multicam_metrics.statistics import (
     MeanInterval,
     StatisticsError,
     format_interval,
     mean_interval,
 )
-from multicam_metrics.sweep import SweepError, compare_summaries, plot_sweep, sweep_points
 
 from helpers.metrics_records import make_record
 

@@ -4,7 +4,7 @@
 the ``--beside`` algorithms in-process on the same seed, frames and scene (a lockstep
 graph run and the in-process episode are equal to the last digit, so this costs about a
 second each instead of a graph run each), prints one line per run and writes
-``OUT/overview.png`` (:func:`multicam_metrics.figures.overview`).
+``OUT/overview.png`` (:func:`multicam_metrics.reports.figures.overview`).
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ def overview(
 ) -> str:
     """The table of the graph run (``label``, read from ``graph_bag``) and the ``beside``
     algorithms' in-process episodes; writes ``out_png``."""
-    from multicam_metrics.bagio import read_run
-    from multicam_metrics.figures import overview as draw
-    from multicam_metrics.report import evaluate_records
+    from multicam_metrics.bags import read_run
+    from multicam_metrics.reports.figures import overview as draw
+    from multicam_metrics.reports.table import evaluate_records
     from multicam_policy.algorithms import make_policy
     from multicam_sim.config import scene_config_file
     from multicam_sim.episode import run_episode

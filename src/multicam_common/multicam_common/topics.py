@@ -27,7 +27,7 @@ CLOCK = "/clock"  # rosgraph_msgs/Clock (sim time)
 EPISODE_DONE = f"{NAMESPACE}/episode/done"  # std_msgs/Bool, transient-local
 # std_msgs/String, transient-local: JSON {"algorithm", "seed", "frames", "fps", "mode",
 # "config": SceneConfig.to_dict()}, published once by the sim at start-up (the bag's
-# episode metadata, read back by multicam_metrics.bagio.read_run).
+# episode metadata, read back by multicam_metrics.bags.read_run).
 EPISODE_INFO = f"{NAMESPACE}/episode/info"
 
 

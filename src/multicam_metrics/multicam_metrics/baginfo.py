@@ -1,9 +1,9 @@
 """What a bag holds, like ``ros2 bag info``, plus what this project knows (``multicam bag info``).
 
-No rclpy: a bag is read with :class:`multicam_metrics.bagio.BagReader`, so a closed bag, a
+No rclpy: a bag is read with :class:`multicam_metrics.bags.BagReader`, so a closed bag, a
 bag left unclosed by a crash (SIGKILL), a damaged one and a bag from another system are
 all described. Readable frames, the run's health (held frames) and the messages that do
-not conform are what :func:`bagio.read_run` finds (:func:`bagio.record_of`: it skips and
+not conform are what :func:`bags.read_run` finds (:func:`bags.record_of`: it skips and
 counts those messages). Docs: docs/recording.md.
 """
 
@@ -19,7 +19,7 @@ from rosbags.interfaces import Qos
 
 from multicam_common.files import format_bytes
 from multicam_common.units import NANOSECONDS_PER_SECOND
-from multicam_metrics import bagio
+from multicam_metrics import bags
 from multicam_metrics.health import health_text, summarise_health
 
 _INFINITE_SEC = 0x7FFFFFFF  # rosbag2 writes "infinite" durations as (2^31 - 1) s
@@ -31,7 +31,7 @@ class BagSummary:
 
     Attributes:
         files: (file name, bytes) of every .mcap file.
-        layouts: the :class:`bagio.McapLayout` of each file.
+        layouts: the :class:`bags.McapLayout` of each file.
         complete: the bag was closed (metadata.yaml and the MCAP summary written).
         warnings: what was odd ("bag was not closed: ...", no episode/info, ...).
         start_ns, end_ns: receive time of the first and last message (0: none).
@@ -46,12 +46,12 @@ class BagSummary:
 
     path: Path
     files: tuple[tuple[str, int], ...]
-    layouts: tuple[bagio.McapLayout, ...]
+    layouts: tuple[bags.McapLayout, ...]
     complete: bool
     warnings: tuple[str, ...]
     start_ns: int
     end_ns: int
-    topics: tuple[bagio.TopicInfo, ...]
+    topics: tuple[bags.TopicInfo, ...]
     episode: dict[str, Any]
     frames_readable: int | None
     damaged: bool = False
@@ -110,19 +110,19 @@ def describe_bag(path: Path | str, progress: Callable[[int], Any] | None = None)
             decompressed).
 
     Raises:
-        BagNotFoundError, BagCorruptError: see :class:`bagio.BagReader`.
+        BagNotFoundError, BagCorruptError: see :class:`bags.BagReader`.
     """
-    with bagio.BagReader(path) as bag:
-        episode, warnings = bagio.episode_info(bag)
+    with bags.BagReader(path) as bag:
+        episode, warnings = bags.episode_info(bag)
         frames = health = None
-        if all(name in bag.topics for name in bagio.REQUIRED_TOPICS):
-            record = bagio.record_of(bag, progress)
+        if all(name in bag.topics for name in bags.REQUIRED_TOPICS):
+            record = bags.record_of(bag, progress)
             frames, health = record.frames_present, summarise_health(record)
             warnings = [w for w in record.warnings if w not in bag.warnings]
         return BagSummary(
             path=bag.path,
             files=tuple((f.name, f.stat().st_size) for f in bag.mcap_files),
-            layouts=tuple(bagio.mcap_layout(f) for f in bag.mcap_files),
+            layouts=tuple(bags.mcap_layout(f) for f in bag.mcap_files),
             complete=bag.complete,
             warnings=(*bag.warnings, *warnings),
             start_ns=bag.start_ns,

@@ -1,10 +1,10 @@
 """Table I over several seeds: per metric the mean over seeds and its 95% confidence interval.
 
-Built on :func:`multicam_metrics.report.table_rows` (means, percentage difference against
+Built on :func:`multicam_metrics.reports.table.table_rows` (means, percentage difference against
 the ``jerk`` algorithm, comfort); this module adds, per algorithm and metric, the
 Student-t interval of :mod:`multicam_metrics.statistics` over the algorithm's runs (one
 run per seed). :class:`IntervalTable` gives the cells to the one Table I writer
-(:func:`multicam_metrics.report.write_tables`), which writes ``table.md``, ``table.csv``
+(:func:`multicam_metrics.reports.table.write_tables`), which writes ``table.md``, ``table.csv``
 and ``table.json``:
 
 - ``table.md``: cells ``mean ± half-width``; under each algorithm its percentage
@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from multicam_metrics.report import (
+from multicam_metrics.reports.table import (
     TABLE_COLUMNS,
     Evaluation,
     MeanTable,

@@ -1,4 +1,4 @@
-"""The paper's figures from an :class:`~multicam_metrics.report.Evaluation` (PNG, headless).
+"""The paper's figures from an :class:`~multicam_metrics.reports.table.Evaluation` (PNG, headless).
 
 Matplotlib is used through ``Figure`` + the Agg canvas only (no pyplot, no global backend
 switch), so it runs on a machine without a display and leaves a caller's pyplot alone.
@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 
 from multicam_common.names import REWARD_TOTAL_COLUMN
 from multicam_metrics.comfort import comfortable, preferred_view
-from multicam_metrics.report import Evaluation, RunResult
+from multicam_metrics.reports.table import Evaluation, RunResult
 
 CAMERA_COLOURS = ("#08306b", "#2171b5", "#6baed6")  # three shades of blue, as the paper
 ACTION_AXES = ("dx1", "dy1", "dx2", "dy2", "dx3", "dy3")

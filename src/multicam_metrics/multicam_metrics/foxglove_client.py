@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from multicam_metrics.foxglove_view import HOST, SUBPROTOCOL
+from multicam_metrics.bags.foxglove_view import HOST, SUBPROTOCOL
 
 MESSAGE_DATA = 0x01
 

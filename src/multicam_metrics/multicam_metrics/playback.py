@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from multicam_common import topics
 from multicam_common.errors import MulticamError
-from multicam_metrics.bagio import TopicInfo
+from multicam_metrics.bags import TopicInfo
 
 RawMessage = tuple[str, str, int, bytes]  # topic, type, receive time ns, CDR bytes
 # A participant already running announces itself every 3 s (Fast DDS's default period),

@@ -12,7 +12,7 @@ from typing import Any
 
 from multicam_common import topics
 from multicam_common.messages import frame_from_nanoseconds
-from multicam_metrics.bagio import make_qos
+from multicam_metrics.bags import make_qos
 
 # The sim publishes each of these once a frame: in lockstep the bag is complete only when
 # it holds `frames` of each (reliable samples can arrive well after episode/done).
@@ -91,7 +91,7 @@ def episode_answered(
 
 
 def bag_qos(profile: Any) -> Any:
-    """The rosbags description (:func:`~multicam_metrics.bagio.make_qos`) of an rclpy QoS
+    """The rosbags description (:func:`~multicam_metrics.bags.make_qos`) of an rclpy QoS
     profile: what the bag's metadata stores as the topic's offered QoS."""
     return make_qos(
         reliability=profile.reliability.name,

@@ -13,7 +13,7 @@ mean "all cameras" score of the ``q3d`` runs, or each run's own mean (flagged as
 
 This module holds the one Table I writer (:func:`markdown_table`, :func:`write_tables`),
 for the runs of one evaluation (:class:`MeanTable`, ``multicam evaluate``) and for runs
-over seeds (:class:`multicam_metrics.comparison.IntervalTable`, ``multicam compare``):
+over seeds (:class:`multicam_metrics.reports.over_seeds.IntervalTable`, ``multicam compare``):
 the layout, difference rows, comfort table and files are written here once, and a table
 variant gives only its rows and cells.
 """
@@ -335,7 +335,7 @@ class MeanTable:
     The one Table I writer (:func:`markdown_table`, :func:`write_tables`) lays out the
     metric table, its difference rows, the comfort table and the three files; it asks its
     table for what differs between this table and Table I over seeds
-    (:class:`multicam_metrics.comparison.IntervalTable`): the rows, headings and cells.
+    (:class:`multicam_metrics.reports.over_seeds.IntervalTable`): the rows, headings and cells.
     """
 
     count_title = "runs"
@@ -463,7 +463,7 @@ def write_tables(
 
     Args:
         table: the variant (default :class:`MeanTable`; over seeds,
-            :class:`multicam_metrics.comparison.IntervalTable`).
+            :class:`multicam_metrics.reports.over_seeds.IntervalTable`).
 
     Returns:
         The paths written.
@@ -535,7 +535,7 @@ def table_document(evaluation: Evaluation, rows: list[dict]) -> dict:
 
     Args:
         rows: the table's rows (:func:`table_rows`, or over seeds
-            :func:`multicam_metrics.comparison.comparison_rows`).
+            :func:`multicam_metrics.reports.over_seeds.comparison_rows`).
     """
     return {
         "reference": evaluation.reference,

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from multicam_metrics.errors import MetricsError
-from multicam_metrics.figures import _new_figure, _save
+from multicam_metrics.reports.figures import _new_figure, _save
 from multicam_metrics.statistics import CONFIDENCE, MeanInterval, mean_interval
 
 NO_PENALTY = None  # the kappa_m key of c3 (no motion penalty)

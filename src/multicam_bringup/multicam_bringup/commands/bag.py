@@ -101,15 +101,15 @@ def run_info(args: argparse.Namespace) -> int:
     """``multicam bag info``."""
     from tqdm import tqdm
 
-    from multicam_metrics import bagio
-    from multicam_metrics.baginfo import describe_bag, format_summary
+    from multicam_metrics import bags
+    from multicam_metrics.bags.info import describe_bag, format_summary
 
     def progress(total: int) -> tqdm:
         return tqdm(total=total, desc="counting frames", unit="msg", file=sys.stderr, leave=False)
 
     try:
         summary = describe_bag(args.bag, progress=progress)
-    except (bagio.BagError, ValueError) as error:
+    except (bags.BagError, ValueError) as error:
         print(f"multicam bag info: error: {error}", file=sys.stderr)
         return EXIT_ERROR
     if args.json:
@@ -142,9 +142,9 @@ def run_play(args: argparse.Namespace) -> int:
     """``multicam bag play``."""
     from tqdm import tqdm
 
-    from multicam_metrics import bagio
-    from multicam_metrics.foxglove_view import FoxgloveError
-    from multicam_metrics.playback import PlaybackError, PlayOptions
+    from multicam_metrics import bags
+    from multicam_metrics.bags.foxglove_view import FoxgloveError
+    from multicam_metrics.bags.playback import PlaybackError, PlayOptions
 
     try:
         options = PlayOptions(
@@ -185,7 +185,7 @@ def run_play(args: argparse.Namespace) -> int:
                 say=say,
                 result=result,
             )
-        except (bagio.BagError, PlaybackError, FoxgloveError) as error:
+        except (bags.BagError, PlaybackError, FoxgloveError) as error:
             print(f"multicam bag play: error: {error}", file=sys.stderr)
             return EXIT_ERROR
         except KeyboardInterrupt:

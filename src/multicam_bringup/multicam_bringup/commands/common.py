@@ -9,7 +9,7 @@ from pathlib import Path
 
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, MODES, TEST_SEED
 
-FOXGLOVE_PORT = 8765  # multicam_metrics.foxglove_view.DEFAULT_PORT (not imported: it is slow)
+FOXGLOVE_PORT = 8765  # multicam_metrics.bags.foxglove_view.DEFAULT_PORT (not imported: it is slow)
 
 
 def add_learned_algorithm_argument(parser: argparse.ArgumentParser) -> None:

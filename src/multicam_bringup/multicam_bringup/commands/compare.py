@@ -10,8 +10,8 @@ its logs in ``DIR/graph_logs/``); after a failed run the rest go on in a new one
 ``--fresh-graph`` (and ``--mode realtime``) starts a graph per run instead, as ``multicam
 run`` does (:func:`~multicam_bringup.commands.run.run_graph`; its ``logs/`` in the run's
 folder). Every bag is read back once and evaluated together
-(:func:`multicam_metrics.report.evaluate_records`) into Table I with the mean over seeds
-and its 95% confidence interval (:mod:`multicam_metrics.comparison`:
+(:func:`multicam_metrics.reports.table.evaluate_records`) into Table I with the mean over seeds
+and its 95% confidence interval (:mod:`multicam_metrics.reports.over_seeds`:
 ``DIR/table.md``, ``table.csv``, ``table.json``) and the paper's figures, one set per
 seed with every algorithm (``DIR/figures/seed<seed>/``).
 
@@ -292,7 +292,7 @@ def finished_record(run: PlannedRun):
     a frame may be lost by design (the bag's warnings say which, the table's JSON carries
     them). Returns ``None`` otherwise.
     """
-    from multicam_metrics.bagio import BagError, read_run
+    from multicam_metrics.bags import BagError, read_run
 
     options = run.options
     try:
@@ -378,7 +378,7 @@ def _read_back(run: PlannedRun, run_info: dict):
     Raises:
         CompareError: the bag cannot be read or is not complete.
     """
-    from multicam_metrics.bagio import BagError, read_run
+    from multicam_metrics.bags import BagError, read_run
 
     started = time.monotonic()
     try:
@@ -502,26 +502,26 @@ def _attempt(function, *args):
 
 def evaluate(plan: list[PlannedRun], records: dict, args: argparse.Namespace) -> list[Path]:
     """Table I over seeds and the per-seed figures from the finished runs' records."""
-    from multicam_metrics import comparison, figures, report
+    from multicam_metrics.reports import figures, over_seeds, table
 
-    evaluation = report.evaluate_records(
+    evaluation = table.evaluate_records(
         list(records.values()),
         comfort_threshold=args.comfort_threshold,
         sources=[str(run.options.bag_dir) for run in plan],
     )
-    written = comparison.write_comparison(evaluation, args.out)
+    written = over_seeds.write_comparison(evaluation, args.out)
     if not args.no_figures:
         for seed in dict.fromkeys(run.seed for run in plan):
             runs = [result for result in evaluation.runs if result.seed == seed]
-            subset = report.Evaluation(runs=runs, thresholds=evaluation.thresholds)
+            subset = table.Evaluation(runs=runs, thresholds=evaluation.thresholds)
             written += figures.write_figures(subset, args.out / "figures" / f"seed{seed}")
-    print(comparison.markdown_comparison(evaluation), end="")
+    print(over_seeds.markdown_comparison(evaluation), end="")
     return written
 
 
 def run(args: argparse.Namespace) -> int:
     """The ``compare`` command; returns the exit code."""
-    from multicam_metrics.bagio import BagError
+    from multicam_metrics.bags import BagError
     from multicam_metrics.errors import MetricsError
 
     out_dir = args.out

@@ -1,6 +1,6 @@
 """``multicam evaluate BAG [BAG ...] --out DIR``: Table I and the paper's figures from bags.
 
-Reads each bag with :func:`multicam_metrics.bagio.read_run`, recomputes every metric from
+Reads each bag with :func:`multicam_metrics.bags.read_run`, recomputes every metric from
 the recorded clouds and positions, and writes ``DIR/table.md``, ``table.csv``,
 ``table.json``, ``DIR/figures/*.png`` and, with ``--per-frame``, every metric frame by
 frame in ``DIR/per_frame/*.csv``. A bad bag, threshold or output directory is
@@ -67,13 +67,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate the bags; returns the exit code."""
-    from multicam_metrics import bagio, errors, figures, report
+    from multicam_metrics import bags, errors
     from multicam_metrics.health import health_text, summarise_health
+    from multicam_metrics.reports import figures, table
 
     records = []
     try:
         for bag in tqdm(args.bags, desc="reading bags", unit="bag", file=sys.stderr):
-            record = bagio.read_run(bag)
+            record = bags.read_run(bag)
             for warning in record.warnings:
                 tqdm.write(f"multicam evaluate: warning: {bag}: {warning}", file=sys.stderr)
             if record.cut_short:
@@ -88,17 +89,17 @@ def run(args: argparse.Namespace) -> int:
                     file=sys.stderr,
                 )
             records.append(record)
-        evaluation = report.evaluate_records(
+        evaluation = table.evaluate_records(
             records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]
         )
-        written = report.write_tables(evaluation, args.out)
+        written = table.write_tables(evaluation, args.out)
         if args.per_frame:
-            written += report.write_per_frame(evaluation, args.out)
+            written += table.write_per_frame(evaluation, args.out)
         if not args.no_figures:
             written += figures.write_figures(evaluation, args.out / "figures")
-    except (bagio.BagError, errors.MetricsError, OSError) as error:
+    except (bags.BagError, errors.MetricsError, OSError) as error:
         print(f"multicam evaluate: error: {error}", file=sys.stderr)
         return EXIT_ERROR
-    print(report.markdown_table(evaluation), end="")
+    print(table.markdown_table(evaluation), end="")
     print(f"wrote {len(written)} files under {args.out}", file=sys.stderr)
     return 0

@@ -428,7 +428,7 @@ def _summary(options, run_info: dict, record=None) -> dict:
     run_info["metrics_node"] = {k: own[k] for k in ("frames_received", "frames_missing")}
     health = None
     if options.record:
-        from multicam_metrics.bagio import BagError, read_run
+        from multicam_metrics.bags import BagError, read_run
         from multicam_metrics.summary import summarise
 
         try:

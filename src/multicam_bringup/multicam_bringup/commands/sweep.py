@@ -185,7 +185,7 @@ def sweep_table(points: list) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from multicam_common.signals import sigterm_as_interrupt
-    from multicam_metrics.sweep import SweepError, plot_sweep, sweep_points
+    from multicam_metrics.reports.tradeoff import SweepError, plot_sweep, sweep_points
     from multicam_sim.config import ConfigError
 
     seeds = list(dict.fromkeys(args.seeds))

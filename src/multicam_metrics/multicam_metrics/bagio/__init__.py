@@ -18,8 +18,8 @@ The names below are the package's API (``from multicam_metrics import bagio``).
 
 from __future__ import annotations
 
-from multicam_metrics.bagio import checksums
-from multicam_metrics.bagio.errors import (
+from multicam_metrics.bags import checksums
+from multicam_metrics.bags.errors import (
     BagCorruptError,
     BagError,
     BagExistsError,
@@ -27,17 +27,17 @@ from multicam_metrics.bagio.errors import (
     BagNotFoundError,
     BagWriteError,
 )
-from multicam_metrics.bagio.reader import DAMAGED, NOT_CLOSED, BagReader
-from multicam_metrics.bagio.run import (
+from multicam_metrics.bags.reader import DAMAGED, NOT_CLOSED, BagReader
+from multicam_metrics.bags.run import (
     REQUIRED_TOPICS,
     episode_info,
     header_stamp_ns,
     read_run,
     record_of,
 )
-from multicam_metrics.bagio.torn import McapLayout, mcap_layout
-from multicam_metrics.bagio.types import BagMessage, TopicInfo
-from multicam_metrics.bagio.writer import (
+from multicam_metrics.bags.torn import McapLayout, mcap_layout
+from multicam_metrics.bags.types import BagMessage, TopicInfo
+from multicam_metrics.bags.writer import (
     COMPRESSIONS,
     ZSTD_LEVEL,
     ZSTD_LEVELS,

@@ -1,7 +1,7 @@
 """MCAP checksums: the CRC-32s the writer fills in and every reader checks (docs/recording.md).
 
 rosbags' MCAP writer leaves every CRC at 0 ("not computed"), so nothing could tell a
-corrupt bag from a good one. The bag writer (:mod:`multicam_metrics.bagio.writer`) fills,
+corrupt bag from a good one. The bag writer (:mod:`multicam_metrics.bags.writer`) fills,
 as the MCAP specification defines them:
 
 - each Chunk's ``uncompressed_crc``: the CRC-32 of its records before compression
@@ -11,7 +11,7 @@ as the MCAP specification defines them:
   to the footer's ``summary_crc`` field (:func:`seal`, once the summary is written).
 
 Readers check the chunk CRC as they decompress a chunk (rosbags and the record walker
-of :mod:`~multicam_metrics.bagio.torn` both do), and :func:`verify` checks the other two
+of :mod:`~multicam_metrics.bags.torn` both do), and :func:`verify` checks the other two
 of a closed bag. A CRC of 0 means "not recorded" (a bag from before, or another writer).
 No rclpy import.
 """

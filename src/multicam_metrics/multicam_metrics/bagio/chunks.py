@@ -1,7 +1,7 @@
 """A bag's closed chunks, compressed and written on a thread of their own (docs/recording.md).
 
 :class:`ChunkWorker` takes each chunk the writer closes off the caller's thread and writes
-it in order (:func:`~multicam_metrics.bagio.checksums.write_chunk`: the CRC, zstd, the
+it in order (:func:`~multicam_metrics.bags.checksums.write_chunk`: the CRC, zstd, the
 chunk and its message indexes), then pushes the file to the operating system. zstd and
 the CRC release the GIL, so the recorder's callbacks go on taking messages while the last
 chunk is compressed: zstd (~1.4 ms a graph frame at level -1) is off the message loop. At
@@ -18,7 +18,7 @@ import queue
 import threading
 from typing import Any
 
-from multicam_metrics.bagio.checksums import write_chunk
+from multicam_metrics.bags.checksums import write_chunk
 
 DEPTH = 2  # closed chunks (~520 kB each in a graph bag) waiting for the worker at most
 

@@ -1,9 +1,9 @@
 """Reading a rosbag2 bag back, closed, left unfinished by a crash, or damaged (docs/recording.md).
 
 A closed bag is read by rosbags through its metadata, once its data-section and summary
-CRCs check out (:mod:`multicam_metrics.bagio.checksums`; rosbags checks each chunk's CRC
+CRCs check out (:mod:`multicam_metrics.bags.checksums`; rosbags checks each chunk's CRC
 as it decompresses it). Every other bag is read chunk by chunk by the record walker of
-:mod:`multicam_metrics.bagio.torn`, which skips what it cannot read, and is flagged
+:mod:`multicam_metrics.bags.torn`, which skips what it cannot read, and is flagged
 ``complete=False`` with a warning that says why:
 
 - no ``metadata.yaml`` (left by SIGKILL): "bag was not closed", up to its last chunk;
@@ -26,10 +26,10 @@ from typing import Any, Self
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader, ReaderError
 
-from multicam_metrics.bagio import checksums
-from multicam_metrics.bagio.errors import BagCorruptError, BagNotFoundError
-from multicam_metrics.bagio.torn import ChunkSpan, TornMcap
-from multicam_metrics.bagio.types import TYPESTORE, BagMessage, TopicInfo
+from multicam_metrics.bags import checksums
+from multicam_metrics.bags.errors import BagCorruptError, BagNotFoundError
+from multicam_metrics.bags.torn import ChunkSpan, TornMcap
+from multicam_metrics.bags.types import TYPESTORE, BagMessage, TopicInfo
 
 NOT_CLOSED = "bag was not closed"
 DAMAGED = "bag is damaged"

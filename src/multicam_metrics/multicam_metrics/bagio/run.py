@@ -23,8 +23,8 @@ from multicam_common import messages, topics
 from multicam_common.names import REWARD_TERMS
 from multicam_common.record import RunRecord
 from multicam_common.units import DEFAULT_FPS, MM_PER_M, NANOSECONDS_PER_SECOND, quantise_mm
-from multicam_metrics.bagio.errors import BagCorruptError, BagMissingTopicError
-from multicam_metrics.bagio.reader import BagReader
+from multicam_metrics.bags.errors import BagCorruptError, BagMissingTopicError
+from multicam_metrics.bags.reader import BagReader
 
 REQUIRED_TOPICS = (topics.TISSUE_POINTS, topics.CAMERA_POSES)
 

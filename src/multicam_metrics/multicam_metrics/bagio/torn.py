@@ -1,6 +1,6 @@
 """Recovering a torn MCAP file: one left without its summary by a crash (SIGKILL, power).
 
-The writer closes a chunk at least every half second (:mod:`multicam_metrics.bagio.writer`),
+The writer closes a chunk at least every half second (:mod:`multicam_metrics.bags.writer`),
 so a torn file holds complete chunks followed by at most one partial record. This module
 walks the records from the magic, keeps every complete chunk (CRC-checked) and ignores the
 trailing bytes; :func:`mcap_layout` tells an indexed file from a torn one. mcap's own
@@ -31,8 +31,8 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2 import ReaderError
 from rosbags.rosbag2.metadata import parse_qos
 
-from multicam_metrics.bagio.errors import BagCorruptError
-from multicam_metrics.bagio.types import TopicInfo
+from multicam_metrics.bags.errors import BagCorruptError
+from multicam_metrics.bags.types import TopicInfo
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _OPCODES = frozenset(int(opcode) for opcode in Opcode)

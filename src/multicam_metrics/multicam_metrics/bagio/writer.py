@@ -5,16 +5,16 @@ A rosbag2 directory (``metadata.yaml`` + ``<name>.mcap``, rosbag2 format version
 written by rosbags, every topic with its offered QoS profiles. For crash safety the open
 chunk is closed whenever it holds ``chunk_bytes`` (256 KiB) or is ``flush_interval_s``
 (0.5 s) old. A closed chunk is compressed and written, then the file flushed to the
-operating system, on a thread of its own (:class:`~multicam_metrics.bagio.chunks.
+operating system, on a thread of its own (:class:`~multicam_metrics.bags.chunks.
 ChunkWorker`: zstd is off the caller's message loop), at most two closed chunks waiting;
 :meth:`BagWriter.flush` (the recorder calls it from a timer) and :meth:`BagWriter.close`
 wait until every closed chunk is on disk. After a SIGKILL the ``.mcap`` therefore holds
 every message up to the last chunk written: at most half a second or 256 KiB, and the
 chunks still waiting (at most two, ~1 MB of a graph bag), is lost
-(:mod:`multicam_metrics.bagio.torn` reads it back).
+(:mod:`multicam_metrics.bags.torn` reads it back).
 
 Every chunk carries its CRC-32, and a closed bag its data-section and summary CRCs
-(:mod:`multicam_metrics.bagio.checksums`), so a reader can tell a corrupt bag. A write
+(:mod:`multicam_metrics.bags.checksums`), so a reader can tell a corrupt bag. A write
 that fails (a full disk) raises :class:`BagWriteError`; the ``.mcap`` is then cut back to
 its last complete chunk, a clean unclosed bag that reads back like one left by SIGKILL.
 """
@@ -43,10 +43,10 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
 from multicam_common.files import format_bytes, write_failure
 from multicam_common.units import NANOSECONDS_PER_SECOND
-from multicam_metrics.bagio import checksums
-from multicam_metrics.bagio.chunks import ChunkWorker
-from multicam_metrics.bagio.errors import BagError, BagExistsError, BagWriteError
-from multicam_metrics.bagio.types import TYPESTORE
+from multicam_metrics.bags import checksums
+from multicam_metrics.bags.chunks import ChunkWorker
+from multicam_metrics.bags.errors import BagError, BagExistsError, BagWriteError
+from multicam_metrics.bags.types import TYPESTORE
 
 ROSBAG2_VERSION = 9  # the format ROS 2 Jazzy's ros2 bag writes
 CHUNK_BYTES = 256 * 1024

@@ -1,7 +1,7 @@
 """live_view: the running graph in Foxglove (``multicam run --foxglove [PORT]``).
 
 Subscribes to every graph topic (``multicam_common.ros.qos.GRAPH_TOPICS``) serialised
-(``raw=True``) and hands the bytes to a :class:`multicam_metrics.foxglove_view.FoxgloveView`
+(``raw=True``) and hands the bytes to a :class:`multicam_metrics.bags.foxglove_view.FoxgloveView`
 on ws://127.0.0.1:PORT. A viewer must never slow the graph: per-frame and status topics
 are read best effort (a best-effort reader puts no back-pressure on a reliable writer,
 and a late frame is worth nothing to a viewer once the next exists); the latched topics
@@ -27,7 +27,7 @@ from multicam_common.errors import ParameterError
 from multicam_common.ros.params import declare, declare_shared
 from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
 from multicam_common.ros.runtime import run_node
-from multicam_metrics.foxglove_view import DEFAULT_PORT, FoxgloveError, FoxgloveView
+from multicam_metrics.bags.foxglove_view import DEFAULT_PORT, FoxgloveError, FoxgloveView
 from multicam_metrics.nodes.recorder import message_class
 
 

@@ -3,8 +3,8 @@
 Publishes the serialised bytes read from the bag (``Publisher.publish(bytes)``: rclpy
 hands them to the middleware as they are, nothing is decoded or re-encoded) on publishers
 with each topic's recorded offered QoS (or the default profile: reliable, keep-last 10,
-volatile), paced by :func:`multicam_metrics.playback.pace`, once DDS discovery has settled
-(:func:`~multicam_metrics.playback.settle_discovery`; ``discovery_wait=False`` skips it).
+volatile), paced by :func:`multicam_metrics.bags.playback.pace`, once DDS discovery has settled
+(:func:`~multicam_metrics.bags.playback.settle_discovery`; ``discovery_wait=False`` skips it).
 ``ROS_DOMAIN_ID`` and
 ``ROS_AUTOMATIC_DISCOVERY_RANGE`` come from the environment. Ctrl-C (SIGINT) stops it
 between two messages; the node and its context are shut down on the way out.
@@ -30,10 +30,9 @@ from rosgraph_msgs.msg import Clock
 
 from multicam_common import topics
 from multicam_common.units import NANOSECONDS_PER_SECOND
-from multicam_metrics.bagio import BagReader, TopicInfo
-from multicam_metrics.foxglove_view import FoxgloveView, has_schema
-from multicam_metrics.nodes.recorder import message_class
-from multicam_metrics.playback import (
+from multicam_metrics.bags import BagReader, TopicInfo
+from multicam_metrics.bags.foxglove_view import FoxgloveView, has_schema
+from multicam_metrics.bags.playback import (
     PlaybackError,
     PlayOptions,
     Timeline,
@@ -42,6 +41,7 @@ from multicam_metrics.playback import (
     settle_discovery,
     wait_for_subscribers,
 )
+from multicam_metrics.nodes.recorder import message_class
 
 DEFAULT_QOS = QoSProfile(depth=10)  # reliable, keep-last 10, volatile: what `ros2 topic` uses
 CLOCK_QOS = QoSProfile(depth=1)

@@ -3,12 +3,12 @@
 Subscribes to every topic of ``multicam_common.ros.qos.GRAPH_TOPICS`` (and, with
 ``record_bridge``, the bridge setpoint / feedback topics) with the same QoS as their
 publishers, takes the messages serialised (``raw=True``: the CDR bytes as they came off
-the wire, never decoded) and writes them through :class:`multicam_metrics.bagio.BagWriter`
+the wire, never decoded) and writes them through :class:`multicam_metrics.bags.BagWriter`
 stamped with their receive time. SIGINT and SIGTERM close the bag (MCAP summary +
 metadata.yaml); after SIGKILL everything up to the last flushed chunk (at most
-``flush_interval_s`` old) is readable by :func:`multicam_metrics.bagio.read_run`. A write
+``flush_interval_s`` old) is readable by :func:`multicam_metrics.bags.read_run`. A write
 that fails (a full disk) ends the node with one error line saying where and what the bag
-kept (:class:`~multicam_metrics.bagio.BagWriteError`; the bag is cut back to its last
+kept (:class:`~multicam_metrics.bags.BagWriteError`; the bag is cut back to its last
 complete chunk).
 
 With ``study:=true`` (a study graph, :mod:`multicam_common.ros.study`) ``output`` is not
@@ -46,7 +46,7 @@ from multicam_common.ros.qos import (
 from multicam_common.ros.runtime import end_with_failure, run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study import DONE, READY, StudyFollower, declare_study
-from multicam_metrics.bagio import (
+from multicam_metrics.bags import (
     COMPRESSIONS,
     ZSTD_LEVEL,
     ZSTD_LEVELS,
@@ -54,13 +54,13 @@ from multicam_metrics.bagio import (
     BagWriteError,
     BagWriter,
 )
-from multicam_metrics.bagio.run import header_stamp_ns
-from multicam_metrics.recording import (
+from multicam_metrics.bags.completeness import (
     bag_qos,
     episode_answered,
     recording_finished,
     short_topics,
 )
+from multicam_metrics.bags.run import header_stamp_ns
 
 __all__ = ["RECORDING_DEPTH", "Recorder", "main", "message_class", "recording_qos"]
 
