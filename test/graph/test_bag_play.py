@@ -10,13 +10,11 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import rclpy
-from driver_probe import node_env
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -41,9 +39,12 @@ from multicam_metrics.bags.playback import (
 )
 from multicam_metrics.nodes.player import DEFAULT_QOS, rclpy_qos
 
+from helpers.commands import MULTICAM
+from helpers.driver_probe import node_env
+
 
 def play_command(bag: Path, *arguments: str) -> list[str]:
-    return [sys.executable, "-m", "multicam_bringup.cli", "bag", "play", str(bag), *arguments]
+    return [*MULTICAM, "bag", "play", str(bag), *arguments]
 
 
 def start_player(bag: Path, domain_id: int, log: Path, *arguments: str) -> subprocess.Popen:

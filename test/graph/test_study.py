@@ -13,11 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from domains import TEST_DOMAIN_IDS
 
 from multicam_bringup.commands.compare import plan_runs
 from multicam_bringup.graph import RunOptions
-from multicam_bringup.launcher import lease_domain_id
 from multicam_bringup.runs import write_results
 from multicam_bringup.studies.graph_runs import WarmGraphExecutor, graph_run_task
 from multicam_bringup.study import StudyError, StudyGraph
@@ -26,6 +24,8 @@ from multicam_metrics.bags import BagReader, read_run
 from multicam_policy.algorithms import make_policy
 from multicam_policy.checkpoint import shipped_checkpoint_path
 from multicam_sim.episode import run_episode
+
+from helpers.domains import leased_domain
 
 EPISODES = (("jerk", 1000, 60), ("q3d", 1001, 60), ("random", 1000, 120))
 LEARNED = ("jerk", "q3d")
@@ -63,7 +63,7 @@ def options_of(out: Path, algorithm: str, seed: int, frames: int) -> RunOptions:
 def study(tmp_path_factory) -> Path:
     """The out folder of one study graph that ran :data:`EPISODES`."""
     out = tmp_path_factory.mktemp("study")
-    with lease_domain_id(domain_ids=TEST_DOMAIN_IDS) as domain:
+    with leased_domain() as domain:
         first = options_of(out, *EPISODES[0])
         with StudyGraph(first, domain, out / "graph_logs") as graph:
             for episode in EPISODES:

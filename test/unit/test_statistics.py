@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from metrics_records import make_record
 from scipy import stats
 
 from multicam_metrics.reports.over_seeds import (
@@ -31,6 +30,8 @@ from multicam_metrics.statistics import (
     format_interval,
     mean_interval,
 )
+
+from helpers.metrics_records import make_record
 
 SMALL_GRID = (12, 16)
 
