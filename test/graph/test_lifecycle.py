@@ -17,18 +17,20 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from driver_probe import START_MM, Probe, node_env, node_process
 from geometry_msgs.msg import PointStamped
 from lifecycle_msgs.msg import TransitionEvent
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
 
 from multicam_common import topics
 from multicam_common.ros import convert
 from multicam_common.ros.lifecycle import STATES, LifecycleClient
+
+from helpers.commands import MULTICAM, multicam_run_argv
+from helpers.driver_probe import START_MM, Probe, node_env, node_process
+from helpers.ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 
@@ -204,25 +206,15 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     parameters = driver_parameters(tmp_path / "drivers.yaml")
     spinner = threading.Thread(target=spin)
     spinner.start()
+    argv = multicam_run_argv(
+        tmp_path / "run",
+        mode="realtime",
+        frames=300,
+        driver_backend="ros2_control",
+        driver_params=parameters,
+    )
     run = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "multicam_bringup.cli",
-            "run",
-            "--algorithm",
-            "random",
-            "--mode",
-            "realtime",
-            "--frames",
-            "300",
-            "--driver-backend",
-            "ros2_control",
-            "--driver-params",
-            str(parameters),
-            "--out",
-            str(tmp_path / "run"),
-        ],
+        [*MULTICAM, *argv],
         env=node_env(ros_domain_id),
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -358,7 +350,7 @@ def test_multicam_lifecycle_gets_and_changes_a_driver_s_state_from_the_command_l
 ) -> None:
     def lifecycle(*arguments: str) -> subprocess.CompletedProcess:
         return subprocess.run(
-            [sys.executable, "-m", "multicam_bringup.cli", "lifecycle", *arguments],
+            [*MULTICAM, "lifecycle", *arguments],
             env=node_env(ros_domain_id),
             capture_output=True,
             text=True,

@@ -19,8 +19,6 @@ import time
 from pathlib import Path
 
 import rclpy
-from driver_probe import node_env
-from metrics_records import same_value
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -30,6 +28,10 @@ from multicam_bringup.cli import main
 from multicam_common import topics
 from multicam_metrics import bags
 from multicam_metrics.online import METRIC_NAMES
+
+from helpers.commands import MULTICAM
+from helpers.driver_probe import node_env
+from helpers.metrics_records import same_value
 
 FRAMES = 120
 NEEDED = (topics.TISSUE_POINTS, topics.CAMERA_POSES)
@@ -108,15 +110,7 @@ def test_metrics_node_on_a_replay_equals_evaluate_per_frame(
         assert subscription.get_publisher_count() == 1, (logs / "metrics_node.log").read_text()
         with (logs / "play.log").open("w") as log:
             player = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "multicam_bringup.cli",
-                    "bag",
-                    "play",
-                    str(bag),
-                    *(f"--wait-for={name}" for name in NEEDED),
-                ],
+                [*MULTICAM, "bag", "play", str(bag), *(f"--wait-for={name}" for name in NEEDED)],
                 env=node_env(ros_domain_id),
                 stdout=log,
                 stderr=subprocess.STDOUT,

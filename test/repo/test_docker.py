@@ -17,12 +17,13 @@ from pathlib import Path
 
 import pytest
 import yaml
-from driver_probe import node_env
 
 from multicam_bringup.graph import POLICY_NODE
 from multicam_metrics import bags
 
-ROOT = Path(__file__).resolve().parents[2]
+from helpers.driver_probe import node_env
+from helpers.repo import ROOT
+
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 NODE_EXECUTABLES = {
