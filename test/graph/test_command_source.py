@@ -33,7 +33,7 @@ from multicam_sim.nodes.command_source import CommandSource, split_node_name
 
 from helpers.driver_probe import FPS, Probe
 
-FRAMES = 150  # outlasts the probe's discovery (it announces itself as the graph's nodes do)
+FRAMES = 400  # outlasts the probe's discovery under load (it matched the drivers at frame 144 once)
 FOREIGN_STEP_M = (1e-3, 0.0)  # valid (1 mm), and not what the static policy sends (0, 0)
 
 
