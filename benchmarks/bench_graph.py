@@ -262,7 +262,7 @@ def main() -> None:
                 fps = frames / stats["wall_time_s"]
                 print(
                     f"  lockstep throughput: {fps:.1f} frames/s = {fps / core_fps:.2f}x the "
-                    f"in-process episode (goal >= 0.6x)"
+                    f"in-process episode (the goal is against the messaging floor: >= 0.5x it)"
                 )
                 record(
                     f"graph.lockstep_fps.{kind}",

@@ -92,8 +92,8 @@ def table(rows: list[dict]) -> str:
     values = {row["key"]: row["value"] for row in rows}
     lines = [
         f"Measured by `make bench` on {datetime.date.today().isoformat()}: {machine()}. "
-        "Load is the 1-minute load average when the figure was taken; above 1 on two cores, "
-        "something else shared the machine.",
+        "Load is the 1-minute load average when the figure was printed; the benchmark's own "
+        "processes count in it (a graph run alone gives 2-4 on two cores).",
         "",
         "| what | measured | goal | script | load |",
         "|---|---|---|---|---|",
