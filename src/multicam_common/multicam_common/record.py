@@ -1,10 +1,10 @@
 """The run record: one run, frame by frame, whichever way it was run.
 
 The in-process episode (``multicam_sim.episode.run_episode``) and the bag reader
-(``multicam_metrics.bag.read_run``) both produce a :class:`RunRecord`; the metrics
-(``multicam_metrics.summary``, ``report``, ``figures``) take one. The lockstep graph's
-bag and the in-process episode of the same algorithm and seed give records whose arrays
-are equal to the last digit (docs/ros_graph.md). No rclpy import.
+(``multicam_metrics.bags.read_run``) both produce a :class:`RunRecord`; the metrics
+(``multicam_metrics.summary``, ``reports.table``, ``reports.figures``) take one. The
+lockstep graph's bag and the in-process episode of the same algorithm and seed give
+records whose arrays are equal to the last digit (docs/ros_graph.md). No rclpy import.
 
 Counts of frames have two names that never mix: :attr:`RunRecord.frames_present` (the
 frames the arrays hold, T) and :attr:`RunRecord.frames_requested` (what the episode was
@@ -47,7 +47,7 @@ class RunRecord:
         node_rejected: what the graph's nodes rejected while it ran (their last
             ``input_rejected_<topic>_<reason>`` on /diagnostics), node -> key -> count.
         path: the bag the run was read from (None: in-process).
-        topics: a bag's topics, name -> ``multicam_metrics.bag.TopicInfo``.
+        topics: a bag's topics, name -> ``multicam_metrics.bags.TopicInfo``.
     """
 
     algorithm: str
