@@ -12,7 +12,7 @@ import pytest
 
 from multicam_common.errors import EXIT_ERROR, MulticamError
 
-from helpers.repo import PACKAGES
+from helpers.repo import PACKAGES, ROOT
 
 
 def project_exception_classes() -> list[type[BaseException]]:
@@ -33,20 +33,57 @@ def test_every_exception_class_of_the_project_derives_from_multicam_error():
     assert [c.__qualname__ for c in classes if not issubclass(c, MulticamError)] == []
 
 
-def test_a_named_error_a_command_does_not_handle_is_one_line_and_exit_2(monkeypatch, capsys):
+def main_with_a_failing_command(monkeypatch, argv: list[str], error: BaseException) -> int:
+    """``multicam ARGV`` with the command replaced by one that raises ``error``."""
     from multicam_bringup import cli
-    from multicam_policy.checkpoint import CheckpointError
 
     def failing(args):
-        raise CheckpointError("the file holds no weights")
+        raise error
 
     parser = cli.build_parser()
     parse = parser.parse_args
     monkeypatch.setattr(cli, "build_parser", lambda: parser)
     failing_args = lambda argv: Namespace(**{**vars(parse(argv)), "func": failing})
     monkeypatch.setattr(parser, "parse_args", failing_args)
-    assert cli.main(["checkpoint", "info", "x.pt"]) == EXIT_ERROR
-    assert capsys.readouterr().err == "multicam checkpoint: error: the file holds no weights\n"
+    return cli.main(argv)
+
+
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (["bag", "info", "x"], "multicam bag info: error: the file holds no weights"),
+        (["checkpoint", "info", "x.pt"], "multicam checkpoint info: the file holds no weights"),
+        (["evaluate", "x", "--out", "y"], "multicam evaluate: error: the file holds no weights"),
+    ],
+)
+def test_a_named_error_a_command_raises_is_one_line_and_exit_2(monkeypatch, capsys, argv, line):
+    from multicam_policy.checkpoint import CheckpointError
+
+    error = CheckpointError("the file holds no weights")
+    assert main_with_a_failing_command(monkeypatch, argv, error) == EXIT_ERROR
+    assert capsys.readouterr().err == line + "\n"
+
+
+def test_an_os_error_a_command_raises_is_one_line_and_exit_2(monkeypatch, capsys):
+    error = FileNotFoundError(2, "No such file or directory", "runs/x")
+    assert (
+        main_with_a_failing_command(monkeypatch, ["evaluate", "x", "--out", "y"], error)
+        == EXIT_ERROR
+    )
+    assert capsys.readouterr().err == (
+        "multicam evaluate: error: [Errno 2] No such file or directory: 'runs/x'\n"
+    )
+
+
+def test_no_command_turns_an_error_into_a_line_or_exit_2_itself():
+    commands = ROOT / "src/multicam_bringup/multicam_bringup/commands"
+    found = [
+        f"{path.name}:{number}: {line.strip()}"
+        for path in sorted(commands.glob("*.py"))
+        for number, line in enumerate(path.read_text().splitlines(), 1)
+        if "return EXIT_ERROR" in line or ": error:" in line
+    ]
+    assert found == []  # raise instead: cli.main prints the line and exits 2
 
 
 @pytest.mark.parametrize("builtin", [ValueError, RuntimeError])

@@ -4,9 +4,9 @@ catches (no rclpy import).
 
 Every exception class in ``src/`` derives from :class:`MulticamError` (tested), and also
 from the builtin it refines (``ValueError`` for bad input, ``RuntimeError`` for a failed
-run), so callers may catch either. The ``multicam`` command prints any MulticamError a
-sub-command did not handle as one line, ``multicam COMMAND: error: ...``, and exits with
-:data:`EXIT_ERROR`.
+run), so callers may catch either. A ``multicam`` sub-command raises what stops it; the
+``multicam`` command alone prints a MulticamError (or ``OSError``) as one line,
+``multicam COMMAND: error: ...``, and exits with :data:`EXIT_ERROR`.
 """
 
 from __future__ import annotations

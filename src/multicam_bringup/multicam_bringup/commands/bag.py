@@ -15,8 +15,8 @@ import json
 import sys
 from pathlib import Path
 
-from multicam_bringup.commands.common import add_foxglove_argument
-from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED
+from multicam_bringup.commands.common import add_foxglove_argument, input_errors_named
+from multicam_common.errors import EXIT_INTERRUPTED
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -101,17 +101,13 @@ def run_info(args: argparse.Namespace) -> int:
     """``multicam bag info``."""
     from tqdm import tqdm
 
-    from multicam_metrics import bags
     from multicam_metrics.bags.info import describe_bag, format_summary
 
     def progress(total: int) -> tqdm:
         return tqdm(total=total, desc="counting frames", unit="msg", file=sys.stderr, leave=False)
 
-    try:
+    with input_errors_named():
         summary = describe_bag(args.bag, progress=progress)
-    except (bags.BagError, ValueError) as error:
-        print(f"multicam bag info: error: {error}", file=sys.stderr)
-        return EXIT_ERROR
     if args.json:
         print(json.dumps(summary.to_json(), indent=2))
     else:
@@ -142,11 +138,9 @@ def run_play(args: argparse.Namespace) -> int:
     """``multicam bag play``."""
     from tqdm import tqdm
 
-    from multicam_metrics import bags
-    from multicam_metrics.bags.foxglove_view import FoxgloveError
-    from multicam_metrics.bags.playback import PlaybackError, PlayOptions
+    from multicam_metrics.bags.playback import PlayOptions
 
-    try:
+    with input_errors_named():
         options = PlayOptions(
             rate=args.rate,
             topics=tuple(args.topics) if args.topics else None,
@@ -155,9 +149,6 @@ def run_play(args: argparse.Namespace) -> int:
             clock_hz=args.clock,
         )
         wait_for = parse_wait_for(args.wait_for)
-    except (PlaybackError, ValueError) as error:
-        print(f"multicam bag play: error: {error}", file=sys.stderr)
-        return EXIT_ERROR
 
     def say(text: str) -> None:
         tqdm.write(f"multicam bag play: {text}", file=sys.stderr)
@@ -185,9 +176,6 @@ def run_play(args: argparse.Namespace) -> int:
                 say=say,
                 result=result,
             )
-        except (bags.BagError, PlaybackError, FoxgloveError) as error:
-            print(f"multicam bag play: error: {error}", file=sys.stderr)
-            return EXIT_ERROR
         except KeyboardInterrupt:
             say(f"stopped by Ctrl-C after {result.messages} messages; player shut down")
             return EXIT_INTERRUPTED

@@ -12,10 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
-
-from multicam_common.errors import EXIT_ERROR
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -44,14 +41,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from multicam_policy.checkpoint import CheckpointError, export_inference_checkpoint
+    from multicam_policy.checkpoint import export_inference_checkpoint
 
-    try:
-        size_before = args.source.stat().st_size if args.source.is_file() else 0
-        path = export_inference_checkpoint(args.source, args.out)
-    except (CheckpointError, OSError) as error:
-        print(f"multicam checkpoint export: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    size_before = args.source.stat().st_size if args.source.is_file() else 0
+    path = export_inference_checkpoint(args.source, args.out)
     size = path.stat().st_size
     print(f"{path}: {size / 2**20:.2f} MB (from {args.source}, {size_before / 2**20:.2f} MB)")
     return 0
@@ -77,13 +70,7 @@ def describe(path: Path) -> dict:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    from multicam_policy.checkpoint import CheckpointError
-
-    try:
-        description = describe(args.checkpoint)
-    except (CheckpointError, OSError) as error:
-        print(f"multicam checkpoint info: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    description = describe(args.checkpoint)
     if args.json:
         print(json.dumps(description, indent=2))
         return 0

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
+from multicam_common.errors import MulticamError
 from multicam_common.files import write_json
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, MODES, TEST_SEED
 
@@ -131,46 +134,89 @@ def summary_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def record_settings(
-    path: Path,
-    settings: dict,
-    section: str,
-    entries: dict,
-    error: type[Exception],
-    holds: str,
-    entry_name: str,
-) -> None:
+class InputError(MulticamError, ValueError):
+    """A builtin ``ValueError`` the core raised for a command's input, with its message
+    unchanged (see :func:`input_errors_named`)."""
+
+
+@contextmanager
+def input_errors_named() -> Iterator[None]:
+    """Raise a plain ``ValueError`` met inside as an :class:`InputError` with the same
+    message, so that ``multicam`` prints it as one line; a :class:`MulticamError` passes
+    unchanged."""
+    try:
+        yield
+    except MulticamError:
+        raise
+    except ValueError as error:
+        raise InputError(str(error)) from None
+
+
+class SettingsMismatchError(MulticamError, ValueError):
+    """A study folder's settings file is not JSON, or the folder holds work made with other
+    settings.
+
+    ``differences`` names each differing setting (``"frames: recorded 100, now 80"``) and
+    ``entries`` each differing entry, ``key -> (recorded, now)``; both are empty when the
+    file is not JSON.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        differences: list[str] | None = None,
+        entries: dict[str, tuple] | None = None,
+        problem: str = "",
+    ) -> None:
+        self.path, self.differences, self.entries = path, differences or [], entries or {}
+        self.problem = problem
+        super().__init__(self.worded("work made", "entry"))
+
+    def worded(self, holds: str, entry_name: str) -> str:
+        """The message, with the folder's work said as ``holds`` (``DIR holds <holds> with
+        other settings (...); choose another --out``) and each differing entry named
+        ``<entry_name> <key>``."""
+        if self.problem:
+            return f"{self.path} is not JSON ({self.problem}); choose another --out"
+        named = [
+            f"{entry_name} {key}: recorded {recorded}, now {now}"
+            for key, (recorded, now) in self.entries.items()
+        ]
+        return (
+            f"{self.path.parent} holds {holds} with other settings "
+            f"({'; '.join(self.differences + named)}); choose another --out"
+        )
+
+
+def record_settings(path: Path, settings: dict, section: str, entries: dict) -> None:
     """Record a study folder's settings in ``path`` (JSON), or check them against it.
 
     ``settings`` must equal what is recorded; ``entries`` (one per algorithm, point, ...)
     go under ``section``: new ones are added, a recorded one must be equal.
 
     Raises:
-        error: the file is not JSON, or the folder ``holds`` work made with other
-            settings (the message lists each difference, ``entry_name`` naming entries).
+        SettingsMismatchError: the file is not JSON, or the folder holds work made with
+            other settings (the message lists each difference).
     """
     recorded: dict = {}
     if path.exists():
         try:
             recorded = json.loads(path.read_text())
         except json.JSONDecodeError as problem:
-            raise error(f"{path} is not JSON ({problem}); choose another --out") from None
-        problems = [
+            raise SettingsMismatchError(path, problem=str(problem)) from None
+        differences = [
             f"{key}: recorded {recorded.get(key)!r}, now {value!r}"
             for key, value in settings.items()
             if recorded.get(key) != value
         ]
         known = recorded.get(section, {})
-        problems += [
-            f"{entry_name} {key}: recorded {known[key]}, now {entry}"
+        changed = {
+            key: (known[key], entry)
             for key, entry in entries.items()
             if key in known and known[key] != entry
-        ]
-        if problems:
-            raise error(
-                f"{path.parent} holds {holds} with other settings ({'; '.join(problems)}); "
-                "choose another --out"
-            )
+        }
+        if differences or changed:
+            raise SettingsMismatchError(path, differences, changed)
     known = recorded.get(section, {})
     write_json(path, {**recorded, **settings, section: {**known, **entries}})
 

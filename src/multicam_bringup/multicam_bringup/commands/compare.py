@@ -47,25 +47,21 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from multicam_bringup.commands.common import (
+    SettingsMismatchError,
     add_mode_argument,
     add_seeds_argument,
     parse_threshold,
     record_settings,
 )
-from multicam_bringup.graph import GraphOptionsError, RunOptions
+from multicam_bringup.graph import RunOptions
 from multicam_bringup.studies.executor import TASK_LOGS, Executor, StudyFailedError, finished
 from multicam_bringup.studies.graph_runs import (
     WarmGraphExecutor,
     finished_record,
     graph_run_task,
 )
-from multicam_bringup.studies.ray_executor import (
-    RayConnectError,
-    RayUnavailableError,
-    add_ray_argument,
-    executor_for,
-)
-from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, MulticamError
+from multicam_bringup.studies.ray_executor import add_ray_argument, executor_for
+from multicam_common.errors import EXIT_INTERRUPTED, MulticamError
 from multicam_common.files import sha256_file, write_json
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
@@ -272,15 +268,10 @@ def check_settings(out_dir: Path, settings: dict) -> None:
         CompareError: the folder holds runs made with other settings.
     """
     plain = {key: value for key, value in settings.items() if key != "checkpoints"}
-    record_settings(
-        out_dir / SETTINGS_FILE,
-        plain,
-        "checkpoints",
-        settings["checkpoints"],
-        CompareError,
-        "runs made",
-        "checkpoint of",
-    )
+    try:
+        record_settings(out_dir / SETTINGS_FILE, plain, "checkpoints", settings["checkpoints"])
+    except SettingsMismatchError as error:
+        raise CompareError(error.worded("runs made", "checkpoint of")) from None
 
 
 def choose_executor(
@@ -383,10 +374,13 @@ def evaluate(plan: list[PlannedRun], records: dict, args: argparse.Namespace) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    """The ``compare`` command; returns the exit code."""
-    from multicam_metrics.bags import BagError
-    from multicam_metrics.errors import MetricsError
+    """The ``compare`` command; returns the exit code.
 
+    Raises:
+        CompareError, StudyFailedError, GraphOptionsError, BagError, MetricsError, OSError,
+            RayUnavailableError, RayConnectError: what stops the comparison (``multicam``
+            prints it as one line, exit 2; finished runs are kept).
+    """
     out_dir = args.out
     try:
         with sigterm_as_interrupt():
@@ -425,18 +419,6 @@ def run(args: argparse.Namespace) -> int:
             if failures:
                 raise StudyFailedError(failures, len(plan), "runs")
             written = evaluate(plan, records, args)
-    except (
-        CompareError,
-        StudyFailedError,
-        GraphOptionsError,
-        BagError,
-        MetricsError,
-        OSError,
-        RayUnavailableError,
-        RayConnectError,
-    ) as error:
-        print(f"multicam compare: error: {error}", file=sys.stderr)
-        return EXIT_ERROR
     except KeyboardInterrupt:
         print(
             "multicam compare: interrupted; the running graph was shut down. The same "

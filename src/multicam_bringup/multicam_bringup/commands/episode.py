@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from multicam_bringup.commands.common import (
     add_episode_arguments,
+    input_errors_named,
     planner_settings_text,
     summary_table,
 )
 from multicam_bringup.runs import episode_summary
-from multicam_common.errors import EXIT_ERROR
 from multicam_common.files import write_json
 
 
@@ -31,18 +30,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from multicam_policy.algorithms import make_policy
     from multicam_policy.planner import parse_settings
-    from multicam_sim.config import ConfigError
     from multicam_sim.episode import run_episode
 
-    try:
+    with input_errors_named():
         settings = parse_settings(planner_settings_text(args))
         policy = make_policy(
             args.algorithm, args.seed, checkpoint=args.checkpoint, planner_settings=settings
         )
         record = run_episode(policy, args.seed, args.frames, progress=not args.quiet)
-    except (ConfigError, ValueError, OSError) as error:
-        print(f"multicam episode: {error}", file=sys.stderr)
-        return EXIT_ERROR
     summary = episode_summary(record, algorithm=args.algorithm, seed=args.seed)
     print(summary_table(summary))
     if args.json:

@@ -18,7 +18,6 @@ from pathlib import Path
 from tqdm import tqdm
 
 from multicam_bringup.commands.common import parse_threshold
-from multicam_common.errors import EXIT_ERROR
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -48,40 +47,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Evaluate the bags; returns the exit code."""
-    from multicam_metrics import bags, errors
+    """Evaluate the bags; returns the exit code.
+
+    Raises:
+        BagError, MetricsError, OSError: a bag, threshold or the output folder is bad.
+    """
+    from multicam_metrics import bags
     from multicam_metrics.health import health_text, summarise_health
     from multicam_metrics.reports import figures, table
 
     records = []
-    try:
-        for bag in tqdm(args.bags, desc="reading bags", unit="bag", file=sys.stderr):
-            record = bags.read_run(bag)
-            for warning in record.warnings:
-                tqdm.write(f"multicam evaluate: warning: {bag}: {warning}", file=sys.stderr)
-            if record.cut_short:
-                tqdm.write(
-                    f"multicam evaluate: {bag} is PARTIAL (flagged in the table)", file=sys.stderr
-                )
-            health = summarise_health(record)
-            if health["flagged"]:
-                tqdm.write(
-                    f"multicam evaluate: {bag}: health {health_text(health)} "
-                    "(flagged in the table)",
-                    file=sys.stderr,
-                )
-            records.append(record)
-        evaluation = table.evaluate_records(
-            records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]
-        )
-        written = table.write_tables(evaluation, args.out)
-        if args.per_frame:
-            written += table.write_per_frame(evaluation, args.out)
-        if not args.no_figures:
-            written += figures.write_figures(evaluation, args.out / "figures")
-    except (bags.BagError, errors.MetricsError, OSError) as error:
-        print(f"multicam evaluate: error: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    for bag in tqdm(args.bags, desc="reading bags", unit="bag", file=sys.stderr):
+        record = bags.read_run(bag)
+        for warning in record.warnings:
+            tqdm.write(f"multicam evaluate: warning: {bag}: {warning}", file=sys.stderr)
+        if record.cut_short:
+            tqdm.write(
+                f"multicam evaluate: {bag} is PARTIAL (flagged in the table)", file=sys.stderr
+            )
+        health = summarise_health(record)
+        if health["flagged"]:
+            tqdm.write(
+                f"multicam evaluate: {bag}: health {health_text(health)} (flagged in the table)",
+                file=sys.stderr,
+            )
+        records.append(record)
+    evaluation = table.evaluate_records(
+        records, comfort_threshold=args.comfort_threshold, sources=[str(b) for b in args.bags]
+    )
+    written = table.write_tables(evaluation, args.out)
+    if args.per_frame:
+        written += table.write_per_frame(evaluation, args.out)
+    if not args.no_figures:
+        written += figures.write_figures(evaluation, args.out / "figures")
     print(table.markdown_table(evaluation), end="")
     print(f"wrote {len(written)} files under {args.out}", file=sys.stderr)
     return 0

@@ -20,9 +20,13 @@ import argparse
 import os
 import sys
 
-from multicam_common.errors import EXIT_ERROR
+from multicam_common.errors import EXIT_FAILED, MulticamError
 
 ACTIONS = ("get", "configure", "activate", "deactivate", "cleanup", "shutdown")
+
+
+class LifecycleCommandError(MulticamError, RuntimeError):
+    """An unknown action, or a node that is not reached or does not answer in time."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -59,11 +63,7 @@ def run(args: argparse.Namespace) -> int:
     actions = args.actions or ["get"]
     unknown = [action for action in actions if action not in ACTIONS]
     if unknown:
-        print(
-            f"multicam lifecycle: unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}",
-            file=sys.stderr,
-        )
-        return EXIT_ERROR
+        raise LifecycleCommandError(f"unknown action {unknown[0]!r}; one of {', '.join(ACTIONS)}")
     from multicam_bringup.launcher import (
         SMALL_SEGMENT_MB,
         fastdds_profile,
@@ -75,7 +75,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def call_the_services(target: str, actions: list[str], timeout: float) -> int:
-    """Do ``actions`` on ``target``'s lifecycle services; print each state reached."""
+    """Do ``actions`` on ``target``'s lifecycle services; print each state reached.
+
+    Returns EXIT_FAILED when the node refuses a transition.
+
+    Raises:
+        LifecycleCommandError: the node is not reached, or does not answer, in ``timeout``.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -92,23 +98,19 @@ def call_the_services(target: str, actions: list[str], timeout: float) -> int:
         client = LifecycleClient(node, target)
         if not wait_for(executor, client.ready, timeout):
             domain = os.environ.get("ROS_DOMAIN_ID", "0")
-            print(
-                f"multicam lifecycle: {target} has no lifecycle services on domain {domain} "
-                f"(waited {timeout:g} s)",
-                file=sys.stderr,
+            raise LifecycleCommandError(
+                f"{target} has no lifecycle services on domain {domain} (waited {timeout:g} s)"
             )
-            return EXIT_ERROR
         for action in actions:
             answer = client.get_state() if action == "get" else client.change_state(action)
             if not wait_for(executor, answer.done, timeout):
-                print(f"multicam lifecycle: {target} did not answer {action}", file=sys.stderr)
-                return EXIT_ERROR
+                raise LifecycleCommandError(f"{target} did not answer {action}")
             if action != "get" and not answer.result().success:
                 print(
                     f"multicam lifecycle: {target} refused {action} (see its diagnostics)",
                     file=sys.stderr,
                 )
-                return 1
+                return EXIT_FAILED
             state, transitions = client.get_state(), client.available_transitions()
             done = (state, transitions)
             wait_for(executor, lambda done=done: all(f.done() for f in done), timeout)

@@ -33,7 +33,7 @@ from multicam_bringup.commands.common import (
     summary_table,
 )
 from multicam_bringup.runs import RunError, run_graph
-from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED
+from multicam_common.errors import EXIT_INTERRUPTED
 from multicam_common.names import ALGORITHMS
 
 
@@ -111,9 +111,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from multicam_bringup.graph import GraphOptionsError, RunOptions
-    from multicam_common.errors import ParameterError
-    from multicam_sim.config import ConfigError
+    from multicam_bringup.graph import RunOptions
 
     try:
         options = RunOptions(
@@ -134,9 +132,6 @@ def run(args: argparse.Namespace) -> int:
         if args.overwrite:
             remove_previous_run(options)
         summary = run_graph(options, args.domain_id, args.timeout)
-    except (GraphOptionsError, RunError, ParameterError, ConfigError) as error:
-        print(f"multicam run: {error}", file=sys.stderr)
-        return EXIT_ERROR
     except KeyboardInterrupt:
         print("multicam run: interrupted; every node was shut down", file=sys.stderr)
         return EXIT_INTERRUPTED

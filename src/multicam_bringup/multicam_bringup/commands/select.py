@@ -26,16 +26,9 @@ The selection core (the episodes, the rules, the report) is
 from __future__ import annotations
 
 import argparse
-import sys
 
-from multicam_bringup.commands.common import add_learned_algorithm_argument
-from multicam_bringup.studies.executor import StudyFailedError
-from multicam_bringup.studies.ray_executor import (
-    RayConnectError,
-    RayUnavailableError,
-    add_ray_argument,
-    executor_for,
-)
+from multicam_bringup.commands.common import add_learned_algorithm_argument, input_errors_named
+from multicam_bringup.studies.ray_executor import add_ray_argument, executor_for
 from multicam_bringup.studies.selection import (
     SELECTION_SEEDS,
     Rule,
@@ -45,7 +38,7 @@ from multicam_bringup.studies.selection import (
     report_selection,
     select,
 )
-from multicam_common.errors import EXIT_ERROR, EXIT_FAILED
+from multicam_common.errors import EXIT_FAILED
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -92,26 +85,12 @@ def run(args: argparse.Namespace) -> int:
     """The ``select`` command; returns the exit code (1: no candidate within the limits)."""
     from pathlib import Path
 
-    from multicam_policy.checkpoint import CheckpointError
-    from multicam_sim.config import ConfigError
-
     rule = Rule.from_args(args, args.rule)
-    try:
+    with input_errors_named():
         check_selection(args.seeds, rule)
         paths = candidates(args.checkpoints)
         logs = Path(args.json).parent / "select_logs" if args.json else None
         with executor_for(args.ray, args.quiet) as executor:
             selection = select(executor, args.algorithm, paths, args.seeds, args.frames, rule, logs)
-    except (
-        CheckpointError,
-        ConfigError,
-        ValueError,
-        OSError,
-        StudyFailedError,
-        RayUnavailableError,
-        RayConnectError,
-    ) as error:
-        print(f"multicam select: {error}", file=sys.stderr)
-        return EXIT_ERROR
     eligible = report_selection(selection, args.copy_best, args.json, args.plot)
     return 0 if eligible else EXIT_FAILED

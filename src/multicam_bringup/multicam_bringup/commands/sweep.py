@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from multicam_bringup.commands.common import add_seeds_argument
@@ -37,13 +36,8 @@ from multicam_bringup.studies.executor import (
     Task,
     finished,
 )
-from multicam_bringup.studies.ray_executor import (
-    RayConnectError,
-    RayUnavailableError,
-    add_ray_argument,
-    executor_for,
-)
-from multicam_common.errors import EXIT_ERROR, MulticamError
+from multicam_bringup.studies.ray_executor import add_ray_argument, executor_for
+from multicam_common.errors import MulticamError
 from multicam_common.files import sha256_file, write_json
 
 SWEEP_ALGORITHMS = ("c3", "jerk")
@@ -154,23 +148,24 @@ def sweep_table(points: list) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """The ``sweep`` command; returns the exit code."""
+    """The ``sweep`` command; returns the exit code.
+
+    Raises:
+        SweepCommandError, RayUnavailableError, RayConnectError, StudyFailedError,
+            SweepError: what stops the sweep (the finished runs' summaries are kept).
+    """
     from multicam_common.signals import sigterm_as_interrupt
-    from multicam_metrics.reports.tradeoff import SweepError, plot_sweep, sweep_points
+    from multicam_metrics.reports.tradeoff import plot_sweep, sweep_points
 
     seeds = list(dict.fromkeys(args.seeds))
     out_dir: Path = args.out
-    try:
-        models = load_models(args.checkpoints)
-        for model in models:
-            if not 1 <= args.frames <= model.scene.frames:
-                raise SweepCommandError(
-                    f"--frames must be in [1, {model.scene.frames}], got {args.frames}"
-                )
-        executor = executor_for(args.ray, args.quiet)
-    except (SweepCommandError, RayUnavailableError) as error:
-        print(f"multicam sweep: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    models = load_models(args.checkpoints)
+    for model in models:
+        if not 1 <= args.frames <= model.scene.frames:
+            raise SweepCommandError(
+                f"--frames must be in [1, {model.scene.frames}], got {args.frames}"
+            )
+    executor = executor_for(args.ray, args.quiet)
     runs_dir = out_dir / "runs"
     summaries: dict[float | None, list[dict]] = {model.kappa_m: [] for model in models}
     tasks, planned = [], {}  # planned: task name -> (model, its summary file)
@@ -187,24 +182,16 @@ def run(args: argparse.Namespace) -> int:
             tasks.append(Task(name, run_model, (model, seed, args.frames), CPUS_PER_EPISODE, log))
     total = len(models) * len(seeds)
     failed: dict[str, str] = {}
-    try:
-        with sigterm_as_interrupt(), executor:
-            outcomes = executor.map(tasks, "sweep", total - len(tasks))
-            for outcome in finished(outcomes, failed):
-                model, path = planned[outcome.task.name]
-                write_json(path, outcome.value)
-                summaries[model.kappa_m].append(outcome.value)
-        if failed:
-            raise StudyFailedError(failed, total, "runs")
-    except (StudyFailedError, RayConnectError) as error:
-        print(f"multicam sweep: {error}", file=sys.stderr)
-        return EXIT_ERROR
-    try:
-        points = sweep_points(summaries)
-        figure = plot_sweep(summaries, out_dir / "kappa_m.png")
-    except SweepError as error:
-        print(f"multicam sweep: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    with sigterm_as_interrupt(), executor:
+        outcomes = executor.map(tasks, "sweep", total - len(tasks))
+        for outcome in finished(outcomes, failed):
+            model, path = planned[outcome.task.name]
+            write_json(path, outcome.value)
+            summaries[model.kappa_m].append(outcome.value)
+    if failed:
+        raise StudyFailedError(failed, total, "runs")
+    points = sweep_points(summaries)
+    figure = plot_sweep(summaries, out_dir / "kappa_m.png")
     by_kappa = {model.kappa_m: model for model in models}
     document = {
         "seeds": seeds,

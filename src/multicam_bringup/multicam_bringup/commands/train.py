@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
-from multicam_bringup.commands.common import add_learned_algorithm_argument, parse_overrides
+from multicam_bringup.commands.common import (
+    add_learned_algorithm_argument,
+    input_errors_named,
+    parse_overrides,
+)
 from multicam_bringup.studies.training import command_line
-from multicam_common.errors import EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
+from multicam_common.errors import EXIT_INTERRUPTED, EXIT_OK
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -147,9 +150,8 @@ def imitation_command_line(args: argparse.Namespace) -> str:
 
 def run_imitation(args: argparse.Namespace) -> int:
     from multicam_policy.imitation import ImitationConfig, ImitationError, imitate
-    from multicam_sim.config import ConfigError
 
-    try:
+    with input_errors_named():  # the imitation, training and planner errors are ValueErrors
         if args.resume or args.snapshot_every:
             raise ImitationError("--imitate makes one checkpoint: no --resume or --snapshot-every")
         if args.frames is None:
@@ -171,9 +173,6 @@ def run_imitation(args: argparse.Namespace) -> int:
             command=imitation_command_line(args),
             progress=not args.quiet,
         )
-    except (ConfigError, ValueError) as error:  # the imitation, training and planner errors
-        print(f"multicam train: {error}", file=sys.stderr)
-        return EXIT_ERROR
     print(f"cloned {args.imitate} into {path}")
     return 0
 
@@ -181,12 +180,9 @@ def run_imitation(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.imitate is not None:
         return run_imitation(args)
-    from multicam_policy.checkpoint import CheckpointError
-    from multicam_policy.config import TrainingConfigError
-    from multicam_policy.train import TrainingError, train
-    from multicam_sim.config import ConfigError
+    from multicam_policy.train import train
 
-    try:
+    with input_errors_named():
         config, scene_config = configs_from_args(args)
         result = train(
             args.algorithm,
@@ -202,9 +198,6 @@ def run(args: argparse.Namespace) -> int:
             snapshot_every=args.snapshot_every,
             command_line=command_line,
         )
-    except (TrainingError, CheckpointError, TrainingConfigError, ConfigError, ValueError) as error:
-        print(f"multicam train: {error}", file=sys.stderr)
-        return EXIT_ERROR
     state = "interrupted at" if result.interrupted else "trained"
     print(f"{state} {result.frames} frames: {result.checkpoint}, {result.log}, {result.curve}")
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK

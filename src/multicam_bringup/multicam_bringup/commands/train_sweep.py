@@ -32,14 +32,14 @@ import sys
 from pathlib import Path
 
 from multicam_bringup.commands.common import (
+    SettingsMismatchError,
     add_learned_algorithm_argument,
+    input_errors_named,
     parse_overrides,
     record_settings,
 )
 from multicam_bringup.studies.executor import Executor, StudyFailedError, Task, finished
 from multicam_bringup.studies.ray_executor import (
-    RayConnectError,
-    RayUnavailableError,
     add_ray_argument,
     executor_for,
 )
@@ -53,7 +53,7 @@ from multicam_bringup.studies.selection import (
     select,
 )
 from multicam_bringup.studies.training import train_point
-from multicam_common.errors import EXIT_ERROR, EXIT_FAILED, EXIT_INTERRUPTED, MulticamError
+from multicam_common.errors import EXIT_FAILED, EXIT_INTERRUPTED, MulticamError
 from multicam_common.files import sha256_file, write_json
 
 SETTINGS_FILE = "train_sweep.json"
@@ -197,15 +197,10 @@ def check_settings(out_dir: Path, settings: dict, points: dict) -> None:
         TrainSweepError: the folder holds a sweep made with other flags, or a label
             recorded for another point.
     """
-    record_settings(
-        out_dir / SETTINGS_FILE,
-        settings,
-        "points",
-        points,
-        TrainSweepError,
-        "a train-sweep",
-        "point",
-    )
+    try:
+        record_settings(out_dir / SETTINGS_FILE, settings, "points", points)
+    except SettingsMismatchError as error:
+        raise TrainSweepError(error.worded("a train-sweep", "point")) from None
 
 
 def _train_all(args, executor: Executor, folders: dict, points: dict, flags: dict):
@@ -261,7 +256,7 @@ def _select_point(args, executor: Executor, rule: Rule, point_dir: Path, model: 
 def run(args: argparse.Namespace) -> int:
     """The ``train-sweep`` command; returns the exit code."""
     rule = Rule.from_args(args, args.rule or ("smooth" if args.algorithm == "jerk" else "r_e"))
-    try:
+    with input_errors_named():
         grid = parse_grid(args.scene, args.grid)
         points = {point_label(point): point for point in grid}
         if len(points) != len(grid):
@@ -282,9 +277,6 @@ def run(args: argparse.Namespace) -> int:
         }
         args.out.mkdir(parents=True, exist_ok=True)
         check_settings(args.out, settings, points)
-    except (TrainSweepError, RayUnavailableError, ValueError, OSError) as error:
-        print(f"multicam train-sweep: {error}", file=sys.stderr)
-        return EXIT_ERROR
     flags = {
         "set": overrides,
         "frames": args.frames,
@@ -296,28 +288,24 @@ def run(args: argparse.Namespace) -> int:
     }
     folders = {label: args.out / "points" / label for label in points}
     models, unselected = {}, {}
-    try:
-        with executor:
-            try:
-                failures, interrupted = _train_all(args, executor, folders, points, flags)
-            except KeyboardInterrupt:
-                interrupted = True
-            if interrupted:
-                print(
-                    "multicam train-sweep: interrupted; the same command resumes every point",
-                    file=sys.stderr,
-                )
-                return EXIT_INTERRUPTED
-            for label, point_dir in folders.items():
-                if label not in failures:
-                    model = args.out / "models" / f"{label}.pt"
-                    if why := _select_point(args, executor, rule, point_dir, model):
-                        unselected[label] = why
-                    else:
-                        models[label] = str(model)
-    except RayConnectError as error:
-        print(f"multicam train-sweep: {error}", file=sys.stderr)
-        return EXIT_ERROR
+    with executor:
+        try:
+            failures, interrupted = _train_all(args, executor, folders, points, flags)
+        except KeyboardInterrupt:
+            interrupted = True
+        if interrupted:
+            print(
+                "multicam train-sweep: interrupted; the same command resumes every point",
+                file=sys.stderr,
+            )
+            return EXIT_INTERRUPTED
+        for label, point_dir in folders.items():
+            if label not in failures:
+                model = args.out / "models" / f"{label}.pt"
+                if why := _select_point(args, executor, rule, point_dir, model):
+                    unselected[label] = why
+                else:
+                    models[label] = str(model)
     write_json(
         args.out / "models.json", {"models": models, "not_selected": unselected, "failed": failures}
     )
@@ -325,9 +313,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"multicam train-sweep: {label}: {error}", file=sys.stderr)
     print(f"models for multicam sweep: {' '.join(models.values()) or 'none'}")
     if failures:
-        failed = StudyFailedError(failures, len(points), "trainings")
-        print(f"multicam train-sweep: {failed}", file=sys.stderr)
-        return EXIT_ERROR
+        raise StudyFailedError(failures, len(points), "trainings")  # after models.json
     return EXIT_NONE_ELIGIBLE if unselected else 0
 
 
