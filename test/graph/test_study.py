@@ -18,7 +18,7 @@ from multicam_bringup.commands.compare import plan_runs
 from multicam_bringup.graph import RunOptions
 from multicam_bringup.runs import write_results
 from multicam_bringup.studies.graph_runs import WarmGraphExecutor, graph_run_task
-from multicam_bringup.study import StudyError, StudyGraph
+from multicam_bringup.studies.warm_graph import StudyError, StudyGraph
 from multicam_common import topics
 from multicam_metrics.bags import BagReader, read_run
 from multicam_policy.algorithms import make_policy

@@ -48,7 +48,7 @@ class RunOptions:
     compose: bool = False  # the sim, the drivers and the policy in one process
     foxglove_port: int | None = None  # a live view node on ws://127.0.0.1:PORT
     driver_parameters: str = ""  # a ROS parameters YAML for the drivers (--params-file)
-    study: bool = False  # a study graph: episodes from multicam_bringup.study
+    study: bool = False  # a study graph: episodes from multicam_bringup.studies.warm_graph
 
     @property
     def until_stopped(self) -> bool:

@@ -84,7 +84,7 @@ def magnet_feedback(camera_id: int) -> str:
 # Fields of the tissue cloud, in order (float32 each): SPEC 6.
 TISSUE_FIELDS = ("x", "y", "z", "n_views", "tool_weight", "staleness")
 
-# A study graph's control (multicam_common.ros.study; not recorded): std_msgs/String JSON,
+# A study graph's control (multicam_common.ros.study_follower; not recorded): std_msgs/String JSON,
 # transient-local. The episode to prepare or start, controller -> nodes; each node's state.
 STUDY_EPISODE = f"{NAMESPACE}/study/episode"
 STUDY_STATUS = f"{NAMESPACE}/study/status"

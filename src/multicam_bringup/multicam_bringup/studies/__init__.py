@@ -11,7 +11,7 @@ from the :class:`~multicam_bringup.studies.executor.Outcome` of each.
   failure policy;
 - :mod:`~multicam_bringup.studies.ray_executor`: ``--ray``, Ray's session and executor;
 - :mod:`~multicam_bringup.studies.graph_runs`: compare's graph runs (a fresh graph each,
-  or one warm study graph for many);
+  or one warm study graph for many: :mod:`~multicam_bringup.studies.warm_graph`);
 - :mod:`~multicam_bringup.studies.episodes`: sweep's in-process episode of a model;
 - :mod:`~multicam_bringup.studies.selection`: select's core (rows, rules, ranking, report),
   also train-sweep's;

@@ -6,7 +6,7 @@ its ``options.out_dir`` (``bag/``, ``summary.json``, ``metrics.json``, ``sim_sta
 bag read back (:class:`~multicam_common.record.RunRecord`). Any executor runs it as
 :func:`graph_run`: a fresh graph, as ``multicam run`` does. :class:`WarmGraphExecutor`
 runs lockstep ones through one started graph instead
-(:class:`~multicam_bringup.study.StudyGraph`: the node start-up and shutdown are paid
+(:class:`~multicam_bringup.studies.warm_graph.StudyGraph`: the node start-up and shutdown are paid
 once), the same bags and summaries.
 
 :func:`finished_record` is the resume check: a run counts as finished when its
@@ -121,7 +121,7 @@ class WarmGraphExecutor(LocalExecutor):
 
     def _outcomes(self, tasks: list[Task], bar: StudyBar) -> Iterator[Outcome]:
         from multicam_bringup.launcher import lease_domain_id
-        from multicam_bringup.study import StudyError, StudyGraph
+        from multicam_bringup.studies.warm_graph import StudyError, StudyGraph
 
         remaining = list(tasks)
         with ThreadPoolExecutor(max_workers=1, thread_name_prefix="read_back") as reading:

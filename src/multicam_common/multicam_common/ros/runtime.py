@@ -33,7 +33,7 @@ from multicam_common.files import write_json_file
 from multicam_common.ros.executor import make_executor, spin_until
 from multicam_common.ros.memory import keep_freed_memory
 from multicam_common.ros.params import warn_unknown_parameters
-from multicam_common.ros.study import DONE
+from multicam_common.ros.study_follower import DONE
 from multicam_common.signals import stop_requested
 
 EXIT_BAD_PARAMETER = EXIT_ERROR
@@ -65,7 +65,7 @@ def end_episode(
 ) -> bool:
     """The node's part of an episode is over: ``result`` is written to ``path`` (JSON, if
     a path is given), then a study graph's episode is reported ``done`` (``study``: the
-    node's :class:`~multicam_common.ros.study.StudyFollower`), or else, with
+    node's :class:`~multicam_common.ros.study_follower.StudyFollower`), or else, with
     ``exit_when_done``, ``node.finished`` completes with ``result``. A failed write ends
     the node (:func:`end_with_failure`) instead. Returns whether the write succeeded."""
     if path and (problem := write_json_file(path, result)):

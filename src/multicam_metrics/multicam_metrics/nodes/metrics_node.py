@@ -26,7 +26,7 @@ from multicam_common.ros.qos import graph_publisher
 from multicam_common.ros.readiness import Readiness
 from multicam_common.ros.runtime import end_episode, run_node
 from multicam_common.ros.source import PublisherCheck
-from multicam_common.ros.study import READY, follow_study
+from multicam_common.ros.study_follower import READY, follow_study
 from multicam_metrics.config import MetricsConfig
 from multicam_metrics.nodes.metrics_episode import FRAME_TOPICS, MetricsEpisode, decode_part
 from multicam_sim.config import scene_config_file
@@ -73,7 +73,7 @@ class MetricsNode(Node):
         self.summary_written = False
 
     def prepare(self, spec: dict[str, Any]) -> None:
-        """A study graph's next episode (:mod:`multicam_common.ros.study`)."""
+        """A study graph's next episode (:mod:`multicam_common.ros.study_follower`)."""
         self.begin_episode(spec)
         if self.readiness.ready:  # subscribed to the frames: ready now
             self.study.report(READY)

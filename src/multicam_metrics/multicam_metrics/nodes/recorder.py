@@ -23,7 +23,7 @@ from multicam_common.errors import ParameterError
 from multicam_common.ros.params import Param, declare_table, shared
 from multicam_common.ros.qos import RECORDING_DEPTH, message_class, recording_qos
 from multicam_common.ros.runtime import end_with_failure, run_node
-from multicam_common.ros.study import DONE, READY, follow_study
+from multicam_common.ros.study_follower import DONE, READY, follow_study
 from multicam_metrics.bags import COMPRESSIONS, ZSTD_LEVEL, ZSTD_LEVELS, BagWriteError
 from multicam_metrics.nodes.recorder_episode import RecordedEpisode, RecorderSettings, write_failure
 from multicam_metrics.nodes.recorder_topics import recorded_topics, subscribe_recorded
@@ -73,7 +73,7 @@ class Recorder(Node):
         self.episode = RecordedEpisode(output, self.topics, self.settings, time.monotonic())
 
     def prepare(self, spec: dict[str, Any]) -> None:
-        """A study graph's next episode: its bag (:mod:`multicam_common.ros.study`)."""
+        """A study graph's next episode: its bag (:mod:`multicam_common.ros.study_follower`)."""
         self.close_bag()
         self.open_bag(spec["bag"])
         self.episode.frames = int(spec["frames"])

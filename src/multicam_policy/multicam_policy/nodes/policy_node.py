@@ -5,7 +5,7 @@ by stamp, asks ``make_policy(algorithm, seed, checkpoint).act(observation)`` and
 camera_i/cmd. It observes only once every camera_i/cmd writer has ``wait_for_subscribers``
 readers (the start handshake: the drivers and the recorder listen). A driver fault stops
 it; a bad observation is counted (``InputGuard``). ``study:=true``: each episode's policy
-comes from the study controller (:mod:`multicam_common.ros.study`).
+comes from the study controller (:mod:`multicam_common.ros.study_follower`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from multicam_common.ros.qos import graph_publisher
 from multicam_common.ros.readiness import Readiness
 from multicam_common.ros.runtime import run_node
 from multicam_common.ros.source import PublisherCheck
-from multicam_common.ros.study import READY, follow_study
+from multicam_common.ros.study_follower import READY, follow_study
 from multicam_common.sync import FrameAssembler
 from multicam_policy.algorithms import make_policy
 from multicam_policy.nodes.policy_messages import closing_line, command_messages, decode_observation

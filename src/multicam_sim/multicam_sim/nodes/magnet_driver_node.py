@@ -22,7 +22,7 @@ from multicam_common.ros.lifecycle import ManagedNode
 from multicam_common.ros.params import Param, declare_all, shared
 from multicam_common.ros.qos import topic_qos
 from multicam_common.ros.runtime import run_node
-from multicam_common.ros.study import READY, follow_study
+from multicam_common.ros.study_follower import READY, follow_study
 from multicam_sim.magnet import available_backends, ros2_control
 from multicam_sim.nodes.magnet_backend import DriverSettings
 from multicam_sim.nodes.magnet_connection import DIAGNOSTICS_PERIOD_S, DriverConnection

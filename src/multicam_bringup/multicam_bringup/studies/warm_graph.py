@@ -3,7 +3,7 @@
 :class:`StudyGraph` starts the graph of a run (every node its own process, or composed) once,
 with ``study:=true`` on every node but the lifecycle manager, waits until the lifecycle
 manager has brought the magnet drivers up, and then runs one episode after another
-through it, in the three phases of :mod:`multicam_common.ros.study`: ``prepare`` (until
+through it, in the three phases of :mod:`multicam_common.ros.study_follower`: ``prepare`` (until
 the sim, the policy, the metrics node and the recorder report ready: a fresh simulation,
 the episode's policy, fresh metrics, the episode's bag open), ``drivers`` (until each
 driver, started afresh on the same topics, reports ready at the start triangle) and
@@ -39,7 +39,7 @@ from multicam_bringup.launcher import (
 from multicam_common import topics
 from multicam_common.errors import MulticamError
 
-READY, DONE = "ready", "done"  # multicam_common.ros.study's (which needs rclpy)
+READY, DONE = "ready", "done"  # multicam_common.ros.study_follower's (which needs rclpy)
 
 # Who reports in each phase: ready (prepared / at the start), then done (its part over).
 PHASE_REPORTS = (
@@ -55,7 +55,7 @@ class StudyError(MulticamError, RuntimeError):
 
 
 def episode_spec(index: int, options: RunOptions, phase: str) -> dict[str, Any]:
-    """What the nodes of a study graph need of one run (multicam_common.ros.study)."""
+    """What the nodes of a study graph need of one run (multicam_common.ros.study_follower)."""
     counts = subscriber_counts(options)
     return {
         "index": index,
@@ -127,7 +127,7 @@ class StudyGraph:
         from std_msgs.msg import String
 
         from multicam_common.ros.qos import topic_qos
-        from multicam_common.ros.study import STATUS_READER_QOS, STUDY_QOS, encode
+        from multicam_common.ros.study_follower import STATUS_READER_QOS, STUDY_QOS, encode
 
         self.rclpy, self.context, self.encode = rclpy, Context(), encode
         with this_process_on_the_graph_s_dds(fastdds_profile(SMALL_SEGMENT_MB)):  # (made here)

@@ -1,7 +1,7 @@
 """A warm study graph's side of a node: many lockstep episodes in one started graph.
 
 ``multicam compare`` starts the graph once with ``study:=true`` on every node but the
-lifecycle manager, and its controller (:mod:`multicam_bringup.study`) runs the episodes
+lifecycle manager, and its controller (:mod:`multicam_bringup.studies.warm_graph`) runs the episodes
 one after another through two topics (std_msgs/String, JSON, reliable, transient-local,
 depth 1; not graph topics, so never recorded):
 
