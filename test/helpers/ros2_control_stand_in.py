@@ -127,8 +127,16 @@ GANTRIES = (
 )
 
 
+# The stand-in runs on the test process's executor, beside whatever else that process does
+# (an earlier test's Ray client threads, probes): it can pause for longer than the 0.1 s a
+# real stack's magnet may stand still before its driver takes it as stopped short of the
+# target. No fault here stops a magnet short, so the drivers wait a whole second.
+STATE_SETTLE_S = 1.0
+
+
 def driver_parameters(path: Path, controller_type: str = "forward_command", **extra) -> Path:
     """Write the drivers' ROS parameters file for :data:`GANTRIES`; return its path."""
+    extra.setdefault("state_settle_s", STATE_SETTLE_S)
     document = {
         f"/multicam/magnet_driver_{g.camera_id}": {
             "ros__parameters": {
