@@ -29,11 +29,10 @@ from multicam_common import topics
 from multicam_common.names import REWARD_TERMS
 from multicam_common.record import RunRecord
 from multicam_common.ros import convert
-from multicam_common.ros.qos import GRAPH_TOPICS, topic_qos
+from multicam_common.ros.qos import GRAPH_TOPICS, message_class, topic_qos
 from multicam_common.units import quantise_mm
 from multicam_metrics import bags
 from multicam_metrics.bags.completeness import SIM_FRAME_TOPICS, recording_finished, short_topics
-from multicam_metrics.nodes.recorder import message_class
 from multicam_sim.cameras import start_positions
 from multicam_sim.config import SceneConfig
 
@@ -278,8 +277,7 @@ def test_recorder_after_done_waits_for_missing_frames_up_to_the_drain_timeout() 
 def test_recorder_subscribes_keep_last_topics_deep_enough_not_to_lose_realtime_commands():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy
 
-    from multicam_common.ros.qos import topic_qos
-    from multicam_metrics.nodes.recorder import RECORDING_DEPTH, recording_qos
+    from multicam_common.ros.qos import RECORDING_DEPTH, recording_qos, topic_qos
 
     command = topic_qos(topics.camera_cmd(1), "realtime")  # offered keep-last 1
     deep = recording_qos(command)

@@ -21,14 +21,11 @@ from std_msgs.msg import String
 from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.ros.params import Param, declare_table, shared
-from multicam_common.ros.qos import RECORDING_DEPTH, message_class, recording_qos
 from multicam_common.ros.runtime import end_with_failure, run_node
 from multicam_common.ros.study_follower import DONE, READY, follow_study
 from multicam_metrics.bags import COMPRESSIONS, ZSTD_LEVEL, ZSTD_LEVELS, BagWriteError
 from multicam_metrics.nodes.recorder_episode import RecordedEpisode, RecorderSettings, write_failure
 from multicam_metrics.nodes.recorder_topics import recorded_topics, subscribe_recorded
-
-__all__ = ["RECORDING_DEPTH", "Recorder", "main", "message_class", "recording_qos"]
 
 PARAMETERS = (
     Param("output", "", "bag directory to create (must not exist)"),
