@@ -51,9 +51,14 @@ class Operator:
         assert spin_until(self.client.ready, 60.0), f"no lifecycle services of {name}"
 
     def state(self) -> str:
-        future = self.client.get_state()
-        assert self.spin_until(future.done, 30.0)
-        return future.result().current_state.label
+        # Asked again after 10 s, as the lifecycle manager does: a first answer can be lost
+        # while the node has not yet discovered this client's reader (get_state changes
+        # nothing, so asking twice is safe).
+        for _ in range(3):
+            future = self.client.get_state()
+            if self.spin_until(future.done, 10.0):
+                return future.result().current_state.label
+        raise AssertionError("no answer to get_state in 30 s")
 
     def change(self, label: str) -> bool:
         future = self.client.change_state(label)
