@@ -70,10 +70,14 @@ class Diagnostics:
         status = diagnostic_status(name, level, message, values, hardware_id)
         if also is not None:
             also.publish(status)
+        self.publish(status)
+        return status
+
+    def publish(self, *statuses: DiagnosticStatus) -> None:
+        """Publish ``statuses`` as one /diagnostics message."""
         if self._publisher is None:
             self._publisher = self._create()
-        self._publisher.publish(diagnostic_array(self.node, status))
-        return status
+        self._publisher.publish(diagnostic_array(self.node, *statuses))
 
 
 def status_values(status: DiagnosticStatus) -> dict[str, str]:

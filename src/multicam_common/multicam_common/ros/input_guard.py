@@ -15,10 +15,11 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from multicam_common.errors import MulticamError
-from multicam_common.ros.diagnostics import WARN, Diagnostics
+from multicam_common.ros.diagnostics import WARN, Diagnostics, diagnostic_status
 from multicam_common.ros.qos import message_type, topic_qos
 
 
@@ -119,11 +120,15 @@ class InputGuard:
             **{f"input_rejected_{key}": str(n) for key, n in sorted(self.rejected.items())},
         }
 
+    def status(self) -> DiagnosticStatus:
+        """The rejection counts as one WARN status, ``<node>: input``."""
+        total = sum(self.rejected.values())
+        name = f"{self.node.get_fully_qualified_name()}: input"
+        return diagnostic_status(name, WARN, f"{total} messages rejected", self.values())
+
     def publish(self) -> None:
-        """The rejection counts on /diagnostics (WARN once anything was rejected)."""
+        """The rejection counts on /diagnostics (once anything was rejected)."""
         if not self.rejected:
             return
         self._published_at = time.monotonic()
-        total = sum(self.rejected.values())
-        name = f"{self.node.get_fully_qualified_name()}: input"
-        self.diagnostics.report(name, WARN, f"{total} messages rejected", self.values())
+        self.diagnostics.publish(self.status())

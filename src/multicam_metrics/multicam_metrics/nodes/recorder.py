@@ -24,8 +24,8 @@ from multicam_common.ros.params import Param, declare_table, shared
 from multicam_common.ros.runtime import end_with_failure, run_node
 from multicam_common.ros.study_follower import DONE, READY, follow_study
 from multicam_metrics.bags import COMPRESSIONS, ZSTD_LEVEL, ZSTD_LEVELS, BagWriteError
+from multicam_metrics.nodes import recorder_topics
 from multicam_metrics.nodes.recorder_episode import RecordedEpisode, RecorderSettings, write_failure
-from multicam_metrics.nodes.recorder_topics import recorded_topics, subscribe_recorded
 
 PARAMETERS = (
     Param("output", "", "bag directory to create (must not exist)"),
@@ -52,15 +52,16 @@ class Recorder(Node):
         self.study = follow_study(self, prepare=self.prepare)
         if not output and self.study is None:
             raise ParameterError("parameter output: the bag directory is required")
-        self.stopping = False
-        self.lockstep = mode == "lockstep"
+        self.stopping, self.lockstep = False, mode == "lockstep"
         self.settings = RecorderSettings.from_parameters(parameters, self.study is not None)
-        self.topics = recorded_topics(mode, self.settings.record_bridge)
+        self.topics = recorder_topics.recorded_topics(mode, self.settings.record_bridge)
         self.episode: RecordedEpisode | None = None
         if self.study is None:
             self.open_bag(output)
         sources = {name: parameters[name] for name in ("observation_source", "command_source")}
-        subscribe_recorded(self, self.topics, mode, sources, self.on_message)
+        self.guard = recorder_topics.subscribe_recorded(
+            self, self.topics, mode, sources, self.on_message
+        )
         self.create_timer(parameters["flush_interval_s"], self.on_flush_timer)
         where = "each study episode's bag" if self.study is not None else output
         self.get_logger().info(f"recording {len(self.topics)} topics to {where}")
@@ -125,8 +126,11 @@ class Recorder(Node):
         return True
 
     def close_bag(self) -> None:
-        """Write the summary and metadata.yaml (idempotent); log the message counts."""
-        if self.recording and self.written(self.episode.bag.close):
+        """Write its exact rejection counts, the summary and metadata.yaml (idempotent)."""
+        if not self.recording:
+            return
+        last = recorder_topics.rejection_counts(self, self.guard, self.topics)
+        if self.written(self.episode.close, self.get_clock().now().nanoseconds, last):
             bag = self.episode.bag
             counts = ", ".join(f"{topic} {n}" for topic, n in bag.counts.items())
             self.get_logger().info(f"closed {bag.path}: {counts}")

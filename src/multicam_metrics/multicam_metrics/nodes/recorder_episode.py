@@ -111,6 +111,13 @@ class RecordedEpisode:
             stamp_ns = header_stamp_ns(topic, data)
             self.newest_stamps_ns[topic] = max(stamp_ns, self.newest_stamps_ns.get(topic, -1))
 
+    def close(self, stamp_ns: int, last: bytes | None) -> None:
+        """Write ``last`` (the recorder's own /diagnostics, if any) and close the bag: its
+        summary and metadata.yaml (raises :class:`BagWriteError`)."""
+        if last is not None:
+            self.bag.write(topics.DIAGNOSTICS, stamp_ns, last)
+        self.bag.close()
+
     def take_info(self, text: str) -> None:
         """The frame count and rate of episode/info's JSON ``text`` (raises ValueError,
         KeyError or TypeError for one without)."""

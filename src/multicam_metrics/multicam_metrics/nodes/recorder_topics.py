@@ -14,8 +14,10 @@ from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 
 from multicam_common import topics
+from multicam_common.ros.diagnostics import diagnostic_array
 from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.qos import (
     BRIDGE_TOPICS,
@@ -46,8 +48,9 @@ def subscribe_recorded(
     mode: str,
     sources: dict[str, str],
     on_message: Callable[[str, bytes], None],
-) -> None:
-    """Subscribe ``node`` to every ``recorded`` topic: ``on_message(topic, data)``.
+) -> InputGuard:
+    """Subscribe ``node`` to every ``recorded`` topic: ``on_message(topic, data)``; returns
+    the guard that counts the messages it refused.
 
     Args:
         sources: the ``observation_source`` and ``command_source`` parameters.
@@ -61,3 +64,12 @@ def subscribe_recorded(
         callback = lambda data, topic=topic: on_message(topic, data)
         kind = message_class(type_name)
         taken.get(topic, anyone).subscribe(kind, topic, profile, callback, raw=True)
+    return guard
+
+
+def rejection_counts(node: Node, guard: InputGuard, recorded: dict[str, Any]) -> bytes | None:
+    """``guard``'s counts as a serialised /diagnostics message (None: nothing rejected, or
+    /diagnostics is not recorded)."""
+    if not guard.rejected or topics.DIAGNOSTICS not in recorded:
+        return None
+    return serialize_message(diagnostic_array(node, guard.status()))
