@@ -1,5 +1,6 @@
 """One error contract: every exception class of the project derives from MulticamError,
-and the ``multicam`` command turns one it meets into a single line and exit status 2."""
+through its package's root (multicam_common's is MulticamError itself), and the
+``multicam`` command turns one it meets into a single line and exit status 2."""
 
 from __future__ import annotations
 
@@ -31,6 +32,31 @@ def test_every_exception_class_of_the_project_derives_from_multicam_error():
     classes = project_exception_classes()
     assert len(classes) >= 40  # the walk found the packages' errors
     assert [c.__qualname__ for c in classes if not issubclass(c, MulticamError)] == []
+
+
+PACKAGE_ROOTS = {
+    "multicam_common": "multicam_common.errors.MulticamError",
+    "multicam_sim": "multicam_sim.errors.MulticamSimError",
+    "multicam_policy": "multicam_policy.errors.MulticamPolicyError",
+    "multicam_metrics": "multicam_metrics.errors.MulticamMetricsError",
+    "multicam_bringup": "multicam_bringup.errors.MulticamBringupError",
+}
+
+
+def test_every_exception_class_derives_from_its_package_s_root():
+    assert set(PACKAGE_ROOTS) == set(PACKAGES)
+    roots = {}
+    for package, dotted in PACKAGE_ROOTS.items():
+        module, name = dotted.rsplit(".", 1)
+        roots[package] = getattr(importlib.import_module(module), name)
+    classes = project_exception_classes()
+    outside = [
+        f"{c.__module__}.{c.__qualname__}"
+        for c in classes
+        if not issubclass(c, roots[c.__module__.split(".")[0]])
+    ]
+    assert outside == []
+    assert all(root.__bases__ == (MulticamError,) for root in list(roots.values())[1:])
 
 
 def main_with_a_failing_command(monkeypatch, argv: list[str], error: BaseException) -> int:

@@ -19,11 +19,11 @@ import json
 import sys
 from collections.abc import Callable
 
-from multicam_common.errors import MulticamError
+from multicam_bringup.errors import MulticamBringupError
 from multicam_common.ros.runtime import EXIT_BAD_PARAMETER, run_nodes
 
 
-class ContainerError(MulticamError, ValueError):
+class ContainerError(MulticamBringupError, ValueError):
     """The member list is malformed or names a module without exactly one node class."""
 
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from multicam_bringup.errors import MulticamBringupError
 from multicam_bringup.launcher import LARGE_SEGMENT_MB, NodeSpec
 from multicam_common import topics
-from multicam_common.errors import MulticamError
 from multicam_common.names import ALGORITHMS, MODES, OBSERVATION_KIND, TEST_SEED
 from multicam_common.topics import OBSERVATION_TOPICS
 
@@ -27,7 +27,7 @@ DRIVER_NAMES = tuple(f"magnet_driver_{camera_id}" for camera_id in topics.CAMERA
 SIM_NODE = f"{topics.NAMESPACE}/sim_node"  # the policy's and metrics node's observation_source
 
 
-class GraphOptionsError(MulticamError, ValueError):
+class GraphOptionsError(MulticamBringupError, ValueError):
     """A run option is out of range (the message names it)."""
 
 

@@ -40,7 +40,7 @@ from typing import Any
 
 import yaml
 
-from multicam_common.errors import MulticamError
+from multicam_bringup.errors import MulticamBringupError
 
 DOMAIN_IDS = tuple(d for d in range(1, 100) if d != 42)  # safe on Linux; 42: make; 100+: tests
 PR_SET_PDEATHSIG = 1
@@ -48,7 +48,7 @@ PR_SET_PDEATHSIG = 1
 _ERROR_LINE = re.compile(r"^(?:error: |\[ERROR\] \[[\d.]+\] \[[^\]]*\]: )(.+)$", re.MULTILINE)
 
 
-class LaunchError(MulticamError, RuntimeError):
+class LaunchError(MulticamBringupError, RuntimeError):
     """A node failed to start, exited with an error, or the episode did not finish in time."""
 
 

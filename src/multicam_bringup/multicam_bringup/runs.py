@@ -24,7 +24,7 @@ import os
 import sys
 import time
 
-from multicam_common.errors import MulticamError
+from multicam_bringup.errors import MulticamBringupError
 from multicam_common.files import write_json, write_json_file
 from multicam_common.signals import sigterm_as_interrupt
 
@@ -32,7 +32,7 @@ SUMMARY_KEYS = ("visual", "motion", "comfort")
 RUN_FILES = ("summary.json", "metrics.json", "sim_stats.json", "run.json", "overview.png")
 
 
-class RunError(MulticamError, RuntimeError):
+class RunError(MulticamBringupError, RuntimeError):
     """The graph run could not produce its results (the message says why)."""
 
 

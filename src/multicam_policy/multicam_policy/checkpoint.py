@@ -27,13 +27,13 @@ from typing import Any
 
 import torch
 
-from multicam_common.errors import MulticamError
 from multicam_policy.config import (
     PENALISED_ALGORITHM,
     TrainingConfig,
     TrainingConfigError,
     config_from_dict,
 )
+from multicam_policy.errors import MulticamPolicyError
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
 
@@ -45,7 +45,7 @@ SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
 _SCENE_KEYS_IGNORED = ("frames",)
 
 
-class CheckpointError(MulticamError, ValueError):
+class CheckpointError(MulticamPolicyError, ValueError):
     """A checkpoint is missing, unreadable, too large or does not match what was asked for."""
 
 

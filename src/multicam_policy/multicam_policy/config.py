@@ -28,14 +28,14 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from multicam_common.errors import MulticamError
 from multicam_common.names import LEARNED_ALGORITHMS
+from multicam_policy.errors import MulticamPolicyError
 
 # The one algorithm whose reward has the motion penalty (SPEC 3), and so kappa_m.
 PENALISED_ALGORITHM = "jerk"
 
 
-class TrainingConfigError(MulticamError, ValueError):
+class TrainingConfigError(MulticamPolicyError, ValueError):
     """A training hyperparameter is unknown, of the wrong type or out of range."""
 
     def __init__(self, name: str, value: Any, reason: str) -> None:

@@ -42,17 +42,17 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from multicam_common.errors import MulticamError
 from multicam_policy.a3c import training_seed
 from multicam_policy.checkpoint import Checkpoint, save_checkpoint
 from multicam_policy.config import TrainingConfig, TrainingConfigError, default_config
+from multicam_policy.errors import MulticamPolicyError
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import CHOICES, observation_layout, observation_to_tensors
 
 TEACHERS = ("planner",)
 
 
-class ImitationError(MulticamError, ValueError):
+class ImitationError(MulticamPolicyError, ValueError):
     """Behaviour cloning cannot start: a bad setting, teacher or output folder."""
 
 

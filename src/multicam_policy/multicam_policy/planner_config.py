@@ -10,10 +10,10 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from multicam_common.errors import MulticamError
+from multicam_policy.errors import MulticamPolicyError
 
 
-class PlannerConfigError(MulticamError, ValueError):
+class PlannerConfigError(MulticamPolicyError, ValueError):
     """A planner setting is unknown, of the wrong type or out of range."""
 
     def __init__(self, name: str, value: Any, reason: str) -> None:

@@ -38,7 +38,6 @@ import torch
 import torch.multiprocessing as mp
 from tqdm import tqdm
 
-from multicam_common.errors import MulticamError
 from multicam_common.signals import sigterm_as_interrupt
 from multicam_policy.a3c import (
     EnvFactory,
@@ -58,6 +57,7 @@ from multicam_policy.checkpoint import (
     warm_start,
 )
 from multicam_policy.config import TrainingConfig, default_config
+from multicam_policy.errors import MulticamPolicyError
 from multicam_policy.icm import CuriosityAgent
 from multicam_policy.models import observation_layout
 
@@ -79,7 +79,7 @@ LOG_COLUMNS = (
 _STAT_COLUMNS = LOG_COLUMNS[5:]  # the per-update statistics, r_e to grad_norm
 
 
-class TrainingError(MulticamError, RuntimeError):
+class TrainingError(MulticamPolicyError, RuntimeError):
     """Training cannot start or a worker failed."""
 
 

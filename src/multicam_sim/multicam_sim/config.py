@@ -33,9 +33,10 @@ import yaml
 
 from multicam_common.errors import ParameterError, StartupError
 from multicam_common.units import DEFAULT_FPS
+from multicam_sim.errors import MulticamSimError
 
 
-class ConfigError(StartupError):
+class ConfigError(MulticamSimError, StartupError):
     """A configuration value is missing, of the wrong type or out of range."""
 
     def __init__(self, name: str, value: Any, reason: str) -> None:

@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from multicam_bringup.errors import MulticamBringupError
 from multicam_common.errors import MulticamError
 from multicam_common.files import write_json
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS, MODES, TEST_SEED
@@ -134,7 +135,7 @@ def summary_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-class InputError(MulticamError, ValueError):
+class InputError(MulticamBringupError, ValueError):
     """A builtin ``ValueError`` the core raised for a command's input, with its message
     unchanged (see :func:`input_errors_named`)."""
 
@@ -152,7 +153,7 @@ def input_errors_named() -> Iterator[None]:
         raise InputError(str(error)) from None
 
 
-class SettingsMismatchError(MulticamError, ValueError):
+class SettingsMismatchError(MulticamBringupError, ValueError):
     """A study folder's settings file is not JSON, or the folder holds work made with other
     settings.
 

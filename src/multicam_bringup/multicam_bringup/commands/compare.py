@@ -53,6 +53,7 @@ from multicam_bringup.commands.common import (
     parse_threshold,
     record_settings,
 )
+from multicam_bringup.errors import MulticamBringupError
 from multicam_bringup.graph import RunOptions
 from multicam_bringup.studies.executor import TASK_LOGS, Executor, StudyFailedError, finished
 from multicam_bringup.studies.graph_runs import (
@@ -61,7 +62,7 @@ from multicam_bringup.studies.graph_runs import (
     graph_run_task,
 )
 from multicam_bringup.studies.ray_executor import add_ray_argument, executor_for
-from multicam_common.errors import EXIT_INTERRUPTED, MulticamError
+from multicam_common.errors import EXIT_INTERRUPTED
 from multicam_common.files import sha256_file, write_json
 from multicam_common.names import ALGORITHMS, LEARNED_ALGORITHMS
 from multicam_common.signals import sigterm_as_interrupt
@@ -69,7 +70,7 @@ from multicam_common.signals import sigterm_as_interrupt
 SETTINGS_FILE = "compare.json"
 
 
-class CompareError(MulticamError, RuntimeError):
+class CompareError(MulticamBringupError, RuntimeError):
     """The comparison cannot start or finish (the message names the run, file or option)."""
 
 

@@ -20,12 +20,13 @@ import argparse
 import os
 import sys
 
-from multicam_common.errors import EXIT_FAILED, MulticamError
+from multicam_bringup.errors import MulticamBringupError
+from multicam_common.errors import EXIT_FAILED
 
 ACTIONS = ("get", "configure", "activate", "deactivate", "cleanup", "shutdown")
 
 
-class LifecycleCommandError(MulticamError, RuntimeError):
+class LifecycleCommandError(MulticamBringupError, RuntimeError):
     """An unknown action, or a node that is not reached or does not answer in time."""
 
 

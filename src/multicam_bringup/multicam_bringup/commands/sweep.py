@@ -28,6 +28,7 @@ import json
 from pathlib import Path
 
 from multicam_bringup.commands.common import add_seeds_argument
+from multicam_bringup.errors import MulticamBringupError
 from multicam_bringup.studies.episodes import SweepModel, run_model
 from multicam_bringup.studies.executor import (
     CPUS_PER_EPISODE,
@@ -37,13 +38,12 @@ from multicam_bringup.studies.executor import (
     finished,
 )
 from multicam_bringup.studies.ray_executor import add_ray_argument, executor_for
-from multicam_common.errors import MulticamError
 from multicam_common.files import sha256_file, write_json
 
 SWEEP_ALGORITHMS = ("c3", "jerk")
 
 
-class SweepCommandError(MulticamError, RuntimeError):
+class SweepCommandError(MulticamBringupError, RuntimeError):
     """The sweep cannot run (the message names the checkpoint or option)."""
 
 

@@ -38,6 +38,7 @@ from multicam_bringup.commands.common import (
     parse_overrides,
     record_settings,
 )
+from multicam_bringup.errors import MulticamBringupError
 from multicam_bringup.studies.executor import Executor, StudyFailedError, Task, finished
 from multicam_bringup.studies.ray_executor import (
     add_ray_argument,
@@ -53,14 +54,14 @@ from multicam_bringup.studies.selection import (
     select,
 )
 from multicam_bringup.studies.training import train_point
-from multicam_common.errors import EXIT_FAILED, EXIT_INTERRUPTED, MulticamError
+from multicam_common.errors import EXIT_FAILED, EXIT_INTERRUPTED
 from multicam_common.files import sha256_file, write_json
 
 SETTINGS_FILE = "train_sweep.json"
 EXIT_NONE_ELIGIBLE = EXIT_FAILED
 
 
-class TrainSweepError(MulticamError, RuntimeError):
+class TrainSweepError(MulticamBringupError, RuntimeError):
     """The sweep cannot start (the message names the option, value or file)."""
 
 

@@ -30,13 +30,14 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from multicam_bringup.errors import MulticamBringupError
 from multicam_common.errors import MulticamError
 
 CPUS_PER_EPISODE = 1  # an in-process episode
 TASK_LOGS = "ray_logs"  # under a study's folder: each task's output on its worker
 
 
-class StudyFailedError(MulticamError, RuntimeError):
+class StudyFailedError(MulticamBringupError, RuntimeError):
     """Tasks of a study failed while the others ran (the message names every failed one)."""
 
     def __init__(self, failed: Iterable[str], total: int, noun: str, resumes: bool = True):

@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from multicam_bringup.errors import MulticamBringupError
 from multicam_bringup.studies.executor import (
     Executor,
     LocalExecutor,
@@ -34,19 +35,18 @@ from multicam_bringup.studies.executor import (
     Task,
     failure_reason,
 )
-from multicam_common.errors import MulticamError
 
 RAY_REQUIREMENT = "ray==2.61.0"
 LOCAL = "local"
 CANCEL_GRACE_S = 20.0  # after Ctrl-C, how long running tasks get to shut their graph down
 
 
-class RayUnavailableError(MulticamError, RuntimeError):
+class RayUnavailableError(MulticamBringupError, RuntimeError):
     """``--ray`` was given but the ``ray`` package is not installed (the message says what
     to install)."""
 
 
-class RayConnectError(MulticamError, RuntimeError):
+class RayConnectError(MulticamBringupError, RuntimeError):
     """Ray could not be started or reached at the given address (the message names it)."""
 
 

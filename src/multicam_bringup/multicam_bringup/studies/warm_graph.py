@@ -29,6 +29,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from multicam_bringup.errors import MulticamBringupError
 from multicam_bringup.graph import DRIVER_NAMES, RunOptions, graph_nodes, subscriber_counts
 from multicam_bringup.launcher import (
     SMALL_SEGMENT_MB,
@@ -37,7 +38,6 @@ from multicam_bringup.launcher import (
     this_process_on_the_graph_s_dds,
 )
 from multicam_common import topics
-from multicam_common.errors import MulticamError
 
 READY, DONE = "ready", "done"  # multicam_common.ros.study_follower's (which needs rclpy)
 
@@ -50,7 +50,7 @@ PHASE_REPORTS = (
 POLL_S = 0.05
 
 
-class StudyError(MulticamError, RuntimeError):
+class StudyError(MulticamBringupError, RuntimeError):
     """An episode of a study graph failed or timed out (the message says where)."""
 
 

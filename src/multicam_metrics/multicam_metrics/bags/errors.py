@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from multicam_common.errors import MulticamError
+from multicam_metrics.errors import MulticamMetricsError
 
 
-class BagError(MulticamError):
+class BagError(MulticamMetricsError):
     """A bag cannot be written or read; the message names the path and the problem."""
 
     def __init__(self, path: Path | str, problem: str) -> None:

@@ -25,8 +25,8 @@ from typing import Any, Self
 from rosbags.typesys import Stores, get_typestore
 
 from multicam_common import topics
-from multicam_common.errors import MulticamError
 from multicam_metrics.bags.types import ClosedOnExit
+from multicam_metrics.errors import MulticamMetricsError
 from multicam_metrics.online import METRIC_NAMES
 
 HOST = "127.0.0.1"
@@ -36,7 +36,7 @@ SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk's server speaks (the succes
 _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
-class FoxgloveError(MulticamError, RuntimeError):
+class FoxgloveError(MulticamMetricsError, RuntimeError):
     """The view cannot start (SDK missing, port taken) or a type has no schema."""
 
 

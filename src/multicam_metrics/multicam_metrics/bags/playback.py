@@ -18,8 +18,8 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 from multicam_common import topics
-from multicam_common.errors import MulticamError
 from multicam_metrics.bags import TopicInfo
+from multicam_metrics.errors import MulticamMetricsError
 
 RawMessage = tuple[str, str, int, bytes]  # topic, type, receive time ns, CDR bytes
 # A participant already running announces itself every 3 s (Fast DDS's default period),
@@ -30,7 +30,7 @@ DISCOVERY_SETTLE_S = 3.5
 DISCOVERY_TIMEOUT_S = 10.0
 
 
-class PlaybackError(MulticamError, ValueError):
+class PlaybackError(MulticamMetricsError, ValueError):
     """A bad play option (the message names it) or a topic the bag does not hold."""
 
 

@@ -7,7 +7,6 @@ its settings from ``planner_settings``).
 
 from __future__ import annotations
 
-from multicam_common.errors import MulticamError
 from multicam_common.names import (
     ALGORITHMS,
     BASELINE_ALGORITHMS,
@@ -15,12 +14,13 @@ from multicam_common.names import (
     PLANNER_ALGORITHMS,
 )
 from multicam_policy.algorithms.baselines import RandomPolicy, StaticPolicy
+from multicam_policy.errors import MulticamPolicyError
 from multicam_sim.config import SceneConfig
 
 BASELINES = dict(zip(BASELINE_ALGORITHMS, (StaticPolicy, RandomPolicy), strict=True))
 
 
-class UnknownAlgorithmError(MulticamError, ValueError):
+class UnknownAlgorithmError(MulticamPolicyError, ValueError):
     """The algorithm id is not one of :data:`ALGORITHMS`."""
 
 

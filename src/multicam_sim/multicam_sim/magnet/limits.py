@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from multicam_common.errors import MulticamError
 from multicam_common.names import MODES
 from multicam_common.units import MM_PER_M, quantise_mm
 from multicam_sim.cameras import N_CAMERAS
 from multicam_sim.config import SceneConfig
+from multicam_sim.errors import MulticamSimError
 
 # Reasons a command is rejected; each is counted in the driver's diagnostics.
 NOT_FINITE = "not_finite"  # NaN or infinite component
@@ -59,7 +59,7 @@ STAMP_TOLERANCE_S = 1e-9  # a ROS stamp is rounded to the nanosecond
 STEP_TOLERANCE_MM = 1e-9
 
 
-class MagnetError(MulticamError):
+class MagnetError(MulticamSimError):
     """Base class of the magnet driver's errors."""
 
 
