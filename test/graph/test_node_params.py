@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import subprocess
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -20,6 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
 
 from multicam_bringup.launcher import Launcher, NodeSpec
 
@@ -54,7 +55,11 @@ DRIVER = NodeSpec(
 
 
 class ParameterClient:
-    """``ros2 param`` in a test: a client node on its own context and domain."""
+    """``ros2 param`` in a test: a client node on its own context and domain, one parameter
+    client per remote node."""
+
+    ANSWER_TIMEOUT_S = 10.0  # then ask again: every request here is idempotent
+    ASKS = 3
 
     def __init__(self, domain_id: int) -> None:
         self.context = Context()
@@ -62,6 +67,7 @@ class ParameterClient:
         self.node = Node("parameter_test_client", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self.clients: dict[str, AsyncParameterClient] = {}
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -69,25 +75,36 @@ class ParameterClient:
         rclpy.shutdown(context=self.context)
 
     def remote(self, node_name: str) -> AsyncParameterClient:
-        client = AsyncParameterClient(self.node, f"/multicam/{node_name}")
-        assert client.wait_for_services(timeout_sec=60.0), f"{node_name} never came up"
-        return client
+        if node_name not in self.clients:
+            client = AsyncParameterClient(self.node, f"/multicam/{node_name}")
+            assert client.wait_for_services(timeout_sec=60.0), f"{node_name} never came up"
+            self.clients[node_name] = client
+        return self.clients[node_name]
 
-    def wait(self, future):
-        self.executor.spin_until_future_complete(future, timeout_sec=30.0)
-        assert future.done(), "no answer from the node"
-        return future.result()
+    def ask(self, request: Callable[[], Future]):
+        """The answer to ``request()``, asked again after ANSWER_TIMEOUT_S without one (a
+        server can answer before it has discovered the client's reader, and the answer is
+        lost: Fast DDS logs 'failed to send response')."""
+        for _ in range(self.ASKS):
+            future = request()
+            self.executor.spin_until_future_complete(future, timeout_sec=self.ANSWER_TIMEOUT_S)
+            if future.done():
+                return future.result()
+        raise AssertionError(f"no answer from the node in {self.ASKS} asks")
 
     def set(self, node_name: str, name: str, value: object):
         """The SetParametersResult of setting one parameter at run time."""
-        response = self.wait(self.remote(node_name).set_parameters([Parameter(name, value=value)]))
+        remote = self.remote(node_name)
+        response = self.ask(lambda: remote.set_parameters([Parameter(name, value=value)]))
         return response.results[0]
 
     def get(self, node_name: str, name: str):
-        return self.wait(self.remote(node_name).get_parameters([name])).values[0]
+        remote = self.remote(node_name)
+        return self.ask(lambda: remote.get_parameters([name])).values[0]
 
     def describe(self, node_name: str, name: str):
-        return self.wait(self.remote(node_name).describe_parameters([name])).descriptors[0]
+        remote = self.remote(node_name)
+        return self.ask(lambda: remote.describe_parameters([name])).descriptors[0]
 
 
 @pytest.fixture(scope="module")
