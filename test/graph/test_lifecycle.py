@@ -31,6 +31,7 @@ from multicam_common.ros.lifecycle import STATES, LifecycleClient
 from helpers.commands import MULTICAM, multicam_run_argv
 from helpers.driver_probe import START_MM, Probe, node_env, node_process
 from helpers.ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, driver_parameters
+from helpers.services import ask_until_answered
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
 
@@ -51,14 +52,10 @@ class Operator:
         assert spin_until(self.client.ready, 60.0), f"no lifecycle services of {name}"
 
     def state(self) -> str:
-        # Asked again after 10 s, as the lifecycle manager does: a first answer can be lost
-        # while the node has not yet discovered this client's reader (get_state changes
-        # nothing, so asking twice is safe).
-        for _ in range(3):
-            future = self.client.get_state()
-            if self.spin_until(future.done, 10.0):
-                return future.result().current_state.label
-        raise AssertionError("no answer to get_state in 30 s")
+        # get_state changes nothing, so it is safe to ask again
+        wait = lambda future, timeout_s: self.spin_until(future.done, timeout_s)
+        answer = ask_until_answered(self.client.get_state, wait, "get_state")
+        return answer.current_state.label
 
     def change(self, label: str) -> bool:
         future = self.client.change_state(label)

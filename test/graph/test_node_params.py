@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import subprocess
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -23,6 +23,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
 from multicam_bringup.launcher import Launcher, NodeSpec
+
+from helpers.services import ask_until_answered
 
 SIM = NodeSpec(
     "sim_node",
@@ -56,10 +58,8 @@ DRIVER = NodeSpec(
 
 class ParameterClient:
     """``ros2 param`` in a test: a client node on its own context and domain, one parameter
-    client per remote node."""
-
-    ANSWER_TIMEOUT_S = 10.0  # then ask again: every request here is idempotent
-    ASKS = 3
+    client per remote node; every request is idempotent, so one that gets no answer is asked
+    again (:func:`helpers.services.ask_until_answered`)."""
 
     def __init__(self, domain_id: int) -> None:
         self.context = Context()
@@ -81,30 +81,25 @@ class ParameterClient:
             self.clients[node_name] = client
         return self.clients[node_name]
 
-    def ask(self, request: Callable[[], Future]):
-        """The answer to ``request()``, asked again after ANSWER_TIMEOUT_S without one (a
-        server can answer before it has discovered the client's reader, and the answer is
-        lost: Fast DDS logs 'failed to send response')."""
-        for _ in range(self.ASKS):
-            future = request()
-            self.executor.spin_until_future_complete(future, timeout_sec=self.ANSWER_TIMEOUT_S)
-            if future.done():
-                return future.result()
-        raise AssertionError(f"no answer from the node in {self.ASKS} asks")
+    def wait(self, future: Future, timeout_s: float) -> bool:
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout_s)
+        return future.done()
 
     def set(self, node_name: str, name: str, value: object):
         """The SetParametersResult of setting one parameter at run time."""
         remote = self.remote(node_name)
-        response = self.ask(lambda: remote.set_parameters([Parameter(name, value=value)]))
+        request = lambda: remote.set_parameters([Parameter(name, value=value)])
+        response = ask_until_answered(request, self.wait, f"set {name}")
         return response.results[0]
 
     def get(self, node_name: str, name: str):
         remote = self.remote(node_name)
-        return self.ask(lambda: remote.get_parameters([name])).values[0]
+        return ask_until_answered(lambda: remote.get_parameters([name]), self.wait, name).values[0]
 
     def describe(self, node_name: str, name: str):
         remote = self.remote(node_name)
-        return self.ask(lambda: remote.describe_parameters([name])).descriptors[0]
+        request = lambda: remote.describe_parameters([name])
+        return ask_until_answered(request, self.wait, f"describe {name}").descriptors[0]
 
 
 @pytest.fixture(scope="module")

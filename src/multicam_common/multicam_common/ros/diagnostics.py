@@ -73,11 +73,11 @@ class Diagnostics:
         self.publish(status)
         return status
 
-    def publish(self, *statuses: DiagnosticStatus) -> None:
-        """Publish ``statuses`` as one /diagnostics message."""
+    def publish(self, status: DiagnosticStatus) -> None:
+        """Publish ``status`` as one /diagnostics message."""
         if self._publisher is None:
             self._publisher = self._create()
-        self._publisher.publish(diagnostic_array(self.node, *statuses))
+        self._publisher.publish(diagnostic_array(self.node, status))
 
 
 def status_values(status: DiagnosticStatus) -> dict[str, str]:

@@ -129,7 +129,7 @@ class Recorder(Node):
         """Write its exact rejection counts, the summary and metadata.yaml (idempotent)."""
         if not self.recording:
             return
-        last = recorder_topics.rejection_counts(self, self.guard, self.topics)
+        last = recorder_topics.rejection_counts(self.guard, self.topics)
         if self.written(self.episode.close, self.get_clock().now().nanoseconds, last):
             bag = self.episode.bag
             counts = ", ".join(f"{topic} {n}" for topic, n in bag.counts.items())

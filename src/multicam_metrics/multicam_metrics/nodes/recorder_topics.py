@@ -67,9 +67,9 @@ def subscribe_recorded(
     return guard
 
 
-def rejection_counts(node: Node, guard: InputGuard, recorded: dict[str, Any]) -> bytes | None:
-    """``guard``'s counts as a serialised /diagnostics message (None: nothing rejected, or
-    /diagnostics is not recorded)."""
+def rejection_counts(guard: InputGuard, recorded: dict[str, Any]) -> bytes | None:
+    """``guard``'s counts as a serialised /diagnostics message of its node (None: nothing
+    rejected, or /diagnostics is not recorded)."""
     if not guard.rejected or topics.DIAGNOSTICS not in recorded:
         return None
-    return serialize_message(diagnostic_array(node, guard.status()))
+    return serialize_message(diagnostic_array(guard.node, guard.status()))
