@@ -38,6 +38,17 @@ def parse_counts(entries: Sequence[str], parameter: str, known: Collection[str])
     return wanted
 
 
+def unmatched_readers(subscriptions: dict[str, Any]) -> list[str]:
+    """The topics (of ``topic -> subscription``) whose reader has matched no writer yet: a
+    writer that has matched the reader may send before the reader has matched it back, and
+    the message is lost to it (a :class:`Readiness` ``also`` condition)."""
+    return [
+        f"{topic} (no writer matched)"
+        for topic, s in subscriptions.items()
+        if not s.get_publisher_count()
+    ]
+
+
 class Readiness:
     """What a node waits for before it starts (module docstring).
 

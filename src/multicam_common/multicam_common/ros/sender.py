@@ -125,6 +125,11 @@ class SenderSubscription(Waitable):
         self._index: int | None = None
         node.add_waitable(self)
 
+    def get_publisher_count(self) -> int:
+        """The publishers this subscription has matched (rclpy's Subscription's count)."""
+        with self.handle:
+            return self.handle.get_publisher_count()
+
     # --- Waitable: one subscription in the wait set -----------------------------------------
     def __enter__(self) -> None:
         self.handle.__enter__()

@@ -108,21 +108,17 @@ class PublisherCheck:
         return self.subscriptions[-1]
 
     def subscribe_topic(
-        self, topic: str, callback: Callable[[Any], None], newest_only: bool = False
+        self,
+        topic: str,
+        callback: Callable[[Any], None],
+        newest_only: bool = False,
+        raw: bool = False,
     ) -> Any:
         """:meth:`subscribe` to the graph topic ``topic`` (its type, its QoS in the guard's
-        mode), ``callback`` guarded."""
+        mode), ``callback`` guarded (``raw``: handed the CDR bytes)."""
         qos = topic_qos(topic, self.guard.mode, newest_only=newest_only)
-        return self.subscribe(message_type(topic), topic, qos, self.guard.wrap(topic, callback))
-
-    def unsubscribe(self, subscription: Any) -> None:
-        """Destroy a subscription :meth:`subscribe` made."""
-        if subscription in self.subscriptions:
-            self.subscriptions.remove(subscription)
-            self.topics.remove(subscription.topic)
-            subscription.destroy()
-        else:
-            self.node.destroy_subscription(subscription)
+        callback = self.guard.wrap(topic, callback)
+        return self.subscribe(message_type(topic), topic, qos, callback, raw)
 
     def admit(self, topic: str, message: Any, gid: bytes, callback: Callable[[Any], None]) -> None:
         """Take, drop (counted) or hold back one message by its publisher."""

@@ -17,6 +17,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 
 from multicam_common import topics
 from multicam_common.errors import ParameterError
@@ -24,8 +25,8 @@ from multicam_common.names import ALGORITHMS
 from multicam_common.ros.diagnostics import status_values
 from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.params import Param, declare_table, shared
-from multicam_common.ros.qos import graph_publisher
-from multicam_common.ros.readiness import Readiness
+from multicam_common.ros.qos import graph_publisher, message_type
+from multicam_common.ros.readiness import Readiness, unmatched_readers
 from multicam_common.ros.runtime import run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study_follower import READY, follow_study
@@ -71,6 +72,7 @@ class PolicyNode(Node):
         for i in topics.CAMERA_IDS:
             self.guard.subscribe(topics.magnet_status(i), self.on_status)
         self.act_times: list[float] = []  # seconds per act (p50 / p99 in the closing line)
+        self.matched = Readiness(self, also=lambda: unmatched_readers(self.observing))
         self.study = follow_study(self, prepare=self.load)
         if self.study is None:
             self.load(parameters)
@@ -100,21 +102,24 @@ class PolicyNode(Node):
         self.get_logger().info(f"policy {algorithm} (seed {seed}) observes {self.builder.kind}")
 
     def observe(self) -> None:
-        """Subscribe to what this episode's policy observes (and drop what it does not)."""
-        for topic in set(self.observing) - set(self.builder.topics):  # the last episode's
-            self.observations.unsubscribe(self.observing.pop(topic))
+        """Subscribe to what this episode's policy observes. A subscription stays for the
+        next episodes (a study's): one destroyed and made again on a topic of a composed
+        graph got no messages; on_message skips (undecoded) what this episode does not use."""
         for topic in (t for t in self.builder.topics if t not in self.observing):
             callback = functools.partial(self.on_message, topic)
-            self.observing[topic] = self.observations.subscribe_topic(topic, callback, True)
-        if self.study is not None:
-            self.study.report(READY)
+            self.observing[topic] = self.observations.subscribe_topic(topic, callback, True, True)
+        if self.study is not None:  # ready once each reader has matched the sim's writer too
+            self.matched.wait(lambda: self.study.report(READY))
 
     def on_status(self, message: DiagnosticStatus) -> None:
         if status_values(message).get("fault") and self.fault is None:
             self.fault = message.message
             self.get_logger().error(f"{message.name}: {message.message}; no more commands")
 
-    def on_message(self, topic: str, message: Any) -> None:
+    def on_message(self, topic: str, data: bytes) -> None:
+        if topic not in self.builder.topics:  # an earlier episode's observation
+            return
+        message = deserialize_message(data, message_type(topic))
         frame, value = decode_observation(topic, message, self.builder, self.config.fps)
         if self.fault is None and (parts := self.frames.add(frame, topic, value)) is not None:
             self.act(frame, message.header.stamp, parts)
