@@ -24,8 +24,11 @@ run: build
 		$(BIN)/multicam run --algorithm jerk --seed 1000 --frames 1000 --overwrite --out runs/default \
 		--beside static planner
 
+# Two workers (pytest-xdist), grouped and locked so that a realtime test has no graph beside
+# it (test/helpers/workers.py); TEST_WORKERS=0 runs the suite in this one process.
+TEST_WORKERS ?= 2
 test: build $(RAY_STAMP)
-	$(BIN)/python -m pytest test
+	$(BIN)/python -m pytest test $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadgroup)
 
 setup: $(VENV_STAMP)
 ray: $(RAY_STAMP)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from helpers import workers
 from helpers.commands import graph_run
 from helpers.domains import leased_domain
 
@@ -74,13 +75,23 @@ TEST_ROOT = Path(__file__).resolve().parent
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark every test with its folder's kind (one of :data:`KINDS`)."""
+    """Mark every test with its folder's kind (one of :data:`KINDS`); under workers, group
+    and order them (:func:`helpers.workers.schedule`)."""
     for item in items:
         kind = Path(item.path).resolve().relative_to(TEST_ROOT).parts[0]
         if kind not in KINDS:
             folders = ", ".join(f"test/{name}" for name in KINDS)
             raise pytest.UsageError(f"{item.path}: a test lives in one of {folders}")
         item.add_marker(getattr(pytest.mark, kind))
+    if workers.under_workers():
+        workers.schedule(items)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):
+    """Each test holds the share of the machine it needs (:mod:`helpers.workers`)."""
+    with workers.cores(item):
+        return (yield)
 
 
 @pytest.fixture

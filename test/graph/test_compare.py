@@ -23,6 +23,9 @@ from multicam_bringup.studies.graph_runs import finished_record
 from helpers.commands import MULTICAM, compare_argv
 from helpers.processes import processes_naming, wait_until_recorded
 
+# The tests share one compare (``compared``): under workers they go to one (helpers.workers).
+pytestmark = pytest.mark.xdist_group("test_compare")
+
 FRAMES = 60
 SEEDS = ("1000", "1001")
 ALGORITHMS = ("static", "random")
@@ -109,8 +112,9 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
     (compared / "runs" / broken / "bag" / "metadata.yaml").unlink()  # as if killed mid-run
     table_stamp = (compared / "table.json").stat().st_mtime_ns
 
-    # Redone composed (sim, drivers and policy in one process): lockstep, so the same run.
-    status = _compare(compared, ros_domain_id, "--no-figures", "--compose")
+    # Redone with a process per node (the first compare was composed, lockstep's default):
+    # lockstep, so the same run.
+    status = _compare(compared, ros_domain_id, "--no-figures", "--processes")
     err = capsys.readouterr().err
     assert status == 0, err[-2000:]
     assert "4 runs, 3 finished before (skipped), 1 to run" in err
@@ -122,7 +126,7 @@ def test_second_compare_skips_finished_runs_and_redoes_a_half_written_one(
     assert (compared / "table.json").stat().st_mtime_ns > table_stamp
     run_info = json.loads((compared / "runs" / broken / "run.json").read_text())
     logs = {p.stem for p in Path(run_info["graph_logs"]).glob("*.log")}  # its graph's
-    assert "core" in logs and "sim_node" not in logs, logs
+    assert "sim_node" in logs and "core" not in logs, logs
     assert run_info["episode_in_graph"] == 0
     after = _summary(compared, broken)
     assert (after["visual"], after["motion"]) == (before["visual"], before["motion"])

@@ -59,6 +59,7 @@ def tracebacks(folder: Path) -> list[str]:
     return [name for name, text in texts.items() if "Traceback" in text or "[FATAL]" in text]
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("paused", list(PAUSED))
 def test_a_paused_node_is_obeyed_again_within_a_second_at_the_speed_limit(
     paused: str, ros_domain_id: int, tmp_path: Path
@@ -96,7 +97,7 @@ def test_a_paused_node_is_obeyed_again_within_a_second_at_the_speed_limit(
     assert tracebacks(out) == []
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_a_foreign_publisher_costs_a_run_nothing_and_is_counted(
     mode: str, ros_domain_id: int, tmp_path: Path
 ) -> None:

@@ -18,6 +18,8 @@ from multicam_sim.config import SceneConfig
 from helpers.commands import graph_run
 from helpers.domains import leased_domain
 
+pytestmark = pytest.mark.realtime  # timing assertions: no graph test beside it
+
 FRAMES = 90
 
 

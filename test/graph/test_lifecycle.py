@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import rclpy
 from geometry_msgs.msg import PointStamped
 from lifecycle_msgs.msg import TransitionEvent
@@ -169,6 +170,7 @@ def test_a_bad_parameter_fails_configure_with_the_reason_and_the_driver_stays_up
         assert process.poll() is None
 
 
+@pytest.mark.realtime
 def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_without_a_jump(
     ros_domain_id: int, tmp_path: Path
 ) -> None:

@@ -138,6 +138,7 @@ def test_lag_time_constant_gives_the_first_order_step_response(
         assert reached[1] == 0.0
 
 
+@pytest.mark.realtime
 def test_realtime_driver_answers_a_frame_whose_peer_commands_never_come(
     ros_domain_id: int, tmp_path
 ) -> None:

@@ -1,7 +1,8 @@
 """``multicam compare``: every algorithm on every seed through the ROS graph, then Table I.
 
-Each (algorithm, seed) is one lockstep episode through the graph (every node its own
-process, DDS on localhost; ``--compose``: the sim, drivers and policy in one) into
+Each (algorithm, seed) is one lockstep episode through the graph (DDS on localhost; in
+lockstep the sim, drivers and policy in one process, as ``multicam run --compose``: the
+same numbers, faster on few cores; ``--processes`` and realtime: every node its own) into
 ``DIR/runs/<algorithm>-seed<seed>/`` (``bag/``, ``summary.json``, ``metrics.json``,
 ``sim_stats.json``, ``run.json``), with the bag and summary a ``multicam run`` of it
 writes (:mod:`multicam_bringup.studies.graph_runs`: each run is one task). The
@@ -112,11 +113,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--frames", type=int, default=1000, help="frames per run (default: %(default)s)"
     )
     add_mode_argument(parser, "graph mode (default: %(default)s, deterministic)")
-    parser.add_argument(
+    layout = parser.add_mutually_exclusive_group()
+    layout.add_argument(
         "--compose",
         action="store_true",
         help="run each graph's sim, drivers and policy in one process, as `multicam run "
-        "--compose` does: the same results in lockstep, faster runs on few cores",
+        "--compose` does (the default in lockstep: the same results, faster runs on few "
+        "cores)",
+    )
+    layout.add_argument(
+        "--processes",
+        action="store_true",
+        help="every node its own process, as `multicam run` does (the default in realtime)",
     )
     parser.add_argument(
         "--fresh-graph",
@@ -396,7 +404,7 @@ def run(args: argparse.Namespace) -> int:
                 args.mode,
                 checkpoints,
                 config_file,
-                args.compose,
+                args.compose or (args.mode == "lockstep" and not args.processes),
             )
             settings = {
                 "frames": args.frames,
