@@ -94,26 +94,25 @@ class Obedience:
     def render_sources(self) -> np.ndarray:
         """(T, 3) int: for each frame and camera, the newest driver report at or before the
         frame whose position is the rendered one (-1: the sim rendered a position its
-        driver never reported; before a driver's first report, the frame itself).
+        driver never reported).
 
-        A realtime bag can lack a driver's first reports (its positions are keep-last 1,
-        and the recorder may match a driver's writer after the driver matched it). Frame
-        0's rendered pose stands for a missing frame-0 report: the sim renders frame 0 only
-        once every driver has announced ready at its start corner."""
+        A realtime bag can lack a driver's first reports (its positions are keep-last 1, and
+        the recorder may match a driver's writer after the driver has matched it): up to the
+        driver's first report in the bag, a pose that matches none is the frame itself
+        (the bag cannot say which report it was)."""
         sources = np.full((len(self.frames), len(topics.CAMERA_IDS)), -1)
         for c, camera in enumerate(topics.CAMERA_IDS):
-            positions = dict(self.reported_mm[camera])
-            if len(self.frames) and self.frames[0] == 0:
-                positions.setdefault(0, self.wall_mm[0, c])
+            positions = self.reported_mm[camera]
             known = sorted(positions)
             for k, frame in enumerate(self.frames):
                 earlier = known[: bisect.bisect_right(known, int(frame))]
-                if not earlier:  # before the driver's first report in the bag: the start
-                    sources[k, c] = frame
                 for f in reversed(earlier):
                     if np.all(np.abs(positions[f] - self.wall_mm[k, c]) < 1e-6):
                         sources[k, c] = f
                         break
+                else:
+                    if not known or frame <= known[0]:  # before the bag's first report
+                        sources[k, c] = frame
         return sources
 
     def max_rendered_speed_mm(self, sources: np.ndarray) -> float:
