@@ -62,10 +62,11 @@ def schedule(items: list[pytest.Item]) -> None:
     """Group the tests (:func:`group_of`) and put the realtime group first, then the light
     one (a stable sort: each module's tests stay together)."""
     order = {REALTIME: 0, LIGHT: 1}
+    groups = {item.nodeid: group_of(item) for item in items}
     for item in items:
-        if (group := group_of(item)) is not None:
-            item.add_marker(pytest.mark.xdist_group(group))
-    items.sort(key=lambda item: order.get(group_of(item) or "", 2))
+        if groups[item.nodeid] is not None:
+            item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+    items.sort(key=lambda item: order.get(groups[item.nodeid] or "", 2))
 
 
 @contextmanager

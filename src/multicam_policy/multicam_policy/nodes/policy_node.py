@@ -106,8 +106,10 @@ class PolicyNode(Node):
         next episodes (a study's): one destroyed and made again on a topic of a composed
         graph got no messages; on_message skips (undecoded) what this episode does not use."""
         for topic in (t for t in self.builder.topics if t not in self.observing):
-            callback = functools.partial(self.on_message, topic)
-            self.observing[topic] = self.observations.subscribe_topic(topic, callback, True, True)
+            callback = functools.partial(self.on_message, topic, message_type(topic))
+            self.observing[topic] = self.observations.subscribe_topic(
+                topic, callback, newest_only=True, raw=True
+            )
         if self.study is not None:  # ready once each reader has matched the sim's writer too
             self.matched.wait(lambda: self.study.report(READY))
 
@@ -116,10 +118,10 @@ class PolicyNode(Node):
             self.fault = message.message
             self.get_logger().error(f"{message.name}: {message.message}; no more commands")
 
-    def on_message(self, topic: str, data: bytes) -> None:
+    def on_message(self, topic: str, kind: type, data: bytes) -> None:
         if topic not in self.builder.topics:  # an earlier episode's observation
             return
-        message = deserialize_message(data, message_type(topic))
+        message = deserialize_message(data, kind)
         frame, value = decode_observation(topic, message, self.builder, self.config.fps)
         if self.fault is None and (parts := self.frames.add(frame, topic, value)) is not None:
             self.act(frame, message.header.stamp, parts)
