@@ -147,6 +147,40 @@ def test_sparc_series_scores_the_trailing_two_second_window():
     assert np.all(scores[60:] >= 1.0)
 
 
+def sparc_of_one_window(speed: np.ndarray, fs: float) -> float:
+    """Equation (4) window by window, as written before sparc_series batched its FFTs."""
+    samples = 2 ** (math.ceil(math.log2(speed.size)) + 4)
+    magnitude = np.abs(np.fft.rfft(speed, samples))
+    if magnitude[0] <= 0.0:
+        return 0.0
+    magnitude = magnitude / magnitude[0]
+    frequency = 2.0 * math.pi * np.fft.rfftfreq(samples, 1.0 / fs)
+    last_above = int(np.flatnonzero(magnitude >= 0.05)[-1])
+    selected = frequency <= min(40.0 * math.pi, math.pi * fs, frequency[last_above])
+    frequency, magnitude = frequency[selected], magnitude[selected]
+    if frequency.size < 2:
+        return 0.0
+    frequency_step = np.diff(frequency) / frequency[-1]
+    magnitude_step = np.diff(magnitude)
+    return float(np.sum(np.sqrt(frequency_step * frequency_step + magnitude_step * magnitude_step)))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    steps=arrays(np.int64, (150, 2), elements=st.integers(-3, 3)),
+    still=arrays(np.bool_, 150),
+    scale_mm=st.sampled_from([0.01, 1.0, 7.5]),
+)
+def test_sparc_series_equals_the_one_window_definition_bit_for_bit(steps, still, scale_mm):
+    steps[still] = 0  # still stretches: windows of zero speed and ones partly still
+    positions_m = np.cumsum(steps * scale_mm * 1e-3, axis=0)
+    speeds = window_speeds(positions_m, DT_S)
+    expected = [sparc_of_one_window(speeds[t - 60 : t], 30.0) for t in range(60, 150)]
+    scores = sparc_series(positions_m, DT_S)
+    assert scores[60:].tolist() == expected
+    assert [sparc(speeds[t - 60 : t], 30.0) for t in range(60, 150)] == expected
+
+
 def test_tracker_streams_the_offline_series_exactly():
     rng = np.random.default_rng(9)
     trajectory = np.cumsum(rng.integers(-1, 2, (150, 3, 2)) * 1e-3, axis=0)

@@ -10,7 +10,7 @@ import pytest
 from matplotlib.image import imread
 
 from multicam_metrics.errors import MetricsError
-from multicam_metrics.reports.figures import FIGURES, write_figures
+from multicam_metrics.reports.figures import FIGURES, write_figure_sets, write_figures
 from multicam_metrics.reports.table import (
     TABLE_COLUMNS,
     evaluate_records,
@@ -146,6 +146,21 @@ def test_every_figure_is_written_and_not_blank(evaluation, tmp_path):
         image = imread(path)
         assert image.shape[0] > 100 and image.shape[1] > 100, path.name
         assert float(np.std(image[..., :3])) > 0.01, f"{path.name} is blank"
+
+
+def test_figure_sets_drawn_by_two_workers_are_the_files_drawn_here(evaluation, tmp_path):
+    halves = [
+        type(evaluation)(runs=evaluation.runs[:2], thresholds=evaluation.thresholds),
+        type(evaluation)(runs=evaluation.runs[2:], thresholds=evaluation.thresholds),
+    ]
+    here = [write_figures(half, tmp_path / "here" / str(i)) for i, half in enumerate(halves)]
+    sets = [(half, tmp_path / "pool" / str(i)) for i, half in enumerate(halves)]
+    pooled = write_figure_sets(sets, workers=2, quiet=True)
+    assert [p.relative_to(tmp_path / "pool") for p in pooled] == [
+        p.relative_to(tmp_path / "here") for paths in here for p in paths
+    ]
+    for drawn_here, drawn_by_a_worker in zip(sum(here, []), pooled, strict=True):
+        assert drawn_by_a_worker.read_bytes() == drawn_here.read_bytes(), drawn_here.name
 
 
 def test_figures_of_a_bag_without_commands_reward_or_tool_pose_still_render(tmp_path):

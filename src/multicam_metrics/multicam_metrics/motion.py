@@ -142,23 +142,41 @@ def sparc(
     if not np.all(np.isfinite(speed)) or np.any(speed < 0):
         raise MetricsError("speed must hold finite values >= 0")
     fs = _positive("fs", fs)
-    samples = 2 ** (math.ceil(math.log2(speed.size)) + padding_level)
-    magnitude = np.abs(np.fft.rfft(speed, samples))
-    if magnitude[0] <= 0.0:
-        return 0.0
-    magnitude = magnitude / magnitude[0]
+    options = (max_cutoff_rad_s, amplitude_threshold, padding_level)
+    return float(sparc_rows(speed[np.newaxis], fs, *options)[0])
+
+
+def sparc_rows(
+    speeds: np.ndarray,
+    fs: float,
+    max_cutoff_rad_s: float = SPARC_MAX_CUTOFF_RAD_S,
+    amplitude_threshold: float = SPARC_AMPLITUDE_THRESHOLD,
+    padding_level: int = SPARC_PADDING_LEVEL,
+) -> np.ndarray:
+    """:func:`sparc` of each row of ``(R, N)`` checked speed profiles, one FFT for all.
+
+    Each row's value is the one :func:`sparc` gives it alone, to the bit: the spectra,
+    their normalisation and the arc's terms are element by element, and each row's terms
+    are summed by ``np.sum`` over that row's own contiguous slice.
+    """
+    samples = 2 ** (math.ceil(math.log2(speeds.shape[-1])) + padding_level)
+    magnitude = np.abs(np.fft.rfft(speeds, samples, axis=-1))
+    dc = magnitude[:, :1]
+    moving = dc[:, 0] > 0.0
+    magnitude = np.divide(magnitude, dc, out=np.zeros_like(magnitude), where=dc > 0.0)
     frequency_rad_s = 2.0 * math.pi * np.fft.rfftfreq(samples, 1.0 / fs)
     cutoff_max = min(max_cutoff_rad_s, math.pi * fs)
-    last_above = int(np.flatnonzero(magnitude >= amplitude_threshold)[-1])
-    cutoff = min(cutoff_max, frequency_rad_s[last_above])
-    selected = frequency_rad_s <= cutoff
-    frequency_rad_s = frequency_rad_s[selected]
-    magnitude = magnitude[selected]
-    if frequency_rad_s.size < 2:
-        return 0.0
-    frequency_step = np.diff(frequency_rad_s) / frequency_rad_s[-1]
-    magnitude_step = np.diff(magnitude)
-    return float(np.sum(np.sqrt(frequency_step * frequency_step + magnitude_step * magnitude_step)))
+    above = magnitude >= amplitude_threshold
+    last_above = samples // 2 - np.argmax(above[:, ::-1], axis=-1)
+    cutoff = np.minimum(cutoff_max, frequency_rad_s[last_above])
+    kept = np.searchsorted(frequency_rad_s, cutoff, side="right")  # a prefix of the bins
+    frequency_step = np.diff(frequency_rad_s)[np.newaxis] / frequency_rad_s[kept - 1, np.newaxis]
+    magnitude_step = np.diff(magnitude, axis=-1)
+    terms = np.sqrt(frequency_step * frequency_step + magnitude_step * magnitude_step)
+    scores = np.zeros(speeds.shape[0])
+    for row in np.flatnonzero(moving & (kept >= 2)):
+        scores[row] = np.sum(terms[row, : kept[row] - 1])
+    return scores
 
 
 def sparc_series(
@@ -189,8 +207,9 @@ def sparc_series(
     window = sparc_window_samples(window_s, dt_s)
     speeds = window_speeds(positions_m, dt_s)  # speeds[k - 1] ends at frame k
     scores = np.zeros(positions_m.shape[0])
-    for frame in range(window, positions_m.shape[0]):
-        scores[frame] = sparc(speeds[frame - window : frame], 1.0 / dt_s, **sparc_options)
+    if positions_m.shape[0] > window:  # the window ending at frame t: speeds[t - N : t]
+        windows = np.lib.stride_tricks.sliding_window_view(speeds, window)
+        scores[window:] = sparc_rows(windows, 1.0 / dt_s, **sparc_options)
     return scores
 
 

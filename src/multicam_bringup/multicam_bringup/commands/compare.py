@@ -374,10 +374,12 @@ def evaluate(plan: list[PlannedRun], records: dict, args: argparse.Namespace) ->
     )
     written = over_seeds.write_comparison(evaluation, args.out)
     if not args.no_figures:
+        sets = []
         for seed in dict.fromkeys(run.seed for run in plan):
             runs = [result for result in evaluation.runs if result.seed == seed]
             subset = table.Evaluation(runs=runs, thresholds=evaluation.thresholds)
-            written += figures.write_figures(subset, args.out / "figures" / f"seed{seed}")
+            sets.append((subset, args.out / "figures" / f"seed{seed}"))
+        written += figures.write_figure_sets(sets)
     print(over_seeds.markdown_comparison(evaluation), end="")
     return written
 

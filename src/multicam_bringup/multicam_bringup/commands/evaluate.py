@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.per_frame:
         written += table.write_per_frame(evaluation, args.out)
     if not args.no_figures:
-        written += figures.write_figures(evaluation, args.out / "figures")
+        written += figures.write_figure_sets([(evaluation, args.out / "figures")])
     print(table.markdown_table(evaluation), end="")
     print(f"wrote {len(written)} files under {args.out}", file=sys.stderr)
     return 0

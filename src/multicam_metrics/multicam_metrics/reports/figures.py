@@ -19,7 +19,11 @@ overview   one picture of a few runs side by side: each run's camera paths on th
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -316,6 +320,58 @@ FIGURES: dict[str, Callable[[Evaluation, Path], Path]] = {
 
 
 def write_figures(evaluation: Evaluation, out_dir: str | Path) -> list[Path]:
-    """Write every figure of :data:`FIGURES` into ``out_dir``; returns the paths."""
+    """Write every figure of :data:`FIGURES` into ``out_dir``, here; returns the paths."""
     out_dir = Path(out_dir)
     return [draw(evaluation, out_dir / name) for name, draw in FIGURES.items()]
+
+
+def write_figure_sets(
+    sets: Sequence[tuple[Evaluation, str | Path]], workers: int | None = None, quiet: bool = False
+) -> list[Path]:
+    """Every figure of :data:`FIGURES` for each ``(evaluation, folder)`` of ``sets``, each
+    figure a task of a pool of ``workers`` processes (default: the CPUs this process may
+    use; 1: drawn here, one after another), under a progress bar unless ``quiet``.
+
+    Each figure is the file :func:`write_figures` writes. The workers get the runs without
+    their per-point arrays (``n_views``, ``tool_weight``: ~38 MB a run, drawn by no figure).
+
+    Returns:
+        The paths, set by set and in :data:`FIGURES` order within a set.
+    """
+    from tqdm import tqdm
+
+    jobs = []
+    for evaluation, out_dir in sets:
+        drawable = _without_points(evaluation)
+        jobs += [(name, drawable, Path(out_dir) / name) for name in FIGURES]
+    workers = min(len(jobs), workers or len(os.sched_getaffinity(0)))
+    with tqdm(total=len(jobs), desc="figures", unit="figure", disable=quiet) as bar:
+        if workers <= 1:
+            return [_drawn(FIGURES[name](evaluation, path), bar) for name, evaluation, path in jobs]
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_draw, *job) for job in jobs]
+            for future in futures:
+                future.add_done_callback(lambda _: bar.update())
+            return [future.result() for future in futures]
+
+
+def _draw(name: str, evaluation: Evaluation, path: Path) -> Path:
+    """Figure ``name`` of ``evaluation`` into ``path`` (a worker's task)."""
+    return FIGURES[name](evaluation, path)
+
+
+def _drawn(path: Path, bar) -> Path:
+    bar.update()
+    return path
+
+
+def _without_points(evaluation: Evaluation) -> Evaluation:
+    """``evaluation`` with every run's per-point arrays left out (no figure draws them)."""
+    empty = np.empty((0,), dtype=np.float32)
+    runs = [
+        dataclasses.replace(
+            run, record=dataclasses.replace(run.record, n_views=empty, tool_weight=empty)
+        )
+        for run in evaluation.runs
+    ]
+    return Evaluation(runs=runs, thresholds=evaluation.thresholds)
