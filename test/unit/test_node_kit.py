@@ -1,5 +1,6 @@
-"""The node kit's start handshake without a running graph (multicam_common.ros.readiness):
-a node waits until its writers have their readers, says what it waits for, and gives up."""
+"""The node kit without a running graph: the start handshake (multicam_common.ros.readiness:
+a node waits until its writers have their readers, says what it waits for, and gives up) and
+the publisher check's order (multicam_common.ros.source)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import pytest
 
 from multicam_common.errors import ParameterError
 from multicam_common.ros import readiness
+from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.readiness import Readiness, parse_counts
+from multicam_common.ros.source import UNKNOWN_NODE, PublisherCheck
 
 
 class Publisher:
@@ -94,3 +97,39 @@ def test_wait_counts_parse_relative_and_absolute_topics_and_refuse_anything_else
     for entry in ("nowhere=1", "state/image", "state/image=x"):
         with pytest.raises(ParameterError, match="p entry"):
             parse_counts([entry], "p", known)
+
+
+class Endpoint:
+    def __init__(self, gid: bytes, node_name: str) -> None:
+        self.endpoint_gid, self.node_namespace, self.node_name = gid, "/multicam", node_name
+
+
+class GraphNode(Node):
+    """What the publisher check asks of an rclpy node: the publishers the graph knows."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.endpoints: list[Endpoint] = []
+
+    def get_publishers_info_by_topic(self, topic: str) -> list[Endpoint]:
+        return self.endpoints
+
+
+SIM, TEACH = bytes([1]) * 16, bytes([2]) * 16
+
+
+def test_a_publisher_s_held_back_messages_are_taken_in_order_before_its_next_one():
+    node = GraphNode()
+    check = PublisherCheck(node, "/multicam/sim_node", InputGuard(node), "observation_source")
+    check.topics.append("/multicam/tissue/points")
+    taken: list[str] = []
+    node.endpoints = [Endpoint(SIM, UNKNOWN_NODE)]  # discovery has not named it yet
+    check.admit("/multicam/tissue/points", "frame 0", SIM, taken.append)
+    assert taken == [] and len(check.pending) == 1
+    node.endpoints = [Endpoint(SIM, "sim_node"), Endpoint(TEACH, UNKNOWN_NODE)]
+    check.admit("/multicam/tissue/points", "teach 0", TEACH, taken.append)  # still unnamed
+    check.admit("/multicam/tissue/points", "frame 1", SIM, taken.append)  # named now
+    assert taken == ["frame 0", "frame 1"]  # frame 0 first, not left for the timer
+    check.admit("/multicam/tissue/points", "frame 2", SIM, taken.append)
+    assert taken == ["frame 0", "frame 1", "frame 2"]
+    assert [message for _, message, _, _ in check.pending] == ["teach 0"]

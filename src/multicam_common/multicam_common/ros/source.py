@@ -9,8 +9,9 @@ endpoints are taken, those of any other node are counted (``foreign_source``) an
 dropped. The graph is queried only for a GID the cache does not know (a new or
 restarted publisher), never per message. A publisher whose node name discovery has not
 delivered yet is neither: its messages wait (at most ``MAX_PENDING``) and are re-checked
-by :meth:`PublisherCheck.retry_pending` (the node's timer). An empty source accepts any
-publisher (plain subscriptions, the bare ``ros2 run`` default).
+by :meth:`PublisherCheck.retry_pending` (the node's timer, or its next message, which
+waits behind them: a publisher's messages are taken in the order they came). An empty
+source accepts any publisher (plain subscriptions, the bare ``ros2 run`` default).
 """
 
 from __future__ import annotations
@@ -121,12 +122,23 @@ class PublisherCheck:
         return self.subscribe(message_type(topic), topic, qos, callback, raw)
 
     def admit(self, topic: str, message: Any, gid: bytes, callback: Callable[[Any], None]) -> None:
-        """Take, drop (counted) or hold back one message by its publisher."""
-        if gid in self.allowed:
+        """Take, drop (counted) or hold back one message by its publisher. A publisher's
+        messages keep their order: while some of its messages are held back, a new one
+        waits behind them, and all are decided together once its node is known (a
+        lockstep frame 0 held back while frame 1 went ahead would never be paired)."""
+        if self.pending and any(gid == held for _, _, held, _ in self.pending):
+            self.hold(topic, message, gid, callback)
+            self.retry_pending()
+        elif gid in self.allowed:
             callback(message)
         elif gid in self.foreign or self.refresh(gid):
             self.verdict(topic, message, gid, callback)
-        elif len(self.pending) < MAX_PENDING:
+        else:
+            self.hold(topic, message, gid, callback)
+
+    def hold(self, topic: str, message: Any, gid: bytes, callback: Callable[[Any], None]) -> None:
+        """Keep a message of a publisher whose node is not known yet (at most MAX_PENDING)."""
+        if len(self.pending) < MAX_PENDING:
             self.pending.append((topic, message, gid, callback))
         else:
             self.guard.reject(topic, "unknown_source", "its publisher's node is not known yet")
