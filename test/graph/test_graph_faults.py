@@ -39,7 +39,9 @@ from helpers.graph_faults import (
 from helpers.processes import node_process_of, wait_for_frames
 
 PAUSE_S = 5.0
-REALTIME_FRAMES = "600"
+# 14 s: the pause starts near frame 100 and ends about 150 frames later; 4 s remain after it
+# (obeyed again within 1 s is asserted)
+REALTIME_FRAMES = "420"
 PAUSED = {  # the node paused, and how to find its process
     "policy": "multicam_policy.nodes.policy_node",
     "driver": "__node:=magnet_driver_2",
