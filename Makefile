@@ -34,12 +34,16 @@ setup: $(VENV_STAMP)
 ray: $(RAY_STAMP)
 build: $(WS_STAMP)
 
+# pip installs without byte-compiling, then compileall does it on every core (74.7 s -> 55.1 s
+# for a fresh .venv on the 2-core VM, docs/performance.md); like pip, it leaves the few
+# files that do not compile on this Python (torch ships one for 3.12) to be skipped.
 $(VENV_STAMP): requirements.txt requirements-core.txt requirements-ros.txt $(PACKAGE_FILES)
 	@start=$$(date +%s); \
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV); \
 	$(BIN)/python -m pip install --quiet --upgrade pip 'setuptools<80' wheel && \
-	$(BIN)/python -m pip install --quiet -r requirements.txt && \
+	$(BIN)/python -m pip install --quiet --no-compile -r requirements.txt && \
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e src/$(p)) && \
+	{ $(BIN)/python -m compileall -q -j 0 $(VENV)/lib > /dev/null || true; } && \
 	touch $@ && echo "set-up of $(VENV) took $$(( $$(date +%s) - start )) s"
 
 # The optional Ray extra (--ray; docs/scaling.md): the tests need it, `make run` does not.
