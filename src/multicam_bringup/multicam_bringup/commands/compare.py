@@ -14,7 +14,9 @@ instead, as ``multicam run`` does (its ``logs/`` in the run's folder). Every bag
 back once and evaluated together (:func:`multicam_metrics.reports.table.evaluate_records`) into
 Table I with the mean over seeds and its 95% confidence interval
 (:mod:`multicam_metrics.reports.over_seeds`: ``DIR/table.md``, ``table.csv``, ``table.json``) and
-the paper's figures, one set per seed with every algorithm (``DIR/figures/seed<seed>/``).
+the paper's figures, one set per seed with every algorithm (``DIR/figures/seed<seed>/``),
+drawn by a pool of processes, one per CPU
+(:func:`multicam_metrics.reports.figures.write_figure_sets`).
 
 Resuming: a run counts as finished when its ``summary.json`` is there (for the same
 algorithm, seed and frames) and its bag reads back closed with every frame (in realtime,
