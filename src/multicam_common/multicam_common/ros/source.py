@@ -126,7 +126,7 @@ class PublisherCheck:
         messages keep their order: while some of its messages are held back, a new one
         waits behind them, and all are decided together once its node is known (a
         lockstep frame 0 held back while frame 1 went ahead would never be paired)."""
-        if self.pending and any(gid == held for _, _, held, _ in self.pending):
+        if any(gid == held for _, _, held, _ in self.pending):
             self.hold(topic, message, gid, callback)
             self.retry_pending()
         elif gid in self.allowed:

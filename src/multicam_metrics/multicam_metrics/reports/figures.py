@@ -347,7 +347,11 @@ def write_figure_sets(
     workers = min(len(jobs), workers or len(os.sched_getaffinity(0)))
     with tqdm(total=len(jobs), desc="figures", unit="figure", disable=quiet) as bar:
         if workers <= 1:
-            return [_drawn(FIGURES[name](evaluation, path), bar) for name, evaluation, path in jobs]
+            paths = []
+            for job in jobs:
+                paths.append(_draw(*job))
+                bar.update()
+            return paths
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
             futures = [pool.submit(_draw, *job) for job in jobs]
             for future in futures:
@@ -356,13 +360,8 @@ def write_figure_sets(
 
 
 def _draw(name: str, evaluation: Evaluation, path: Path) -> Path:
-    """Figure ``name`` of ``evaluation`` into ``path`` (a worker's task)."""
+    """Figure ``name`` of ``evaluation`` into ``path`` (one task, here or in a worker)."""
     return FIGURES[name](evaluation, path)
-
-
-def _drawn(path: Path, bar) -> Path:
-    bar.update()
-    return path
 
 
 def _without_points(evaluation: Evaluation) -> Evaluation:
