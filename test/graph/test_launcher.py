@@ -134,6 +134,43 @@ def test_only_the_writers_of_clouds_get_the_large_shared_memory_segment(tmp_path
         assert large == {"core" if compose else "sim_node"}
 
 
+# A participant and a reliable writer made under the profile file named by the variable.
+_PARTICIPANT = """
+import rclpy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("profile_check")
+node.create_publisher(String, "profile_check", 10)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def fast_dds_messages(profile: Path, domain_id: int) -> str:
+    """What Fast DDS prints when a process makes a participant and a writer under
+    ``profile`` (its XML parser's errors, if any)."""
+    env = graph_environment(domain_id, profile=profile)
+    command = [str(ROOT / ".venv/bin/python"), "-c", _PARTICIPANT]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    return done.stdout + done.stderr
+
+
+def test_fast_dds_accepts_the_profile_and_would_say_if_it_did_not(tmp_path, ros_domain_id):
+    """Fast DDS drops a whole profile file with one element it does not know, silently
+    but for a line on stderr (a graph then runs on its defaults: 3 s heartbeats and
+    discovery): the launcher's profiles parse, and a wrong element name is seen."""
+    from multicam_bringup.launcher import LARGE_SEGMENT_MB, SMALL_SEGMENT_MB, fastdds_profile
+
+    for megabytes in (SMALL_SEGMENT_MB, LARGE_SEGMENT_MB):
+        profile = tmp_path / f"{megabytes}.xml"
+        profile.write_text(fastdds_profile(megabytes))
+        assert "XMLPARSER" not in fast_dds_messages(profile, ros_domain_id)
+    wrong = tmp_path / "wrong.xml"
+    wrong.write_text(FASTDDS_PROFILE.replace("heartbeatPeriod", "heartbeat_period"))
+    assert "XMLPARSER" in fast_dds_messages(wrong, ros_domain_id)
+
+
 def test_domain_leases_held_at_the_same_time_are_distinct():
     with lease_domain_id() as first, lease_domain_id() as second, lease_domain_id() as third:
         assert len({first, second, third}) == 3

@@ -29,7 +29,7 @@ from multicam_common import topics
 from multicam_common.names import REWARD_TERMS
 from multicam_common.record import RunRecord
 from multicam_common.ros import convert
-from multicam_common.ros.qos import GRAPH_TOPICS, message_class, topic_qos
+from multicam_common.ros.qos import GRAPH_TOPICS, message_class, message_type, topic_qos
 from multicam_common.units import quantise_mm
 from multicam_metrics import bags
 from multicam_metrics.bags.completeness import SIM_FRAME_TOPICS, recording_finished, short_topics
@@ -287,3 +287,55 @@ def test_recorder_subscribes_keep_last_topics_deep_enough_not_to_lose_realtime_c
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL
     keep_all = topic_qos(topics.TISSUE_POINTS, "lockstep")
     assert recording_qos(keep_all) is keep_all and keep_all.history == HistoryPolicy.KEEP_ALL
+
+
+def test_a_lockstep_bag_closes_once_the_whole_episode_is_in_a_realtime_one_once_quiet(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from multicam_metrics.nodes.recorder_episode import RecordedEpisode, RecorderSettings
+    from multicam_metrics.nodes.recorder_topics import recorded_topics
+
+    def episode(mode: str, linger_s: float) -> RecordedEpisode:
+        settings = RecorderSettings(
+            compression="none",
+            compression_level=0,
+            flush_interval_s=0.5,
+            linger_s=linger_s,
+            drain_timeout_s=10.0,
+            record_bridge=False,
+            study=False,
+            lockstep=mode == "lockstep",
+        )
+        recorded = recorded_topics(mode, bridge=False)
+        made = RecordedEpisode(str(tmp_path / f"{mode}_{linger_s}"), recorded, settings, 0.0)
+        made.frames, made.fps = FRAMES, FPS
+        return made
+
+    def send(bags_: list[RecordedEpisode], topic: str, frame: int, now_s: float) -> None:
+        message = message_type(topic)()
+        if hasattr(message, "header"):
+            message.header.stamp = convert.stamp_from_frame(frame, FPS)
+        for made in bags_:
+            made.write(topic, frame, serialize_message(message), now_s)
+
+    runs = [episode("lockstep", 1.0), episode("realtime", 1.0), episode("lockstep", 0.0)]
+    for frame in range(FRAMES):
+        for topic in SIM_FRAME_TOPICS:
+            send(runs, topic, frame, 0.0)
+        for camera_id in topics.CAMERA_IDS:
+            send(runs, topics.magnet_position(camera_id), frame, 0.0)
+            if frame < FRAMES - 1:
+                send(runs, topics.camera_cmd(camera_id), frame, 0.0)
+    send(runs, topics.EPISODE_DONE, FRAMES, 0.0)
+    lockstep, realtime, until_signal = runs
+    # Every per-frame topic is in, the last frame's commands and answers are not: quiet or
+    # not, the lockstep bag waits for them (the second of linger would have closed it).
+    assert lockstep.closing(0.5, ()) == (False, "") and realtime.closing(0.5, ())[0] is False
+    for camera_id in topics.CAMERA_IDS:
+        send(runs, topics.camera_cmd(camera_id), FRAMES - 1, 0.6)
+        send(runs, topics.magnet_position(camera_id), FRAMES, 0.6)
+    assert lockstep.closing(0.6, ()) == (True, "")  # at once: what the linger would hold
+    assert realtime.closing(0.6, ())[0] is False and realtime.closing(1.6, ()) == (True, "")
+    assert until_signal.closing(100.0, ())[0] is False  # linger_s 0: until a signal
+    for made in runs:
+        made.close(0, None)

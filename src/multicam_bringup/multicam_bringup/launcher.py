@@ -58,6 +58,7 @@ class DomainsExhaustedError(LaunchError):
 
 SMALL_SEGMENT_MB = 16  # a process's Fast DDS shared-memory segment (see FASTDDS_PROFILE)
 LARGE_SEGMENT_MB = 128  # ... of a process that writes tissue clouds
+HEARTBEAT_PERIOD_NS = 100_000_000  # a reliable writer's periodic heartbeat (FASTDDS_PROFILE)
 
 
 @dataclass(frozen=True)
@@ -135,7 +136,13 @@ def encode_parameter(value: Any) -> str:
 # (docs/performance.md; Docker needs --shm-size). Each participant announces itself 30
 # times 50 ms apart when it starts (Fast DDS: 5 times, 100 ms apart), so seven processes
 # starting together find each other in well under a second instead of waiting for the 3 s
-# periodic announcement. Used unless the user names a profile of their own.
+# periodic announcement. A reliable writer's periodic heartbeat comes every 100 ms, not 3 s:
+# its readers acknowledge only when asked, so a node's exit (which waits until every reader
+# has acknowledged all it published: runtime.run_nodes) waited up to 3 s for the next one
+# (1.1-2.5 s a run, measured 2026-12-25; docs/performance.md). Fast DDS 2.14 drops a whole
+# profile file that has one element it does not know (the snake_case ``heartbeat_period``
+# of its later docs is one): test_launcher checks that it parses this one. Used unless the
+# user names a profile of their own.
 _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -167,13 +174,20 @@ _PROFILE_TEMPLATE = """<?xml version="1.0" encoding="UTF-8" ?>
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="multicam_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{heartbeat_ns}</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
 """
 
 
 def fastdds_profile(segment_mb: int = LARGE_SEGMENT_MB) -> str:
     """The localhost Fast DDS profile with a shared-memory segment of ``segment_mb`` MB."""
-    return _PROFILE_TEMPLATE.format(segment_bytes=segment_mb * 1024 * 1024)
+    return _PROFILE_TEMPLATE.format(
+        segment_bytes=segment_mb * 1024 * 1024, heartbeat_ns=HEARTBEAT_PERIOD_NS
+    )
 
 
 def profile_file_name(segment_mb: int) -> str:

@@ -76,10 +76,10 @@ def recording_finished(
 def episode_answered(
     counts: Mapping[str, int], frames: int | None, fps: float | None, newest_ns: Mapping[str, int]
 ) -> bool:
-    """A study graph's lockstep episode of ``frames`` frames holds every command (the
-    policy answers the last frame too: ``frames`` per camera) and each driver's answer to
-    the last one (``newest_ns``: the newest position stamp per camera, ns; ``frames``).
-    What a freshly started graph's recorder holds once its ``linger_s`` is over."""
+    """A lockstep episode of ``frames`` frames holds every command (the policy answers
+    the last frame too: ``frames`` per camera) and each driver's answer to the last one
+    (``newest_ns``: the newest position stamp per camera, ns; ``frames``). With every
+    per-frame topic complete, when a run's or a study episode's recorder closes its bag."""
     if frames is None or fps is None:
         return False
     cameras = topics.CAMERA_IDS

@@ -91,8 +91,8 @@ class Recorder(Node):
                 self.episode.take_info(deserialize_message(data, String).data)
             except (ValueError, KeyError, TypeError) as error:  # JSONDecodeError is a ValueError
                 self.get_logger().warning(f"{topics.EPISODE_INFO} without a frame count: {error}")
-        if self.study is not None:
-            self.close_when_over()
+        if self.study is not None or (self.lockstep and self.episode.done_at is not None):
+            self.close_when_over()  # as soon as the episode is in (not at the next flush)
 
     def on_flush_timer(self) -> None:
         if self.recording and self.written(self.episode.bag.flush):

@@ -42,8 +42,9 @@ def write_failure(error: BagWriteError) -> str:
 @dataclass(frozen=True)
 class RecorderSettings:
     """The recorder's parameters a bag needs: how it is written, when it closes (after
-    episode/done: ``linger_s`` quiet, ``drain_timeout_s`` for what is missing), whether
-    the bridge topics are recorded and whether the recorder follows a study graph."""
+    episode/done: ``linger_s`` quiet, ``drain_timeout_s`` for what is missing; a lockstep
+    run's as soon as it holds the whole episode), whether the bridge topics are recorded
+    and whether the recorder follows a study graph."""
 
     compression: str
     compression_level: int
@@ -52,11 +53,13 @@ class RecorderSettings:
     drain_timeout_s: float
     record_bridge: bool
     study: bool
+    lockstep: bool
 
     @classmethod
     def from_parameters(cls, parameters: dict[str, Any], study: bool) -> RecorderSettings:
-        names = cls.__dataclass_fields__.keys() - {"study"}
-        return cls(**{name: parameters[name] for name in names}, study=study)
+        names = cls.__dataclass_fields__.keys() - {"study", "lockstep"}
+        lockstep = parameters["mode"] == "lockstep"
+        return cls(**{name: parameters[name] for name in names}, study=study, lockstep=lockstep)
 
     @property
     def writer_options(self) -> dict[str, Any]:
@@ -129,8 +132,11 @@ class RecordedEpisode:
 
         A run's bag closes once quiet for ``linger_s`` with nothing missing, or for
         ``drain_timeout_s`` if per-frame messages (``also``: the metrics too) still are
-        (:func:`~multicam_metrics.bags.completeness.recording_finished`); a study episode's as soon
-        as it holds every message of it, or after ``drain_timeout_s`` of silence.
+        (:func:`~multicam_metrics.bags.completeness.recording_finished`); a lockstep run's
+        (``linger_s`` > 0) also as soon as it holds every message of the episode and each
+        driver's answer to the last frame: what it holds once quiet, 1 s sooner. A study
+        episode's closes as soon as it holds every message of it, or after
+        ``drain_timeout_s`` of silence.
         """
         if self.done_at is None:
             return False, ""
@@ -146,4 +152,7 @@ class RecordedEpisode:
             linger_s, drain_s = self.rules.linger_s, self.rules.drain_timeout_s
             close = recording_finished(True, idle_s, linger_s, drain_s, short)
             complete = not short
+            if self.rules.lockstep and linger_s > 0 and complete and not close:
+                counts, stamps = self.bag.counts, self.newest_stamps_ns
+                close = episode_answered(counts, self.frames, self.fps, stamps)
         return close, "" if complete else f"closing with fewer than {self.frames} of {short}"

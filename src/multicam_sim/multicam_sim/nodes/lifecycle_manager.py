@@ -87,7 +87,7 @@ class LifecycleManager(Node):
         now = time.monotonic()
         if self.pending is None:
             if client.ready():
-                self.pending = ("get", client.get_state(), now)
+                self.send("get", client.get_state(), now)
             elif now - self.since > self.timeout_s:
                 self.fail(f"{name}: no lifecycle services within {self.timeout_s:g} s")
             return
@@ -104,13 +104,20 @@ class LifecycleManager(Node):
         if kind == "get" and state.endswith("ing"):  # a transition still running: ask again
             return
         if kind == "get" and state not in DONE_IN[label]:
-            self.pending = ("change", client.change_state(label), now)
+            self.send("change", client.change_state(label), now)
         elif kind == "change" and not future.result().success:
             self.refused = (f"{name} refused {label}", time.monotonic())
         else:
             self.plan.pop(0)
             self.since = time.monotonic()
             self.get_logger().info(f"{name}: {GOALS[label]}")
+            self.advance()  # the next step now, not at the next tick
+
+    def send(self, kind: str, request: Future, now: float) -> None:
+        """Wait for ``request``; its answer takes the next step at once (the timer's
+        ticks, 50 ms apart, are for what has no answer to wait for: services, timeouts)."""
+        self.pending = (kind, request, now)
+        request.add_done_callback(lambda done: self.advance() if self.pending else None)
 
     def give_up(self) -> None:
         """End with the refusal and the node's reason, once /rosout has it (or soon)."""
