@@ -224,10 +224,25 @@ def run_role(role: str, frames: int) -> None:
     rclpy.try_shutdown()
 
 
-def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> dict:
-    """Start the skeleton's processes, wait for the sim's result, return the figures."""
+def skeleton_result(lead: subprocess.Popen, processes: dict) -> dict | None:
+    """The lead's wall time and each role's CPU over the loop (None: no result)."""
     from bench_graph import cpu_seconds  # (main put this folder on sys.path)
 
+    cpu_start: dict[str, float] = {}
+    for line in lead.stdout:
+        if line.startswith("LOOP"):
+            cpu_start = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+        elif line.startswith("RESULT"):
+            cpu_end = {role: cpu_seconds(p.pid) for role, p in processes.items()}
+            return {
+                "wall_s": float(line.split()[1]),
+                "cpu_s": {role: cpu_end[role] - cpu_start[role] for role in cpu_end},
+            }
+    return None
+
+
+def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> dict:
+    """Start the skeleton's processes, wait for the sim's result, return the figures."""
     from multicam_bringup.launcher import (
         LARGE_SEGMENT_MB,
         SMALL_SEGMENT_MB,
@@ -252,23 +267,17 @@ def skeleton_run(frames: int, compose: bool, domain_id: int, scratch: Path) -> d
             stderr=subprocess.STDOUT,
             text=True,
         )
-    lead = processes["core" if compose else "sim"]
-    cpu_start: dict[str, float] = {}
-    result = None
-    for line in lead.stdout:
-        if line.startswith("LOOP"):
-            cpu_start = {role: cpu_seconds(p.pid) for role, p in processes.items()}
-        elif line.startswith("RESULT"):
-            cpu_end = {role: cpu_seconds(p.pid) for role, p in processes.items()}
-            result = {
-                "wall_s": float(line.split()[1]),
-                "cpu_s": {role: cpu_end[role] - cpu_start[role] for role in cpu_end},
-            }
-            break
-    for process in processes.values():
-        process.terminate()
-    for process in processes.values():
-        process.wait(timeout=30)
+    try:
+        result = skeleton_result(processes["core" if compose else "sim"], processes)
+    finally:  # however the run ended: a role left spinning would load every later figure
+        for process in processes.values():
+            process.terminate()
+        for process in processes.values():
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
     if result is None:
         raise SystemExit("the skeleton produced no result")
     return result
