@@ -41,10 +41,9 @@ def write_failure(error: BagWriteError) -> str:
 
 @dataclass(frozen=True)
 class RecorderSettings:
-    """The recorder's parameters a bag needs: how it is written, when it closes (after
-    episode/done: ``linger_s`` quiet, ``drain_timeout_s`` for what is missing; a lockstep
-    run's as soon as it holds the whole episode), whether the bridge topics are recorded
-    and whether the recorder follows a study graph."""
+    """The recorder's parameters a bag needs: how it is written, when it closes
+    (:meth:`RecordedEpisode.closing`), whether the bridge topics are recorded and whether
+    the recorder follows a study graph."""
 
     compression: str
     compression_level: int
@@ -133,26 +132,19 @@ class RecordedEpisode:
         A run's bag closes once quiet for ``linger_s`` with nothing missing, or for
         ``drain_timeout_s`` if per-frame messages (``also``: the metrics too) still are
         (:func:`~multicam_metrics.bags.completeness.recording_finished`); a lockstep run's
-        (``linger_s`` > 0) also as soon as it holds every message of the episode and each
-        driver's answer to the last frame: what it holds once quiet, 1 s sooner. A study
-        episode's closes as soon as it holds every message of it, or after
-        ``drain_timeout_s`` of silence.
+        (``linger_s`` > 0) also as soon as it holds the whole episode (each driver's answer
+        to the last frame too); a study episode's only so, or after ``drain_timeout_s``.
         """
         if self.done_at is None:
             return False, ""
-        idle_s = now_s - self.last_message_at
-        if self.rules.study:
-            short = short_topics(self.bag.counts, self.frames, also)
-            counts, stamps = self.bag.counts, self.newest_stamps_ns
-            answered = episode_answered(counts, self.frames, self.fps, stamps)
-            close = (not short and answered) or idle_s >= self.rules.drain_timeout_s
-            complete = not short and answered
+        idle_s, rules, counts = now_s - self.last_message_at, self.rules, self.bag.counts
+        short = short_topics(counts, self.frames, also, rules.record_bridge and not rules.study)
+        answered = episode_answered(counts, self.frames, self.fps, self.newest_stamps_ns)
+        complete = not short and (answered or not rules.study)
+        drain_s = rules.drain_timeout_s
+        if rules.study:
+            close = complete or idle_s >= drain_s
         else:
-            short = short_topics(self.bag.counts, self.frames, also, self.rules.record_bridge)
-            linger_s, drain_s = self.rules.linger_s, self.rules.drain_timeout_s
-            close = recording_finished(True, idle_s, linger_s, drain_s, short)
-            complete = not short
-            if self.rules.lockstep and linger_s > 0 and complete and not close:
-                counts, stamps = self.bag.counts, self.newest_stamps_ns
-                close = episode_answered(counts, self.frames, self.fps, stamps)
+            whole = rules.lockstep and rules.linger_s > 0 and complete and answered
+            close = whole or recording_finished(True, idle_s, rules.linger_s, drain_s, short)
         return close, "" if complete else f"closing with fewer than {self.frames} of {short}"
