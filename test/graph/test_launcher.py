@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from importlib.util import find_spec
 from pathlib import Path
@@ -150,7 +151,7 @@ def fast_dds_messages(profile: Path, domain_id: int) -> str:
     """What Fast DDS prints when a process makes a participant and a writer under
     ``profile`` (its XML parser's errors, if any)."""
     env = graph_environment(domain_id, profile=profile)
-    command = [str(ROOT / ".venv/bin/python"), "-c", _PARTICIPANT]
+    command = [sys.executable, "-c", _PARTICIPANT]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     return done.stdout + done.stderr

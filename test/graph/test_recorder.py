@@ -328,8 +328,8 @@ def test_a_lockstep_bag_closes_once_the_whole_episode_is_in_a_realtime_one_once_
                 send(runs, topics.camera_cmd(camera_id), frame, 0.0)
     send(runs, topics.EPISODE_DONE, FRAMES, 0.0)
     lockstep, realtime, until_signal = runs
-    # Every per-frame topic is in, the last frame's commands and answers are not: quiet or
-    # not, the lockstep bag waits for them (the second of linger would have closed it).
+    # Every per-frame topic is in, the last frame's commands and answers are not, and the
+    # second of quiet is not over: neither bag closes yet.
     assert lockstep.closing(0.5, ()) == (False, "") and realtime.closing(0.5, ())[0] is False
     for camera_id in topics.CAMERA_IDS:
         send(runs, topics.camera_cmd(camera_id), FRAMES - 1, 0.6)
