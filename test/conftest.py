@@ -74,6 +74,14 @@ KINDS = ("unit", "graph", "training", "repo")
 TEST_ROOT = Path(__file__).resolve().parent
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Under workers, xdist hands out the groups in the order :func:`helpers.workers.schedule`
+    gives them (its default sorts them by size: the light group first, the realtime one
+    later, so that the two overlapped less)."""
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Mark every test with its folder's kind (one of :data:`KINDS`); under workers, group
     and order them (:func:`helpers.workers.schedule`)."""

@@ -7,6 +7,7 @@ the policy, the other two drivers and the e-stop button.
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import sys
 
@@ -208,3 +209,20 @@ def test_a_driver_restarted_into_a_live_lockstep_graph_replays_no_history(
         # Nothing old was replayed to it (volatile topics), and it acted on nothing.
         assert sorted(probe.positions[1]) == [0]
         np.testing.assert_array_equal(probe.positions[1][0], START_MM[0])
+
+
+def test_a_stopped_driver_leaves_the_graph_at_once(
+    probe: Probe, ros_domain_id: int, tmp_path
+) -> None:
+    # Its process ends without the interpreter's teardown (runtime.exit_process), but its
+    # participant still leaves: the probe sees its writer go at once, not when its 20 s
+    # lease runs out.
+    position = topics.magnet_position(1)
+    with node_process(
+        DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"
+    ) as driver:
+        assert probe.wait_for_drivers()
+        assert probe.node.count_publishers(position) == 1
+        driver.send_signal(signal.SIGINT)
+        assert driver.wait(timeout=10) == 0
+    assert probe.spin_until(lambda: probe.node.count_publishers(position) == 0, timeout_s=10.0)

@@ -14,7 +14,11 @@ once fill the cores a single one leaves idle. What must not share the machine:
   go to one worker, which runs that fixture once (:func:`group_of`).
 
 :func:`schedule` orders the collection so that the scheduler hands one worker the
-realtime tests and the other the unit and repo tests first, and the two overlap.
+realtime tests and the other the unit and repo tests first, and the two overlap; the
+groups of module-sharing tests come next and the single tests last, which even out the
+two workers' ends. xdist hands out the units of work in that order (test/conftest.py turns
+off its default re-sorting by size, which put the realtime group after the light one's
+end).
 Without ``-n`` nothing changes: no lock, the collection's own order.
 """
 
@@ -59,14 +63,17 @@ def group_of(item: pytest.Item) -> str | None:
 
 
 def schedule(items: list[pytest.Item]) -> None:
-    """Group the tests (:func:`group_of`) and put the realtime group first, then the light
-    one (a stable sort: each module's tests stay together)."""
+    """Group the tests (:func:`group_of`) and order them: the realtime group first, then
+    the light one, then the modules that share a fixture (a group each, the longest units
+    of work), then the single tests, so that the run does not end on one worker's long
+    group while the other has nothing left (a stable sort: each module's tests stay
+    together)."""
     order = {REALTIME: 0, LIGHT: 1}
     groups = {item.nodeid: group_of(item) for item in items}
     for item in items:
         if groups[item.nodeid] is not None:
             item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
-    items.sort(key=lambda item: order.get(groups[item.nodeid] or "", 2))
+    items.sort(key=lambda item: order.get(groups[item.nodeid], 2 if groups[item.nodeid] else 3))
 
 
 @contextmanager

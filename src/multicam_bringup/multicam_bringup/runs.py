@@ -18,10 +18,12 @@ printed.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import json
 import math
 import os
 import sys
+import threading
 import time
 
 from multicam_bringup.errors import MulticamBringupError
@@ -199,6 +201,8 @@ def _run_episode(options, nodes, run_info, domain_id, origin, timeout_s, started
         run_info["domain_id"] = domain
         try:
             with launcher:
+                if options.record:  # the read-back's reader, while this process only waits
+                    _import_in_background("multicam_metrics.bags")
                 episode_s = launcher.wait_for_episode(timeout_s)
         except LaunchError as error:
             run_info.update(returncodes=launcher.returncodes(), escalations=launcher.escalations)
@@ -216,6 +220,13 @@ def _run_episode(options, nodes, run_info, domain_id, origin, timeout_s, started
         escalations=launcher.escalations,
     )
     return _summary(options, run_info)
+
+
+def _import_in_background(module: str) -> None:
+    """Import ``module`` on a thread of its own (rosbags' type stores: 0.44 s of a run's
+    end, after the graph had exited); the import that needs it then finds it loaded, or
+    waits for it, and raises what it raised."""
+    threading.Thread(target=importlib.import_module, args=(module,), daemon=True).start()
 
 
 def choose_domain(domain_id: int | None) -> tuple[int | None, str]:

@@ -20,7 +20,7 @@ from rclpy.experimental import EventsExecutor
 from multicam_common.errors import ParameterError
 
 EXECUTORS = ("events", "single")
-SPIN_PERIOD_S = 0.25  # spin_once's wait when nothing happens (a bound, not a poll rate)
+SPIN_PERIOD_S = 0.05  # spin_once's wait when nothing happens: how soon a signal is seen
 
 
 def make_executor() -> Executor:

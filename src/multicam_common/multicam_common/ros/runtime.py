@@ -12,9 +12,12 @@ The executor and the spin loop are :mod:`multicam_common.ros.executor`'s, bad in
 
 from __future__ import annotations
 
+import ctypes
+import os
 import sys
+import threading
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import rclpy
 from rclpy.duration import Duration
@@ -78,6 +81,26 @@ def end_episode(
     return True
 
 
+def exit_process(status: int) -> NoReturn:
+    """End a node's own process (``python -m <node module>``) with ``status``, once
+    :func:`run_nodes` has returned: the threads still running are joined and Python's and
+    C's output flushed, as a normal exit does, and the interpreter's teardown is skipped
+    (``os._exit``): with numba's kernels loaded it took 0.48 s of a process's exit, with
+    rclpy alone 0.21 s, after all its work was written (docs/performance.md). The default
+    context is destroyed first, so the participant leaves the graph now: a process gone
+    without it stays a peer for the 20 s of its lease, and the shared-memory sends to it
+    made other nodes' exits wait (measured: a driver's up to 3.7 s)."""
+    rclpy.utilities.get_default_context().destroy()
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    for stream in (sys.stdout, sys.stderr):
+        if stream is not None:
+            stream.flush()
+    ctypes.CDLL(None).fflush(None)  # rcutils' log lines, buffered when not a terminal
+    os._exit(status)
+
+
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node, spin it, and return the process exit status (:func:`run_nodes`)."""
     return run_nodes([make_node], args)
@@ -105,6 +128,7 @@ def _run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None,
         signal_handler_options=SignalHandlerOptions.NO,
     )
     nodes: list[Node] = []
+    executor = None
     try:
         try:
             for make_node in makers:
@@ -134,7 +158,9 @@ def _run_nodes(makers: Sequence[Callable[[], Node]], args: Sequence[str] | None,
         return EXIT_OK
     except (KeyboardInterrupt, ExternalShutdownException):
         return EXIT_OK
-    finally:
+    finally:  # each entity is gone at once, not when Python collects it
+        if executor is not None:
+            executor.shutdown()
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
