@@ -87,9 +87,11 @@ def exit_process(status: int) -> NoReturn:
     C's output flushed, as a normal exit does, and the interpreter's teardown is skipped
     (``os._exit``): with numba's kernels loaded it took 0.48 s of a process's exit, with
     rclpy alone 0.21 s, after all its work was written (docs/performance.md). The default
-    context is destroyed first, so the participant leaves the graph now: a process gone
-    without it stays a peer for the 20 s of its lease, and the shared-memory sends to it
-    made other nodes' exits wait (measured: a driver's up to 3.7 s)."""
+    context is destroyed first, so the participant leaves the graph now (without that a
+    peer keeps it for the 20 s of its lease: measured, drivers then took 1.1-3.7 s to exit).
+    For the nodes no writer waits on at the end: the recorder and the metrics node, whose
+    acknowledgements the sim's last wait is for, exit the normal way (one that left before
+    it acknowledged kept the sim waiting 20 s once in ~14 runs)."""
     rclpy.utilities.get_default_context().destroy()
     for thread in threading.enumerate():
         if thread is not threading.current_thread() and not thread.daemon:
