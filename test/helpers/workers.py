@@ -17,8 +17,8 @@ once fill the cores a single one leaves idle. What must not share the machine:
 realtime tests and the other the unit and repo tests first, and the two overlap; the
 groups of module-sharing tests come next and the single tests last, which even out the
 two workers' ends. xdist hands out the units of work in that order (test/conftest.py turns
-off its default re-sorting by size, which put the realtime group after the light one's
-end).
+off its default re-sorting by size, which handed out the light group first and the
+realtime group only after a module group: the two overlapped 53 s of the realtime 148 s).
 Without ``-n`` nothing changes: no lock, the collection's own order.
 """
 
