@@ -139,12 +139,12 @@ class RecordedEpisode:
             return False, ""
         idle_s, rules, counts = now_s - self.last_message_at, self.rules, self.bag.counts
         short = short_topics(counts, self.frames, also, rules.record_bridge and not rules.study)
-        answered = episode_answered(counts, self.frames, self.fps, self.newest_stamps_ns)
-        complete = not short and (answered or not rules.study)
+        whole = not short and episode_answered(counts, self.frames, self.fps, self.newest_stamps_ns)
         drain_s = rules.drain_timeout_s
         if rules.study:
-            close = complete or idle_s >= drain_s
+            close, complete = whole or idle_s >= drain_s, whole
         else:
-            whole = rules.lockstep and rules.linger_s > 0 and complete and answered
-            close = whole or recording_finished(True, idle_s, rules.linger_s, drain_s, short)
+            early = rules.lockstep and rules.linger_s > 0 and whole
+            close = early or recording_finished(True, idle_s, rules.linger_s, drain_s, short)
+            complete = not short
         return close, "" if complete else f"closing with fewer than {self.frames} of {short}"
