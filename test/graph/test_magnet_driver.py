@@ -214,9 +214,9 @@ def test_a_driver_restarted_into_a_live_lockstep_graph_replays_no_history(
 def test_a_stopped_driver_leaves_the_graph_at_once(
     probe: Probe, ros_domain_id: int, tmp_path
 ) -> None:
-    # Its process ends without the interpreter's teardown (runtime.exit_process), but its
-    # participant still leaves: the probe sees its writer go at once, not when its 20 s
-    # lease runs out.
+    # Its process shuts its executor, nodes and context down before it exits
+    # (runtime.run_nodes): the probe sees its writer go at once, not when its 20 s lease
+    # runs out.
     position = topics.magnet_position(1)
     with node_process(
         DRIVER, {"camera_id": 1}, ros_domain_id, tmp_path, "magnet_driver_1"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
@@ -36,27 +35,3 @@ def page_faults(mode: str) -> int:
 def test_keep_freed_memory_stops_freed_buffers_from_faulting_in_again() -> None:
     assert page_faults("default") > 20 * 500  # the default: ~1000 a round here
     assert page_faults("keep") < 200
-
-
-# A node process's end (runtime.exit_process): output buffered in Python and in C (stdout is
-# a pipe, not a terminal), and a thread still writing, are all out before the process goes.
-LAST_WORDS = """
-import ctypes, sys, threading, time
-import rclpy
-from multicam_common.ros.runtime import exit_process
-rclpy.init()
-print("python, buffered")
-ctypes.CDLL(None).printf(b"c, buffered\\n")
-threading.Thread(target=lambda: (time.sleep(0.3), print("from a thread"))).start()
-exit_process(3)
-"""
-
-
-def test_a_node_process_exits_with_its_status_and_everything_it_wrote() -> None:
-    env = {key: value for key, value in os.environ.items() if key != "PYTHONUNBUFFERED"}
-    result = subprocess.run(
-        [sys.executable, "-c", LAST_WORDS], capture_output=True, text=True, env=env, timeout=60
-    )
-    assert result.returncode == 3, result.stderr
-    lines = sorted(result.stdout.splitlines())  # C's stdout and Python's are two buffers
-    assert lines == ["c, buffered", "from a thread", "python, buffered"], result.stdout

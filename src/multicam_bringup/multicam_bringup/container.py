@@ -20,7 +20,7 @@ import sys
 from collections.abc import Callable
 
 from multicam_bringup.errors import MulticamBringupError
-from multicam_common.ros.runtime import EXIT_BAD_PARAMETER, exit_process, run_nodes
+from multicam_common.ros.runtime import EXIT_BAD_PARAMETER, run_nodes
 
 
 class ContainerError(MulticamBringupError, ValueError):
@@ -73,4 +73,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    exit_process(main())
+    raise SystemExit(main())

@@ -12,12 +12,9 @@ The executor and the spin loop are :mod:`multicam_common.ros.executor`'s, bad in
 
 from __future__ import annotations
 
-import ctypes
-import os
 import sys
-import threading
 from collections.abc import Callable, Sequence
-from typing import Any, NoReturn
+from typing import Any
 
 import rclpy
 from rclpy.duration import Duration
@@ -79,28 +76,6 @@ def end_episode(
     elif exit_when_done:
         node.finished.set_result(result)
     return True
-
-
-def exit_process(status: int) -> NoReturn:
-    """End a node's own process (``python -m <node module>``) with ``status``, once
-    :func:`run_nodes` has returned: the threads still running are joined and Python's and
-    C's output flushed, as a normal exit does, and the interpreter's teardown is skipped
-    (``os._exit``): with numba's kernels loaded it took 0.48 s of a process's exit, with
-    rclpy alone 0.21 s, after all its work was written (docs/performance.md). The default
-    context is destroyed first, so the participant leaves the graph now (without that a
-    peer keeps it for the 20 s of its lease: measured, drivers then took 1.1-3.7 s to exit).
-    For the nodes no writer waits on at the end: the recorder and the metrics node, whose
-    acknowledgements the sim's last wait is for, exit the normal way (one that left before
-    it acknowledged kept the sim waiting 20 s once in ~14 runs)."""
-    rclpy.utilities.get_default_context().destroy()
-    for thread in threading.enumerate():
-        if thread is not threading.current_thread() and not thread.daemon:
-            thread.join()
-    for stream in (sys.stdout, sys.stderr):
-        if stream is not None:
-            stream.flush()
-    ctypes.CDLL(None).fflush(None)  # rcutils' log lines, buffered when not a terminal
-    os._exit(status)
 
 
 def run_node(make_node: Callable[[], Node], args: Sequence[str] | None = None) -> int:

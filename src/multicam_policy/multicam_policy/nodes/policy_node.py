@@ -27,7 +27,7 @@ from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.params import Param, declare_table, shared
 from multicam_common.ros.qos import graph_publisher, message_type
 from multicam_common.ros.readiness import Readiness, unmatched_readers
-from multicam_common.ros.runtime import exit_process, run_node
+from multicam_common.ros.runtime import run_node
 from multicam_common.ros.source import PublisherCheck
 from multicam_common.ros.study_follower import READY, follow_study
 from multicam_common.sync import FrameAssembler
@@ -146,4 +146,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    exit_process(main())
+    raise SystemExit(main())

@@ -23,7 +23,7 @@ from multicam_common import topics
 from multicam_common.errors import ParameterError
 from multicam_common.ros.lifecycle import GOALS, TRANSITIONS, LifecycleClient
 from multicam_common.ros.params import Param, declare_table
-from multicam_common.ros.runtime import NodeFailure, exit_process, run_node
+from multicam_common.ros.runtime import NodeFailure, run_node
 
 PARAMETERS = (
     Param("node_names", [""], "managed nodes, fully qualified, in order"),
@@ -140,4 +140,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    exit_process(main())
+    raise SystemExit(main())

@@ -21,7 +21,7 @@ from multicam_common.errors import ParameterError
 from multicam_common.ros.lifecycle import ManagedNode
 from multicam_common.ros.params import Param, declare_all, shared
 from multicam_common.ros.qos import topic_qos
-from multicam_common.ros.runtime import exit_process, run_node
+from multicam_common.ros.runtime import run_node
 from multicam_common.ros.study_follower import READY, follow_study
 from multicam_sim.magnet import available_backends, ros2_control
 from multicam_sim.nodes.magnet_backend import DriverSettings
@@ -147,4 +147,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    exit_process(main())
+    raise SystemExit(main())

@@ -26,7 +26,7 @@ from multicam_common.ros.input_guard import InputGuard
 from multicam_common.ros.params import Param, declare_table, shared
 from multicam_common.ros.qos import graph_publisher
 from multicam_common.ros.readiness import Readiness, parse_counts
-from multicam_common.ros.runtime import end_episode, end_with_failure, exit_process, run_node
+from multicam_common.ros.runtime import end_episode, end_with_failure, run_node
 from multicam_common.ros.study_follower import READY, follow_study
 from multicam_sim.config import scene_config_file
 from multicam_sim.graph_episode import GraphEpisode
@@ -146,4 +146,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    exit_process(main())
+    raise SystemExit(main())
