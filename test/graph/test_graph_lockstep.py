@@ -106,7 +106,8 @@ def test_lockstep_run_leaves_its_statistics_and_every_node_exits_cleanly(runs):
     _, out, _ = runs
     run_info = json.loads((out / "run.json").read_text())
     stats = json.loads((out / "sim_stats.json").read_text())
-    assert all(code == 0 for code in run_info["returncodes"].values()), run_info
+    assert run_info.get("unclean_exits") is None, run_info["unclean_exits"]  # who and why
+    assert all(code == 0 for code in run_info["returncodes"].values()), run_info["returncodes"]
     assert run_info["escalations"] == {}  # nobody needed SIGTERM or SIGKILL
     assert run_info["metrics_node_agrees"] is True
     assert stats["frames"] == FRAMES

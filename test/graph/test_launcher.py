@@ -325,3 +325,28 @@ def test_run_refuses_to_overwrite_a_bag_and_overwrite_removes_only_run_files(tmp
     remove_previous_run(RunOptions(tmp_path))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["logs", "notes.txt"]
     assert [p.name for p in (tmp_path / "logs").iterdir()] == ["mine.log"]
+
+
+def test_a_node_that_exits_with_an_error_at_shutdown_is_named_with_its_error_line(
+    ros_domain_id, tmp_path, monkeypatch
+):
+    (tmp_path / "grumpy.py").write_text(
+        "import signal, sys, time\n"
+        "def leave(signum, frame):\n"
+        "    print('error: the stack refused to park', flush=True)\n"
+        "    sys.exit(3)\n"
+        "signal.signal(signal.SIGINT, leave)\n"
+        "print('ready', flush=True)\n"
+        "time.sleep(600)\n"
+    )
+    (tmp_path / "quiet.py").write_text("")  # exits 0 at once
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    nodes = [NodeSpec(name, "none", "none", name) for name in ("grumpy", "quiet")]
+    launcher = Launcher(nodes, ros_domain_id, tmp_path / "logs")
+    with launcher:
+        wait_until(lambda: "ready" in launcher.log_tail("grumpy"), 30, "the stub to start")
+        wait_until(lambda: launcher.returncodes()["quiet"] == 0, 30, "the quiet one to exit")
+        assert launcher.unclean_exits() == {}  # running or exited 0 is not unclean
+    assert launcher.unclean_exits() == {
+        "grumpy": "grumpy exited with status 3: the stack refused to park"
+    }

@@ -407,6 +407,12 @@ class Launcher:
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     self.processes[name].wait(max(0.0, deadline - time.monotonic()))
 
+    def unclean_exits(self) -> dict[str, str]:
+        """``{name: failure(name, code)}`` of each node that has exited with an error or
+        a signal."""
+        codes = self.returncodes()
+        return {name: self.failure(name, code) for name, code in codes.items() if code}
+
     def failure(self, name: str, code: int) -> str:
         """``<name> exited with status N: <why>``: the node's own error line if it logged
         one (``error: ...`` or an rclpy ``[ERROR]`` line), else the end of its log."""

@@ -219,7 +219,18 @@ def _run_episode(options, nodes, run_info, domain_id, origin, timeout_s, started
         returncodes=launcher.returncodes(),
         escalations=launcher.escalations,
     )
+    _warn_of_unclean_exits(launcher, run_info)
     return _summary(options, run_info)
+
+
+def _warn_of_unclean_exits(launcher, run_info: dict) -> None:
+    """A node that exited with an error (or a signal) after the episode was over: the
+    run's data is whole, but a warning line and ``run.json``'s ``unclean_exits`` say who
+    and why."""
+    if unclean := launcher.unclean_exits():
+        for why in unclean.values():
+            print(f"multicam run: warning: after the episode, {why}", file=sys.stderr)
+        run_info["unclean_exits"] = unclean
 
 
 def _import_in_background(module: str) -> None:
