@@ -132,8 +132,9 @@ def test_watchdog_sends_the_measured_position_as_a_hold_setpoint(
 
 
 def multicam_run(out: Path, domain_id: int, backend: str, frames: int, check: bool = True):
-    """``multicam run`` as a user starts it, with ROS_DOMAIN_ID exported (no --domain-id)."""
-    argv = multicam_run_argv(out, seed=1000, frames=frames, driver_backend=backend)
+    """``multicam run --compose`` as a user starts it, with ROS_DOMAIN_ID exported (no
+    --domain-id); the stack is what is under test, not the process boundaries."""
+    argv = multicam_run_argv(out, seed=1000, frames=frames, driver_backend=backend, compose=True)
     result = run_multicam(argv, env=node_env(domain_id))
     if not check:
         return result

@@ -1,6 +1,7 @@
 """The fault-injection suite: a faulty stand-in actuation stack through the real graph.
 
-Each fault runs one ``multicam run --driver-backend bridge`` (every node its own process,
+Each fault runs one ``multicam run --driver-backend bridge --compose`` (the sim, drivers
+and policy in one process, the recorder, metrics node and lifecycle manager in theirs,
 DDS on localhost) against :class:`helpers.fault_suite.FaultStack`. Whatever the fault, no
 setpoint is more than ``max_step_mm`` per axis from where that magnet really is, two
 magnets are never closer than ``min_separation_mm``, and the run either finishes or stops

@@ -4,7 +4,8 @@
 position controller per camera (forward_command_controller or joint_trajectory_controller)
 and a joint_state_broadcaster (100 Hz, default QoS, 12 joints in an order that changes
 every message, the gantries in units and directions of their own). Against the ideal one a
-lockstep ``multicam run --driver-backend ros2_control`` equals the sim-backend run; against
+lockstep ``multicam run --driver-backend ros2_control`` equals the sim-backend run (both
+composed: the stack is what is under test, not the process boundaries); against
 each hostile one (docs/safety.md) no command is more than 1 mm per axis from where that
 magnet really is, two magnets are never closer than 12 mm, and the run finishes or stops
 with the driver's error soon after the fault.
@@ -44,7 +45,7 @@ STOPPING = {
 
 
 def multicam_run(out: Path, domain_id: int, *arguments: str) -> dict:
-    argv = multicam_run_argv(out, *arguments, seed=1000, frames=FRAMES)
+    argv = multicam_run_argv(out, *arguments, seed=1000, frames=FRAMES, compose=True)
     result = run_multicam(argv, env=node_env(domain_id))
     assert result.returncode == 0, result.stderr[-3000:]
     return json.loads((out / "summary.json").read_text())

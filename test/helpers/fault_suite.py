@@ -5,7 +5,9 @@ cameras: it moves its (simulated, "real") magnets on each setpoint, answers with
 measured position and publishes it every 0.1 s, and injects one fault. It records, for
 every setpoint it receives, how far the setpoint is from where that magnet really is, and
 the smallest distance between two real magnets. :func:`run_fault` runs one
-``multicam run --driver-backend bridge`` against it;
+``multicam run --driver-backend bridge --compose`` against it (the sim, the drivers and
+the policy in one process: the stack is what is under test, and the composed graph's
+start-up costs a fault run about a quarter less CPU, 8.4 s against 11.5 s);
 ``PYTHONPATH=test python -m helpers.fault_suite`` prints the table of docs/safety.md (one
 row per fault, as measured).
 """
@@ -252,9 +254,10 @@ def run_fault(
     make_stack=FaultStack,
     backend: str = "bridge",
     extra_arguments: tuple[str, ...] = (),
+    compose: bool = True,
 ) -> FaultResult:
-    """One ``multicam run --driver-backend BACKEND`` against ``make_stack(node, fault, mode)``
-    (by default the bridge's :class:`FaultStack`)."""
+    """One ``multicam run --driver-backend BACKEND [--compose]`` against
+    ``make_stack(node, fault, mode)`` (by default the bridge's :class:`FaultStack`)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
     with spinning_node(domain_id, "fault_stack", lambda n: make_stack(n, fault, mode)) as stack:
         frames = FRAMES_REALTIME if mode == "realtime" else FRAMES
@@ -266,6 +269,7 @@ def run_fault(
             frames=frames,
             driver_backend=backend,
             domain_id=domain_id,
+            compose=compose,
         )
         result = run_multicam(argv, env=env, timeout_s=600)
         ended = time.monotonic()
