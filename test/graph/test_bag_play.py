@@ -203,9 +203,12 @@ def test_clock_and_start_offset_publish_the_playback_time_and_skip_the_start(
     expected = [raw for log_ns, raw in clouds if log_ns >= first_ns]
     assert 0 < len(expected) < 120
     # A loaded recorder receives clouds in bursts, so the played span can be a few ms: slow
-    # the replay (rate <= 2) until it lasts >= 0.5 s, i.e. >= 25 ticks of the 50 Hz clock.
+    # the replay (rate <= 2) until it lasts >= 2 s, i.e. >= 100 ticks of the 50 Hz clock.
+    # (At 0.5 s a loaded machine once gave the outside node fewer than 2 ticks: its /clock
+    # reader had matched the player's writer only near the end, and ticks sent before that
+    # never reach a volatile reader.)
     span_s = (clouds[-1][0] - first_ns) / 1e9
-    rate = max(min(2.0, span_s / 0.5), 1e-3)
+    rate = max(min(2.0, span_s / 2.0), 1e-3)
     play_to(
         outside,
         len(expected),
