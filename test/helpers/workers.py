@@ -5,8 +5,9 @@ once fill the cores a single one leaves idle. What must not share the machine:
 
 - A ``realtime`` test (a realtime graph with timing assertions: missed ticks, stalls,
   "obeyed within a second") runs with no ``graph`` or ``training`` test beside it; a
-  ``unit`` or ``repo`` test (one process) may run beside it, the "one core kept busy"
-  a realtime run must tolerate. :func:`cores` is the machine's share a test takes: a
+  ``unit`` or ``repo`` test (one process), or a ``training`` one marked ``one_core`` (one
+  worker process, one thread), may run beside it, the "one core kept busy" a realtime run
+  must tolerate. :func:`cores` is the machine's share a test takes: a
   writer-preferring readers-writer lock on two files, exclusive for ``realtime``, shared
   for ``graph`` and ``training``, none for the rest (a waiting exclusive test lets no new
   shared one in).
@@ -33,9 +34,15 @@ from pathlib import Path
 
 import pytest
 
-REALTIME, LIGHT = "realtime", "light"
+REALTIME, LIGHT, ONE_CORE = "realtime", "light", "one_core"
 SHARED_KINDS = ("graph", "training")  # several processes: both cores
 LIGHT_KINDS = ("unit", "repo")  # one process: at most one core
+
+
+def is_light(item: pytest.Item) -> bool:
+    """At most one core busy: a unit or repo test, or one marked ``one_core``."""
+    markers = (*LIGHT_KINDS, ONE_CORE)
+    return any(item.get_closest_marker(marker) for marker in markers)
 
 
 def under_workers() -> bool:
@@ -51,11 +58,12 @@ def shares_a_module_fixture(item: pytest.Item) -> bool:
 
 
 def group_of(item: pytest.Item) -> str | None:
-    """The xdist group of a test: every realtime test in one, the unit and repo tests in
-    another, a module sharing a module fixture in its own; None: any worker."""
+    """The xdist group of a test: every realtime test in one, the light ones (unit, repo,
+    ``one_core``) in another, a module sharing a module fixture in its own; None: any
+    worker."""
     if item.get_closest_marker(REALTIME):
         return REALTIME
-    if any(item.get_closest_marker(kind) for kind in LIGHT_KINDS):
+    if is_light(item):
         return LIGHT
     if shares_a_module_fixture(item):
         return Path(item.path).stem
@@ -80,7 +88,7 @@ def schedule(items: list[pytest.Item]) -> None:
 def cores(item: pytest.Item) -> Iterator[None]:
     """Hold the machine's share ``item`` needs while it runs (module docstring)."""
     exclusive = item.get_closest_marker(REALTIME) is not None
-    shared = any(item.get_closest_marker(kind) for kind in SHARED_KINDS)
+    shared = not is_light(item) and any(item.get_closest_marker(k) for k in SHARED_KINDS)
     run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
     if run is None or not (exclusive or shared):
         yield

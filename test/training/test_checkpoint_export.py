@@ -26,6 +26,8 @@ from multicam_policy.train import _Run
 
 from helpers.checkpoints import toy_train
 
+pytestmark = pytest.mark.one_core  # one worker process, one thread (helpers/workers.py)
+
 SMALL = {
     "hidden_units": 32,
     "icm_feature_units": 32,

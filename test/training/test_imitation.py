@@ -15,6 +15,8 @@ from multicam_policy.imitation import ImitationConfig, ImitationError, collect, 
 from multicam_sim.config import SceneConfig
 from multicam_sim.episode import run_episode
 
+pytestmark = pytest.mark.one_core  # one worker process, one thread (helpers/workers.py)
+
 SHORT = ["--set", "episode_frames=60", "--set", "position_input=true"]
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import shlex
 from pathlib import Path
 
+import pytest
+
 from multicam_bringup import cli
 from multicam_bringup.commands.train import command_line, configs_from_args
 from multicam_policy.checkpoint import load_checkpoint
@@ -14,6 +16,8 @@ from multicam_sim.config import SceneConfig
 
 from helpers.checkpoints import toy_train
 from helpers.commands import set_flags
+
+pytestmark = pytest.mark.one_core  # one worker process, one thread (helpers/workers.py)
 
 SMALL = {"hidden_units": 32, "icm_feature_units": 32, "conv_channels": 8, "episode_frames": 60}
 SMALL_FLAGS = set_flags(SMALL)
