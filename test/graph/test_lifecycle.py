@@ -35,6 +35,7 @@ from helpers.ros2_control_stand_in import CONFIG, GANTRIES, Ros2ControlStack, dr
 from helpers.services import ask_until_answered
 
 DRIVER = "multicam_sim.nodes.magnet_driver_node"
+GRID_MM = 1e-6  # the 1 nm grid of reported positions (multicam_common.units.quantise_mm)
 
 
 class Operator:
@@ -258,10 +259,14 @@ def test_deactivate_in_the_middle_of_a_realtime_run_holds_and_activate_resumes_w
     # The magnet held while inactive: 45 frames or more in a row at the held position. The
     # stretch is found in the positions, not placed by deactivated_at: this process hears the
     # graph late under load (0.5 s once: frames of the move before the hold fell inside).
+    # "At" is within the 1 nm grid of the reported positions: the stand-in's own position of
+    # the held magnet once differed from the reported one in its last bits (a fresh run's
+    # every window frame printed as the same -15.990381, -6.5 and compared unequal).
     window = [t for t in frames if deactivated_at <= t <= deactivated_at + 90]
     longest = run_length = 0
     for t in window:
-        run_length = run_length + 1 if np.array_equal(positions[t], real_before) else 0
+        held = np.allclose(positions[t], real_before, rtol=0.0, atol=GRID_MM)
+        run_length = run_length + 1 if held else 0
         longest = max(longest, run_length)
     assert longest >= 45, (real_before, [positions[t] for t in window])
     later = [positions[t] for t in frames if t > activated_at]
