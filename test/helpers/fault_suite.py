@@ -254,9 +254,8 @@ def run_fault(
     make_stack=FaultStack,
     backend: str = "bridge",
     extra_arguments: tuple[str, ...] = (),
-    compose: bool = True,
 ) -> FaultResult:
-    """One ``multicam run --driver-backend BACKEND [--compose]`` against
+    """One ``multicam run --driver-backend BACKEND --compose`` against
     ``make_stack(node, fault, mode)`` (by default the bridge's :class:`FaultStack`)."""
     mode = "realtime" if fault.endswith("_realtime") else "lockstep"
     with spinning_node(domain_id, "fault_stack", lambda n: make_stack(n, fault, mode)) as stack:
@@ -269,7 +268,7 @@ def run_fault(
             frames=frames,
             driver_backend=backend,
             domain_id=domain_id,
-            compose=compose,
+            compose=True,
         )
         result = run_multicam(argv, env=env, timeout_s=600)
         ended = time.monotonic()
